@@ -1,0 +1,13 @@
+"""adaptive_rb: robust adaptive joint-space control of any URDF robot, built on Pinocchio."""
+from .model import Robot, load_robot
+from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
+from .plant import Plant
+from .reference import MinimumJerk, MultiSine, Reference, Sinusoid
+from .simulate import SimulationDiverged, simulate
+from .log import SimResult
+
+__version__ = "0.1.0"
+
+__all__ = ["Robot", "load_robot", "Plant", "simulate", "SimResult", "SimulationDiverged", "Reference",
+           "Sinusoid", "MinimumJerk", "MultiSine", "TustinFriction", "LuGreFriction", "Deadzone",
+           "Saturation", "Sensor", "Disturbance"]

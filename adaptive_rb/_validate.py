@@ -1,0 +1,89 @@
+"""Input validation shared by every module: errors name the owner, the rule and the value."""
+from __future__ import annotations
+
+import difflib
+from typing import Iterable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+
+def _fmt(value: object) -> str:
+    arr = np.asarray(value) if not isinstance(value, str) else value
+    if isinstance(arr, np.ndarray):
+        return np.array2string(arr, separator=", ", threshold=12)
+    return repr(value)
+
+
+def per_joint(owner: str, value: ArrayLike, n: int, *, rule: str | None = None,
+              columns: int | None = None) -> np.ndarray:
+    """Broadcast a scalar or check an array to shape ``(n,)`` (or ``(n, columns)``).
+
+    Parameters
+    ----------
+    owner : str
+        ``"Owner.parameter"`` used in the error message.
+    value : float or array_like
+        Scalar (broadcast to every joint), shape ``(n,)``, or shape ``(n, columns)``;
+        with ``columns`` a length-``columns`` vector is broadcast to every joint.
+    n : int
+        Number of joints.
+    rule : {"> 0", ">= 0", "<= 0", "< 0", None}
+        Sign rule checked element-wise.
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner} must be numeric; got {value!r}") from None
+    shape = (n,) if columns is None else (n, columns)
+    if arr.ndim == 0 or (columns is not None and arr.shape == (columns,)):
+        arr = np.broadcast_to(arr, shape).copy()
+    if arr.shape != shape:
+        raise ValueError(f"{owner} must be a scalar or have shape {shape}; got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{owner} must be finite; got {_fmt(arr)}")
+    if rule is not None:
+        ok = {"> 0": arr > 0, ">= 0": arr >= 0, "<= 0": arr <= 0, "< 0": arr < 0}[rule]
+        if not np.all(ok):
+            raise ValueError(f"{owner} must be {rule}; got {_fmt(arr)}")
+    arr.setflags(write=False)
+    return arr
+
+
+def positive_scalar(owner: str, value: float, *, strict: bool = True) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner} must be a number; got {value!r}") from None
+    if not np.isfinite(x) or (x <= 0 if strict else x < 0):
+        raise ValueError(f"{owner} must be {'> 0' if strict else '>= 0'}; got {value!r}")
+    return x
+
+
+def state_vector(name: str, value: ArrayLike, n: int, *, robot: str | None = None,
+                 t: float | None = None, batch: bool = False) -> np.ndarray:
+    """Check a state vector: shape ``(n,)`` (or ``(B, n)`` when ``batch``), finite.
+
+    Returns a float array; the caller's array is never modified.
+    """
+    arr = np.asarray(value, dtype=float)
+    ok_shape = arr.shape == (n,) or (batch and arr.ndim == 2 and arr.shape[1] == n)
+    if not ok_shape:
+        where = f" for {robot!r}" if robot else ""
+        want = f"({n},)" + (f" or (B, {n})" if batch else "")
+        raise ValueError(f"{name} must have shape {want}{where}; got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        joint = int(bad[-1])
+        kind = "NaN" if np.isnan(arr[tuple(bad)]) else "inf"
+        when = f", t = {t:.6g} s" if t is not None else ""
+        raise ValueError(f"{name} contains {kind} at joint {joint}{when}")
+    return arr
+
+
+def unknown_name(kind: str, name: str, valid: Iterable[str]) -> ValueError:
+    """Error for a name not among ``valid``, suggesting the closest."""
+    valid = sorted(valid)
+    close = difflib.get_close_matches(name, valid, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    return ValueError(f"unknown {kind} {name!r}{hint} Valid: {', '.join(valid)}")

@@ -1,0 +1,224 @@
+"""The plant: a :class:`~adaptive_rb.model.Robot` plus its servo nonlinearities.
+
+    M(q) q̈ + C(q, q̇) q̇ + G(q) + F_f(q̇) + F_d(t) = D(sat(u))          (paper eq. 1)
+
+Stick–slip with Tustin friction
+-------------------------------
+Each joint is either *sliding* (friction σ·[F_c + (F_s − F_c) e^{−(v/v_s)²}] + F_v v
+with the direction σ = sgn(v) held over an integration step) or *stuck*
+(v = 0 exactly, friction is whatever holds it there). At the start of every
+integration step the stuck joints' holding forces are solved with the other
+joints free:
+
+    q̈_S = 0,  q̈_F = M_FF⁻¹ (τ_F − h_F − F_f,F),  f_S = τ_S − h_S − M_SF q̈_F
+
+(h = C q̇ + G). The stuck joint with the largest |f_i| / F_s,i above 1 breaks
+away in the direction of f_i; the rest are solved again, until every remaining
+stuck joint holds. A sliding joint whose velocity reaches or crosses zero
+during a step is set to v = 0 and stuck; the next step decides whether it
+breaks away again (a reversal) or stays. Stuck joints have exactly zero
+velocity, so there is no chatter around v = 0 at any step size.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .integrators import INTEGRATORS
+from .model import Robot
+from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
+
+__all__ = ["Plant", "PlantState"]
+
+
+@dataclass
+class PlantState:
+    """Mutable integration state of one plant.
+
+    q, v : ndarray, shape (n,)
+    z : ndarray, shape (n,), or None
+        LuGre bristle deflection.
+    stuck : ndarray of bool, shape (n,)
+    direction : ndarray, shape (n,)
+        σ ∈ {−1, 0, +1}: sliding direction held over the step (0 when stuck).
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    z: np.ndarray | None
+    stuck: np.ndarray
+    direction: np.ndarray
+
+
+class Plant:
+    """Robot dynamics with friction, deadzone, saturation, sensor and disturbance.
+
+    Parameters
+    ----------
+    robot : Robot
+    friction : TustinFriction or LuGreFriction, optional
+    deadzone : Deadzone, optional
+    saturation : Saturation, optional
+    sensor : Sensor, optional
+    disturbance : Disturbance, optional
+    """
+
+    def __init__(self, robot: Robot, friction: TustinFriction | LuGreFriction | None = None,
+                 deadzone: Deadzone | None = None, saturation: Saturation | None = None,
+                 sensor: Sensor | None = None, disturbance: Disturbance | None = None):
+        self.robot = robot
+        n = self.n_joints = robot.nv
+        for name, obj, kinds in (("friction", friction, (TustinFriction, LuGreFriction)),
+                                 ("deadzone", deadzone, (Deadzone,)), ("saturation", saturation, (Saturation,)),
+                                 ("sensor", sensor, (Sensor,)), ("disturbance", disturbance, (Disturbance,))):
+            if obj is not None:
+                if not isinstance(obj, kinds):
+                    raise ValueError(f"Plant.{name} must be a {' or '.join(k.__name__ for k in kinds)}; "
+                                     f"got {type(obj).__name__}")
+                if obj.n_joints != n:
+                    raise ValueError(f"Plant.{name} has n_joints = {obj.n_joints}, but robot "
+                                     f"{robot.name!r} has {n} joints")
+        self.friction = friction
+        self.deadzone = deadzone
+        self.saturation = saturation
+        self.sensor = sensor if sensor is not None else Sensor(n)
+        self.disturbance = disturbance if disturbance is not None else Disturbance(n)
+        self._model, self._data = robot.model, robot.data
+        self._tustin = isinstance(friction, TustinFriction)
+        self._lugre = isinstance(friction, LuGreFriction)
+        self._lower = np.tril_indices(n, -1)
+
+    def __repr__(self) -> str:
+        parts = [f"{k}={type(v).__name__}" for k, v in (("friction", self.friction), ("deadzone", self.deadzone),
+                                                         ("saturation", self.saturation)) if v is not None]
+        return f"Plant({self.robot.name!r}, {', '.join(parts)})"
+
+    # ------------------------------------------------------------- actuator
+    def actuate(self, u: np.ndarray) -> np.ndarray:
+        """Force or torque actually applied for command ``u``: D(sat(u)), shape ``(n,)``."""
+        if self.saturation is not None:
+            u = self.saturation.apply(u)
+        if self.deadzone is not None:
+            u = self.deadzone.apply(u)
+        return u
+
+    # ---------------------------------------------------------------- state
+    def initial_state(self, q0: np.ndarray, v0: np.ndarray) -> PlantState:
+        q0, v0 = np.array(q0, dtype=float), np.array(v0, dtype=float)
+        stuck = (v0 == 0.0) if self._tustin else np.zeros(self.n_joints, bool)
+        z = np.zeros(self.n_joints) if self._lugre else None
+        return PlantState(q0, v0, z, stuck, np.sign(v0))
+
+    # ------------------------------------------------------------- dynamics
+    def _sliding_friction(self, v: np.ndarray, direction: np.ndarray) -> np.ndarray:
+        fr = self.friction
+        x = v / fr.stribeck_velocity
+        return direction * (fr.coulomb + (fr.static - fr.coulomb) * np.exp(-x * x)) + fr.viscous * v
+
+    def _mass(self, q: np.ndarray) -> np.ndarray:
+        M = pin.crba(self._model, self._data, q).copy()
+        M[self._lower] = M.T[self._lower]  # crba fills the upper triangle
+        return M
+
+    def _constrained(self, q, v, tau, stuck, free_idx, stuck_idx):
+        """q̈ with the stuck joints held (q̈_S = 0), and the holding forces f_S."""
+        rhs = tau - pin.nonLinearEffects(self._model, self._data, q, v)
+        a = np.zeros(self.n_joints)
+        if free_idx.size == 0:
+            return a, rhs
+        M = self._mass(q)
+        if free_idx.size == 1:
+            j = free_idx[0]
+            a[j] = rhs[j] / M[j, j]
+        else:
+            a[free_idx] = np.linalg.solve(M[free_idx[:, None], free_idx], rhs[free_idx])
+        hold = rhs[stuck_idx] - M[stuck_idx[:, None], free_idx] @ a[free_idx]
+        return a, hold
+
+    def _resolve_sticking(self, state: PlantState, tau: np.ndarray) -> np.ndarray:
+        """Release stuck joints whose holding force exceeds static friction (one at a time).
+
+        Returns the friction force at the step start: sliding friction on moving
+        joints, the holding force on the joints that stay stuck.
+        """
+        fs = self.friction.static
+        f = self._sliding_friction(state.v, state.direction)
+        while state.stuck.any():
+            stuck_idx = np.flatnonzero(state.stuck)
+            free_idx = np.flatnonzero(~state.stuck)
+            _, hold = self._constrained(state.q, state.v, tau - f, state.stuck, free_idx, stuck_idx)
+            excess = np.abs(hold) - fs[stuck_idx]
+            k = int(np.argmax(np.where(fs[stuck_idx] > 0, excess / np.where(fs[stuck_idx] > 0, fs[stuck_idx], 1),
+                                       np.where(excess > 0, np.inf, 0.0))))
+            if excess[k] <= 0.0:
+                f[stuck_idx] = hold
+                break
+            j = stuck_idx[k]
+            state.stuck[j] = False
+            state.direction[j] = np.sign(hold[k])
+            f = self._sliding_friction(state.v, state.direction)
+        return f
+
+    def derivative_factory(self, state: PlantState, tau: np.ndarray):
+        """``deriv(q, v, z) -> (a, z_dot)`` with the step's mode (stuck set, direction) frozen."""
+        model, data = self._model, self._data
+        if self._tustin:
+            stuck, direction = state.stuck.copy(), state.direction.copy()
+            if stuck.any():
+                stuck_idx, free_idx = np.flatnonzero(stuck), np.flatnonzero(~stuck)
+                moving = (~stuck).astype(float)
+
+                def deriv(q, v, z):
+                    v = v * moving
+                    a, _ = self._constrained(q, v, tau - self._sliding_friction(v, direction), stuck,
+                                             free_idx, stuck_idx)
+                    return a, None
+            else:
+                def deriv(q, v, z):
+                    return pin.aba(model, data, q, v, tau - self._sliding_friction(v, direction)), None
+        elif self._lugre:
+            fr = self.friction
+
+            def deriv(q, v, z):
+                zd = fr.z_dot(z, v)
+                f = fr.stiffness * z + fr.damping * zd + fr.viscous * v
+                return pin.aba(model, data, q, v, tau - f), zd
+        else:
+            def deriv(q, v, z):
+                return pin.aba(model, data, q, v, tau), None
+        return deriv
+
+    def step(self, state: PlantState, tau: np.ndarray, h: float, integrator: str = "rk4"):
+        """Advance ``state`` by ``h`` seconds under the net external force ``tau`` = D(u) − F_d.
+
+        Returns
+        -------
+        state : PlantState
+            The new state (the input state is not modified).
+        friction : ndarray, shape (n,)
+            Friction force at the start of the step (the holding force on stuck joints).
+        """
+        step_fn = INTEGRATORS[integrator]
+        state = PlantState(state.q, state.v, state.z, state.stuck.copy(), state.direction.copy())
+        if self._tustin:
+            friction = self._resolve_sticking(state, tau)
+            if state.stuck.all():
+                return state, friction  # every joint held: nothing moves
+        elif self._lugre:
+            friction = self.friction.force(state.z, state.v)
+        else:
+            friction = np.zeros(self.n_joints)
+        deriv = self.derivative_factory(state, tau)
+        q, v, z = step_fn(state.q, state.v, state.z, h, deriv)
+        if self._tustin:
+            if state.stuck.any():
+                v = np.where(state.stuck, 0.0, v)
+            crossed = ~state.stuck & (state.direction * v <= 0.0)
+            if crossed.any():
+                v = np.where(crossed, 0.0, v)
+                state.stuck = state.stuck | crossed
+                state.direction = np.where(crossed, 0.0, state.direction)
+        state.q, state.v, state.z = q, v, z
+        return state, friction

@@ -1,0 +1,182 @@
+"""Reference trajectories: each gives q_d, q̇_d, q̈_d at time t."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ._validate import per_joint, positive_scalar
+
+__all__ = ["Reference", "Trajectory", "Sinusoid", "MinimumJerk", "MultiSine", "FunctionReference",
+           "Hold"]
+
+
+class Reference(NamedTuple):
+    """Desired position, velocity and acceleration, each shape ``(n,)`` (or ``(B, n)``)."""
+
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+
+
+class Trajectory:
+    """Base class: ``traj(t) -> Reference``; ``n_joints`` says the size."""
+
+    n_joints: int
+
+    def __call__(self, t: float) -> Reference:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def sample(self, t: ArrayLike) -> Reference:
+        """Evaluate at every time of ``t`` (shape ``(T,)``): arrays of shape ``(T, n)``."""
+        refs = [self(float(ti)) for ti in np.asarray(t, dtype=float)]
+        return Reference(*(np.array([getattr(r, f) for r in refs]) for f in ("q", "v", "a")))
+
+
+@dataclass(frozen=True)
+class Sinusoid(Trajectory):
+    """q_d = offset + amplitude · sin(frequency · t + phase), per joint.
+
+    Parameters
+    ----------
+    amplitude : array_like, shape (n,)
+        m or rad.
+    frequency : float or array_like, shape (n,)
+        Angular frequency ω, rad/s.
+    phase, offset : float or array_like, shape (n,)
+        rad; m or rad.
+    """
+
+    amplitude: ArrayLike
+    frequency: ArrayLike
+    phase: ArrayLike = 0.0
+    offset: ArrayLike = 0.0
+
+    def __post_init__(self):
+        amp = np.atleast_1d(np.asarray(self.amplitude, dtype=float))
+        n = amp.shape[0]
+        object.__setattr__(self, "n_joints", n)
+        object.__setattr__(self, "amplitude", per_joint("Sinusoid.amplitude", amp, n))
+        object.__setattr__(self, "frequency", per_joint("Sinusoid.frequency", self.frequency, n, rule=">= 0"))
+        object.__setattr__(self, "phase", per_joint("Sinusoid.phase", self.phase, n))
+        object.__setattr__(self, "offset", per_joint("Sinusoid.offset", self.offset, n))
+
+    def __call__(self, t: float) -> Reference:
+        w = self.frequency
+        arg = w * t + self.phase
+        s, c = np.sin(arg), np.cos(arg)
+        return Reference(self.offset + self.amplitude * s, self.amplitude * w * c, -self.amplitude * w * w * s)
+
+    def sample(self, t: ArrayLike) -> Reference:
+        t = np.asarray(t, dtype=float)[:, None]
+        w = self.frequency
+        arg = w * t + self.phase
+        s, c = np.sin(arg), np.cos(arg)
+        return Reference(self.offset + self.amplitude * s, self.amplitude * w * c, -self.amplitude * w * w * s)
+
+
+@dataclass(frozen=True)
+class MultiSine(Trajectory):
+    """Sum of sinusoids per joint, for excitation.
+
+    Parameters
+    ----------
+    amplitudes : array_like, shape (n, k)
+    frequencies : array_like, shape (n, k) or (k,)
+        rad/s.
+    phases : array_like, shape (n, k) or (k,), optional
+    offset : float or array_like, shape (n,)
+    """
+
+    amplitudes: ArrayLike
+    frequencies: ArrayLike
+    phases: ArrayLike = 0.0
+    offset: ArrayLike = 0.0
+
+    def __post_init__(self):
+        amp = np.atleast_2d(np.asarray(self.amplitudes, dtype=float))
+        n, k = amp.shape
+        object.__setattr__(self, "n_joints", n)
+        object.__setattr__(self, "amplitudes", per_joint("MultiSine.amplitudes", amp, n, columns=k))
+        object.__setattr__(self, "frequencies",
+                           per_joint("MultiSine.frequencies", self.frequencies, n, columns=k, rule=">= 0"))
+        object.__setattr__(self, "phases", per_joint("MultiSine.phases", self.phases, n, columns=k))
+        object.__setattr__(self, "offset", per_joint("MultiSine.offset", self.offset, n))
+
+    def __call__(self, t: float) -> Reference:
+        w, A = self.frequencies, self.amplitudes
+        arg = w * t + self.phases
+        s, c = np.sin(arg), np.cos(arg)
+        return Reference(self.offset + (A * s).sum(1), (A * w * c).sum(1), -(A * w * w * s).sum(1))
+
+
+@dataclass(frozen=True)
+class MinimumJerk(Trajectory):
+    """Minimum-jerk point-to-point move from ``start`` to ``goal`` over ``duration`` s, from ``t0``.
+
+    q_d = start + (goal − start)(10τ³ − 15τ⁴ + 6τ⁵), τ = (t − t0)/duration clipped to [0, 1].
+    """
+
+    start: ArrayLike
+    goal: ArrayLike
+    duration: float
+    t0: float = 0.0
+
+    def __post_init__(self):
+        start = np.atleast_1d(np.asarray(self.start, dtype=float))
+        n = start.shape[0]
+        object.__setattr__(self, "n_joints", n)
+        object.__setattr__(self, "start", per_joint("MinimumJerk.start", start, n))
+        object.__setattr__(self, "goal", per_joint("MinimumJerk.goal", self.goal, n))
+        object.__setattr__(self, "duration", positive_scalar("MinimumJerk.duration", self.duration))
+
+    def __call__(self, t: float) -> Reference:
+        T = self.duration
+        tau = min(max((t - self.t0) / T, 0.0), 1.0)
+        d = self.goal - self.start
+        p = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+        dp = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
+        ddp = (60 * tau - 180 * tau**2 + 120 * tau**3) / T**2
+        if tau in (0.0, 1.0):
+            dp = ddp = 0.0
+        return Reference(self.start + d * p, d * dp, d * ddp)
+
+
+@dataclass(frozen=True)
+class Hold(Trajectory):
+    """A constant set-point."""
+
+    position: ArrayLike
+
+    def __post_init__(self):
+        pos = np.atleast_1d(np.asarray(self.position, dtype=float))
+        object.__setattr__(self, "n_joints", pos.shape[0])
+        object.__setattr__(self, "position", per_joint("Hold.position", pos, pos.shape[0]))
+
+    def __call__(self, t: float) -> Reference:
+        z = np.zeros(self.n_joints)
+        return Reference(self.position.copy(), z, z.copy())
+
+
+class FunctionReference(Trajectory):
+    """Wrap a user callable ``f(t) -> (q_d, v_d, a_d)``; outputs are checked for shape and finiteness."""
+
+    def __init__(self, fn: Callable[[float], tuple], n_joints: int):
+        self.fn = fn
+        self.n_joints = int(n_joints)
+
+    def __call__(self, t: float) -> Reference:
+        out = self.fn(t)
+        if len(out) != 3:
+            raise ValueError(f"FunctionReference: the callable must return (q_d, v_d, a_d); got {len(out)} items")
+        arrs = []
+        for name, x in zip(("q_d", "v_d", "a_d"), out):
+            x = np.asarray(x, dtype=float)
+            if x.shape != (self.n_joints,):
+                raise ValueError(f"FunctionReference: {name} must have shape ({self.n_joints},); got {x.shape}")
+            if not np.all(np.isfinite(x)):
+                raise ValueError(f"FunctionReference: {name} is not finite at t = {t:.6g} s")
+            arrs.append(x)
+        return Reference(*arrs)

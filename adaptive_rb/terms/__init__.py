@@ -1,0 +1,15 @@
+"""Terms of the control laws: each a frozen dataclass with pure methods.
+
+A controller computes the :class:`Sliding` signals once per step, sums the
+terms' torques into u_d, applies the deadzone inverse last, then Euler-steps
+each estimate at ``dt`` and projects it.
+"""
+from .bounds import BoundAdaptation
+from .deadzone import DeadzoneInverse
+from .feedback import Feedback, FiniteTimeTerm, SwitchingTerm
+from .friction import FrictionCompensator
+from .funnel import FunnelBoundary, FunnelCompensator
+from .sliding import Sliding, SlidingSurface
+
+__all__ = ["Sliding", "SlidingSurface", "Feedback", "FiniteTimeTerm", "SwitchingTerm", "BoundAdaptation",
+           "FrictionCompensator", "DeadzoneInverse", "FunnelBoundary", "FunnelCompensator"]

@@ -1,0 +1,56 @@
+"""Helpers shared by the terms: the sign function option and parameter checks."""
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._validate import per_joint
+
+SIGN_KINDS = ("tanh", "exact")
+
+
+def set_field(obj: object, name: str, value: object) -> None:
+    """Assign to a frozen dataclass field during ``__post_init__``."""
+    object.__setattr__(obj, name, value)
+
+
+def check_n_joints(owner: str, n_joints: object) -> int:
+    """``n_joints`` must be a positive integer."""
+    if isinstance(n_joints, bool) or not isinstance(n_joints, (int, np.integer)) or n_joints < 1:
+        raise ValueError(f"{owner}.n_joints must be an integer >= 1; got {n_joints!r}")
+    return int(n_joints)
+
+
+def check_sign(owner: str, sign: str, boundary_layer: ArrayLike, n: int) -> np.ndarray:
+    """Validate the ``sign`` option and return 1/δ, shape ``(n,)``.
+
+    ``sign="tanh"`` uses tanh(s/δ) with boundary layer δ > 0 per joint;
+    ``sign="exact"`` uses sgn(s) (δ is then ignored but still validated).
+    """
+    if sign not in SIGN_KINDS:
+        raise ValueError(f"{owner}.sign must be one of {SIGN_KINDS}; got {sign!r}")
+    delta = per_joint(f"{owner}.boundary_layer", boundary_layer, n, rule="> 0")
+    inv = 1.0 / delta
+    inv.setflags(write=False)
+    return inv
+
+
+def sign_of(x: np.ndarray, exact: bool, inv_delta: np.ndarray) -> np.ndarray:
+    """sgn(x) if ``exact`` else tanh(x/δ), element-wise, shape like ``x``."""
+    if exact:
+        return np.sign(x)
+    return np.tanh(x * inv_delta)
+
+
+def check_choice(owner: str, value: str, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise ValueError(f"{owner} must be one of {choices}; got {value!r}")
+    return value
+
+
+def check_exponent(owner: str, value: ArrayLike, n: int) -> np.ndarray:
+    """A per-joint exponent strictly inside (0, 1)."""
+    arr = per_joint(owner, value, n)
+    if not np.all((arr > 0) & (arr < 1)):
+        raise ValueError(f"{owner} must be in (0, 1); got {np.array2string(arr, separator=', ')}")
+    return arr

@@ -1,0 +1,117 @@
+"""Adaptive bounds on inertia, Coriolis, gravity and disturbance, paper eq. (25)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._validate import per_joint
+from ._common import check_choice, check_n_joints, check_sign, set_field, sign_of
+from .sliding import Sliding
+
+__all__ = ["BoundAdaptation"]
+
+REGRESSORS = ("global", "local")
+
+
+@dataclass(frozen=True)
+class BoundAdaptation:
+    """Robust term −(K̂ φ) ⊙ sgn(s) with adapted bounds K̂ ≥ 0.
+
+    Each joint i holds K̂_i ∈ R⁴, estimates of the bounds k_1..k_4 of Assumption 1.
+
+    Parameters
+    ----------
+    n_joints : int
+    adaptation_rate : float or ndarray, shape (4,) or (n, 4)
+        γ_ij > 0 (a length-4 vector applies to every joint).
+    leakage : float or ndarray, shape (4,) or (n, 4)
+        σ_ij ≥ 0, 1/s per unit of γ (σ-modification).
+    initial_estimate : float or ndarray, shape (4,) or (n, 4)
+        K̂(0) ≥ 0.
+    regressor : {"global", "local"}
+        φ = [‖q̈_r‖, ‖q̇_r‖, 1, 1] with norms over all joints (the paper), or the
+        decentralised φ_i = [|q̈_r,i|, |q̇_r,i|, 1, 1].
+    sign : {"tanh", "exact"}
+        sgn(s) as tanh(s/δ) (default) or exact.
+    boundary_layer : float or ndarray, shape (n,)
+        δ > 0, m/s or rad/s.
+
+    Notes
+    -----
+    Torque (part of eqs. 24, 41) and adaptation law (25)::
+
+        u_i   = −(K̂_i · φ) sgn(s_i)
+        K̂̇_ij = γ_ij (|s_i| φ_j − σ_ij K̂_ij),   projected onto K̂ ≥ 0
+
+    The paper prints −K̂ᵀφ without sgn(s); the Lyapunov step needs the term to
+    oppose s (``design/controller.md``).
+    """
+
+    n_joints: int
+    adaptation_rate: ArrayLike = 1.0
+    leakage: ArrayLike = 0.01
+    initial_estimate: ArrayLike = 0.0
+    regressor: str = "global"
+    sign: str = "tanh"
+    boundary_layer: ArrayLike = 0.01
+
+    def __post_init__(self):
+        n = check_n_joints("BoundAdaptation", self.n_joints)
+        set_field(self, "n_joints", n)
+        for name, rule in (("adaptation_rate", "> 0"), ("leakage", ">= 0"), ("initial_estimate", ">= 0")):
+            set_field(self, name, per_joint(f"BoundAdaptation.{name}", getattr(self, name), n,
+                                            rule=rule, columns=4))
+        check_choice("BoundAdaptation.regressor", self.regressor, REGRESSORS)
+        set_field(self, "_inv_delta", check_sign("BoundAdaptation", self.sign, self.boundary_layer, n))
+        set_field(self, "boundary_layer", per_joint("BoundAdaptation.boundary_layer", self.boundary_layer, n))
+        set_field(self, "_exact", self.sign == "exact")
+        set_field(self, "_local", self.regressor == "local")
+        rate_leak = self.adaptation_rate * self.leakage
+        rate_leak.setflags(write=False)
+        set_field(self, "_rate_leak", rate_leak)
+
+    def initial(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        """K̂(0), shape ``batch + (n, 4)``."""
+        return np.broadcast_to(self.initial_estimate, tuple(batch) + self.initial_estimate.shape).copy()
+
+
+    def regressor_of(self, sig: Sliding) -> np.ndarray:
+        """φ, shape ``(..., 1, 4)`` (global, shared by the joints) or ``(..., n, 4)`` (local)."""
+        a_r, v_r = sig.a_r, sig.v_r
+        if self._local:
+            phi = np.ones(a_r.shape + (4,))
+            phi[..., 0] = np.abs(a_r)
+            phi[..., 1] = np.abs(v_r)
+        else:
+            phi = np.ones(a_r.shape[:-1] + (1, 4))
+            phi[..., 0, 0] = np.sqrt((a_r * a_r).sum(axis=-1))
+            phi[..., 0, 1] = np.sqrt((v_r * v_r).sum(axis=-1))
+        return phi
+
+    def torque(self, est: np.ndarray, sig: Sliding, phi: np.ndarray | None = None) -> np.ndarray:
+        """−(K̂_i · φ) sgn(s_i), shape like ``sig.s``, N or N·m.
+
+        Parameters
+        ----------
+        est : ndarray, shape (..., n, 4)
+            K̂.
+        sig : Sliding
+        phi : ndarray, optional
+            φ from :meth:`regressor_of` when already computed this step.
+        """
+        if phi is None:
+            phi = self.regressor_of(sig)
+        return -(est * phi).sum(axis=-1) * sign_of(sig.s, self._exact, self._inv_delta)
+
+    def derivative(self, est: np.ndarray, sig: Sliding, phi: np.ndarray | None = None) -> np.ndarray:
+        """K̂̇ = γ ⊙ (|s| φ − σ ⊙ K̂), shape like ``est``."""
+        if phi is None:
+            phi = self.regressor_of(sig)
+        abs_s = np.abs(sig.s)[..., None]
+        return self.adaptation_rate * (abs_s * phi) - self._rate_leak * est
+
+    def project(self, est: np.ndarray) -> np.ndarray:
+        """Clip onto K̂ ≥ 0 (returns a new array)."""
+        return np.maximum(est, 0.0)

@@ -1,0 +1,105 @@
+"""Adaptive Tustin-friction feedforward, paper eqs. (7), (26)–(28)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._validate import per_joint
+from ._common import check_choice, check_n_joints, set_field
+from .sliding import Sliding
+
+__all__ = ["FrictionCompensator"]
+
+VELOCITIES = ("measured", "desired")
+
+
+@dataclass(frozen=True)
+class FrictionCompensator:
+    """Adaptive Tustin-friction feedforward F̂_f = θ̂_fᵀ φ_f, per joint.
+
+    The estimate θ̂_f,i = [F̂_c, F̂_s, F̂_v] (shape ``(..., n, 3)``) is kept ≥ 0.
+
+    Parameters
+    ----------
+    n_joints : int
+    adaptation_rate : float or ndarray, shape (3,) or (n, 3)
+        Γ_f > 0.
+    leakage : float or ndarray, shape (3,) or (n, 3)
+        σ_f ≥ 0.
+    stribeck_velocity : float or ndarray, shape (n,)
+        v_s > 0, m/s or rad/s (known, not adapted).
+    initial_estimate : float or ndarray, shape (3,) or (n, 3)
+        θ̂_f(0) ≥ 0: [N or N·m, N or N·m, N·s/m or N·m·s/rad].
+    velocity : {"measured", "desired"}
+        Evaluate φ_f at the measured q̇ (the paper) or at the desired q̇_d
+        (noise-robust, no chattering of sgn(v) around zero speed).
+
+    Notes
+    -----
+    With E = exp(−(v/v_s)²)::
+
+        φ_f,i = [(1 − E) sgn(v_i),  E sgn(v_i),  v_i]
+        F̂_f,i = θ̂_f,iᵀ φ_f,i                                         (7)
+        θ̂̇_f,i = −Γ_f,i ⊙ (s_i φ_f,i + σ_f,i ⊙ θ̂_f,i),  θ̂_f ≥ 0      (26)–(28)
+
+    The paper prints |s| in (26)–(28); the Lyapunov cancellation of −s θ̃ᵀφ_f
+    needs s itself (with |s| the estimates could only grow).
+    """
+
+    n_joints: int
+    adaptation_rate: ArrayLike = 1.0
+    leakage: ArrayLike = 0.01
+    stribeck_velocity: ArrayLike = 0.01
+    initial_estimate: ArrayLike = 0.0
+    velocity: str = "measured"
+
+    def __post_init__(self):
+        n = check_n_joints("FrictionCompensator", self.n_joints)
+        set_field(self, "n_joints", n)
+        for name, rule in (("adaptation_rate", "> 0"), ("leakage", ">= 0"), ("initial_estimate", ">= 0")):
+            set_field(self, name, per_joint(f"FrictionCompensator.{name}", getattr(self, name), n,
+                                            rule=rule, columns=3))
+        vs = per_joint("FrictionCompensator.stribeck_velocity", self.stribeck_velocity, n, rule="> 0")
+        set_field(self, "stribeck_velocity", vs)
+        check_choice("FrictionCompensator.velocity", self.velocity, VELOCITIES)
+        set_field(self, "_desired", self.velocity == "desired")
+        inv_vs = 1.0 / vs
+        inv_vs.setflags(write=False)
+        set_field(self, "_inv_vs", inv_vs)
+        rate_leak = self.adaptation_rate * self.leakage
+        rate_leak.setflags(write=False)
+        set_field(self, "_rate_leak", rate_leak)
+
+    def initial(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        """θ̂_f(0), shape ``batch + (n, 3)``."""
+        return np.broadcast_to(self.initial_estimate, tuple(batch) + self.initial_estimate.shape).copy()
+
+    def regressor_of(self, sig: Sliding) -> np.ndarray:
+        """φ_f, shape ``sig.v.shape + (3,)``."""
+        v = sig.v_d if self._desired else sig.v
+        x = v * self._inv_vs
+        E = np.exp(-x * x)
+        sg = np.sign(v)
+        phi = np.empty(v.shape + (3,))
+        phi[..., 1] = E * sg
+        phi[..., 0] = sg - phi[..., 1]
+        phi[..., 2] = v
+        return phi
+
+    def torque(self, est: np.ndarray, sig: Sliding, phi: np.ndarray | None = None) -> np.ndarray:
+        """+F̂_f = θ̂_fᵀ φ_f, shape like ``sig.s``, N or N·m (added to u_d)."""
+        if phi is None:
+            phi = self.regressor_of(sig)
+        return (est * phi).sum(axis=-1)
+
+    def derivative(self, est: np.ndarray, sig: Sliding, phi: np.ndarray | None = None) -> np.ndarray:
+        """θ̂̇_f = −Γ_f ⊙ (s φ_f + σ_f ⊙ θ̂_f), shape like ``est``."""
+        if phi is None:
+            phi = self.regressor_of(sig)
+        return -self.adaptation_rate * (sig.s[..., None] * phi) - self._rate_leak * est
+
+    def project(self, est: np.ndarray) -> np.ndarray:
+        """Clip onto θ̂_f ≥ 0 (returns a new array)."""
+        return np.maximum(est, 0.0)
