@@ -86,4 +86,5 @@ def unknown_name(kind: str, name: str, valid: Iterable[str]) -> ValueError:
     valid = sorted(valid)
     close = difflib.get_close_matches(name, valid, n=1)
     hint = f"; did you mean {close[0]!r}?" if close else ""
-    return ValueError(f"unknown {kind} {name!r}{hint} Valid: {', '.join(valid)}")
+    shown = ", ".join(valid[:40]) + (f", … ({len(valid) - 40} more)" if len(valid) > 40 else "")
+    return ValueError(f"unknown {kind} {name!r}{hint} Valid: {shown}")

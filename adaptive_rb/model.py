@@ -265,7 +265,7 @@ def _yourdfpy_gate(text: str, origin: str) -> None:
     level = log.level
     log.setLevel(logging.CRITICAL)
     try:
-        urdf = yourdfpy.URDF.load(io.StringIO(text), build_scene_graph=False, load_meshes=False,
+        urdf = yourdfpy.URDF.load(io.BytesIO(text.encode()), build_scene_graph=False, load_meshes=False,
                                   build_collision_scene_graph=False, load_collision_meshes=False)
     except Exception as exc:  # yourdfpy raises several exception types on bad files
         raise ValueError(f"malformed URDF {origin}: {exc}") from None
@@ -363,22 +363,42 @@ def load_robot(source: str | os.PathLike, lock_joints: Sequence[str] | None = No
             p = load_preset(src)
             return p.build_robot(lock_joints=lock_joints, armature=armature)
         import example_robot_data as erd
-        from example_robot_data import robots_loader
 
         if src not in erd.ROBOTS:
             raise unknown_name("robot", src, list(presets) + sorted(erd.ROBOTS))
-        loader = robots_loader.ROBOTS[src]()
-        urdf_path = Path(loader.df_path)
-        text, continuous = _read_urdf(urdf_path.read_text(), f"{str(urdf_path)!r}")
-        model, visual = _build(text, str(urdf_path), [loader.model_path, str(Path(loader.model_path).parent)],
-                               bool(loader.free_flyer))
-        name = src
-        q_ref = getattr(loader, "q0", None)
-        if q_ref is None:
-            try:
-                q_ref = np.array(erd.load(src).q0)
-            except Exception:
-                q_ref = None
+        return load_example_robot(src, lock_joints, armature)
+    return _finish(model, visual, name, src, continuous, lock_joints, armature, q_ref)
+
+
+def load_example_robot(name: str, lock_joints: Sequence[str] | None = None,
+                       armature: ArrayLike | None = None) -> Robot:
+    """Load ``name`` from example-robot-data's URDF (its own presets do not apply).
+
+    Floating-base robots need ``lock_joints=["root_joint"]``; locked joints are
+    fixed at example-robot-data's reference posture.
+    """
+    import example_robot_data as erd
+    from example_robot_data import robots_loader
+
+    if name not in erd.ROBOTS:
+        raise unknown_name("example-robot-data robot", name, erd.ROBOTS)
+    loader = robots_loader.ROBOTS[name]()
+    urdf_path = Path(loader.df_path)
+    text, continuous = _read_urdf(urdf_path.read_text(), f"{str(urdf_path)!r}")
+    model, visual = _build(text, str(urdf_path), [loader.model_path, str(Path(loader.model_path).parent)],
+                           bool(loader.free_flyer))
+    q_ref = None
+    if lock_joints:
+        try:
+            q_ref = np.array(erd.load(name).q0)
+        except Exception:  # no reference posture: lock at neutral
+            q_ref = None
+        if q_ref is not None and q_ref.shape != (model.nq,):
+            q_ref = None
+    return _finish(model, visual, name, name, continuous, lock_joints, armature, q_ref)
+
+
+def _finish(model, visual, name, src, continuous, lock_joints, armature, q_ref) -> Robot:
     model, visual = _lock(model, visual, list(lock_joints or []), q_ref, name)
     if armature is not None:
         model.armature = per_joint(f"{name}.armature", armature, model.nv, rule=">= 0").copy()

@@ -65,9 +65,11 @@ class DeadzoneInverse:
         rate_leak = self.adaptation_rate * self.leakage
         rate_leak.setflags(write=False)
         set_field(self, "_rate_leak", rate_leak)
-        sign = np.array([1.0, -1.0])
-        sign.setflags(write=False)
-        set_field(self, "_sign", sign)
+        lower, upper = np.array([0.0, -np.inf]), np.array([np.inf, 0.0])
+        lower.setflags(write=False)
+        upper.setflags(write=False)
+        set_field(self, "_lower", lower)
+        set_field(self, "_upper", upper)
 
     def initial(self, batch: tuple[int, ...] = ()) -> np.ndarray:
         """[d̂_r(0), d̂_l(0)], shape ``batch + (n, 2)``."""
@@ -92,5 +94,4 @@ class DeadzoneInverse:
 
     def project(self, est: np.ndarray) -> np.ndarray:
         """Clip onto d̂_r ≥ 0 ≥ d̂_l (returns a new array)."""
-        # multiply the left column by −1, clip at 0, undo: one pass, no copies per column
-        return np.maximum(est * self._sign, 0.0) * self._sign
+        return np.minimum(np.maximum(est, self._lower), self._upper)

@@ -152,6 +152,9 @@ class FunnelCompensator:
             floor = MIN_GAP * self.boundary.final
         floor.setflags(write=False)
         set_field(self, "_floor", floor)
+        outside_below = MIN_GAP * self.boundary.final
+        outside_below.setflags(write=False)
+        set_field(self, "_outside_below", outside_below)
         rate_leak = self.adaptation_rate * self.leakage
         rate_leak.setflags(write=False)
         set_field(self, "_rate_leak", rate_leak)
@@ -178,7 +181,7 @@ class FunnelCompensator:
             |s| ≥ F (within 10⁻¹² ε_∞).
         """
         gap = self.boundary(sig.t) - np.abs(sig.s)
-        outside = gap <= MIN_GAP * self.boundary.final
+        outside = gap <= self._outside_below
         if self.gap_floor is None:
             inv_gap = ~outside / np.maximum(gap, self._floor)
         else:

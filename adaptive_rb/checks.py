@@ -1,0 +1,76 @@
+"""User-facing dynamics checks: Ṁ − 2C skew-symmetry and C q̇ + G = RNEA(q, q̇, 0)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .model import Robot
+
+__all__ = ["skew_residual", "DynamicsCheck", "check_dynamics", "DEFAULT_TOLERANCE"]
+
+#: Relative tolerance of every residual below. Ṁ comes from RNEA derivatives and C
+#: from Pinocchio's Christoffel-consistent algorithm, both exact up to round-off
+#: (~n·1e-16 relative); 1e-9 leaves seven orders of margin while a wrong C (Cᵀ, a
+#: missing term) gives residuals of order one.
+DEFAULT_TOLERANCE = 1e-9
+
+
+def skew_residual(m_dot: np.ndarray, c: np.ndarray, v: np.ndarray) -> tuple[float, float]:
+    """Relative residuals of N = Ṁ − 2C: max|N + Nᵀ| and |q̇ᵀ N q̇|.
+
+    Both are divided by (1 + max|Ṁ| + max|C|)·(1 + ‖q̇‖²) (the second) or
+    (1 + max|Ṁ| + max|C|) (the first), so they are dimensionless.
+    """
+    n_mat = m_dot - 2.0 * c
+    scale = 1.0 + np.max(np.abs(m_dot)) + np.max(np.abs(c))
+    skew = float(np.max(np.abs(n_mat + n_mat.T)) / scale)
+    power = float(abs(v @ n_mat @ v) / (scale * (1.0 + v @ v)))
+    return skew, power
+
+
+@dataclass(frozen=True)
+class DynamicsCheck:
+    """Worst residuals over the sampled states (all relative; see :func:`skew_residual`)."""
+
+    robot: str
+    samples: int
+    skew: float
+    power: float
+    rnea: float
+    symmetric: float
+    tolerance: float
+
+    @property
+    def worst(self) -> float:
+        return max(self.skew, self.power, self.rnea, self.symmetric)
+
+    @property
+    def ok(self) -> bool:
+        return self.worst <= self.tolerance
+
+
+def check_dynamics(robot: Robot, samples: int = 100, seed: int = 0,
+                   tolerance: float = DEFAULT_TOLERANCE) -> DynamicsCheck:
+    """Sample states inside the limits and check Property 3 and the RNEA identity.
+
+    Checks, at each (q, q̇): Ṁ − 2C skew (Ṁ from RNEA derivatives, independent of
+    C), q̇ᵀ(Ṁ − 2C)q̇ = 0, C q̇ + G = RNEA(q, q̇, 0), and M = Mᵀ.
+    """
+    if int(samples) < 1:
+        raise ValueError(f"check_dynamics.samples must be >= 1; got {samples!r}")
+    rng = np.random.default_rng(seed)
+    worst = dict(skew=0.0, power=0.0, rnea=0.0, symmetric=0.0)
+    for _ in range(int(samples)):
+        q, v = robot.random_state(rng)
+        m_dot = robot.mass_matrix_derivative(q, v)
+        c = robot.coriolis_matrix(q, v)
+        skew, power = skew_residual(m_dot, c, v)
+        tau0 = np.array(pin.rnea(robot.model, robot.data, q, v, np.zeros(robot.nv)))
+        rnea = float(np.max(np.abs(c @ v + robot.gravity(q) - tau0)) / (1.0 + np.max(np.abs(tau0))))
+        M = robot.mass_matrix(q)
+        sym = float(np.max(np.abs(M - M.T)) / (1.0 + np.max(np.abs(M))))
+        for key, val in (("skew", skew), ("power", power), ("rnea", rnea), ("symmetric", sym)):
+            worst[key] = max(worst[key], val)
+    return DynamicsCheck(robot.name, int(samples), tolerance=tolerance, **worst)

@@ -1,0 +1,316 @@
+"""Plant and simulator physics: energy, convergence order, stick-slip, nonlinearities, failure handling."""
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import adaptive_rb as ar
+from adaptive_rb.controllers import PDController
+from adaptive_rb.model import data_dir
+from adaptive_rb.plant import Plant
+from adaptive_rb.reference import Hold, Reference
+
+BLOCK = """<robot name="block">
+  <link name="ground"/>
+  <link name="block"><inertial><mass value="{m}"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="x" type="prismatic"><parent link="ground"/><child link="block"/>
+    <axis xyz="1 0 0"/><limit lower="-10" upper="10" effort="1000" velocity="10"/></joint>
+</robot>"""
+
+
+class Constant:
+    """Open-loop command u(t) = f(t) (a 'controller' that ignores the state)."""
+
+    def __init__(self, fn, n, dt=1e-3):
+        self.fn, self.n_joints, self.dt = fn, n, dt
+
+    def reset(self):
+        pass
+
+    def update(self, t, q, v, ref):
+        return np.asarray(self.fn(t), dtype=float)
+
+    @property
+    def diagnostics(self):
+        return {}
+
+
+def block_plant(m=2.0, fc=4.0, fs=6.0, fv=0.0, vs=0.01):
+    robot = ar.load_robot(BLOCK.format(m=m))
+    return Plant(robot, friction=ar.TustinFriction(fc, fs, fv, vs, n_joints=1))
+
+
+def run_block(plant, fn, duration, dt=1e-3, substeps=1, integrator="rk4"):
+    return ar.simulate(plant, Constant(fn, 1, dt), Hold([0.0]), duration, substeps=substeps,
+                       integrator=integrator)
+
+
+# ----------------------------------------------------------------- energy
+def test_unactuated_double_pendulum_conserves_energy_rk4(two_link_arm):
+    """Frictionless 2-link arm released from rest: |ΔE| / E_swing ≤ 1e-6 over 10 s at h = 1 ms.
+
+    RK4's local error is O(h⁵); at h = 1 ms the global energy drift over 10 s of a
+    swing with periods ~1 s is ~1e-8 relative, so 1e-6 leaves margin yet fails for
+    a second-order method or a wrong force.
+    """
+    plant = Plant(two_link_arm)
+    state = plant.initial_state([0.8, -0.4], [0.0, 0.0])
+    e0 = two_link_arm.energy(state.q, state.v)
+    zero = np.zeros(2)
+    energies = []
+    for _ in range(10_000):
+        state, _ = plant.step(state, zero, 1e-3, "rk4")
+        energies.append(two_link_arm.energy(state.q, state.v))
+    swing = e0 - two_link_arm.energy([-np.pi / 2, 0.0], zero)  # energy range available
+    drift = np.max(np.abs(np.array(energies) - e0)) / swing
+    assert drift < 1e-6, drift
+    assert np.ptp(np.array(energies)) > 0  # it did move
+
+
+def test_semi_implicit_euler_energy_error_is_bounded_not_drifting(two_link_arm):
+    """Symplectic Euler: energy error stays O(h), bounded, over 10 s (no secular growth)."""
+    plant = Plant(two_link_arm)
+    state = plant.initial_state([0.8, -0.4], [0.0, 0.0])
+    e0 = two_link_arm.energy(state.q, state.v)
+    swing = e0 - two_link_arm.energy([-np.pi / 2, 0.0], np.zeros(2))
+    errs = []
+    for _ in range(10_000):
+        state, _ = plant.step(state, np.zeros(2), 1e-3, "euler")
+        errs.append(abs(two_link_arm.energy(state.q, state.v) - e0) / swing)
+    errs = np.array(errs)
+    assert errs.max() < 0.05
+    assert errs[5000:].max() < 2.0 * errs[:5000].max() + 1e-3
+
+
+def test_rk4_converges_at_fourth_order(two_link_arm):
+    plant = Plant(two_link_arm)
+
+    def final(h, T=1.0):
+        state = plant.initial_state([0.8, -0.4], [0.3, 0.0])
+        tau = np.array([1.0, 0.2])
+        for _ in range(int(round(T / h))):
+            state, _ = plant.step(state, tau, h, "rk4")
+        return np.concatenate([state.q, state.v])
+
+    ref = final(1e-3 / 32)
+    errs = [np.max(np.abs(final(h) - ref)) for h in (0.02, 0.01, 0.005)]
+    ratios = [errs[0] / errs[1], errs[1] / errs[2]]
+    # halving h cuts the error about 2⁴ = 16×
+    assert all(12 < r < 20 for r in ratios), ratios
+
+
+# ------------------------------------------------------------ stick-slip
+def test_block_below_static_friction_stays_stuck():
+    plant = block_plant(fc=4.0, fs=6.0)
+    res = run_block(plant, lambda t: [5.9], 2.0)
+    assert np.all(res.q == 0.0) and np.all(res.v == 0.0)
+    np.testing.assert_allclose(res.friction[:, 0], 5.9)  # friction holds exactly the applied force
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "euler"])
+def test_block_above_static_friction_accelerates_at_tau_minus_coulomb_over_m(integrator):
+    m, fc, fs, push = 2.0, 4.0, 6.0, 7.0
+    plant = block_plant(m=m, fc=fc, fs=fs, vs=0.01)
+    res = run_block(plant, lambda t: [push], 1.0, integrator=integrator)
+    fast = res.v[:, 0] > 0.1  # ≫ v_s: Stribeck term e^{-100} negligible
+    slope = np.polyfit(res.t[fast], res.v[fast, 0], 1)[0]
+    np.testing.assert_allclose(slope, (push - fc) / m, rtol=1e-6)
+
+
+@pytest.mark.parametrize("substeps", [1, 10])
+def test_released_block_comes_to_rest_and_stays(substeps):
+    plant = block_plant(m=2.0, fc=4.0, fs=6.0, vs=0.01)
+    res = run_block(plant, lambda t: [8.0 if t < 0.5 else 0.0], 2.0, substeps=substeps)
+    v = res.v[:, 0]
+    stop = np.flatnonzero((res.t > 0.5) & (v == 0.0))[0]
+    # decelerates at F_c/m (≈ F_s/m at the very end) from v(0.5): stops within v/(F_c/m)
+    v_release = v[res.t >= 0.5][0]
+    assert res.t[stop] - 0.5 <= v_release / (4.0 / 2.0) + 2e-3
+    assert np.all(v[stop:] == 0.0)                      # stays: no chatter around v = 0
+    assert np.all(res.q[stop:, 0] == res.q[stop, 0])
+    assert np.all(v[: stop] >= 0.0)                     # never reversed
+
+
+def test_reversal_needs_breakaway_no_chatter():
+    """Sinusoidal push of amplitude 10 N (F_s = 6 N): v changes sign only at the reversals."""
+    plant = block_plant(m=1.0, fc=4.0, fs=6.0, fv=1.0, vs=0.01)
+    res = run_block(plant, lambda t: [10.0 * np.sin(2 * np.pi * t)], 3.0)
+    v = res.v[:, 0]
+    moving_sign = np.sign(v[v != 0.0])
+    flips = np.count_nonzero(np.diff(moving_sign))
+    assert flips == 5  # 3 periods: 6 half-cycles, 5 reversals
+    # while |u| < F_s after a stop the block stays stuck: the stuck time per reversal ≈ the
+    # time |10 sin| spends below 6 N, asin(0.6)/(2π) s on each side of a zero of the push
+    stuck = np.count_nonzero(v == 0.0) * 1e-3
+    assert stuck > 5 * 0.6 * np.arcsin(0.6) / np.pi
+
+
+def test_coupled_sticking_resolved_with_the_other_joints_free(two_link_arm):
+    """Shoulder held by stiction while the elbow falls: its holding torque is the constraint force."""
+    fr = ar.TustinFriction([5.0, 0.05], [8.0, 0.1], 0.0, 0.01, n_joints=2)
+    plant = Plant(two_link_arm, friction=fr)
+    res = ar.simulate(plant, Constant(lambda t: [0.0, 0.0], 2), Hold([0.0, 0.0]), 0.3)
+    assert np.all(res.v[:, 0] == 0.0)           # G_1 ≈ 5.7 N·m < F_s1 = 8: shoulder stays
+    assert res.v[-1, 1] < -0.5                  # G_2 ≈ 1 N·m > F_s2: elbow falls
+    k = 150
+    q, v = res.q[k], res.v[k]
+    M = two_link_arm.mass_matrix(q)
+    h = two_link_arm.nonlinear_effects(q, v)
+    f2 = fr.force(v[1:])[0]
+    a2 = (0.0 - h[1] - f2) / M[1, 1]
+    hold = 0.0 - h[0] - M[0, 1] * a2
+    np.testing.assert_allclose(res.friction[k, 0], hold, rtol=1e-9)
+    # weaker shoulder stiction than the hold: it breaks away too
+    weak = Plant(two_link_arm, friction=ar.TustinFriction([2.0, 0.05], [3.0, 0.1], 0.0, 0.01, n_joints=2))
+    res2 = ar.simulate(weak, Constant(lambda t: [0.0, 0.0], 2), Hold([0.0, 0.0]), 0.3)
+    assert res2.v[-1, 0] < 0
+
+
+def test_lugre_presliding_then_sliding():
+    robot = ar.load_robot(BLOCK.format(m=1.0))
+    fr = ar.LuGreFriction(coulomb=4.0, static=6.0, stribeck_velocity=0.01, stiffness=1e4, damping=200.0,
+                          viscous=0.0, n_joints=1)
+    plant = Plant(robot, friction=fr)
+    small = ar.simulate(plant, Constant(lambda t: [3.0], 1), Hold([0.0]), 1.0, substeps=10)
+    # below F_c: bristles deflect about F/σ0 = 0.3 mm and the block does not slide away
+    assert abs(small.q[-1, 0]) < 2 * 3.0 / 1e4
+    big = ar.simulate(plant, Constant(lambda t: [8.0], 1), Hold([0.0]), 1.0, substeps=10)
+    assert big.q[-1, 0] > 0.5  # slides: accelerates at about (8 − 4)/1 m/s²
+
+
+# ------------------------------------------------------- nonlinearities
+@given(u=st.floats(-50, 50))
+def test_deadzone(u):
+    dz = ar.Deadzone(right=3.0, left=-2.0, n_joints=1)
+    out = dz.apply(np.array([u]))[0]
+    if -2.0 < u < 3.0:
+        assert out == 0.0
+    elif u >= 3.0:
+        assert out == pytest.approx(u - 3.0)
+    else:
+        assert out == pytest.approx(u + 2.0)
+
+
+@given(q=st.floats(-1.0, 1.0), res=st.floats(1e-7, 1e-2))
+def test_quantization_within_half_a_count(q, res):
+    sensor = ar.Sensor(1, resolution=res)
+    qm = sensor.quantize(np.array([q]))[0]
+    assert abs(qm - q) <= res / 2 * (1 + 1e-9)
+    assert abs(qm / res - round(qm / res)) < 1e-6
+
+
+def test_saturation_clips():
+    sat = ar.Saturation([10.0, 5.0], n_joints=2)
+    np.testing.assert_array_equal(sat.apply(np.array([12.0, -7.0])), [10.0, -5.0])
+    np.testing.assert_array_equal(sat.apply(np.array([3.0, -4.0])), [3.0, -4.0])
+
+
+def test_actuator_applies_saturation_then_deadzone(xy_table):
+    plant = Plant(xy_table, deadzone=ar.Deadzone([6, 3], [-4, -2], n_joints=2),
+                  saturation=ar.Saturation([100, 50], n_joints=2))
+    np.testing.assert_allclose(plant.actuate(np.array([500.0, -1.0])), [94.0, 0.0])
+
+
+def test_disturbance_components():
+    d = ar.Disturbance(2, constant=[1, 0], amplitude=[0, 2], frequency=[0, 3], step=[5, 0], step_time=[1.0, np.inf])
+    np.testing.assert_allclose(d(0.5), [1.0, 2 * np.sin(1.5)])
+    np.testing.assert_allclose(d(1.5), [6.0, 2 * np.sin(4.5)])
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda: ar.TustinFriction([1, 2], [3, 1], 0, 0.01, n_joints=2), r"static must be >= coulomb"),
+    (lambda: ar.TustinFriction(1, 2, 0, [0.01, 0.0], n_joints=2), r"stribeck_velocity must be > 0; got \[0.01, 0.  \]"),
+    (lambda: ar.Deadzone(right=[1, 2, 3], left=0, n_joints=2), r"Deadzone.right must be a scalar or have shape \(2,\)"),
+    (lambda: ar.Deadzone(right=1, left=1, n_joints=2), r"Deadzone.left must be <= 0"),
+    (lambda: ar.Saturation(0.0, n_joints=2), r"Saturation.limit must be > 0"),
+    (lambda: ar.Sensor(2, velocity="fast"), r"Sensor.velocity must be 'true' or 'difference'"),
+])
+def test_bad_parameters_name_the_rule(make, message):
+    with pytest.raises(ValueError, match=message):
+        make()
+
+
+# -------------------------------------------------------- failure modes
+def test_nan_command_raises_with_time_and_keeps_the_log(two_link_arm):
+    plant = Plant(two_link_arm)
+    ctrl = Constant(lambda t: [np.nan, 0.0] if t >= 0.5 else [0.0, 0.0], 2)
+    with pytest.raises(ar.SimulationDiverged, match=r"non-finite command at joint 0 .*t = 0.5 s") as info:
+        ar.simulate(plant, ctrl, Hold([0.0, 0.0]), 1.0)
+    res = info.value.result
+    assert res.n_steps == 500 and res.status == "diverged"
+    assert np.all(np.isfinite(res.q)) and res.t[-1] == pytest.approx(0.499)
+
+
+def test_unstable_loop_diverges_with_the_joint_named(xy_table):
+    plant = Plant(xy_table)
+    ctrl = PDController(2, 1e-3, kp=0.0, kd=[-2e3, 0.0])  # negative damping: unstable
+    with pytest.raises(ar.SimulationDiverged, match=r"joint 0 \(x\).*far outside its limits") as info:
+        ar.simulate(plant, ctrl, Hold([0.0, 0.0]), 10.0, v0=[1e-3, 0.0])
+    assert 0 < info.value.result.n_steps < 10_000
+    assert info.value.t > 0
+
+
+def test_ctrl_c_keeps_what_was_computed(xy_table):
+    class Interrupting(Constant):
+        def update(self, t, q, v, ref):
+            if t >= 0.25:
+                raise KeyboardInterrupt
+            return np.zeros(2)
+
+    with pytest.warns(RuntimeWarning, match="interrupted"):
+        res = ar.simulate(Plant(xy_table), Interrupting(None, 2), Hold([0.0, 0.0]), 1.0)
+    assert res.status == "interrupted" and res.n_steps == 250
+
+
+def test_same_seed_bit_identical_other_seed_differs():
+    preset = ar.presets.load_preset("two_link_arm").with_overrides(
+        {"plant.sensor.position_noise": 1e-4, "plant.sensor.velocity_noise": 1e-3})
+
+    def run(seed):
+        p = preset.with_overrides({"plant.sensor.seed": seed})
+        plant = p.build_plant()
+        ctrl = p.build_controller("pd", plant=plant)
+        return ar.simulate(plant, ctrl, p.build_reference(), 1.0)
+
+    a, b, c = run(3), run(3), run(4)
+    assert np.array_equal(a.q, b.q) and np.array_equal(a.u, b.u)
+    assert not np.array_equal(a.q, c.q)
+
+
+def test_save_load_and_csv(tmp_path, two_link_arm):
+    plant = Plant(two_link_arm)
+    ctrl = PDController(2, 1e-3, kp=[50, 20], kd=[5, 2])
+    res = ar.simulate(plant, ctrl, ar.Sinusoid([0.1, 0.1], 1.0), 0.2, controller_name="pd")
+    path = res.save(tmp_path / "run.npz")
+    back = ar.SimResult.load(path)
+    for name in ("t", "q", "u", "tau", "q_d"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(res, name))
+    np.testing.assert_array_equal(back.diagnostics["e"], res.diagnostics["e"])
+    assert back.meta["controller"] == "pd"
+    csv = res.to_csv(tmp_path / "run.csv").read_text().splitlines()
+    assert csv[0].startswith("t,q[shoulder],q[elbow]") and len(csv) == res.n_steps + 1
+
+
+# ------------------------------------------------------------- presets
+@pytest.mark.parametrize("name, bound", [("xy_table", 5e-4), ("two_link_arm", 0.02)])
+def test_presets_simulate_under_pd(name, bound):
+    """PD on the full plant (friction, deadzone, disturbance, sensor) tracks to a coarse bound.
+
+    PD has no friction or deadzone compensation; the bound only says the loop is stable
+    and near the reference (XY table: 2 mm amplitude, so 0.5 mm; arm: 0.1 rad, so 0.02 rad).
+    """
+    p = ar.presets.load_preset(name)
+    plant = p.build_plant()
+    res = ar.simulate(plant, p.build_controller("pd", plant=plant), p.build_reference(), 10.0)
+    e = res.error[res.t >= 2.0]
+    rms = np.sqrt(np.mean(e**2, axis=0))
+    assert np.all(rms < bound), rms
+    assert np.any(res.tau != res.u)                   # the deadzone acted
+    assert np.any(np.diff(res.q_meas[:, 0]) != 0)     # the sensor quantized, did not freeze
+
+
+def test_sixty_second_xy_table_run_completes():
+    p = ar.presets.load_preset("xy_table")
+    plant = p.build_plant()
+    res = ar.simulate(plant, p.build_controller("pd", plant=plant), p.build_reference(), 60.0, progress=False)
+    assert res.n_steps == 60_000 and res.status == "ok"
