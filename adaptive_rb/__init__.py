@@ -5,9 +5,11 @@ from .plant import Plant
 from .reference import MinimumJerk, MultiSine, Reference, Sinusoid
 from .simulate import SimulationDiverged, simulate
 from .log import SimResult
+from . import presets
+from .presets import load_preset
 
 __version__ = "0.1.0"
 
 __all__ = ["Robot", "load_robot", "Plant", "simulate", "SimResult", "SimulationDiverged", "Reference",
            "Sinusoid", "MinimumJerk", "MultiSine", "TustinFriction", "LuGreFriction", "Deadzone",
-           "Saturation", "Sensor", "Disturbance"]
+           "Saturation", "Sensor", "Disturbance", "load_preset", "presets"]

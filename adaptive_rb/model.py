@@ -305,9 +305,12 @@ def _lock(model: pin.Model, visual, lock_joints: Sequence[str], q_ref: np.ndarra
         return model, visual
     q0 = pin.neutral(model) if q_ref is None else np.asarray(q_ref, dtype=float)
     if visual is not None:
-        model, visual = pin.buildReducedModel(model, visual, ids, q0)
-    else:
-        model = pin.buildReducedModel(model, ids, q0)
+        try:
+            model, visual = pin.buildReducedModel(model, visual, ids, q0)
+            return model, visual
+        except ValueError:  # ambiguous frame names in the geometry: reduce the dynamics alone
+            visual = None
+    model = pin.buildReducedModel(model, ids, q0)
     return model, visual
 
 

@@ -79,8 +79,12 @@ def test_check_catches_a_wrong_coriolis_matrix(two_link_arm):
     m_dot = two_link_arm.mass_matrix_derivative(q, v)
     c = two_link_arm.coriolis_matrix(q, v)
     assert skew_residual(m_dot, c, v)[0] < 1e-12
-    assert skew_residual(m_dot, c.T, v)[0] > 1e-3          # the transpose is not Christoffel-consistent
-    assert skew_residual(m_dot, 0.5 * c, v)[0] > 1e-3      # nor is a scaled one
+    assert skew_residual(m_dot, 0.5 * c, v)[0] > 1e-3      # a scaled C fails skew-symmetry
+    # Cᵀ passes skew-symmetry too (Ṁ = C + Cᵀ): only the RNEA identity exposes it
+    assert skew_residual(m_dot, c.T, v)[0] < 1e-12
+    tau0 = two_link_arm.inverse_dynamics(q, v, np.zeros(2)) - two_link_arm.gravity(q)
+    assert np.max(np.abs(c.T @ v - tau0)) > 1e-3
+    np.testing.assert_allclose(c @ v, tau0, atol=1e-12)
     c_bad = c.copy()
     c_bad[0, 1] += 0.01                                     # one perturbed entry
     assert skew_residual(m_dot, c_bad, v)[0] > 1e-3
@@ -217,7 +221,7 @@ def test_multi_dof_joint_is_rejected():
 
 
 def test_unknown_lock_joint():
-    with pytest.raises(ValueError, match=r"unknown joint in lock_joints.*'finger'.*did you mean"):
+    with pytest.raises(ValueError, match=r"unknown joint in lock_joints of 'panda': 'panda_finger'; did you mean"):
         ar.load_robot("panda", lock_joints=["panda_finger"])
 
 
@@ -231,13 +235,20 @@ def test_bad_states(two_link_arm, q, message):
         two_link_arm.mass_matrix(q)
 
 
-def test_data_files_found_from_a_regular_install():
-    """urdf/ and robots/ ship inside the installed package (not only the checkout)."""
-    import adaptive_rb
+def test_data_files_ship_in_the_wheel(tmp_path):
+    """urdf/ and robots/ go inside the built wheel, so a regular install finds them."""
+    import zipfile
+    from pathlib import Path
 
-    out = subprocess.run([sys.executable, "-c",
-                          "from adaptive_rb.model import data_dir; from importlib import resources;"
-                          "print(resources.files('adaptive_rb.urdf').joinpath('xy_table.urdf').is_file(),"
-                          "resources.files('adaptive_rb.robots').joinpath('xy_table.toml').is_file())"],
-                         capture_output=True, text=True, cwd="/")
-    assert out.stdout.split() == ["True", "True"], out.stderr
+    repo = Path(__file__).resolve().parent.parent
+    out = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                          "-w", str(tmp_path), str(repo)], capture_output=True, text=True)
+    if out.returncode != 0:
+        pytest.skip(f"cannot build a wheel here: {out.stderr[-300:]}")
+    wheel = next(tmp_path.glob("adaptive_rb-*.whl"))
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for urdf in (repo / "urdf").glob("*.urdf"):
+        assert f"adaptive_rb/urdf/{urdf.name}" in names
+    for toml in (repo / "robots").glob("*.toml"):
+        assert f"adaptive_rb/robots/{toml.name}" in names
+    assert "adaptive_rb/py.typed" in names

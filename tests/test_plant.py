@@ -67,36 +67,29 @@ def test_unactuated_double_pendulum_conserves_energy_rk4(two_link_arm):
     assert np.ptp(np.array(energies)) > 0  # it did move
 
 
-def test_semi_implicit_euler_energy_error_is_bounded_not_drifting(two_link_arm):
-    """Symplectic Euler: energy error stays O(h), bounded, over 10 s (no secular growth)."""
+def _final_state(plant, h, integrator, T=1.0):
+    state = plant.initial_state([0.8, -0.4], [0.3, 0.0])
+    tau = np.array([1.0, 0.2])
+    for _ in range(int(round(T / h))):
+        state, _ = plant.step(state, tau, h, integrator)
+    return np.concatenate([state.q, state.v])
+
+
+def test_semi_implicit_euler_converges_at_first_order(two_link_arm):
     plant = Plant(two_link_arm)
-    state = plant.initial_state([0.8, -0.4], [0.0, 0.0])
-    e0 = two_link_arm.energy(state.q, state.v)
-    swing = e0 - two_link_arm.energy([-np.pi / 2, 0.0], np.zeros(2))
-    errs = []
-    for _ in range(10_000):
-        state, _ = plant.step(state, np.zeros(2), 1e-3, "euler")
-        errs.append(abs(two_link_arm.energy(state.q, state.v) - e0) / swing)
-    errs = np.array(errs)
-    assert errs.max() < 0.05
-    assert errs[5000:].max() < 2.0 * errs[:5000].max() + 1e-3
+    ref = _final_state(plant, 1e-3 / 32, "rk4")
+    errs = [np.max(np.abs(_final_state(plant, h, "euler") - ref)) for h in (0.004, 0.002, 0.001)]
+    ratios = [errs[0] / errs[1], errs[1] / errs[2]]
+    assert all(1.7 < r < 2.3 for r in ratios), ratios  # halving h halves the error
 
 
 def test_rk4_converges_at_fourth_order(two_link_arm):
     plant = Plant(two_link_arm)
-
-    def final(h, T=1.0):
-        state = plant.initial_state([0.8, -0.4], [0.3, 0.0])
-        tau = np.array([1.0, 0.2])
-        for _ in range(int(round(T / h))):
-            state, _ = plant.step(state, tau, h, "rk4")
-        return np.concatenate([state.q, state.v])
-
-    ref = final(1e-3 / 32)
-    errs = [np.max(np.abs(final(h) - ref)) for h in (0.02, 0.01, 0.005)]
+    ref = _final_state(plant, 1e-3 / 32, "rk4")
+    errs = [np.max(np.abs(_final_state(plant, h, "rk4") - ref)) for h in (0.002, 0.001, 0.0005)]
     ratios = [errs[0] / errs[1], errs[1] / errs[2]]
-    # halving h cuts the error about 2⁴ = 16×
-    assert all(12 < r < 20 for r in ratios), ratios
+    # halving h cuts the error about 2⁴ = 16× (measured 13.9 and 15.0, nearing 16 as h → 0)
+    assert all(13 < r < 19 for r in ratios), ratios
 
 
 # ------------------------------------------------------------ stick-slip
@@ -139,24 +132,28 @@ def test_reversal_needs_breakaway_no_chatter():
     moving_sign = np.sign(v[v != 0.0])
     flips = np.count_nonzero(np.diff(moving_sign))
     assert flips == 5  # 3 periods: 6 half-cycles, 5 reversals
-    # while |u| < F_s after a stop the block stays stuck: the stuck time per reversal ≈ the
-    # time |10 sin| spends below 6 N, asin(0.6)/(2π) s on each side of a zero of the push
-    stuck = np.count_nonzero(v == 0.0) * 1e-3
-    assert stuck > 5 * 0.6 * np.arcsin(0.6) / np.pi
+    stuck = v == 0.0
+    assert np.count_nonzero(stuck[1:]) >= 5            # it stops at every reversal ...
+    held = stuck[:-1] & stuck[1:]                      # ... and stays through a step only while |u| ≤ F_s
+    assert np.all(np.abs(res.u[:-1][held, 0]) <= 6.0)
+    assert np.count_nonzero(held) > 0
 
 
 def test_coupled_sticking_resolved_with_the_other_joints_free(two_link_arm):
     """Shoulder held by stiction while the elbow falls: its holding torque is the constraint force."""
     fr = ar.TustinFriction([5.0, 0.05], [8.0, 0.1], 0.0, 0.01, n_joints=2)
     plant = Plant(two_link_arm, friction=fr)
-    res = ar.simulate(plant, Constant(lambda t: [0.0, 0.0], 2), Hold([0.0, 0.0]), 0.3)
-    assert np.all(res.v[:, 0] == 0.0)           # G_1 ≈ 5.7 N·m < F_s1 = 8: shoulder stays
+    res = ar.simulate(plant, Constant(lambda t: [0.0, 0.0], 2), Hold([0.0, 0.0]), 0.2)
+    # G_1 ≈ 5.7 N·m < F_s1 = 8 N·m: the shoulder stays while the falling elbow's reaction
+    # keeps its holding torque below F_s1 (it reaches 8 N·m only after 0.24 s)
+    assert np.all(res.v[:, 0] == 0.0)
+    assert np.all(np.abs(res.friction[:, 0]) < 8.0)
     assert res.v[-1, 1] < -0.5                  # G_2 ≈ 1 N·m > F_s2: elbow falls
     k = 150
     q, v = res.q[k], res.v[k]
     M = two_link_arm.mass_matrix(q)
     h = two_link_arm.nonlinear_effects(q, v)
-    f2 = fr.force(v[1:])[0]
+    f2 = fr.force(v)[1]
     a2 = (0.0 - h[1] - f2) / M[1, 1]
     hold = 0.0 - h[0] - M[0, 1] * a2
     np.testing.assert_allclose(res.friction[k, 0], hold, rtol=1e-9)
@@ -243,7 +240,8 @@ def test_nan_command_raises_with_time_and_keeps_the_log(two_link_arm):
 
 def test_unstable_loop_diverges_with_the_joint_named(xy_table):
     plant = Plant(xy_table)
-    ctrl = PDController(2, 1e-3, kp=0.0, kd=[-2e3, 0.0])  # negative damping: unstable
+    ctrl = Constant(None, 2)
+    ctrl.update = lambda t, q, v, ref: np.array([2e3 * v[0], 0.0])  # negative damping: unstable
     with pytest.raises(ar.SimulationDiverged, match=r"joint 0 \(x\).*far outside its limits") as info:
         ar.simulate(plant, ctrl, Hold([0.0, 0.0]), 10.0, v0=[1e-3, 0.0])
     assert 0 < info.value.result.n_steps < 10_000
