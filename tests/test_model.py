@@ -24,7 +24,7 @@ FIXED_BASE = {
 }
 # Floating-base robots: checked with the base locked (a fixed-base model at the reference posture).
 FLOATING = {"solo12": ("root_joint",), "anymal": ("root_joint",), "go1": ("root_joint",),
-            "so100": ("root_joint",)}
+}  # so100 is left out: Pinocchio cannot reduce it (two frames named "gripper")
 ALL = {**{k: v for k, v in FIXED_BASE.items()}, **FLOATING}
 
 
@@ -241,7 +241,7 @@ def test_data_files_ship_in_the_wheel(tmp_path):
     from pathlib import Path
 
     repo = Path(__file__).resolve().parent.parent
-    out = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+    out = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q",
                           "-w", str(tmp_path), str(repo)], capture_output=True, text=True)
     if out.returncode != 0:
         pytest.skip(f"cannot build a wheel here: {out.stderr[-300:]}")
