@@ -18,7 +18,10 @@ from .._validate import positive_scalar
 from ..reference import Reference
 from ..terms import (BoundAdaptation, DeadzoneInverse, Feedback, FiniteTimeTerm, FrictionCompensator,
                      FunnelCompensator, SlidingSurface, SwitchingTerm)
+from . import _fused
 from ._inputs import batch_of, check_batch, frozen, read_inputs
+
+_F8 = np.dtype(np.float64)
 
 __all__ = ["SlidingLawController", "AdaptiveController", "RobustAdaptiveController", "SlidingModeController",
            "AdaptiveState"]
@@ -119,6 +122,12 @@ class SlidingLawController:
                 raise ValueError(f"{owner}.{name} must have n_joints = {n}; got {term.n_joints}")
         self.bounds, self.friction, self.finite_time = bounds, friction, finite_time
         self.switching, self.funnel, self.deadzone = switching, funnel, deadzone
+        #: Run the law as one compiled kernel (default when numba is importable); False runs
+        #: the terms one by one. Both give the same u and estimates (tests/test_fused.py).
+        self.fused = _fused.AVAILABLE
+        self._P = _fused.pack_parameters(self)
+        self._P.setflags(write=False)
+        self._flags = _fused.pack_flags(self)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -127,25 +136,31 @@ class SlidingLawController:
         self._batch = check_batch(self._owner, batch)
         self._shape = None if self._batch is None else self._batch + (self.n_joints,)
         self._funnel = self.funnel
-        self._diag: dict[str, np.ndarray] = {}
+        self._diag: dict[str, np.ndarray] | None = {}
+        self._packed: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._hot = self._use_fused = self._shared_span_batch = False  # set by the first update (_start)
         if self._shape is not None:
             self._init_state(self._shape)
         else:
-            self._K = self._theta = self._dz = self._rho = self._count = None
+            self._est = self._count = None
 
     def _init_state(self, shape: tuple[int, ...]) -> None:
         batch = batch_of(shape)
         self._shape = shape
         z = np.zeros(shape)
         z.setflags(write=False)
-        z3, z4 = np.zeros(shape + (3,)), np.zeros(shape + (4,))
-        z3.setflags(write=False)
-        z4.setflags(write=False)
-        self._zeros, self._zeros3, self._zeros4 = z, z3, z4
-        self._K = self.bounds.initial(batch) if self.bounds else z4
-        self._theta = self.friction.initial(batch) if self.friction else z3
-        self._dz = self.deadzone.initial(batch) if self.deadzone else None
-        self._rho = self.funnel.initial(batch) if self.funnel else z
+        self._zeros = z
+        est = np.zeros(shape + (_fused.N_EST,))
+        if self.bounds:
+            est[..., _fused.EST_K] = self.bounds.initial(batch)
+        if self.friction:
+            est[..., _fused.EST_THETA] = self.friction.initial(batch)
+        if self.deadzone:
+            dz = self.deadzone.initial(batch)
+            est[..., _fused.EST_DR], est[..., _fused.EST_DL] = dz[..., 0], dz[..., 1]
+        if self.funnel:
+            est[..., _fused.EST_RHO] = self.funnel.initial(batch)
+        self._est = est
         self._count = np.zeros(shape, dtype=np.int64)
         self._first = True
 
@@ -155,33 +170,66 @@ class SlidingLawController:
         if self._shape is None:
             self._init_state((self.n_joints,))
             self._shape = None
-        dz = self._dz if self._dz is not None else np.zeros(self._zeros.shape + (2,))
+        est = self._est
         fun = self._funnel
         eps0 = fun.boundary.initial if fun is not None and fun.boundary.resolved else self._zeros
-        return AdaptiveState(frozen(self._K), frozen(self._theta), frozen(dz[..., 0]), frozen(dz[..., 1]),
-                             frozen(self._rho), frozen(np.broadcast_to(eps0, self._zeros.shape)),
+        return AdaptiveState(frozen(est[..., _fused.EST_K]), frozen(est[..., _fused.EST_THETA]),
+                             frozen(est[..., _fused.EST_DR]), frozen(est[..., _fused.EST_DL]),
+                             frozen(est[..., _fused.EST_RHO]), frozen(np.broadcast_to(eps0, self._zeros.shape)),
                              frozen(self._count))
 
     @property
     def diagnostics(self) -> dict[str, np.ndarray]:
         """Arrays of the last update (see the class Notes for the keys)."""
+        if self._diag is None:  # built on first access after an update
+            self._diag = self.unpack_diagnostics(*self._packed)
+            if self._shared_span_batch:  # F(t) keeps the shape of a shared ε_0, as the term returns it
+                self._diag["funnel_boundary"] = self._diag["funnel_boundary"][0]
         return self._diag
+
+    def diagnostics_packed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The last update's diagnostics as three arrays (None before the first update).
+
+        ``(signals (…, 13, n), estimates used (…, n, 10), outside_count (…, n))``;
+        :meth:`unpack_diagnostics` turns them, or the same arrays stacked along
+        new leading axes (a log), into the ``diagnostics`` dict. The simulator
+        logs these three instead of the ~20 dict entries.
+        """
+        return self._packed
+
+    @staticmethod
+    def unpack_diagnostics(signals: np.ndarray, estimates: np.ndarray, count: np.ndarray) -> dict[str, np.ndarray]:
+        """The ``diagnostics`` dict (views) from :meth:`diagnostics_packed` arrays, with any leading axes."""
+        sig = {name: signals[..., i, :] for i, name in enumerate(_fused.SIGNALS)}
+        return {
+            "e": sig["e"], "e_dot": sig["e_dot"], "s": sig["s"],
+            "bound_estimate": estimates[..., _fused.EST_K], "friction_estimate": estimates[..., _fused.EST_THETA],
+            "deadzone_right": estimates[..., _fused.EST_DR], "deadzone_left": estimates[..., _fused.EST_DL],
+            "funnel_gain": estimates[..., _fused.EST_RHO], "funnel_boundary": sig["funnel_boundary"],
+            "outside_funnel": sig["outside_funnel"], "outside_count": count,
+            **{name: sig[name] for name in _fused.SIGNALS[5:]},
+        }
 
     # ----------------------------------------------------------------- update
     def _start(self, sig) -> None:
         """First update after a reset: choose ε_0 if needed, warn if s(0) starts outside the funnel."""
         self._first = False
-        if self.funnel is None:
-            return
-        if not self.funnel.boundary.resolved:
-            self._funnel = self.funnel.resolve(sig.s)
-            return
-        outside = np.abs(sig.s) >= self._funnel.boundary(sig.t)
-        if np.any(outside):
-            joints = sorted(set(np.nonzero(outside)[-1].tolist()))
-            warnings.warn(f"{self._owner}: |s(0)| >= F(0) at joint(s) {joints} (t = {sig.t:.6g} s): the funnel "
-                          f"condition of Remark 3 fails; those joints start outside and their funnel term stays "
-                          f"off until s enters", RuntimeWarning, stacklevel=3)
+        if self.funnel is not None:
+            if not self.funnel.boundary.resolved:
+                self._funnel = self.funnel.resolve(sig.s)
+            else:
+                outside = np.abs(sig.s) >= self._funnel.boundary(sig.t)
+                if np.any(outside):
+                    joints = sorted(set(np.nonzero(outside)[-1].tolist()))
+                    warnings.warn(f"{self._owner}: |s(0)| >= F(0) at joint(s) {joints} (t = {sig.t:.6g} s): the "
+                                  f"funnel condition of Remark 3 fails; those joints start outside and their funnel "
+                                  f"term stays off until s enters", RuntimeWarning, stacklevel=3)
+        shape = self._shape
+        span = self._funnel.boundary._span if self._funnel is not None else np.zeros(self.n_joints)
+        self._shared_span_batch = self._funnel is not None and len(shape) == 2 and span.ndim == 1
+        self._span = np.array(np.broadcast_to(span, shape) if len(shape) == 2 else span, dtype=float)
+        self._use_fused = self.fused and _fused.AVAILABLE and self._span.shape == shape
+        self._hot = self._use_fused and len(shape) == 1
 
     def update(self, t: float, q: np.ndarray, v: np.ndarray, ref: Reference) -> np.ndarray:
         """The command u at time ``t`` (s) for measured ``q``, ``v`` and reference ``ref``.
@@ -204,15 +252,52 @@ class SlidingLawController:
         ValueError
             Wrong shape, or NaN/inf in an input (naming the input, joint and t).
         """
+        if self._hot:  # one plant, float arrays of the right shape: straight to the compiled kernel
+            q_d, v_d, a_d = ref
+            shape, nd, f8 = self._shape, np.ndarray, _F8
+            if (type(q) is nd and type(v) is nd and type(q_d) is nd and type(v_d) is nd and type(a_d) is nd
+                    and q.shape == shape and v.shape == shape and q_d.shape == shape and v_d.shape == shape
+                    and a_d.shape == shape and q.dtype == f8 and v.dtype == f8 and q_d.dtype == f8
+                    and v_d.dtype == f8 and a_d.dtype == f8):
+                return self._update_fused(t, q, v, q_d, v_d, a_d)
         q, v, q_d, v_d, a_d = read_inputs(self._owner, self.n_joints, self._shape, t, q, v, ref)
         if self._shape is None:
             self._init_state(q.shape)
-        sig = self.surface(t, q, v, q_d, v_d, a_d)
         if self._first:
-            self._start(sig)
+            self._start(self.surface(t, q, v, q_d, v_d, a_d))
+        if self._use_fused:
+            return self._update_fused(t, q, v, q_d, v_d, a_d)
+        return self._update_terms(t, q, v, q_d, v_d, a_d)
+
+    def _update_fused(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
+        """The whole law in one compiled call (:mod:`._fused`); same u and estimates as the terms."""
+        shape, est, count = self._shape, self._est, self._count
+        out = np.empty(shape[:-1] + (_fused.N_SIG, shape[-1]))
+        est_new = np.empty_like(est)
+        count_new = np.empty_like(count)
+        if len(shape) == 1:
+            ok = _fused.run_row(float(t), self.dt, q, v, q_d, v_d, a_d, self._P, self._flags, self._span, est,
+                                count, out, est_new, count_new)
+        else:
+            q, v, q_d, v_d, a_d = (np.ascontiguousarray(np.broadcast_to(a, shape)) for a in (q, v, q_d, v_d, a_d))
+            ok = _fused.run_rows(float(t), self.dt, q, v, q_d, v_d, a_d, self._P, self._flags, self._span, est,
+                                 count, out, est_new, count_new)
+        if not ok:  # NaN or inf somewhere: the full check names the input, joint and t
+            read_inputs(self._owner, self.n_joints, shape, t, q, v, Reference(q_d, v_d, a_d))
+            raise ValueError(f"{self._owner}.update: non-finite input at t = {t:.6g} s")
+        self._packed = (out, est, count_new)
+        self._diag = None
+        self._est, self._count = est_new, count_new
+        return out[..., _fused.N_SIG - 1, :]
+
+    def _update_terms(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
+        """The law term by term (the reference the fused kernel is tested against)."""
+        sig = self.surface(t, q, v, q_d, v_d, a_d)
         dt = self.dt
         zeros = self._zeros
-        K, theta, dz, rho = self._K, self._theta, self._dz, self._rho
+        est = self._est
+        K, theta, rho = est[..., _fused.EST_K], est[..., _fused.EST_THETA], est[..., _fused.EST_RHO]
+        dz = est[..., _fused.EST_DR:_fused.EST_DL + 1]
 
         u_fb = self.feedback.torque(sig)
         u_d = u_fb
@@ -242,33 +327,29 @@ class SlidingLawController:
             u_u = funnel.torque(rho, sig, gap)
             u_d = u_d + u_u
             F = funnel.boundary(t)
-            self._count = self._count + outside
+            count = self._count + outside
         else:
             u_u = F = zeros
             outside = zeros
+            count = self._count
         u = deadzone.command(dz, u_d) if deadzone is not None else u_d
 
-        self._diag = {
-            "e": sig.e, "e_dot": sig.e_dot, "s": sig.s,
-            "bound_estimate": K, "friction_estimate": theta,
-            "deadzone_right": dz[..., 0] if dz is not None else zeros,
-            "deadzone_left": dz[..., 1] if dz is not None else zeros,
-            "funnel_gain": rho, "funnel_boundary": F,
-            "outside_funnel": outside.astype(float) if funnel is not None else zeros,
-            "outside_count": self._count,
-            "u_feedback": u_fb, "u_bound": u_b, "u_friction": u_f, "u_finite_time": u_ft,
-            "u_switching": u_sw, "u_funnel": u_u, "u_d": u_d, "u": u,
-        }
+        signals = (sig.e, sig.e_dot, sig.s, F, outside, u_fb, u_b, u_f, u_ft, u_sw, u_u, u_d, u)
+        out = np.stack([np.broadcast_to(np.asarray(a, dtype=float), sig.s.shape) for a in signals], axis=-2)
         # explicit Euler over one control period, then projection
+        est_new = est.copy()
         if bounds is not None:
-            self._K = bounds.project(K + dt * bounds.derivative(K, sig, phi))
+            est_new[..., _fused.EST_K] = bounds.project(K + dt * bounds.derivative(K, sig, phi))
         if friction is not None:
-            self._theta = friction.project(theta + dt * friction.derivative(theta, sig, phi_f))
+            est_new[..., _fused.EST_THETA] = friction.project(theta + dt * friction.derivative(theta, sig, phi_f))
         if deadzone is not None:
-            self._dz = deadzone.project(dz + dt * deadzone.derivative(dz, sig, u_d))
+            est_new[..., _fused.EST_DR:_fused.EST_DL + 1] = deadzone.project(dz + dt * deadzone.derivative(dz, sig, u_d))
         if funnel is not None:
-            self._rho = funnel.project(rho + dt * funnel.derivative(rho, sig, gap))
-        return u
+            est_new[..., _fused.EST_RHO] = funnel.project(rho + dt * funnel.derivative(rho, sig, gap))
+        self._packed = (out, est, count)
+        self._diag = None
+        self._est, self._count = est_new, count
+        return out[..., _fused.N_SIG - 1, :]
 
 
 class AdaptiveController(SlidingLawController):

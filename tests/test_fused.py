@@ -1,0 +1,113 @@
+"""The fused kernel of the sliding-variable controllers against the term-by-term path (the source of truth)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from adaptive_rb.controllers import controller_parameters, make_controller
+from adaptive_rb.controllers import _fused
+from adaptive_rb.reference import Reference
+
+pytestmark = [pytest.mark.skipif(not _fused.AVAILABLE, reason="numba not installed"),
+              pytest.mark.filterwarnings("ignore:.*funnel condition of Remark 3:RuntimeWarning")]
+
+VARIANTS = [
+    ("robust_adaptive", {}),
+    ("robust_adaptive", {"funnel_initial": 5.0, "funnel_gap_floor": 0.5, "regressor": "local"}),
+    ("robust_adaptive", {"funnel_final": 0.002, "funnel_initial_gain": 2.0, "funnel_adaptation_rate": 50.0,
+                         "sign": "exact", "friction_velocity": "desired"}),
+    ("robust_adaptive", {"compensation": [], "finite_time_exponent": 0.3}),
+    ("adaptive", {"bound_initial": [0.1, 0.2, 0.3, 0.4], "friction_initial": 0.2, "deadzone_initial_right": 0.1,
+                  "deadzone_initial_left": -0.2}),
+    ("adaptive", {"compensation": ["deadzone"]}),
+    ("adaptive_no_comp", {}),
+    ("sliding_mode", {}),
+    ("sliding_mode", {"sign": "tanh", "deadzone_right": 0.3, "deadzone_left": -0.1}),
+]
+
+
+def pair(name, n, gains):
+    fast_rates = {"bound_adaptation_rate": 20.0, "friction_adaptation_rate": 20.0, "deadzone_adaptation_rate": 20.0}
+    valid = controller_parameters(name)
+    gains = {**{k: val for k, val in fast_rates.items() if k in valid}, **gains}
+    fast, ref = (make_controller(name, n, 1e-3, **gains) for _ in range(2))
+    ref.fused = False
+    ref.reset()
+    return fast, ref
+
+
+def inputs(rng, shape, steps, scale):
+    return [(rng.normal(scale=scale, size=shape), rng.normal(scale=scale, size=shape),
+             Reference(*(rng.normal(scale=scale, size=shape[-1:]) for _ in range(3)))) for _ in range(steps)]
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 30])
+@pytest.mark.parametrize("name, gains", VARIANTS)
+@pytest.mark.parametrize("seed", range(3))
+def test_fused_equals_terms(name, gains, n, seed):
+    fast, ref = pair(name, n, gains)
+    rng = np.random.default_rng(seed)
+    scale = (0.01, 0.1, 1.0)[seed]  # inside the funnel, around it, far outside
+    for k, (q, v, r) in enumerate(inputs(rng, (n,), 200, scale)):
+        t = k * 1e-3
+        u_fast, u_ref = fast.update(t, q, v, r), ref.update(t, q, v, r)
+        # same formulas; libm vs numpy's tanh/exp/pow and the order of the norm sums differ by ulps
+        np.testing.assert_allclose(u_fast, u_ref, rtol=1e-12, atol=1e-12)
+    df, dr = fast.diagnostics, ref.diagnostics
+    assert list(df) == list(dr)
+    for key in dr:
+        assert df[key].shape == dr[key].shape and df[key].dtype == dr[key].dtype, key
+        np.testing.assert_allclose(df[key], dr[key], rtol=1e-12, atol=1e-12, err_msg=key)
+    sf, sr = fast.state, ref.state
+    for field in sf.__dataclass_fields__:
+        np.testing.assert_allclose(getattr(sf, field), getattr(sr, field), rtol=1e-12, atol=1e-12, err_msg=field)
+
+
+@pytest.mark.parametrize("name, gains", VARIANTS[:3])
+def test_fused_batch_equals_terms_batch(name, gains):
+    n, B = 3, 4
+    fast, ref = pair(name, n, gains)
+    rng = np.random.default_rng(11)
+    for k in range(50):
+        q, v = rng.normal(scale=0.1, size=(B, n)), rng.normal(scale=0.1, size=(B, n))
+        r = Reference(*(rng.normal(scale=0.1, size=(n,) if k % 2 else (B, n)) for _ in range(3)))
+        np.testing.assert_allclose(fast.update(k * 1e-3, q, v, r), ref.update(k * 1e-3, q, v, r),
+                                   rtol=1e-12, atol=1e-12)
+    for key, val in ref.diagnostics.items():
+        assert fast.diagnostics[key].shape == val.shape, key
+        np.testing.assert_allclose(fast.diagnostics[key], val, rtol=1e-12, atol=1e-12, err_msg=key)
+
+
+def test_fused_rejects_non_finite_input_with_the_full_message():
+    fast, _ = pair("robust_adaptive", 3, {})
+    r = Reference(np.zeros(3), np.zeros(3), np.zeros(3))
+    fast.update(0.0, np.zeros(3), np.zeros(3), r)
+    before = fast.state
+    with pytest.raises(ValueError, match=r"v contains inf at joint 2, t = 0.001 s"):
+        fast.update(1e-3, np.zeros(3), np.array([0.0, 0.0, np.inf]), r)
+    np.testing.assert_array_equal(fast.state.bound_estimate, before.bound_estimate)
+    with pytest.raises(ValueError, match=r"ref.a contains NaN at joint 0"):
+        fast.update(1e-3, np.zeros(3), np.zeros(3), Reference(np.zeros(3), np.zeros(3), np.array([np.nan, 0, 0])))
+
+
+def test_diagnostics_of_a_past_step_are_not_overwritten():
+    fast, _ = pair("robust_adaptive", 2, {})
+    r = Reference(np.zeros(2), np.zeros(2), np.zeros(2))
+    fast.update(0.0, np.array([0.1, 0.0]), np.zeros(2), r)
+    d0 = fast.diagnostics
+    u0 = d0["u"].copy()
+    fast.update(1e-3, np.array([-0.3, 0.2]), np.zeros(2), r)
+    np.testing.assert_array_equal(d0["u"], u0)
+    assert not np.array_equal(fast.diagnostics["u"], u0)
+
+
+def test_packed_diagnostics_unpack_to_the_dict():
+    fast, _ = pair("robust_adaptive", 2, {})
+    r = Reference(np.zeros(2), np.zeros(2), np.zeros(2))
+    fast.update(0.0, np.array([0.1, 0.0]), np.zeros(2), r)
+    packed = fast.diagnostics_packed()
+    unpacked = fast.unpack_diagnostics(*packed)
+    for key, val in fast.diagnostics.items():
+        np.testing.assert_array_equal(unpacked[key], val, err_msg=key)
+    stacked = fast.unpack_diagnostics(*(np.stack([a, a]) for a in packed))
+    assert stacked["bound_estimate"].shape == (2, 2, 4) and stacked["u"].shape == (2, 2)
