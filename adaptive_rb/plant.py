@@ -89,6 +89,9 @@ class Plant:
         self._tustin = isinstance(friction, TustinFriction)
         self._lugre = isinstance(friction, LuGreFriction)
         self._lower = np.tril_indices(n, -1)
+        if self._tustin:  # constants of the friction law, computed once (same values as inline)
+            self._f_span = friction.static - friction.coulomb
+        self._sat_low = -saturation.limit if saturation is not None else None
 
     def __repr__(self) -> str:
         parts = [f"{k}={type(v).__name__}" for k, v in (("friction", self.friction), ("deadzone", self.deadzone),
@@ -98,8 +101,8 @@ class Plant:
     # ------------------------------------------------------------- actuator
     def actuate(self, u: np.ndarray) -> np.ndarray:
         """Force or torque actually applied for command ``u``: D(sat(u)), shape ``(n,)``."""
-        if self.saturation is not None:
-            u = self.saturation.apply(u)
+        if self.saturation is not None:  # = Saturation.apply (np.clip), without its dispatch cost
+            u = np.minimum(np.maximum(u, self._sat_low), self.saturation.limit)
         if self.deadzone is not None:
             u = self.deadzone.apply(u)
         return u
@@ -115,7 +118,7 @@ class Plant:
     def _sliding_friction(self, v: np.ndarray, direction: np.ndarray) -> np.ndarray:
         fr = self.friction
         x = v / fr.stribeck_velocity
-        return direction * (fr.coulomb + (fr.static - fr.coulomb) * np.exp(-x * x)) + fr.viscous * v
+        return direction * (fr.coulomb + self._f_span * np.exp(-x * x)) + fr.viscous * v
 
     def _mass(self, q: np.ndarray) -> np.ndarray:
         M = pin.crba(self._model, self._data, q).copy()
@@ -161,10 +164,21 @@ class Plant:
             f = self._sliding_friction(state.v, state.direction)
         return f
 
-    def derivative_factory(self, state: PlantState, tau: np.ndarray):
-        """``deriv(q, v, z) -> (a, z_dot)`` with the step's mode (stuck set, direction) frozen."""
+    def derivative_factory(self, state: PlantState, tau: np.ndarray, friction: np.ndarray | None = None):
+        """``deriv(q, v, z) -> (a, z_dot)`` with the step's mode (stuck set, direction) frozen.
+
+        ``friction``, when given, is the sliding friction at ``state.v`` (every joint
+        moving), reused when ``deriv`` is called at ``state.v`` itself.
+        """
         model, data = self._model, self._data
-        if self._tustin:
+        if self._tustin and friction is not None and not state.stuck.any():
+            direction, v0, f0 = state.direction.copy(), state.v, friction
+            aba, sliding = pin.aba, self._sliding_friction
+
+            def deriv(q, v, z):
+                f = f0 if v is v0 else sliding(v, direction)
+                return aba(model, data, q, v, tau - f), None
+        elif self._tustin:
             stuck, direction = state.stuck.copy(), state.direction.copy()
             if stuck.any():
                 stuck_idx, free_idx = np.flatnonzero(stuck), np.flatnonzero(~stuck)
@@ -210,7 +224,7 @@ class Plant:
             friction = self.friction.force(state.z, state.v)
         else:
             friction = np.zeros(self.n_joints)
-        deriv = self.derivative_factory(state, tau)
+        deriv = self.derivative_factory(state, tau, friction if self._tustin else None)
         q, v, z = step_fn(state.q, state.v, state.z, h, deriv)
         if self._tustin:
             if state.stuck.any():

@@ -119,6 +119,21 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
     disturb = plant.disturbance
     no_disturbance = disturb.is_zero
     zero = np.zeros(n)
+    res_all = bool(np.all(sensor.resolution > 0))  # then quantize(q) == round(q / r) * r, without the masks
+    res_any = bool(np.any(sensor.resolution > 0))
+    resolution = sensor.resolution
+    pos_noise = bool(np.any(sensor.position_noise))
+    vel_noise = bool(np.any(sensor.velocity_noise))
+    differenced = sensor.velocity == "difference"
+    log_q, log_v, log_qm, log_vm = log["q"], log["v"], log["q_meas"], log["v_meas"]
+    log_qd, log_vd, log_ad, log_u, log_tau = log["q_d"], log["v_d"], log["a_d"], log["u"], log["tau"]
+    log_friction, log_dist = log["friction"], log["disturbance"]
+    # a controller may hand its diagnostics over as a few packed arrays (one copy each per step)
+    packed_fn = getattr(controller, "diagnostics_packed", None)
+    unpack = getattr(controller, "unpack_diagnostics", None)
+    packed_logs: list[np.ndarray] | None = None
+    actuate, step = plant.actuate, plant.step
+    update = controller.update
 
     if progress is None:
         progress = N > 5000 and sys.stderr.isatty()
@@ -133,8 +148,13 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
             "controller": controller_name or type(controller).__name__, "status": "ok", "message": ""}
 
     def result_upto(k: int) -> SimResult:
+        if packed_logs is not None:
+            diagnostics = {key: np.ascontiguousarray(val, dtype=float)
+                           for key, val in unpack(*(a[:k] for a in packed_logs)).items()}
+        else:
+            diagnostics = {key: val[:k] for key, val in diags.items()}
         res = SimResult(t=t_log[:k], **{name: arr[:k] for name, arr in log.items()},
-                        diagnostics={key: val[:k] for key, val in diags.items()}, meta=meta)
+                        diagnostics=diagnostics, meta=meta)
         return res
 
     k = 0
@@ -146,21 +166,28 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
             if ideal:
                 qm, vm = state.q, state.v
             else:
-                qm = sensor.quantize(state.q)
-                if np.any(sensor.position_noise):
+                if res_all:
+                    qm = np.round(state.q / resolution) * resolution
+                elif res_any:
+                    qm = sensor.quantize(state.q)
+                else:
+                    qm = state.q
+                if pos_noise:
                     qm = qm + sensor.position_noise * rng.standard_normal(n)
-                if sensor.velocity == "difference":
+                if differenced:
                     raw = zero if q_prev is None else (qm - q_prev) / control_dt
                     v_filt = v_filt + alpha * (raw - v_filt)
                     vm = v_filt
                     q_prev = qm
                 else:
                     vm = state.v
-                if np.any(sensor.velocity_noise):
+                if vel_noise:
                     vm = vm + sensor.velocity_noise * rng.standard_normal(n)
             # ---------------------------------------------------- control
-            u = np.asarray(controller.update(t, qm, vm, ref), dtype=float)
-            if u.shape != (n,) or not np.all(np.isfinite(u)):
+            u = update(t, qm, vm, ref)
+            if type(u) is not np.ndarray or u.dtype != np.float64:
+                u = np.asarray(u, dtype=float)
+            if u.shape != (n,) or not np.isfinite(u).all():
                 meta["status"] = "diverged"
                 bad = u.shape != (n,)
                 j = 0 if bad else int(np.flatnonzero(~np.isfinite(u))[0])
@@ -169,33 +196,40 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
                        f"({plant.robot.joint_names[j]}), t = {t:.6g} s")
                 meta["message"] = msg
                 raise SimulationDiverged(msg, result_upto(k), t, j)
-            tau_applied = plant.actuate(u)
+            tau_applied = actuate(u)
             # -------------------------------------------------------- log
-            log["q"][k], log["v"][k] = state.q, state.v
-            log["q_meas"][k], log["v_meas"][k] = qm, vm
-            log["q_d"][k], log["v_d"][k], log["a_d"][k] = ref.q, ref.v, ref.a
-            log["u"][k], log["tau"][k] = u, tau_applied
+            log_q[k], log_v[k] = state.q, state.v
+            log_qm[k], log_vm[k] = qm, vm
+            log_qd[k], log_vd[k], log_ad[k] = ref.q, ref.v, ref.a
+            log_u[k], log_tau[k] = u, tau_applied
             d = zero if no_disturbance else disturb(t)
-            log["disturbance"][k] = d
-            diag = controller.diagnostics
+            log_dist[k] = d
             if k == 0:
-                for key, val in diag.items():
-                    val = np.asarray(val, dtype=float)
-                    diags[key] = np.full((N,) + val.shape, np.nan)
-            for key, val in diag.items():
-                diags[key][k] = val
+                packed = packed_fn() if packed_fn is not None and unpack is not None else None
+                if packed is not None:
+                    packed_logs = [np.full((N,) + np.shape(a), np.nan) for a in packed]
+                else:
+                    for key, val in controller.diagnostics.items():
+                        val = np.asarray(val, dtype=float)
+                        diags[key] = np.full((N,) + val.shape, np.nan)
+            if packed_logs is not None:
+                for buf, a in zip(packed_logs, packed_fn()):
+                    buf[k] = a
+            else:
+                for key, val in controller.diagnostics.items():
+                    diags[key][k] = val
             # ------------------------------------------------------ plant
             net = tau_applied - d
             for i in range(substeps):
                 if not no_disturbance and i:
                     net = tau_applied - disturb(t + i * h)
-                state, friction = plant.step(state, net, h, integrator)
+                state, friction = step(state, net, h, integrator)
                 if i == 0:
-                    log["friction"][k] = friction
+                    log_friction[k] = friction
             # ------------------------------------------------- divergence
             qn, vn = state.q, state.v
-            if not (np.all(np.isfinite(qn)) and np.all(np.isfinite(vn)) and np.all(qn >= lo)
-                    and np.all(qn <= hi) and np.all(np.abs(vn) <= vmax)):
+            # NaN fails every comparison and vmax is finite; lo or hi may be infinite, hence isfinite(q)
+            if not (((qn >= lo) & (qn <= hi) & np.isfinite(qn)).all() and (np.abs(vn) <= vmax).all()):
                 bad = ~(np.isfinite(qn) & np.isfinite(vn) & (qn >= lo) & (qn <= hi) & (np.abs(vn) <= vmax))
                 j = int(np.flatnonzero(bad)[0])
                 what = "non-finite" if not (np.isfinite(qn[j]) and np.isfinite(vn[j])) else "far outside its limits"

@@ -1,0 +1,347 @@
+"""adaptive_rb benchmarks: controller latency, closed-loop throughput, growth with n.
+
+    python benchmarks/run.py [--quick] [--json FILE] [--only SECTION ...]
+
+Prints one table per section and writes everything, with the machine, to
+``benchmarks/results.json`` (or FILE). Timings are wall-clock medians over
+repeats; the closed-loop figures are reported beside a bare Pinocchio loop
+timed in the same process, so the ratios hold up on a loaded machine better
+than the absolute numbers do.
+
+Sections are plain functions ``section(cfg) -> dict`` listed in ``SECTIONS``;
+add one with ``@section("name")``. A section returns
+``{"title": str, "columns": [str, ...], "rows": [[...], ...], **extra}``
+(``extra`` goes to the JSON only, e.g. fitted exponents or notes).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+import timeit
+import warnings
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+SECTIONS: list[tuple[str, Callable[[dict], dict]]] = []
+
+
+def section(name: str):
+    """Register ``fn(cfg) -> dict`` as a benchmark section (run in registration order)."""
+    def deco(fn):
+        SECTIONS.append((name, fn))
+        return fn
+    return deco
+
+
+# ------------------------------------------------------------------ helpers
+def machine() -> dict:
+    import numpy
+    import pinocchio
+
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        cpu = platform.processor() or "unknown"
+    info = {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
+            "numpy": numpy.__version__, "pinocchio": pinocchio.__version__, "platform": platform.platform()}
+    try:
+        import numba
+        info["numba"] = numba.__version__
+    except ImportError:
+        info["numba"] = None
+    try:
+        info["load_average"] = [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        pass
+    return info
+
+
+def per_call(fn: Callable[[], object], number: int, repeat: int) -> dict:
+    """timeit-style: ``repeat`` timings of ``number`` calls; median and IQR of the per-call time, µs."""
+    fn()
+    times = np.array(timeit.repeat(fn, number=number, repeat=repeat)) / number * 1e6
+    q1, med, q3 = np.percentile(times, [25, 50, 75])
+    return {"median_us": float(med), "iqr_us": float(q3 - q1), "min_us": float(times.min())}
+
+
+def chain_urdf(n: int) -> str:
+    """An n-link planar revolute chain (axes along z, so gravity does no work), as a URDF string."""
+    parts = ['<?xml version="1.0"?>', f'<robot name="chain{n}">', '<link name="link0"/>']
+    length, mass = 0.1, 0.2
+    for i in range(1, n + 1):
+        ixx = mass * length ** 2 / 12
+        parts.append(
+            f'<joint name="joint{i}" type="revolute"><parent link="link{i - 1}"/><child link="link{i}"/>'
+            f'<origin xyz="{length if i > 1 else 0.0} 0 0" rpy="0 0 0"/><axis xyz="0 0 1"/>'
+            f'<limit lower="-3.0" upper="3.0" effort="50" velocity="10"/></joint>')
+        parts.append(
+            f'<link name="link{i}"><inertial><origin xyz="{length / 2} 0 0" rpy="0 0 0"/><mass value="{mass}"/>'
+            f'<inertia ixx="1e-5" ixy="0" ixz="0" iyy="{ixx}" iyz="0" izz="{ixx}"/></inertial></link>')
+    parts.append("</robot>")
+    return "\n".join(parts)
+
+
+def chain_setup(n: int, tmp: Path):
+    from adaptive_rb.model import load_robot
+    from adaptive_rb.nonlinearities import Deadzone, TustinFriction
+    from adaptive_rb.plant import Plant
+    from adaptive_rb.reference import Sinusoid
+
+    path = tmp / f"chain{n}.urdf"
+    path.write_text(chain_urdf(n))
+    robot = load_robot(str(path), armature=0.01)
+    plant = Plant(robot, friction=TustinFriction(0.02, 0.03, 0.01, 0.02, n_joints=n),
+                  deadzone=Deadzone(0.01, -0.01, n_joints=n))
+    ref = Sinusoid(amplitude=np.full(n, 0.05), frequency=np.linspace(0.5, 1.5, n))
+    return plant, ref
+
+
+def robust_adaptive(n: int, dt: float = 1e-3, **gains):
+    from adaptive_rb.controllers import make_controller
+
+    return make_controller("robust_adaptive", n, dt, **{"slope": 10.0, "feedback_gain": 2.0,
+                                                        "funnel_final": 0.05, **gains})
+
+
+def bare_loop(robot, reference, steps: int, dt: float, integrator: str, kp, kd) -> float:
+    """Seconds for ``steps`` of aba + ``integrator`` + an inline PD law on ``reference`` (no logging)."""
+    import pinocchio as pin
+
+    model, data = robot.model, robot.data
+    r0 = reference(0.0)
+    q, v = r0.q.copy(), np.zeros(robot.nv)
+    h, h2, h6 = dt, 0.5 * dt, dt / 6.0
+    aba = pin.aba
+    t0 = time.perf_counter()
+    if integrator == "euler":
+        for k in range(steps):
+            r = reference(k * dt)
+            tau = kp * (r.q - q) + kd * (r.v - v)
+            v = v + h * aba(model, data, q, v, tau)
+            q = q + h * v
+    else:
+        for k in range(steps):
+            r = reference(k * dt)
+            tau = kp * (r.q - q) + kd * (r.v - v)
+            a1 = aba(model, data, q, v, tau)
+            v2 = v + h2 * a1
+            a2 = aba(model, data, q + h2 * v, v2, tau)
+            v3 = v + h2 * a2
+            a3 = aba(model, data, q + h2 * v2, v3, tau)
+            v4 = v + h * a3
+            a4 = aba(model, data, q + h * v3, v4, tau)
+            q = q + h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+            v = v + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    elapsed = time.perf_counter() - t0
+    if not np.all(np.isfinite(q)):
+        raise RuntimeError("bare loop diverged")
+    return elapsed
+
+
+def closed_loop(plant, ctrl, reference, steps: int, dt: float, integrator: str) -> float:
+    """Seconds per step of :func:`adaptive_rb.simulate` (logging on); a diverged run counts its steps."""
+    from adaptive_rb.simulate import SimulationDiverged, simulate
+
+    t0 = time.perf_counter()
+    try:
+        res = simulate(plant, ctrl, reference, steps * dt, integrator=integrator, progress=False)
+        done = res.n_steps
+    except SimulationDiverged as exc:
+        done = max(exc.result.n_steps, 1)
+    return (time.perf_counter() - t0) / done
+
+
+def preset_reference(preset):
+    """``preset.build_reference()``; a scalar sinusoid amplitude is broadcast to every joint first
+    (``Sinusoid`` takes n from the amplitude, so a scalar one fails for n > 1)."""
+    amp = preset.section("reference").get("amplitude")
+    if amp is not None and np.ndim(amp) == 0:
+        preset = preset.with_overrides({"reference.amplitude": [float(amp)] * preset.n_joints})
+    return preset.build_reference()
+
+
+def median(xs) -> float:
+    return float(np.median(xs))
+
+
+# ----------------------------------------------------------------- sections
+def _update_inputs(n: int, seed: int = 0):
+    from adaptive_rb.reference import Reference
+
+    rng = np.random.default_rng(seed)
+    q, v = rng.normal(scale=0.01, size=n), rng.normal(scale=0.01, size=n)
+    ref = Reference(rng.normal(scale=0.01, size=n), rng.normal(scale=0.01, size=n), rng.normal(scale=0.01, size=n))
+    return q, v, ref
+
+
+@section("controller_update")
+def controller_update(cfg: dict) -> dict:
+    """Controller update time: robust adaptive (every module on) at several n, and each controller on the Panda."""
+    from adaptive_rb.presets import load_preset
+
+    number, repeat = cfg["update_number"], cfg["update_repeat"]
+    rows = []
+    for n in (2, 7, 30, 100):
+        ctrl = robust_adaptive(n, funnel_final=1.0)  # wide funnel: the funnel term stays active
+        q, v, ref = _update_inputs(n)
+        ctrl.update(0.0, q, v, ref)
+        st = per_call(lambda: ctrl.update(0.1, q, v, ref), number, repeat)
+        rows.append([f"robust_adaptive (n={n})", n, st["median_us"], st["iqr_us"]])
+    preset = load_preset("panda")
+    plant = preset.build_plant()
+    r = preset.build_reference()(0.5)
+    from adaptive_rb.reference import Reference
+    ref = Reference(r.q.copy(), r.v.copy(), r.a.copy())
+    q, v = r.q + 1e-3, r.v + 1e-3
+    for name in ("pd", "pid", "sliding_mode", "adaptive_no_comp", "adaptive", "robust_adaptive", "model_based"):
+        ctrl = preset.build_controller(name, plant=plant)
+        ctrl.update(0.0, q, v, ref)
+        st = per_call(lambda: ctrl.update(0.5, q, v, ref), number, repeat)
+        rows.append([f"{name} (panda)", 7, st["median_us"], st["iqr_us"]])
+    return {"title": "Controller update time, µs per call (median, IQR over repeats)",
+            "columns": ["controller", "n", "median µs", "IQR µs"], "rows": rows,
+            "targets": {"robust_adaptive n=7 <= 12 us": rows[1][2] <= 12.0,
+                        "robust_adaptive n=100 <= 30 us": rows[3][2] <= 30.0}}
+
+
+@section("closed_loop")
+def closed_loop_section(cfg: dict) -> dict:
+    """Closed-loop steps/s of simulate() with robust adaptive (logging on) beside a bare Pinocchio loop."""
+    from adaptive_rb.presets import load_preset
+
+    steps, repeat = cfg["loop_steps"], cfg["loop_repeat"]
+    rows, targets = [], {}
+    for name in ("xy_table", "two_link_arm", "ur5", "panda"):
+        preset = load_preset(name)
+        plant = preset.build_plant()
+        ref = preset_reference(preset)
+        dt = preset.simulation["control_dt"]
+        ctrl = preset.build_controller("robust_adaptive", plant=plant)
+        n = plant.n_joints
+        kp = np.asarray(preset.gains("pd").get("kp", 100.0), dtype=float) * np.ones(n)
+        kd = np.asarray(preset.gains("pd").get("kd", 20.0), dtype=float) * np.ones(n)
+        for integrator, goal in (("euler", 0.4), ("rk4", 0.6)):
+            sim, bare = [], []
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                closed_loop(plant, ctrl, ref, 50, dt, integrator)  # warm-up
+                for _ in range(repeat):  # interleaved, so both see the same load
+                    sim.append(closed_loop(plant, ctrl, ref, steps, dt, integrator))
+                    bare.append(bare_loop(plant.robot, ref, steps, dt, integrator, kp, kd) / steps)
+            sim_rate, bare_rate = 1.0 / median(sim), 1.0 / median(bare)
+            ratio = median([b / s for s, b in zip(sim, bare)])
+            rows.append([name, n, integrator, sim_rate, bare_rate, ratio, goal])
+            targets[f"{name} {integrator} >= {goal}x bare"] = bool(ratio >= goal)
+    return {"title": "Closed loop (robust adaptive, logging on) vs bare Pinocchio loop (aba + integrator + PD)",
+            "columns": ["preset", "n", "integrator", "steps/s", "bare steps/s", "ratio", "target"],
+            "rows": rows, "targets": targets}
+
+
+@section("scaling")
+def scaling(cfg: dict) -> dict:
+    """Cost per closed-loop step on generated n-link chains, and the log-log slope from n = 10 to 100."""
+    ns = cfg["chain_n"]
+    steps, repeat = cfg["chain_steps"], cfg["chain_repeat"]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in ns:
+            plant, ref = chain_setup(n, Path(tmp))
+            ctrl = robust_adaptive(n)
+            q, v, r = _update_inputs(n)
+            ctrl.update(0.0, q, v, r)
+            upd = per_call(lambda: ctrl.update(0.1, q, v, r), 200, 5)["median_us"]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                closed_loop(plant, ctrl, ref, 20, 1e-3, "euler")
+                sim, bare = [], []
+                for _ in range(repeat):
+                    sim.append(closed_loop(plant, ctrl, ref, steps, 1e-3, "euler"))
+                    bare.append(bare_loop(plant.robot, ref, steps, 1e-3, "euler", 5.0, 0.5) / steps)
+            rows.append([n, median(sim) * 1e6, median(bare) * 1e6, upd])
+    arr = np.array([[r[0], r[1], r[2]] for r in rows if r[0] >= 10], dtype=float)
+    fit = {}
+    if len(arr) >= 2:
+        for col, key in ((1, "closed_loop"), (2, "bare")):
+            fit[key] = float(np.polyfit(np.log(arr[:, 0]), np.log(arr[:, col]), 1)[0])
+    return {"title": "Growth with n (planar revolute chain, robust adaptive, semi-implicit Euler)",
+            "columns": ["n", "closed-loop µs/step", "bare µs/step", "update µs"], "rows": rows,
+            "exponent_n10_100": fit,
+            "targets": {"closed-loop exponent <= 1.1": bool(fit.get("closed_loop", np.inf) <= 1.1)},
+            "footer": "fitted exponent (n = 10..100): closed loop {:.2f}, bare loop {:.2f}".format(
+                fit.get("closed_loop", float("nan")), fit.get("bare", float("nan")))}
+
+
+# ------------------------------------------------------------------ driver
+CONFIGS = {
+    "full": {"update_number": 2000, "update_repeat": 15, "loop_steps": 2000, "loop_repeat": 5,
+             "chain_n": [2, 5, 10, 20, 30, 50, 70, 100], "chain_steps": 500, "chain_repeat": 3},
+    "quick": {"update_number": 500, "update_repeat": 5, "loop_steps": 500, "loop_repeat": 3,
+              "chain_n": [2, 10, 30, 100], "chain_steps": 200, "chain_repeat": 2},
+}
+
+
+def fmt(x) -> str:
+    if isinstance(x, float):
+        if abs(x) >= 1000:
+            return f"{x:,.0f}"
+        return f"{x:.3g}" if abs(x) < 10 else f"{x:.1f}"
+    return str(x)
+
+
+def print_table(res: dict) -> None:
+    cols, rows = res["columns"], [[fmt(c) for c in r] for r in res["rows"]]
+    widths = [max(len(c), *(len(r[i]) for r in rows)) if rows else len(c) for i, c in enumerate(cols)]
+    print(f"\n## {res['title']}")
+    print("  ".join(c.ljust(w) for c, w in zip(cols, widths)))
+    print("  ".join("-" * w for w in widths))
+    for r in rows:
+        print("  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(r, widths))))
+    if "footer" in res:
+        print(res["footer"])
+    for k, ok in res.get("targets", {}).items():
+        print(f"  [{'met' if ok else 'MISSED'}] {k}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repeats and sizes (about a minute)")
+    ap.add_argument("--json", default=str(HERE / "results.json"), help="output file (default benchmarks/results.json)")
+    ap.add_argument("--only", nargs="*", choices=[name for name, _ in SECTIONS], help="run these sections only")
+    args = ap.parse_args(argv)
+    cfg = CONFIGS["quick" if args.quick else "full"]
+    info = machine()
+    print(f"adaptive_rb benchmarks ({'quick' if args.quick else 'full'}) on {info['cpu']}, {info['cores']} cores, "
+          f"Python {info['python']}, numpy {info['numpy']}, pinocchio {info['pinocchio']}, numba {info['numba']}")
+    out = {"machine": info, "config": cfg, "command": " ".join(["python", "benchmarks/run.py", *(argv or sys.argv[1:])]),
+           "sections": {}}
+    t_all = time.perf_counter()
+    for name, fn in SECTIONS:
+        if args.only and name not in args.only:
+            continue
+        t0 = time.perf_counter()
+        res = fn(cfg)
+        res["seconds"] = round(time.perf_counter() - t0, 2)
+        print_table(res)
+        out["sections"][name] = res
+    out["seconds"] = round(time.perf_counter() - t_all, 2)
+    out["machine"]["load_average_end"] = machine().get("load_average")
+    Path(args.json).write_text(json.dumps(out, indent=2, default=float))
+    print(f"\n{out['seconds']:.0f} s; written {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(HERE.parent))
+    raise SystemExit(main())
