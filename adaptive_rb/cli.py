@@ -1,0 +1,276 @@
+"""The ``adaptive-rb`` command line.
+
+::
+
+    adaptive-rb check ROBOT [--samples N] [--seed S]
+    adaptive-rb robots [--no-load]
+    adaptive-rb run PRESET [--controller NAME] [--duration T] [--set KEY=VALUE ...] [--json]
+                    [--plot FILE.png] [--save FILE.npz] [--csv FILE.csv] [--meshcat] [--html FILE.html]
+    adaptive-rb compare PRESET [--controllers a,b,...] [--duration T] [--set KEY=VALUE ...] [--json]
+                        [--plot FILE.png]
+
+Tables and ``--json`` go to stdout; progress and notes go to stderr. Exit codes:
+0 success, 1 a failed check or a diverged run, 2 a usage error (unknown preset,
+controller or ``--set`` key, bad value), with the message on stderr.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import sys
+import time
+from typing import Sequence
+
+__all__ = ["main", "build_parser"]
+
+
+class UsageError(Exception):
+    """A bad argument: reported on stderr with exit code 2, no traceback."""
+
+
+def _err(*args) -> None:
+    print(*args, file=sys.stderr, flush=True)
+
+
+# ----------------------------------------------------------------------- check
+def _cmd_check(args) -> int:
+    from .checks import check_dynamics
+    from .model import load_robot
+
+    try:
+        robot = load_robot(args.robot)
+    except (ValueError, FileNotFoundError) as exc:
+        raise UsageError(str(exc)) from None
+    if args.samples < 1:
+        raise UsageError(f"--samples must be >= 1; got {args.samples}")
+    t0 = time.perf_counter()
+    res = check_dynamics(robot, samples=args.samples, seed=args.seed)
+    print(f"{robot.name}: nv = {robot.nv}, {res.samples} random states (seed {args.seed}), "
+          f"{time.perf_counter() - t0:.2f} s")
+    rows = [("skew", "max|N + Nᵀ|, N = Ṁ − 2C", res.skew),
+            ("power", "|q̇ᵀ (Ṁ − 2C) q̇|", res.power),
+            ("rnea", "|C q̇ + G − RNEA(q, q̇, 0)|", res.rnea),
+            ("symmetric", "|M − Mᵀ|", res.symmetric)]
+    for key, what, val in rows:
+        print(f"  {key:<10} {val:10.3e}   {what} (relative)")
+    verdict = "ok" if res.ok else "FAILED"
+    print(f"worst residual {res.worst:.3e}, tolerance {res.tolerance:.0e}: {verdict}")
+    return 0 if res.ok else 1
+
+
+# ---------------------------------------------------------------------- robots
+def _cmd_robots(args) -> int:
+    from .model import load_example_robot
+    from .presets import load_preset, preset_names
+
+    print("presets (robots/*.toml):")
+    for name in preset_names():
+        try:
+            p = load_preset(name)
+            print(f"  {name:<14} n = {p.n_joints:<2} {p.description}")
+        except Exception as exc:  # a broken preset must not hide the others
+            print(f"  {name:<14} cannot load: {exc}")
+    from example_robot_data import robots_loader
+
+    loaders = robots_loader.ROBOTS
+    fixed = sorted(n for n, cls in loaders.items() if not getattr(cls, "free_flyer", False))
+    floating = sorted(n for n in loaders if n not in fixed)
+    if args.no_load:
+        print("example-robot-data, fixed base by the loader's free_flyer flag (not loaded):")
+        print("  " + ", ".join(fixed))
+    else:
+        print("example-robot-data, fixed base, loaded with adaptive_rb.load_robot:")
+        t0 = time.perf_counter()
+        for name in fixed:
+            try:
+                r = load_example_robot(name)
+                print(f"  {name:<26} n = {r.nv}")
+            except Exception as exc:
+                print(f"  {name:<26} does not load: {str(exc).splitlines()[0][:100]}")
+        _err(f"(loaded {len(fixed)} robots in {time.perf_counter() - t0:.1f} s; --no-load lists them by flag)")
+    print("example-robot-data, floating base (load with lock_joints=['root_joint']):")
+    print("  " + ", ".join(floating))
+    return 0
+
+
+# ------------------------------------------------------------------- run/compare
+def _prepare(args):
+    from .experiments import prepare
+
+    try:
+        return prepare(args.preset, args.set or (), args.duration)
+    except (ValueError, FileNotFoundError) as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _progress(name, outcome) -> None:
+    m = outcome.metrics
+    rms = "—" if m is None else ", ".join(f"{x:.3e}" for x in m["rms_error"])
+    _err(f"  {name:<18} {outcome.status:<9} {outcome.result.n_steps} steps in {outcome.wall_time:.1f} s; "
+         f"RMS [{rms}]")
+
+
+def _emit_json(payload: dict) -> None:
+    sys.stdout.write(json.dumps(payload, allow_nan=False, default=str) + "\n")
+    sys.stdout.flush()
+
+
+def _cmd_run(args) -> int:
+    from .experiments import Comparison, format_table, run_controller
+
+    preset = _prepare(args)
+    name = args.controller or ("robust_adaptive" if "robust_adaptive" in preset.controller_names
+                               else _first_controller(preset))
+    _check_controller(name)
+    _err(f"{preset.name}: {name}, {preset.simulation['duration']:g} s")
+    try:
+        outcome = run_controller(preset, name)
+    except ValueError as exc:  # an invalid gain or setting in the preset or --set
+        raise UsageError(str(exc)) from None
+    _progress(name, outcome)
+    comp = Comparison(preset, {name: outcome}, list(args.set or ()))
+    res = outcome.result
+    if args.save:
+        path = res.save(args.save)
+        _err(f"saved the log to {path}")
+    if args.csv:
+        _err(f"wrote {res.to_csv(args.csv)}")
+    if args.plot:
+        from .plots import plot_run
+
+        from .experiments import joint_units
+
+        path = plot_run(res, args.plot, plant=outcome.plant, transient=preset.simulation["transient"],
+                        units=joint_units(preset.build_robot()))
+        _err(f"wrote {path}")
+    if args.html or args.meshcat:
+        from . import visualize
+
+        robot = preset.build_robot()
+        if args.html:
+            _err(f"wrote {visualize.export_html(res, robot, args.html, plant=outcome.plant)}")
+    if args.json:
+        _emit_json(comp.to_dict("run"))
+    else:
+        print(format_table(comp))
+    if args.meshcat:
+        with contextlib.redirect_stdout(sys.stderr):
+            replay = visualize.live(res, robot)
+        _err(f"meshcat: {replay.url} (Ctrl-C to quit)")
+        replay.serve_forever()
+    return 0 if outcome.status == "ok" else 1
+
+
+def _first_controller(preset) -> str:
+    from .experiments import default_controllers
+
+    try:
+        return default_controllers(preset)[-1]
+    except ValueError as exc:
+        raise UsageError(f"{exc}; or pass --controller") from None
+
+
+def _check_controller(name: str) -> None:
+    from .controllers import CONTROLLER_NAMES
+    from ._validate import unknown_name
+
+    if name not in CONTROLLER_NAMES:
+        raise UsageError(str(unknown_name("controller", name, CONTROLLER_NAMES)))
+
+
+def _cmd_compare(args) -> int:
+    from .experiments import compare, format_table, parse_controllers
+
+    preset = _prepare(args)
+    try:
+        names = parse_controllers(args.controllers, preset)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    _err(f"{preset.name}: {', '.join(names)}; {preset.simulation['duration']:g} s each")
+    try:
+        comp = compare(preset, names, progress=_progress, overrides=args.set or ())
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if args.plot:
+        from .plots import plot_comparison
+
+        from .experiments import PAPER_RESULTS, joint_units
+
+        paper = PAPER_RESULTS.get(preset.name, {}).get("rms_error")
+        path = plot_comparison({n: o.result for n, o in comp.outcomes.items()}, args.plot,
+                               transient=preset.simulation["transient"], units=joint_units(preset.build_robot()),
+                               title=f"{preset.name}: every controller on the same plant and reference",
+                               paper=paper)
+        _err(f"wrote {path}")
+    if args.json:
+        _emit_json(comp.to_dict("compare"))
+    else:
+        print(format_table(comp))
+    return 0 if all(o.status == "ok" for o in comp.outcomes.values()) else 1
+
+
+# ---------------------------------------------------------------------- parser
+def build_parser() -> argparse.ArgumentParser:
+    from .experiments import JSON_SCHEMA
+
+    parser = argparse.ArgumentParser(prog="adaptive-rb", description="Robust adaptive joint-space control of "
+                                     "URDF robots (Jung et al. 2015) on Pinocchio.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("check", help="Ṁ − 2C skew-symmetry and RNEA identities at random states")
+    p.add_argument("robot", metavar="ROBOT", help="preset name, URDF path or example-robot-data name")
+    p.add_argument("--samples", type=int, default=100, help="random states (default 100)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the states (default 0)")
+    p.set_defaults(func=_cmd_check)
+
+    p = sub.add_parser("robots", help="list the presets and the fixed-base example-robot-data robots")
+    p.add_argument("--no-load", action="store_true",
+                   help="do not load the example-robot-data robots (fast; by the loader's free_flyer flag)")
+    p.set_defaults(func=_cmd_robots)
+
+    def common(p):
+        p.add_argument("preset", metavar="PRESET", help="name in robots/ or a path to a preset TOML")
+        p.add_argument("--duration", type=float, help="s (default: the preset's simulation.duration)")
+        p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                       help="override a preset value (TOML literal), e.g. plant.friction.coulomb=[12,8]; repeatable")
+        p.add_argument("--json", action="store_true", help="print one JSON object on stdout (schema: see --help)")
+        p.add_argument("--plot", metavar="FILE.png", help="write a figure")
+
+    epilog = JSON_SCHEMA
+    p = sub.add_parser("run", help="run one controller on a preset", epilog=epilog,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    common(p)
+    p.add_argument("--controller", metavar="NAME", help="default: robust_adaptive if the preset has it")
+    p.add_argument("--save", metavar="FILE.npz", help="save the log (SimResult.save)")
+    p.add_argument("--csv", metavar="FILE.csv", help="export the log as CSV")
+    p.add_argument("--html", metavar="FILE.html", help="write a self-contained meshcat replay with plots")
+    p.add_argument("--meshcat", action="store_true", help="serve the replay live in meshcat (prints the URL)")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("compare", help="every controller on the same plant and reference", epilog=epilog,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    common(p)
+    p.add_argument("--controllers", metavar="a,b,...",
+                   help="comma-separated (default: those with a [controllers.NAME] section, in the order "
+                        "pd, pid, model_based, sliding_mode, adaptive_no_comp, adaptive, robust_adaptive)")
+    p.set_defaults(func=_cmd_compare)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``adaptive-rb``; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except UsageError as exc:
+        _err(f"adaptive-rb {args.command}: error: {exc}")
+        return 2
+    except KeyboardInterrupt:
+        _err("interrupted")
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

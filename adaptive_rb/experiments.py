@@ -1,0 +1,345 @@
+"""Run and compare controllers on a preset: the shared logic of ``adaptive-rb run`` and ``compare``.
+
+A preset (name in ``robots/`` or a TOML path) plus ``--set`` overrides fixes the
+plant, the reference and the gains; every controller of a comparison runs on the
+same plant and reference. Figures of merit come from :func:`adaptive_rb.metrics.summarize`
+after the preset's ``simulation.transient``. The paper's own numbers
+(Jung et al. 2015, Tables 2 and 3) are kept here as data, in SI units, so that a
+table can print them beside ours.
+
+>>> outcome = run_controller(prepare("xy_table", duration=2.0), "pd")
+>>> outcome.metrics["rms_error"]        # per joint, m
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from .controllers import CONTROLLER_NAMES
+from .log import SimResult
+from .metrics import summarize
+from .presets import Preset, load_preset
+from .simulate import SimulationDiverged, simulate
+
+__all__ = ["PAPER_RESULTS", "RunOutcome", "Comparison", "prepare", "default_controllers", "parse_controllers",
+           "run_controller", "compare", "joint_units", "format_table", "JSON_SCHEMA"]
+
+#: The controller every RMS is divided by in a comparison.
+REFERENCE_CONTROLLER = "adaptive"
+
+#: The paper's RMS tracking errors, SI units (m for the XY table, rad for the arm).
+#: ``ratio`` is robust adaptive / adaptive as printed in the paper (78 %, 37 %, 38 %, 50 %).
+PAPER_RESULTS: dict[str, dict[str, Any]] = {
+    "xy_table": {
+        "source": "Jung et al. 2015, Table 2 (XY table)",
+        "joints": ["X", "Y"],
+        "rms_error": {"adaptive": [0.009e-3, 0.027e-3], "robust_adaptive": [0.007e-3, 0.010e-3]},
+        "ratio": {"robust_adaptive": [0.78, 0.37]},
+    },
+    "two_link_arm": {
+        "source": "Jung et al. 2015, Table 3 (2-link arm)",
+        "joints": ["link 1", "link 2"],
+        "rms_error": {"adaptive": [0.008, 0.014], "robust_adaptive": [0.003, 0.007]},
+        "ratio": {"robust_adaptive": [0.38, 0.50]},
+    },
+}
+
+JSON_SCHEMA = """\
+`adaptive-rb run|compare PRESET --json` prints one JSON object on stdout:
+
+{
+  "schema": "adaptive_rb.experiment/1",
+  "command": "run" | "compare",
+  "preset": str,                      # preset name
+  "preset_path": str,                 # the TOML file it came from
+  "preset_values": {...},             # the full preset after --set/--duration overrides
+  "overrides": [str, ...],            # the --set KEY=VALUE strings, as given
+  "simulation": {"duration": s, "control_dt": s, "substeps": int, "integrator": str,
+                 "transient": s},     # metrics use t >= transient
+  "joint_names": [str, ...],          # length n
+  "units": ["m" | "rad", ...],        # unit of each joint's errors (SI)
+  "reference_controller": "adaptive", # RMS ratios are to this controller
+  "controllers": {                    # in run order
+    NAME: {
+      "status": "ok" | "diverged" | "interrupted",
+      "message": str,                 # why it diverged, else ""
+      "rms_error": [n floats],        # m or rad, after the transient
+      "max_error": [n floats],        # m or rad
+      "control_effort": [n floats],   # RMS of u, N or N·m
+      "chattering": [n floats],       # total variation of u per second, N/s or N·m/s
+      "funnel_violations": [n ints],  # control steps with |s_i| >= F_i(t) (0 without a funnel)
+      "rms_ratio": [n floats] | null, # rms_error / rms_error of "adaptive" (null if it did not run)
+      "transient": s,                 # the transient actually used (0 if a diverged run ended before it)
+      "steps": int,                   # control steps logged
+      "wall_time": s
+    }, ...
+  },
+  "paper": null | {"source": str, "joints": [str, ...],
+                   "rms_error": {NAME: [n floats]}, "ratio": {NAME: [n floats]}}
+}
+
+A diverged run keeps its partial metrics (over the steps logged before it
+diverged) with status "diverged"; a run with no logged step has null metrics.
+"""
+
+
+@dataclass
+class RunOutcome:
+    """One controller's run on a preset.
+
+    Attributes
+    ----------
+    controller : str
+    result : SimResult
+        The log (partial if the run diverged).
+    metrics : dict or None
+        :func:`adaptive_rb.metrics.summarize` after the transient, or None without a logged step.
+    status : str
+        "ok", "diverged" or "interrupted".
+    message : str
+    wall_time : float
+        s.
+    """
+
+    controller: str
+    result: SimResult
+    metrics: dict | None
+    status: str
+    message: str = ""
+    wall_time: float = 0.0
+    plant: Any = field(default=None, repr=False)
+
+
+@dataclass
+class Comparison:
+    """Every controller of a comparison on one preset, in run order."""
+
+    preset: Preset
+    outcomes: dict[str, RunOutcome]
+    overrides: list[str] = field(default_factory=list)
+
+    def ratios(self, reference: str = REFERENCE_CONTROLLER) -> dict[str, list[float] | None]:
+        """RMS per joint divided by the RMS of ``reference`` (None where either is missing)."""
+        ref = self.outcomes.get(reference)
+        ref_rms = None if ref is None or ref.metrics is None else np.asarray(ref.metrics["rms_error"])
+        out: dict[str, list[float] | None] = {}
+        for name, o in self.outcomes.items():
+            if ref_rms is None or o.metrics is None:
+                out[name] = None
+            else:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    out[name] = (np.asarray(o.metrics["rms_error"]) / ref_rms).tolist()
+        return out
+
+    def to_dict(self, command: str = "compare") -> dict[str, Any]:
+        """The JSON object of :data:`JSON_SCHEMA`."""
+        p = self.preset
+        robot = p.build_robot()
+        ratios = self.ratios()
+        ctrls = {}
+        for name, o in self.outcomes.items():
+            m = o.metrics or {}
+            ctrls[name] = {
+                "status": o.status, "message": o.message,
+                **{k: m.get(k) for k in ("rms_error", "max_error", "control_effort", "chattering",
+                                         "funnel_violations", "transient", "steps")},
+                "rms_ratio": ratios[name], "wall_time": o.wall_time,
+            }
+            if o.metrics is None:
+                ctrls[name]["steps"] = o.result.n_steps
+        return {
+            "schema": "adaptive_rb.experiment/1", "command": command, "preset": p.name,
+            "preset_path": str(p.path), "preset_values": _jsonable(p.to_dict()), "overrides": list(self.overrides),
+            "simulation": _jsonable(p.simulation), "joint_names": list(robot.joint_names),
+            "units": joint_units(robot), "reference_controller": REFERENCE_CONTROLLER, "controllers": ctrls,
+            "paper": PAPER_RESULTS.get(p.name),
+        }
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return str(obj)  # JSON has no inf/nan
+    return obj
+
+
+def prepare(preset: str | Path | Preset, overrides: Sequence[str] = (), duration: float | None = None) -> Preset:
+    """Load a preset and apply ``--set`` overrides and a duration.
+
+    Parameters
+    ----------
+    preset : str, path or Preset
+        A name in ``robots/`` or a TOML path.
+    overrides : sequence of str
+        ``"KEY=VALUE"`` strings (value a TOML literal), e.g. ``"plant.friction.coulomb=[12, 8]"``.
+    duration : float, optional
+        s; recorded as ``simulation.duration`` so it shows in the preset values.
+
+    Raises
+    ------
+    ValueError
+        Unknown preset or key (naming it, with the closest valid one), a bad value.
+    """
+    p = preset if isinstance(preset, Preset) else load_preset(preset)
+    extra = list(overrides)
+    if duration is not None:
+        if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration must be > 0 s; got {duration!r}")
+        extra.append(f"simulation.duration={float(duration)!r}")
+    return p.with_overrides(extra) if extra else p
+
+
+def default_controllers(preset: Preset) -> list[str]:
+    """The controllers with a ``[controllers.NAME]`` section, in :data:`CONTROLLER_NAMES` order."""
+    names = [c for c in CONTROLLER_NAMES if c in preset.controller_names]
+    if not names:
+        raise ValueError(f"preset {preset.name!r} has no [controllers.NAME] section; "
+                         f"pass the controllers explicitly (any of {', '.join(CONTROLLER_NAMES)})")
+    return names
+
+
+def parse_controllers(text: str | Iterable[str] | None, preset: Preset) -> list[str]:
+    """``"pd,adaptive"`` → ``["pd", "adaptive"]`` (validated); None → :func:`default_controllers`."""
+    if text is None:
+        return default_controllers(preset)
+    items = [s.strip() for s in (text.split(",") if isinstance(text, str) else text) if s.strip()]
+    if not items:
+        raise ValueError("--controllers must name at least one controller; got an empty list")
+    from ._validate import unknown_name
+
+    for name in items:
+        if name not in CONTROLLER_NAMES:
+            raise unknown_name("controller", name, CONTROLLER_NAMES)
+    if len(set(items)) != len(items):
+        raise ValueError(f"--controllers names a controller twice; got {items}")
+    return items
+
+
+def run_controller(preset: Preset, name: str, progress: bool | None = None) -> RunOutcome:
+    """Simulate controller ``name`` with the preset's gains, plant, reference and settings.
+
+    A divergence is not raised: the outcome has status "diverged" and metrics over
+    the logged steps (after the transient when the run got past it, else from t = 0).
+    """
+    sim = preset.simulation
+    plant = preset.build_plant()
+    controller = preset.build_controller(name, plant=plant)
+    reference = preset.build_reference()
+    t0 = time.perf_counter()
+    message = ""
+    try:
+        res = simulate(plant, controller, reference, sim["duration"], control_dt=sim["control_dt"],
+                       substeps=sim["substeps"], integrator=sim["integrator"], q0=sim.get("q0"), v0=sim.get("v0"),
+                       progress=progress, controller_name=name)
+    except SimulationDiverged as exc:
+        res, message = exc.result, str(exc)
+    wall = time.perf_counter() - t0
+    status = res.status
+    message = message or res.meta.get("message", "")
+    return RunOutcome(name, res, _metrics(res, float(sim["transient"])), status, message, wall, plant)
+
+
+def _metrics(res: SimResult, transient: float) -> dict | None:
+    if res.n_steps == 0:
+        return None
+    if res.t[-1] < transient:  # a run that diverged inside the transient: report what there is
+        transient = 0.0
+    return summarize(res, transient)
+
+
+def compare(preset: Preset, controllers: Sequence[str], progress=None, overrides: Sequence[str] = ()) -> Comparison:
+    """Run each controller on the same preset; ``progress(name, outcome)`` is called after each."""
+    outcomes: dict[str, RunOutcome] = {}
+    for name in controllers:
+        outcomes[name] = run_controller(preset, name)
+        if progress is not None:
+            progress(name, outcomes[name])
+    return Comparison(preset, outcomes, list(overrides))
+
+
+def joint_units(robot) -> list[str]:
+    """"m" for a prismatic joint, "rad" for a revolute one (from the Pinocchio joint type)."""
+    units = []
+    for i in range(1, robot.model.njoints):
+        kind = robot.model.joints[i].shortname()
+        units.append("m" if ("Prismatic" in kind or kind.startswith("JointModelP")) else "rad")
+    return units
+
+
+# --------------------------------------------------------------------- tables
+_MILLI = {"m": "mm", "rad": "mrad"}
+_EFFORT = {"m": "N", "rad": "N·m"}
+
+
+def _fmt(x, spec: str) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "—"
+    return format(x, spec)
+
+
+def format_table(comparison: Comparison) -> str:
+    """The paper-style table: per controller and joint, RMS and max error after the transient.
+
+    Columns: RMS in SI and in mm/mrad, max error in mm/mrad, RMS ratio to the
+    adaptive controller, control effort (RMS of u), chattering (total variation of
+    u per second), steps outside the funnel, and for the paper's two experiments
+    the paper's RMS and ratio beside ours.
+    """
+    p = comparison.preset
+    robot = p.build_robot()
+    units = joint_units(robot)
+    sim = p.simulation
+    paper = PAPER_RESULTS.get(p.name)
+    ratios = comparison.ratios()
+    head = ["controller", "joint", "RMS [SI]", "RMS [mm|mrad]", "max [mm|mrad]", "ratio", "effort", "chatter/s",
+            "funnel out", "status"]
+    if paper:
+        head[-1:-1] = ["paper RMS", "paper ratio"]
+    rows = [head]
+    for name, o in comparison.outcomes.items():
+        m = o.metrics
+        for j, jname in enumerate(robot.joint_names):
+            u = units[j]
+            row = [name if j == 0 else "", jname]
+            if m is None:
+                row += ["—"] * 7
+            else:
+                r = ratios[name][j] if ratios[name] is not None else None
+                row += [f"{m['rms_error'][j]:.3e} {u}", f"{1e3 * m['rms_error'][j]:.4f} {_MILLI[u]}",
+                        f"{1e3 * m['max_error'][j]:.4f} {_MILLI[u]}", _fmt(r, ".2f"),
+                        f"{m['control_effort'][j]:.4g} {_EFFORT[u]}", f"{m['chattering'][j]:.4g}",
+                        str(m["funnel_violations"][j])]
+            if paper:
+                prms = paper["rms_error"].get(name)
+                prat = paper["ratio"].get(name)
+                row += [f"{1e3 * prms[j]:.3f} {_MILLI[u]}" if prms and j < len(prms) else "",
+                        f"{prat[j]:.2f}" if prat and j < len(prat) else ""]
+            row.append(o.status if j == 0 else "")
+            rows.append(row)
+    widths = [max(len(r[c]) for r in rows) for c in range(len(head))]
+    used = sorted({o.metrics["transient"] for o in comparison.outcomes.values() if o.metrics})
+    window = ", ".join(f"{t:g}" for t in used) if used else f"{sim['transient']:g}"
+    lines = [f"{p.name}: tracking error for t >= {window} s of {sim['duration']:g} s "
+             f"(T = {1e3 * sim['control_dt']:g} ms); ratio = RMS / RMS of '{REFERENCE_CONTROLLER}'"]
+    for i, r in enumerate(rows):
+        lines.append("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+        if i == 0:
+            lines.append("  ".join("-" * w for w in widths))
+    if paper:
+        lines.append(f"paper: {paper['source']}")
+    for name, o in comparison.outcomes.items():
+        if o.status != "ok":
+            lines.append(f"{name}: {o.status}: {o.message}")
+    return "\n".join(lines)

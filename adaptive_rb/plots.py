@@ -1,0 +1,333 @@
+"""Figures of a run or a comparison, like the paper's Figures 5 and 7 (matplotlib, Agg backend).
+
+Every function writes a file (or returns PNG bytes) and closes its figure; nothing
+is shown on screen.
+
+- :func:`plot_comparison`: tracking error and command per joint, one line per
+  controller, and the RMS of each controller beside the paper's (Fig. 5).
+- :func:`plot_run`: one run of an adaptive controller: e, |s| against ±F(t), K̂,
+  θ̂_f and d̂ with the plant's true values dashed, ρ̂, and u (Fig. 7).
+- :func:`replay_png`: the compact e and |s|/F(t) panel embedded in an HTML replay.
+"""
+from __future__ import annotations
+
+import io
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .log import SimResult
+
+__all__ = ["plot_comparison", "plot_run", "replay_png", "CONTROLLER_COLORS"]
+
+#: A fixed colour per controller, the same in every figure.
+CONTROLLER_COLORS = {
+    "pd": "#7f7f7f", "pid": "#bcbd22", "model_based": "#2ca02c", "sliding_mode": "#9467bd",
+    "adaptive_no_comp": "#8c564b", "adaptive": "#1f77b4", "robust_adaptive": "#d62728",
+}
+_MILLI = {"m": ("mm", 1e3), "rad": ("mrad", 1e3)}
+_EFFORT = {"m": "N", "rad": "N·m"}
+_MAX_POINTS = 20000
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    if matplotlib.get_backend().lower() != "agg":
+        plt.switch_backend("Agg")
+    return plt
+
+
+def _units(res: SimResult, units: Sequence[str] | None) -> list[str]:
+    if units is not None:
+        if len(units) != res.n_joints:
+            raise ValueError(f"units must have {res.n_joints} entries (one per joint); got {list(units)}")
+        for u in units:
+            if u not in _MILLI:
+                raise ValueError(f"units entries must be 'm' or 'rad'; got {u!r}")
+        return list(units)
+    return list(res.meta.get("units") or ["rad"] * res.n_joints)
+
+
+def _stride(n: int) -> int:
+    return max(1, int(np.ceil(n / _MAX_POINTS)))
+
+
+def _joint_names(res: SimResult) -> list[str]:
+    return list(res.meta.get("joint_names") or [f"joint {j}" for j in range(res.n_joints)])
+
+
+def _shade(ax, transient: float) -> None:
+    if transient > 0:
+        ax.axvspan(0.0, transient, color="0.92", zorder=0, lw=0)
+
+
+def _save(fig, path: str | Path, dpi: int) -> Path:
+    path = Path(path)
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    _pyplot().close(fig)
+    return path
+
+
+# ------------------------------------------------------------------ comparison
+def plot_comparison(results: Mapping[str, SimResult], path: str | Path, *, transient: float = 0.0,
+                    units: Sequence[str] | None = None, title: str | None = None,
+                    paper: Mapping[str, Sequence[float]] | None = None, dpi: int = 110) -> Path:
+    """Tracking error and command per joint for several controllers, and their RMS (Fig. 5).
+
+    Parameters
+    ----------
+    results : mapping of str to SimResult
+        Controller name → its run on the same preset (partial runs are drawn as far as they got).
+    path : str or Path
+        The PNG to write.
+    transient : float
+        s; shaded, and excluded from the RMS bars.
+    units : sequence of {"m", "rad"}, optional
+        Per joint; errors are drawn in mm or mrad. Default: ``meta["units"]`` or rad.
+    title : str, optional
+    paper : mapping of str to sequence of float, optional
+        The paper's RMS per joint (SI) by controller, drawn as black ticks on the bars.
+    dpi : int
+
+    Returns
+    -------
+    Path
+    """
+    if not results:
+        raise ValueError("plot_comparison.results must hold at least one run; got none")
+    plt = _pyplot()
+    first = next(iter(results.values()))
+    n = first.n_joints
+    units = _units(first, units)
+    names = _joint_names(first)
+    fig = plt.figure(figsize=(12, 2.6 * n + 3.0), layout="constrained")
+    grid = fig.add_gridspec(n + 1, 2, height_ratios=[1.0] * n + [1.1])
+    ax_bar = fig.add_subplot(grid[n, :])
+    for j in range(n):
+        label, scale = _MILLI[units[j]]
+        ax_e = fig.add_subplot(grid[j, 0])
+        ax_u = fig.add_subplot(grid[j, 1], sharex=ax_e)
+        for cname, res in results.items():
+            color = CONTROLLER_COLORS.get(cname)
+            k = _stride(res.n_steps)
+            ax_e.plot(res.t[::k], scale * res.error[::k, j], color=color, lw=0.9, label=cname)
+            ax_u.plot(res.t[::k], res.u[::k, j], color=color, lw=0.7, label=cname)
+        for ax in (ax_e, ax_u):
+            _shade(ax, transient)
+            ax.grid(alpha=0.3)
+        ax_e.axhline(0.0, color="k", lw=0.5)
+        ax_e.set_ylabel(f"{names[j]}\ne = q − q_d [{label}]")
+        ax_u.set_ylabel(f"u [{_EFFORT[units[j]]}]")
+        if j == 0:
+            ax_e.set_title("tracking error (shaded: transient)")
+            ax_u.set_title("command u")
+        if j == n - 1:
+            ax_e.set_xlabel("t [s]")
+            ax_u.set_xlabel("t [s]")
+    _rms_bars(ax_bar, results, transient, units, names, paper)
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path, dpi)
+
+
+def _rms_bars(ax, results, transient, units, names, paper) -> None:
+    from .metrics import rms_error
+
+    n = len(names)
+    width = 0.8 / len(results)
+    for i, (cname, res) in enumerate(results.items()):
+        t0 = transient if res.n_steps and res.t[-1] >= transient else 0.0
+        rms = rms_error(res, t0) if res.n_steps else np.full(n, np.nan)
+        x = np.arange(n) + (i - (len(results) - 1) / 2) * width
+        scaled = [_MILLI[units[j]][1] * rms[j] for j in range(n)]
+        ax.bar(x, scaled, width * 0.95, color=CONTROLLER_COLORS.get(cname), label=cname)
+        if paper and cname in paper:
+            ax.plot(x, [_MILLI[units[j]][1] * paper[cname][j] for j in range(n)], "k_", ms=14, mew=2.5)
+    ax.set_yscale("log")
+    ax.set_xticks(np.arange(n), [f"{names[j]} [{_MILLI[units[j]][0]}]" for j in range(n)])
+    ax.set_ylabel(f"RMS error, t ≥ {transient:g} s\n[mm or mrad]")
+    ax.grid(axis="y", alpha=0.3, which="both")
+    extra = " (black ticks: the paper)" if paper else ""
+    ax.set_title(f"RMS tracking error per joint, log scale{extra}")
+    ax.legend(fontsize=8, ncol=min(len(results), 7), loc="upper center", bbox_to_anchor=(0.5, -0.18))
+
+
+# ------------------------------------------------------------------------ run
+_RUN_ROWS = ("error", "sliding", "bound_estimate", "friction_estimate", "deadzone", "funnel_gain", "u")
+
+
+def _truth(plant, n):
+    """True Tustin θ_f = [F_c, F_s, F_v] (n, 3) and deadzone (d_r, d_l), or None."""
+    fr = getattr(plant, "friction", None)
+    theta = None
+    if fr is not None and all(hasattr(fr, k) for k in ("coulomb", "static", "viscous")):
+        theta = np.column_stack([np.broadcast_to(getattr(fr, k), (n,)) for k in ("coulomb", "static", "viscous")])
+    dz = getattr(plant, "deadzone", None)
+    dead = None if dz is None else (np.broadcast_to(dz.right, (n,)), np.broadcast_to(dz.left, (n,)))
+    return theta, dead
+
+
+def _draw_row(ax, row: str, res: SimResult, j: int, unit: str, plant, truth) -> bool:
+    """Draw panel ``row`` of joint ``j``; False if the run has no such data."""
+    d = res.diagnostics
+    k = _stride(res.n_steps)
+    t = res.t[::k]
+    label, scale = _MILLI[unit]
+    eff = _EFFORT[unit]
+    if row == "error":
+        ax.plot(t, scale * res.error[::k, j], color="C0", lw=0.9)
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_ylabel(f"e [{label}]")
+    elif row == "sliding":
+        if "s" not in d:
+            return False
+        s = np.abs(d["s"][::k, j])
+        ax.semilogy(t, np.maximum(s, 1e-12), color="C0", lw=0.8, label="|s|")
+        if "funnel_boundary" in d and np.any(d["funnel_boundary"][:, j] > 0):
+            ax.semilogy(t, d["funnel_boundary"][::k, j], "k--", lw=1.2, label="F(t)")
+            out = d.get("outside_funnel")
+            if out is not None and np.any(out[:, j] > 0):
+                mask = out[::k, j] > 0
+                ax.plot(t[mask], np.maximum(s[mask], 1e-12), ".", color="C3", ms=2, label="outside F")
+        ax.set_ylabel(f"|s| [{label}/s]".replace("mm/s", "m/s").replace("mrad/s", "rad/s"))
+        ax.legend(fontsize=7, loc="upper right")
+    elif row == "bound_estimate":
+        if "bound_estimate" not in d:
+            return False
+        K = d["bound_estimate"][::k, j]
+        for c in range(K.shape[-1]):
+            ax.plot(t, K[:, c], lw=0.9, label=f"K̂{c}")
+        ax.set_ylabel("K̂")
+        ax.legend(fontsize=7, ncol=K.shape[-1], loc="upper left")
+    elif row == "friction_estimate":
+        if "friction_estimate" not in d or not np.any(d["friction_estimate"][:, j]):
+            return False
+        th = d["friction_estimate"][::k, j]
+        for c, (name, col) in enumerate(zip(("F̂_c", "F̂_s", "F̂_v"), ("C0", "C1", "C2"))):
+            ax.plot(t, th[:, c], color=col, lw=0.9, label=name)
+            if truth[0] is not None:
+                ax.axhline(truth[0][j, c], color=col, ls="--", lw=1.0)
+        ax.set_ylabel(f"θ̂_f [{eff}, {eff}·s/{unit}]")
+        ax.legend(fontsize=7, ncol=3, loc="upper left", title="dashed: true", title_fontsize=7)
+    elif row == "deadzone":
+        if "deadzone_right" not in d or not (np.any(d["deadzone_right"][:, j]) or np.any(d["deadzone_left"][:, j])):
+            return False
+        ax.plot(t, d["deadzone_right"][::k, j], color="C0", lw=0.9, label="d̂_r")
+        ax.plot(t, d["deadzone_left"][::k, j], color="C1", lw=0.9, label="d̂_l")
+        if truth[1] is not None:
+            ax.axhline(truth[1][0][j], color="C0", ls="--", lw=1.0)
+            ax.axhline(truth[1][1][j], color="C1", ls="--", lw=1.0)
+        ax.set_ylabel(f"deadzone [{eff}]")
+        ax.legend(fontsize=7, ncol=2, loc="upper left", title="dashed: true", title_fontsize=7)
+    elif row == "funnel_gain":
+        if "funnel_gain" not in d or not np.any(d["funnel_boundary"][:, j] if "funnel_boundary" in d else 0):
+            return False
+        ax.plot(t, d["funnel_gain"][::k, j], color="C3", lw=0.9)
+        ax.set_ylabel("ρ̂")
+    elif row == "u":
+        ax.plot(t, res.u[::k, j], color="C0", lw=0.7, label="u (command)")
+        ax.plot(t, res.tau[::k, j], color="C1", lw=0.7, alpha=0.8, label="τ (after deadzone)")
+        ax.set_ylabel(f"u [{eff}]")
+        _clip_spikes(ax, res.u[:, j])
+        ax.legend(fontsize=7, ncol=2, loc="upper right")
+    else:  # pragma: no cover - rows are fixed above
+        raise ValueError(f"unknown panel {row!r}")
+    return True
+
+
+def _clip_spikes(ax, u: np.ndarray) -> None:
+    """Limit the y axis to the 0.1–99.9 % range of u when rare spikes would flatten the trace."""
+    u = u[np.isfinite(u)]
+    if u.size < 100:
+        return
+    lo, hi = np.percentile(u, [0.1, 99.9])
+    pad = 0.25 * max(hi - lo, 1e-12)
+    if u.min() < lo - 4 * pad or u.max() > hi + 4 * pad:
+        ax.set_ylim(lo - pad, hi + pad)
+        ax.text(0.01, 0.03, f"spikes clipped (range {u.min():.3g} … {u.max():.3g})", transform=ax.transAxes,
+                fontsize=7, color="0.35")
+
+
+def _has(res: SimResult, row: str) -> bool:
+    """Whether the run logged what panel ``row`` draws (non-zero for optional estimates)."""
+    d = res.diagnostics
+    if row in ("error", "u"):
+        return True
+    if row == "sliding":
+        return "s" in d
+    if row == "deadzone":
+        return "deadzone_right" in d and bool(np.any(d["deadzone_right"]) or np.any(d["deadzone_left"]))
+    if row == "funnel_gain":
+        return "funnel_gain" in d and "funnel_boundary" in d and bool(np.any(d["funnel_boundary"] > 0))
+    if row == "friction_estimate":
+        return row in d and bool(np.any(d[row]))
+    return row in d
+
+
+def _run_figure(res: SimResult, rows: Sequence[str], plant, transient: float, units, width: float,
+                row_height: float, title: str | None):
+    plt = _pyplot()
+    n = res.n_joints
+    units = _units(res, units)
+    names = _joint_names(res)
+    truth = _truth(plant, n)
+    present = [row for row in rows if _has(res, row)]
+    fig, axes = plt.subplots(len(present), n, figsize=(width, row_height * len(present) + 0.6), sharex=True,
+                             squeeze=False, layout="constrained")
+    for j in range(n):
+        for i, row in enumerate(present):
+            ax = axes[i, j]
+            if not _draw_row(ax, row, res, j, units[j], plant, truth):
+                ax.text(0.5, 0.5, "—", ha="center", va="center", transform=ax.transAxes, color="0.5")
+            _shade(ax, transient)
+            ax.grid(alpha=0.3)
+            if i == 0:
+                ax.set_title(names[j])
+        axes[-1, j].set_xlabel("t [s]")
+    status = "" if res.status == "ok" else f" — {res.status}"
+    fig.suptitle((title or f"{res.meta.get('robot', '')}: {res.meta.get('controller', '')}") + status)
+    return fig
+
+
+def plot_run(res: SimResult, path: str | Path, *, plant=None, transient: float = 0.0,
+             units: Sequence[str] | None = None, title: str | None = None, dpi: int = 110) -> Path:
+    """One run, one column per joint (Fig. 7): e, |s| with F(t), K̂, θ̂_f, d̂, ρ̂ and u.
+
+    Parameters
+    ----------
+    res : SimResult
+    path : str or Path
+        The PNG to write.
+    plant : Plant, optional
+        The true plant: its Tustin friction [F_c, F_s, F_v] and deadzone (d_r, d_l)
+        are drawn dashed beside the estimates.
+    transient : float
+        s, shaded.
+    units : sequence of {"m", "rad"}, optional
+        Per joint; errors are drawn in mm or mrad.
+    title : str, optional
+    dpi : int
+
+    Notes
+    -----
+    Rows a run has no data for (a PD run has no s, no estimates) are left out.
+    """
+    fig = _run_figure(res, _RUN_ROWS, plant, transient, units, width=min(5.0 * res.n_joints, 28.0),
+                      row_height=1.9, title=title)
+    return _save(fig, path, dpi)
+
+
+def replay_png(res: SimResult, *, transient: float = 0.0, units: Sequence[str] | None = None,
+               dpi: int = 90) -> bytes:
+    """PNG bytes of e(t) and |s| against F(t) per joint, for an HTML replay."""
+    fig = _run_figure(res, ("error", "sliding", "u"), None, transient, units,
+                      width=min(3.6 * res.n_joints, 16.0), row_height=1.8, title=None)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
+    _pyplot().close(fig)
+    return buf.getvalue()

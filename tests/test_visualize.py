@@ -1,0 +1,131 @@
+"""The HTML replay holds the robot's geometry, the reference ghost, the animation and the plots."""
+import base64
+import json
+import re
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import umsgpack
+
+from adaptive_rb import visualize
+from adaptive_rb.experiments import prepare, run_controller
+from adaptive_rb.model import load_robot
+
+BLUE, ORANGE = 0x3366CC, 0xF28C26  # the URDF materials (0.2, 0.4, 0.8) and (0.95, 0.55, 0.15), as meshcat ints
+
+
+@pytest.fixture(scope="module")
+def xy_run():
+    preset = prepare("xy_table", duration=1.0)
+    outcome = run_controller(preset, "robust_adaptive")
+    return preset.build_robot(), outcome.result
+
+
+@pytest.fixture(scope="module")
+def xy_html(xy_run, tmp_path_factory):
+    robot, res = xy_run
+    path = tmp_path_factory.mktemp("html") / "xy.html"
+    visualize.export_html(res, robot, path, fps=30)
+    return path.read_text()
+
+
+def scene_commands(text: str) -> list[dict]:
+    m = re.search(r'<script type="application/json" id="meshcat-commands">(.*?)</script>', text, re.S)
+    assert m, "no meshcat command block"
+    return [umsgpack.unpackb(base64.b64decode(c)) for c in json.loads(m.group(1).replace("<\\/", "</"))]
+
+
+def test_html_is_self_contained(xy_html):
+    assert "MeshCat.Viewer" in xy_html and "handle_command_bytearray" in xy_html  # the viewer is inlined
+    assert not re.search(r"<script[^>]+src=", xy_html)
+    assert not re.search(r"<link[^>]+href=", xy_html)
+    png = re.search(r'id="signals"[^>]*src="data:image/png;base64,([A-Za-z0-9+/=]+)"', xy_html)
+    assert png and base64.b64decode(png.group(1))[:8] == b"\x89PNG\r\n\x1a\n"
+    assert len(png.group(1)) > 20_000  # a real figure, not a placeholder
+
+
+def test_html_holds_the_robot_geometry_and_the_ghost(xy_html, xy_run):
+    robot, _ = xy_run
+    objects = {c["path"]: c["object"] for c in scene_commands(xy_html) if c["type"] == "set_object"}
+    names = [g.name for g in robot.visual_model.geometryObjects]
+    for name in names:
+        obj = objects[f"/meshcat/robot/visuals/{name}"]
+        assert obj["geometries"][0]["type"] == "BoxGeometry"
+    base = objects[f"/meshcat/robot/visuals/{names[0]}"]["geometries"][0]
+    # urdf/xy_table.urdf: base plate <box size="0.40 0.40 0.02"/>
+    assert (base["width"], base["height"], base["depth"]) == pytest.approx((0.40, 0.40, 0.02))
+    colours = {o["materials"][0]["color"] for p, o in objects.items() if p.startswith("/meshcat/robot/")}
+    assert BLUE in colours and ORANGE in colours
+    ghosts = [o for p, o in objects.items() if p.startswith("/meshcat/reference/")]
+    moving = [g for g in robot.visual_model.geometryObjects if g.parentJoint != 0]
+    assert len(ghosts) == len(moving) >= 2
+    for g in ghosts:
+        mat = g["materials"][0]
+        assert mat["transparent"] and mat["opacity"] == pytest.approx(visualize.GHOST_COLOR[3])
+
+
+def test_animation_follows_q_and_the_ghost_follows_q_d(xy_html, xy_run):
+    robot, res = xy_run
+    cmds = scene_commands(xy_html)
+    assert cmds[-1]["type"] == "set_animation"  # replayed after the objects it moves
+    clips = {a["path"]: a["clip"] for a in cmds[-1]["animations"]}
+    geoms = robot.visual_model.geometryObjects
+    carriage = geoms[len(geoms) - 1]  # the Y carriage: moves with both axes
+    frames = visualize._frames(res, 30)
+    assert len(frames) == 30  # 1 s at 30 fps, decimated from 1000 steps
+    data, gdata = robot.model.createData(), robot.visual_model.createData()
+    gid = len(geoms) - 1
+    for node, series in (("robot", res.q), ("reference", res.q_d)):
+        clip = clips[f"/meshcat/{node}/visuals/{carriage.name}"]
+        assert clip["fps"] == 30
+        track = next(t for t in clip["tracks"] if t["name"] == ".position")
+        assert [k["time"] for k in track["keys"]] == list(range(len(frames)))
+        for key, k in zip(track["keys"][::7], frames[::7]):
+            pin.forwardKinematics(robot.model, data, series[k])
+            pin.updateGeometryPlacements(robot.model, data, robot.visual_model, gdata)
+            np.testing.assert_allclose(key["value"], gdata.oMg[gid].translation, atol=1e-12)
+    # the robot lags its reference: their carriage tracks differ by the tracking error
+    pos = lambda node: np.array([k["value"] for k in next(  # noqa: E731
+        t for t in clips[f"/meshcat/{node}/visuals/{carriage.name}"]["tracks"] if t["name"] == ".position")["keys"]])
+    np.testing.assert_allclose((pos("robot") - pos("reference"))[:, :2], res.error[frames], atol=1e-12)
+
+
+def test_robot_without_visuals_gets_joint_markers(tmp_path):
+    urdf = """<robot name="bare">
+      <link name="base"/><link name="l1"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01"
+        ixy="0" ixz="0" iyz="0"/></inertial></link>
+      <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+        <limit lower="-3" upper="3" effort="10" velocity="5"/></joint></robot>"""
+    robot = load_robot(urdf)
+    rec = visualize.SceneRecorder()
+    import meshcat
+
+    visualize.build_scene(meshcat.Visualizer(window=rec), robot)
+    objects = [umsgpack.unpackb(c) for c in rec.commands()]
+    spheres = [c for c in objects if c["type"] == "set_object" and c["object"]["geometries"][0]["type"]
+               == "SphereGeometry"]
+    assert len(spheres) == 2  # the robot's marker and the ghost's
+
+
+def test_recorder_delete_drops_a_subtree():
+    import meshcat
+    import meshcat.geometry as g
+
+    rec = visualize.SceneRecorder()
+    vis = meshcat.Visualizer(window=rec)
+    vis["a/b"].set_object(g.Box([1, 1, 1]))
+    vis["a/c"].set_object(g.Sphere(1.0))
+    vis["a/b"].delete()
+    paths = [umsgpack.unpackb(c)["path"] for c in rec.commands()]
+    assert paths == ["/meshcat/a/c"]
+
+
+def test_export_rejects_a_run_of_another_robot(xy_run, tmp_path):
+    _, res = xy_run
+    one_joint = res.truncated(res.n_steps)
+    for name in ("q", "v", "q_meas", "v_meas", "q_d", "v_d", "a_d", "u", "tau", "friction", "disturbance"):
+        setattr(one_joint, name, getattr(res, name)[:, :1])
+    arm = prepare("two_link_arm").build_robot()
+    with pytest.raises(ValueError, match="the run has 1 joints, robot 'two_link_arm' has 2"):
+        visualize.export_html(one_joint, arm, tmp_path / "x.html")
