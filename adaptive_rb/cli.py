@@ -255,6 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated (default: those with a [controllers.NAME] section, in the order "
                         "pd, pid, model_based, sliding_mode, adaptive_no_comp, adaptive, robust_adaptive)")
     p.set_defaults(func=_cmd_compare)
+
+    from .montecarlo import add_subparser as add_montecarlo  # adaptive-rb montecarlo PRESET --runs N ...
+    add_montecarlo(sub)
     return parser
 
 

@@ -1,0 +1,87 @@
+"""Monte-Carlo studies, gain sweeps, the Dask split and the CLI."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from adaptive_rb.montecarlo import draw_plants, gain_sets, run_study, sweep
+from adaptive_rb.presets import load_preset
+
+GAINS = {"adaptive": {"feedback_gain": [3000.0, 1500.0], "slope": 50.0},
+         "robust_adaptive": {"feedback_gain": [3000.0, 1500.0], "slope": 50.0}}
+
+
+@pytest.fixture(scope="module")
+def xy():
+    return load_preset("xy_table")
+
+
+def test_draws_follow_the_documented_distributions(xy):
+    p = 0.3
+    d = draw_plants(xy, 400, p, seed=5)
+    f = xy.build_plant().friction
+    dz = xy.build_plant().deadzone
+    assert np.all((d.inertia_scale >= 1 - p) & (d.inertia_scale <= 1 + p))
+    assert np.all((d.coulomb >= (1 - p) * f.coulomb) & (d.coulomb <= (1 + p) * f.coulomb))
+    assert np.all(d.static >= d.coulomb)
+    assert np.all(d.deadzone_right >= 0) and np.all(d.deadzone_left <= 0)
+    assert np.all((d.deadzone_left >= (1 + p) * dz.left) & (d.deadzone_left <= (1 - p) * dz.left))
+    assert np.all((d.disturbance >= 0) & (d.disturbance <= 1 + p))
+    assert len(set(d.sensor_seed.tolist())) == 400
+    again = draw_plants(xy, 400, p, seed=5)
+    np.testing.assert_array_equal(d.static, again.static)
+    nominal = draw_plants(xy, 3, 0.0, seed=5)
+    np.testing.assert_array_equal(nominal.coulomb, np.broadcast_to(f.coulomb, (3, 2)))
+    np.testing.assert_array_equal(nominal.disturbance, 1.0)
+    with pytest.raises(ValueError, match="perturb must be in"):
+        draw_plants(xy, 3, 1.2)
+
+
+def test_study_is_independent_of_the_split(xy):
+    kw = dict(runs=5, perturb=0.3, seed=2, duration=0.4, gains=GAINS)
+    one = run_study(xy, ["adaptive", "robust_adaptive"], chunks=1, **kw)
+    three = run_study(xy, ["adaptive", "robust_adaptive"], chunks=3, **kw)
+    for name in one.per_run:
+        np.testing.assert_array_equal(one.per_run[name]["rms_error"], three.per_run[name]["rms_error"])
+        np.testing.assert_array_equal(one.per_run[name]["funnel_violations"],
+                                      three.per_run[name]["funnel_violations"])
+    st = one.stats["robust_adaptive"]
+    assert len(st["rms_median"]) == 2 and st["failures"]["diverged"] == 0
+    summary = json.loads(json.dumps(one.summary()))
+    assert summary["perturbation"]["perturb"] == 0.3
+
+
+def test_dask_local_cluster_gives_the_local_numbers(xy):
+    pytest.importorskip("dask.distributed")
+    kw = dict(runs=6, perturb=0.3, seed=11, duration=0.3, gains=GAINS)
+    local = run_study(xy, ["robust_adaptive"], chunks=1, **kw)
+    dask = run_study(xy, ["robust_adaptive"], workers=2, chunks=4, **kw)
+    np.testing.assert_array_equal(local.per_run["robust_adaptive"]["rms_error"],
+                                  dask.per_run["robust_adaptive"]["rms_error"])
+    assert local.stats == dask.stats
+
+
+def test_sweep_ranks_gain_sets(xy):
+    res = sweep(xy, "adaptive", grid={"feedback_gain": [[300.0, 150.0], [3000.0, 1500.0]], "slope": [50.0]},
+                duration=0.5)
+    assert len(res.ranked) == 2
+    scores = [r["score"] for r in res.ranked]
+    assert scores == sorted(scores)
+    assert res.best["gains"]["feedback_gain"] == [3000.0, 1500.0]
+    assert len(gain_sets(ranges={"slope": (1.0, 100.0)}, samples=4, seed=0)) == 4
+
+
+def test_cli_montecarlo_json():
+    exe = Path(sys.executable).with_name("adaptive-rb")
+    out = subprocess.run([str(exe), "montecarlo", "xy_table", "--runs", "8", "--duration", "1", "--json"],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert set(data["controllers"]) == {"adaptive", "robust_adaptive"}
+    for st in data["controllers"].values():
+        assert len(st["rms_median"]) == 2 and len(st["rms_p95"]) == 2 and len(st["rms_worst"]) == 2
+        assert set(st["failures"]) == {"diverged", "funnel_violation", "total"}
+    assert data["runs"] == 8 and "inertia_scale" in data["perturbation"]
