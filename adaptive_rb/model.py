@@ -388,7 +388,8 @@ def load_example_robot(name: str, lock_joints: Sequence[str] | None = None,
     loader = robots_loader.ROBOTS[name]()
     urdf_path = Path(loader.df_path)
     text, continuous = _read_urdf(urdf_path.read_text(), f"{str(urdf_path)!r}")
-    model, visual = _build(text, str(urdf_path), [loader.model_path, str(Path(loader.model_path).parent)],
+    model, visual = _build(text, str(urdf_path), [loader.model_path, str(Path(loader.model_path).parent),
+                                                  str(Path(loader.model_path).parent.parent)],
                            bool(loader.free_flyer))
     q_ref = None
     if lock_joints:

@@ -267,10 +267,8 @@ class Preset:
         extra = set(r)
         if kind == "sinusoid":
             allowed = {"amplitude", "frequency", "phase", "offset"}
-            ref = Sinusoid(**{"amplitude": np.zeros(n), "frequency": 0.0,
-                              **pick("amplitude", "frequency", "phase", "offset")})
-            if np.ndim(ref.amplitude) and ref.n_joints != n:
-                raise ValueError(f"reference.amplitude must have {n} entries; got {ref.n_joints}")
+            kw = {"frequency": 0.0, **pick("frequency", "phase", "offset")}
+            ref = Sinusoid(amplitude=np.broadcast_to(np.asarray(r.get("amplitude", 0.0), dtype=float), (n,)), **kw)
         elif kind == "minimum_jerk":
             allowed = {"start", "goal", "move_duration"}
             ref = MinimumJerk(start=np.broadcast_to(r.get("start", 0.0), (n,)),

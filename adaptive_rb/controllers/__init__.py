@@ -30,7 +30,8 @@ COMPENSATIONS = ("friction", "deadzone")
 _PD = {"kp": 100.0, "kd": 20.0, "gravity_compensation": False}
 _PID = {**_PD, "ki": 0.0, "integral_limit": float("inf")}
 _SURFACE = {"slope": 10.0, "feedback_gain": 10.0}
-_MODEL_BASED = {**_SURFACE, "switching_gain": 0.0, "sign": "tanh", "boundary_layer": 0.01}
+_MODEL_BASED = {**_SURFACE, "switching_gain": 0.0, "sign": "tanh", "boundary_layer": 0.01,
+                "friction_velocity": "measured"}
 _SLIDING_MODE = {**_SURFACE, "switching_gain": 1.0, "sign": "exact", "boundary_layer": 0.01,
                  "deadzone_right": 0.0, "deadzone_left": 0.0}
 _ADAPTIVE_CORE = {**_SURFACE, "sign": "tanh", "boundary_layer": 0.01, "regressor": "global",
@@ -175,7 +176,8 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
         return ModelBasedController(n, dt, r, g["slope"], g["feedback_gain"], g["switching_gain"], sign=g["sign"],
                                     boundary_layer=g["boundary_layer"], friction=_truth(plant_truth, "friction"),
                                     deadzone=_truth(plant_truth, "deadzone"),
-                                    disturbance=_truth(plant_truth, "disturbance"))
+                                    disturbance=_truth(plant_truth, "disturbance"),
+                                    friction_velocity=g["friction_velocity"])
     if name == "sliding_mode":
         return SlidingModeController(n, dt, **g)
     if name == "adaptive_no_comp":

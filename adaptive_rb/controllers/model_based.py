@@ -39,6 +39,9 @@ class ModelBasedController:
         δ > 0, m/s or rad/s.
     friction : object, optional
         True friction with ``force(v) -> (n,)`` (e.g. ``TustinFriction``), evaluated at q̇.
+    friction_velocity : {"measured", "desired"}
+        Evaluate the true friction at the measured q̇ (eq. 16) or at q̇_d (robust to
+        velocity noise and to a stuck joint, where F_f(0) = 0 would give no help).
     deadzone : object, optional
         True deadzone with ``right`` (n,), ``left`` (n,) (and optional ``slope_right``,
         ``slope_left``); inverted exactly: u = d_r + u_d/m_r for u_d > 0,
@@ -58,8 +61,11 @@ class ModelBasedController:
 
     def __init__(self, n_joints: int, dt: float, robot, slope: ArrayLike = 10.0, feedback_gain: ArrayLike = 10.0,
                  switching_gain: ArrayLike = 0.0, *, sign: str = "tanh", boundary_layer: ArrayLike = 0.01,
-                 friction=None, deadzone=None, disturbance=None):
+                 friction=None, deadzone=None, disturbance=None, friction_velocity: str = "measured"):
         owner = self._owner
+        if friction_velocity not in ("measured", "desired"):
+            raise ValueError(f"{owner}.friction_velocity must be 'measured' or 'desired'; got {friction_velocity!r}")
+        self.friction_velocity = friction_velocity
         self.surface = SlidingSurface(n_joints, slope)
         n = self.n_joints = self.surface.n_joints
         self.dt = positive_scalar(f"{owner}.dt", dt)
@@ -115,7 +121,8 @@ class ModelBasedController:
             u_m = self._model(q, v, sig.v_r, sig.a_r)
         else:
             u_m = np.array([self._model(q[b], v[b], sig.v_r[b], sig.a_r[b]) for b in range(q.shape[0])])
-        u_f = np.asarray(self.friction.force(v), dtype=float) if self.friction is not None else zeros
+        v_f = v if self.friction_velocity == "measured" else np.broadcast_to(v_d, q.shape)
+        u_f = np.asarray(self.friction.force(v_f), dtype=float) if self.friction is not None else zeros
         u_dist = np.broadcast_to(np.asarray(self.disturbance(t), dtype=float), q.shape) \
             if self.disturbance is not None else zeros
         u_sw = self.switching.torque(sig)
