@@ -16,6 +16,7 @@ disturbance (per joint)       constant, amplitude and step × one factor U[0, 1 
                               (p = 0: nominal); frequency, phase, step time nominal
 saturation, sensor levels     nominal
 sensor noise seed             an independent seed per run (from ``seed``)
+payload (optional)            U[0, payload] kg point mass on the last link (per-run models)
 ============================  ==========================================================
 
 All parameters are drawn up front from ``seed``, then split into chunks, so a fixed
@@ -41,7 +42,7 @@ if TYPE_CHECKING:  # the heavy imports (Pinocchio) wait until a study runs, so t
     from .presets import Preset
 
 __all__ = ["PlantDraws", "draw_plants", "run_study", "StudyResult", "sweep", "SweepResult", "PERTURBATION",
-           "add_subparser", "main"]
+           "add_subparser", "main", "gain_sets", "plot_study", "with_payload"]
 
 PERTURBATION = {
     "inertia_scale": "alpha ~ U[1-p, 1+p] per run: all link masses, inertias and the armature x alpha",
@@ -53,6 +54,7 @@ PERTURBATION = {
     "disturbance": "constant, amplitude, step x U[0, 1+p] per joint (nominal for p = 0)",
     "saturation": "nominal",
     "sensor": "nominal levels; independent noise seed per run",
+    "payload": "optional: U[0, payload] kg point mass at the last joint frame (per-run models, slower path)",
 }
 
 DEFAULT_CONTROLLERS = ("adaptive", "robust_adaptive")
@@ -88,6 +90,7 @@ class PlantDraws:
     deadzone_left: np.ndarray
     disturbance: np.ndarray
     sensor_seed: np.ndarray
+    payload: np.ndarray | None = None
 
     @property
     def runs(self) -> int:
@@ -98,7 +101,8 @@ class PlantDraws:
         return PlantDraws(self.perturb, self.seed,
                           **{k: getattr(self, k)[index] for k in ("inertia_scale", "coulomb", "static", "viscous",
                                                                   "deadzone_right", "deadzone_left", "disturbance",
-                                                                  "sensor_seed")})
+                                                                  "sensor_seed")},
+                          payload=None if self.payload is None else self.payload[index])
 
     def repeat(self, times: int) -> "PlantDraws":
         """Every run ``times`` times in a row-block layout (block b is a copy of all runs)."""
@@ -138,11 +142,25 @@ class PlantDraws:
         kw["sensor"] = {"resolution": s.resolution, "position_noise": s.position_noise,
                         "velocity_noise": s.velocity_noise, "velocity": s.velocity,
                         "velocity_cutoff": s.velocity_cutoff, "seed": self.sensor_seed}
-        return BatchPlant(nominal.robot, R, friction=kind, inertia_scale=self.inertia_scale,
+        models = None
+        if self.payload is not None and np.any(self.payload > 0):
+            models = [with_payload(nominal.robot.model, m) for m in self.payload]
+        return BatchPlant(nominal.robot, R, friction=kind, inertia_scale=self.inertia_scale, models=models,
                           num_threads=num_threads, stick_solver=stick_solver, **kw)
 
 
-def draw_plants(preset: str | Preset, runs: int, perturb: float = 0.3, seed: int = 0) -> PlantDraws:
+def with_payload(model, mass: float):
+    """A copy of ``model`` with a point mass ``mass`` (kg) at the origin of the last joint's frame."""
+    import pinocchio as pin
+
+    out = model.copy()
+    j = out.njoints - 1
+    out.inertias[j] = out.inertias[j] + pin.Inertia(float(mass), np.zeros(3), np.zeros((3, 3)))
+    return out
+
+
+def draw_plants(preset: str | Preset, runs: int, perturb: float = 0.3, seed: int = 0,
+                payload: float = 0.0) -> PlantDraws:
     """Draw ``runs`` plants around ``preset`` (distributions in the module docstring).
 
     Parameters
@@ -152,6 +170,10 @@ def draw_plants(preset: str | Preset, runs: int, perturb: float = 0.3, seed: int
     perturb : float
         p in [0, 1).
     seed : int
+    payload : float
+        Largest payload, kg: a point mass U[0, payload] at the last joint's frame origin per
+        run (0: none). A payload changes the model, so those runs use a model each (the
+        slower path of :class:`~adaptive_rb.batch.BatchPlant`).
 
     Returns
     -------
@@ -180,7 +202,10 @@ def draw_plants(preset: str | Preset, runs: int, perturb: float = 0.3, seed: int
     dz = nominal.deadzone
     right = (dz.right if dz is not None else 0.0) * f_r
     left = (dz.left if dz is not None else 0.0) * f_l
-    return PlantDraws(p, int(seed), alpha, coulomb, static, viscous, right, left, f_d, seeds)
+    if payload < 0:
+        raise ValueError(f"draw_plants.payload must be >= 0 kg; got {payload!r}")
+    load = rng.uniform(0.0, payload, R) if payload > 0 else None  # drawn last: the other draws do not move
+    return PlantDraws(p, int(seed), alpha, coulomb, static, viscous, right, left, f_d, seeds, load)
 
 
 # ------------------------------------------------------------------ chunks

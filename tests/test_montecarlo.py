@@ -85,3 +85,24 @@ def test_cli_montecarlo_json():
         assert len(st["rms_median"]) == 2 and len(st["rms_p95"]) == 2 and len(st["rms_worst"]) == 2
         assert set(st["failures"]) == {"diverged", "funnel_violation", "total"}
     assert data["runs"] == 8 and "inertia_scale" in data["perturbation"]
+
+
+def test_payload_uses_per_run_models_and_matches_simulate():
+    import warnings
+
+    from adaptive_rb.batch import simulate_batch
+    from adaptive_rb.simulate import simulate
+
+    p = load_preset("two_link_arm")
+    draws = draw_plants(p, 2, 0.2, seed=1, payload=0.5)
+    assert np.all((draws.payload >= 0) & (draws.payload <= 0.5))
+    np.testing.assert_array_equal(draws.static, draw_plants(p, 2, 0.2, seed=1).static)  # payload drawn last
+    bp = draws.batch_plant(p)
+    assert bp.models is not None
+    ctrl = lambda: p.build_controller("adaptive")  # noqa: E731
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = simulate_batch(bp, ctrl(), p.build_reference(), 0.3, integrator="rk4", record=True)
+        single = simulate(bp.plant(1), ctrl(), p.build_reference(), 0.3, integrator="rk4")
+    # per-run models use Plant's own calls; α only rescales τ and the holding forces
+    np.testing.assert_allclose(res.trace["q"][:, 1], single.q, rtol=0, atol=1e-9 * np.abs(single.q).max())
