@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike
 
 from ._validate import per_joint, state_vector, unknown_name
 
-__all__ = ["Robot", "load_robot", "data_dir", "example_robot_names"]
+__all__ = ["Robot", "load_robot", "load_example_robot", "data_dir", "example_robot_names", "chain_urdf"]
 
 
 def data_dir(kind: str) -> Path:
@@ -408,3 +408,31 @@ def _finish(model, visual, name, src, continuous, lock_joints, armature, q_ref) 
         model.armature = per_joint(f"{name}.armature", armature, model.nv, rule=">= 0").copy()
     robot = Robot(model, name, visual, source=src, continuous=continuous)
     return robot
+
+
+def chain_urdf(n: int, length: float = 0.1, mass: float = 0.2) -> str:
+    """An n-link planar revolute chain (axes along z, so gravity does no work), as a URDF string.
+
+    Parameters
+    ----------
+    n : int
+        Number of links and joints, ≥ 1.
+    length : float
+        Link length, m (uniform bars, centre of mass at mid-length).
+    mass : float
+        Link mass, kg.
+    """
+    if int(n) != n or n < 1:
+        raise ValueError(f"chain_urdf.n must be an integer >= 1; got {n!r}")
+    parts = ['<?xml version="1.0"?>', f'<robot name="chain{n}">', '<link name="link0"/>']
+    inertia = mass * length ** 2 / 12
+    for i in range(1, int(n) + 1):
+        parts.append(
+            f'<joint name="joint{i}" type="revolute"><parent link="link{i - 1}"/><child link="link{i}"/>'
+            f'<origin xyz="{length if i > 1 else 0.0} 0 0" rpy="0 0 0"/><axis xyz="0 0 1"/>'
+            f'<limit lower="-3.0" upper="3.0" effort="50" velocity="10"/></joint>')
+        parts.append(
+            f'<link name="link{i}"><inertial><origin xyz="{length / 2} 0 0" rpy="0 0 0"/><mass value="{mass}"/>'
+            f'<inertia ixx="1e-5" ixy="0" ixz="0" iyy="{inertia}" iyz="0" izz="{inertia}"/></inertial></link>')
+    parts.append("</robot>")
+    return "\n".join(parts)

@@ -76,25 +76,8 @@ def per_call(fn: Callable[[], object], number: int, repeat: int) -> dict:
     return {"median_us": float(med), "iqr_us": float(q3 - q1), "min_us": float(times.min())}
 
 
-def chain_urdf(n: int) -> str:
-    """An n-link planar revolute chain (axes along z, so gravity does no work), as a URDF string."""
-    parts = ['<?xml version="1.0"?>', f'<robot name="chain{n}">', '<link name="link0"/>']
-    length, mass = 0.1, 0.2
-    for i in range(1, n + 1):
-        ixx = mass * length ** 2 / 12
-        parts.append(
-            f'<joint name="joint{i}" type="revolute"><parent link="link{i - 1}"/><child link="link{i}"/>'
-            f'<origin xyz="{length if i > 1 else 0.0} 0 0" rpy="0 0 0"/><axis xyz="0 0 1"/>'
-            f'<limit lower="-3.0" upper="3.0" effort="50" velocity="10"/></joint>')
-        parts.append(
-            f'<link name="link{i}"><inertial><origin xyz="{length / 2} 0 0" rpy="0 0 0"/><mass value="{mass}"/>'
-            f'<inertia ixx="1e-5" ixy="0" ixz="0" iyy="{ixx}" iyz="0" izz="{ixx}"/></inertial></link>')
-    parts.append("</robot>")
-    return "\n".join(parts)
-
-
 def chain_setup(n: int, tmp: Path):
-    from adaptive_rb.model import load_robot
+    from adaptive_rb.model import chain_urdf, load_robot
     from adaptive_rb.nonlinearities import Deadzone, TustinFriction
     from adaptive_rb.plant import Plant
     from adaptive_rb.reference import Sinusoid

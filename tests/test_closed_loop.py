@@ -1,0 +1,200 @@
+"""Closed-loop behaviour of every controller on the paper's plants (friction, deadzone,
+disturbance, quantized differenced encoders), and on 7- and 30-joint arms.
+
+Runs are 10 s at 1 kHz with the RMS taken after the presets' 2 s transient; the
+figures quoted below are the ones measured for these exact runs.
+"""
+import numpy as np
+import pytest
+
+import adaptive_rb as ar
+from adaptive_rb.controllers import make_controller
+from adaptive_rb.metrics import chattering, funnel_violations, max_error, rms_error
+from adaptive_rb.model import chain_urdf
+
+DURATION, TRANSIENT = 10.0, 2.0
+_CACHE = {}
+
+
+def run(preset_name, controller, duration=DURATION, overrides=None, **gains):
+    key = (preset_name, controller, duration, repr(overrides), repr(sorted(gains.items())))
+    if key not in _CACHE:
+        p = ar.load_preset(preset_name)
+        if overrides:
+            p = p.with_overrides(overrides)
+        plant = p.build_plant()
+        ctrl = p.build_controller(controller, plant=plant, **gains)
+        _CACHE[key] = ar.simulate(plant, ctrl, p.build_reference(), duration, progress=False)
+    return _CACHE[key]
+
+
+def rms(preset_name, controller, **kw):
+    return rms_error(run(preset_name, controller, **kw), TRANSIENT)
+
+
+# ----------------------------------------------------------------- bounds
+# RMS bounds per joint, m (XY table) or rad (arm). Measured (10 s): XY table, µm:
+# pd 35/33, pid 2.0/2.2, model_based 0.8/2.0, sliding_mode 3.7/4.5, adaptive_no_comp
+# 194/149, adaptive 6.3/5.3, robust_adaptive 4.9/5.0. Arm, mrad: pd 14.5/5.1, pid
+# 0.19/0.25, model_based 0.008/0.022, sliding_mode 0.34/0.75, adaptive_no_comp 2.1/1.9,
+# adaptive 1.17/0.59, robust_adaptive 0.54/0.39. Each bound is 1.5× the larger joint's
+# figure: tight enough that a sign error, a lost module or a halved gain fails it.
+BOUNDS = {
+    ("xy_table", "pd"): 53e-6, ("xy_table", "pid"): 3.4e-6, ("xy_table", "model_based"): 3.0e-6,
+    ("xy_table", "sliding_mode"): 6.8e-6, ("xy_table", "adaptive_no_comp"): 291e-6,
+    ("xy_table", "adaptive"): 9.5e-6, ("xy_table", "robust_adaptive"): 7.5e-6,
+    ("two_link_arm", "pd"): 22e-3, ("two_link_arm", "pid"): 0.38e-3, ("two_link_arm", "model_based"): 0.033e-3,
+    ("two_link_arm", "sliding_mode"): 1.1e-3, ("two_link_arm", "adaptive_no_comp"): 3.2e-3,
+    ("two_link_arm", "adaptive"): 1.8e-3, ("two_link_arm", "robust_adaptive"): 0.81e-3,
+}
+
+
+@pytest.mark.parametrize("preset_name, controller", list(BOUNDS))
+def test_every_controller_tracks_within_its_bound(preset_name, controller):
+    res = run(preset_name, controller)
+    assert res.status == "ok"
+    r = rms_error(res, TRANSIENT)
+    assert np.all(r < BOUNDS[preset_name, controller]), r
+
+
+def test_pd_error_is_set_by_stiction_over_stiffness():
+    """PD holds the XY table where (F_s + d_r)/k_p balances: 36 µm on X, 36 µm on Y."""
+    p = ar.load_preset("xy_table")
+    fr, dz, kp = p.section("plant", "friction"), p.section("plant", "deadzone"), p.gains("pd")["kp"]
+    stick = (np.array(fr["static"]) + np.array(dz["right"])) / np.array(kp)
+    r = rms("xy_table", "pd")
+    assert np.all((0.6 * stick < r) & (r < 1.2 * stick)), (r, stick)
+
+
+@pytest.mark.parametrize("preset_name", ["xy_table", "two_link_arm"])
+def test_orderings_of_the_adaptive_family(preset_name):
+    """Oracle < robust adaptive < adaptive < adaptive without compensation, on every joint."""
+    r = {c: rms(preset_name, c) for c in ("model_based", "robust_adaptive", "adaptive", "adaptive_no_comp")}
+    assert np.all(r["robust_adaptive"] < r["adaptive"]), r
+    assert np.all(r["adaptive"] < 0.7 * r["adaptive_no_comp"]), r  # measured 0.03 (XY), 0.56 and 0.31 (arm)
+    assert np.all(r["model_based"] < r["robust_adaptive"]), r
+
+
+@pytest.mark.parametrize("plant, larger", [
+    ({}, "friction"),  # the preset: F_s = 30/15 N against deadzones of 6/3 N
+    ({"plant.friction.coulomb": [4.0, 2.0], "plant.friction.static": [6.0, 3.0],
+      "plant.deadzone.right": [30.0, 15.0], "plant.deadzone.left": [-25.0, -12.0]}, "deadzone"),
+])
+def test_the_larger_nonlinearitys_compensation_matters_more(plant, larger):
+    """Paper Fig. 5(g)(h) found the deadzone compensation mattered more on its rig. Here the
+    ordering follows whichever nonlinearity is larger, and each alone beats none. Both together
+    are not always better than the better one alone on every axis (measured: Y 5.3 µm with
+    both, 4.9 µm with friction only): the two sign-like feed-forwards share one identifiable sum."""
+    kw = {"overrides": plant} if plant else {}
+    only_dz = rms("xy_table", "adaptive", compensation=["deadzone"], **kw)
+    only_fr = rms("xy_table", "adaptive", compensation=["friction"], **kw)
+    both = rms("xy_table", "adaptive", **kw)
+    none = rms("xy_table", "adaptive_no_comp", **kw)
+    assert np.all(np.maximum(only_dz, only_fr) < none)
+    if larger == "deadzone":
+        assert np.all(only_dz < only_fr), (only_dz, only_fr)
+    else:
+        assert np.all(only_fr < only_dz), (only_fr, only_dz)
+    assert np.all(both < none / 3), (both, none)
+
+
+@pytest.mark.parametrize("preset_name", ["xy_table", "two_link_arm"])
+def test_s_stays_inside_a_feasible_funnel(preset_name):
+    res = run(preset_name, "robust_adaptive")
+    assert np.all(funnel_violations(res, TRANSIENT) == 0)
+    s, F = res.diagnostics["s"], res.diagnostics["funnel_boundary"]
+    late = res.t >= TRANSIENT
+    assert np.all(np.abs(s[late]) < F[late])
+
+
+def test_leaving_an_infeasible_funnel_never_gives_nan():
+    """ε_∞ = 1e-6 m/s is below the s noise: the funnel is left on most steps, u stays finite."""
+    res = run("xy_table", "robust_adaptive", duration=3.0, funnel_final=1e-6, funnel_initial=1e-5)
+    assert res.status == "ok"
+    assert funnel_violations(res, 0.0).min() > 1000
+    assert np.all(np.isfinite(res.u)) and np.all(np.isfinite(res.diagnostics["u_funnel"]))
+    assert np.all(np.abs(res.u) <= ar.load_robot("xy_table").limits.effort * 10)
+
+
+def test_robust_adaptive_chatters_far_less_than_sign_smc():
+    """Total variation of u per second: robust adaptive ≪ sign-SMC at comparable error."""
+    ra, smc = run("xy_table", "robust_adaptive"), run("xy_table", "sliding_mode")
+    assert np.all(rms_error(ra, TRANSIENT) < 1.5 * rms_error(smc, TRANSIENT))
+    assert np.all(chattering(ra, TRANSIENT) < chattering(smc, TRANSIENT) / 4)
+
+
+def test_estimates_move_toward_the_truth_and_stay_bounded_over_300_s():
+    """XY table at 10 mm, 2 rad/s (v ≫ v_s, so the Coulomb level is excited) with extra
+    position noise, 300 s.
+
+    While u_d and q̇ share their sign the deadzone width and the Coulomb level enter the
+    plant only as their sum, so the sums d̂_r + F̂_c and |d̂_l| + F̂_c are what can
+    converge (measured after 250 s: 30.4 vs 26 N and 27.1 vs 24 N on X, 12.0 vs 13 N and
+    13.9 vs 12 N on Y). F̂_v is not checked: F_v v is 3 N at these speeds and its regressor v
+    (0.02 m/s) is 50× smaller than the others', so at a rate shared by the three it barely moves.
+    """
+    ov = {"reference.amplitude": [0.01, 0.01], "reference.frequency": [2.0, 2.5],
+          "plant.sensor.position_noise": [2e-7, 2e-7]}
+    res = run("xy_table", "adaptive", duration=300.0, overrides=ov)
+    p = ar.load_preset("xy_table")
+    fr, dz = p.section("plant", "friction"), p.section("plant", "deadzone")
+    d = res.diagnostics
+    theta, d_r, d_l = d["friction_estimate"], d["deadzone_right"], d["deadzone_left"]
+    end = res.t >= 250.0
+    right = np.mean(d_r[end] + theta[end, :, 0], axis=0)
+    left = np.mean(-d_l[end] + theta[end, :, 0], axis=0)
+    true_right = np.array(dz["right"]) + np.array(fr["coulomb"])
+    true_left = -np.array(dz["left"]) + np.array(fr["coulomb"])
+    start_error = np.abs(true_right)  # estimates start at zero
+    assert np.all(np.abs(right - true_right) < 0.25 * start_error), (right, true_right)
+    assert np.all(np.abs(left - true_left) < 0.25 * true_left), (left, true_left)
+    # bounded: no estimate grows over the last 100 s beyond what it reached by 200 s
+    for name in ("friction_estimate", "deadzone_right", "deadzone_left", "bound_estimate"):
+        x = np.abs(d[name])
+        assert np.all(np.isfinite(x))
+        mid, last = x[(res.t >= 100) & (res.t < 200)].max(axis=0), x[res.t >= 200].max(axis=0)
+        assert np.all(last <= 1.1 * mid + 1e-9), name
+
+
+def test_panda_tracks_with_the_same_controller_class():
+    res = run("panda", "robust_adaptive", duration=5.0)
+    ctrl = ar.load_preset("panda").build_controller("robust_adaptive")
+    assert type(ctrl).__name__ == "RobustAdaptiveController"
+    amp = ar.load_preset("panda").build_reference().amplitude
+    r = rms_error(res, 1.0)
+    # measured 0.05–7 mrad: under 5 % of each joint's 0.2–0.3 rad amplitude
+    assert np.all(r < 0.05 * amp), r / amp
+
+
+def test_thirty_joint_chain():
+    """A geared 30-joint planar chain (armature 1 kg·m², links 5 cm, 0.1 kg): the same class tracks.
+
+    Measured: robust adaptive 6.2 % of the 0.05 rad amplitude (adaptive 7.4 %, PD 7.5 %).
+    """
+    n = 30
+    robot = ar.load_robot(chain_urdf(n, length=0.05, mass=0.1), armature=1.0)
+    plant = ar.Plant(robot, friction=ar.TustinFriction(0.2, 0.3, 0.1, 0.02, n_joints=n),
+                     deadzone=ar.Deadzone(0.1, -0.1, n_joints=n))
+    ref = ar.Sinusoid(np.full(n, 0.05), np.linspace(0.5, 1.5, n))
+    gains = dict(slope=10.0, feedback_gain=30.0, boundary_layer=0.01, bound_adaptation_rate=0.01,
+                 bound_leakage=0.05, regressor="local", finite_time_gain=0.1, friction_velocity="desired",
+                 stribeck_velocity=0.02, deadzone_leakage=0.05)
+    out = {}
+    for name, extra in (("adaptive", {}), ("robust_adaptive", {"funnel_final": 0.2, "funnel_initial_gain": 3.0})):
+        ctrl = make_controller(name, n, 1e-3, **gains, **extra)
+        res = ar.simulate(plant, ctrl, ref, 3.0, progress=False)
+        assert res.status == "ok"
+        out[name] = rms_error(res, 1.0)
+    assert np.all(out["robust_adaptive"] < 0.1 * 0.05), out["robust_adaptive"]
+    assert out["robust_adaptive"].max() < out["adaptive"].max()
+
+
+def test_simulate_resets_the_controller_and_reproduces_bit_for_bit():
+    p = ar.load_preset("two_link_arm")
+    plant = p.build_plant()
+    ctrl = p.build_controller("robust_adaptive", plant=plant)
+    a = ar.simulate(plant, ctrl, p.build_reference(), 1.0, progress=False)
+    b = ar.simulate(plant, ctrl, p.build_reference(), 1.0, progress=False)
+    assert np.array_equal(a.u, b.u) and np.array_equal(a.q, b.q)
+    for key in a.diagnostics:
+        assert np.array_equal(a.diagnostics[key], b.diagnostics[key]), key
