@@ -152,3 +152,21 @@ def test_from_plants_and_take_round_trip():
     np.testing.assert_array_equal(again.sensor["seed"], sub.sensor["seed"])
     with pytest.raises(ValueError, match="static must be >= coulomb"):
         BatchPlant(p.build_robot(), 2, friction="tustin", coulomb=2.0, static=1.0)
+
+
+def test_lugre_batch_matches_simulate():
+    from adaptive_rb.nonlinearities import LuGreFriction
+    from adaptive_rb.plant import Plant
+
+    p = load_preset("two_link_arm")
+    nominal = p.build_plant()
+    plants = []
+    for k, scale in enumerate((0.8, 1.2)):
+        fr = LuGreFriction(0.3 * scale, 0.45 * scale, 0.02, 1e3, 1.0, 0.1, 2)
+        plants.append(Plant(nominal.robot, friction=fr, deadzone=nominal.deadzone, saturation=nominal.saturation,
+                            sensor=nominal.sensor, disturbance=nominal.disturbance))
+    bp = BatchPlant.from_plants(plants)
+    res = _batch(bp, p, "adaptive", "rk4", duration=0.3)
+    for k in range(2):
+        single = _single(plants[k], p, "adaptive", "rk4", duration=0.3)
+        np.testing.assert_allclose(res.trace["q"][:, k], single.q, rtol=0, atol=1e-9 * np.abs(single.q).max())
