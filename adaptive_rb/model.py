@@ -9,7 +9,6 @@ from __future__ import annotations
 import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Sequence
 
@@ -30,10 +29,14 @@ def data_dir(kind: str) -> Path:
     """
     if kind not in ("urdf", "robots"):
         raise ValueError(f"data_dir kind must be 'urdf' or 'robots'; got {kind!r}")
-    checkout = Path(__file__).resolve().parent.parent / kind
+    here = Path(__file__).resolve().parent
+    installed = here / kind          # a regular install: adaptive_rb/urdf, adaptive_rb/robots
+    if installed.is_dir():
+        return installed
+    checkout = here.parent / kind    # a source checkout or an editable install
     if checkout.is_dir():
         return checkout
-    return Path(str(resources.files(f"adaptive_rb.{kind}")))
+    raise FileNotFoundError(f"adaptive_rb's {kind}/ directory is missing (looked in {installed} and {checkout})")
 
 
 def example_robot_names() -> list[str]:
