@@ -1,0 +1,62 @@
+#!/usr/bin/env python3
+"""Quickstart driver that needs nothing but Python 3.
+
+    python3 dev.py demo    # build .venv, install adaptive_rb, reproduce the paper's XY-table table
+    python3 dev.py test    # build .venv, install adaptive_rb (a regular install), run the test suite
+    python3 dev.py bench   # the benchmark command (benchmarks/run.py)
+
+The first call creates ``.venv`` beside this file and installs the package with
+its test and plot extras from PyPI; later calls reinstall only the package.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import venv
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+VENV = ROOT / ".venv"
+BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
+PY = BIN / ("python.exe" if os.name == "nt" else "python")
+STAMP = VENV / ".installed"
+
+
+def sh(*cmd, **kw) -> None:
+    print("+", " ".join(str(c) for c in cmd), file=sys.stderr, flush=True)
+    subprocess.run([str(c) for c in cmd], check=True, **kw)
+
+
+def ensure_env() -> None:
+    if not PY.exists():
+        venv.EnvBuilder(with_pip=True).create(VENV)
+    if not STAMP.exists() or STAMP.stat().st_mtime < (ROOT / "pyproject.toml").stat().st_mtime:
+        sh(PY, "-m", "pip", "install", "-q", "--upgrade", "pip")
+        sh(PY, "-m", "pip", "install", "-q", f"{ROOT}[test,plot]")
+        STAMP.touch()
+    else:  # the dependencies are in place: refresh adaptive_rb itself (a regular, non-editable install)
+        sh(PY, "-m", "pip", "install", "-q", "--no-deps", "--force-reinstall", str(ROOT))
+
+
+def main(argv: list[str]) -> int:
+    task = argv[0] if argv else "help"
+    if task not in ("demo", "test", "bench"):
+        print(__doc__)
+        return 0 if task == "help" else 2
+    ensure_env()
+    try:
+        if task == "demo":
+            sh(BIN / "adaptive-rb", "compare", "xy_table", *argv[1:])
+        elif task == "test":
+            # from tests/, so the installed package (not the checkout) is what gets imported
+            sh(PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", *argv[1:], cwd=ROOT / "tests")
+        else:
+            sh(PY, ROOT / "benchmarks" / "run.py", *argv[1:])
+    except subprocess.CalledProcessError as exc:
+        return exc.returncode
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
