@@ -267,11 +267,33 @@ def scaling(cfg: dict) -> dict:
 
 
 # ------------------------------------------------------------------ driver
+@section("batched")
+def batched_section(cfg: dict) -> dict:
+    """Lockstep batches (ModelPool + abaInParallel): Panda throughput and the 1000-run XY-table study."""
+    from batched import benchmark_batched
+
+    out = benchmark_batched(quick=cfg["batched_quick"], dask=True)
+    rows, targets = [], {}
+    for key in ("panda", "panda_dask"):
+        if key in out:
+            r = out[key]
+            how = f"{r['workers']} Dask workers" if "workers" in r else f"{r['threads']} ABA thread(s)"
+            rows.append([f"panda B={r['batch']} {r['integrator']} ({how})", r["instance_steps_per_s"], "instance-steps/s"])
+            targets[f"{key}: >= {r['target']:,.0f} instance-steps/s"] = bool(r["met"])
+    for key in ("xy_table_study", "xy_table_study_euler"):
+        s = out[key]
+        rows.append([f"xy_table {s['runs']} runs x {s['duration']:g} s, {s['integrator']}", s["wall_s"], "s"])
+        targets[f"{key}: < {s['target_s']:g} s"] = bool(s["met"])
+    return {"title": "Batched Monte-Carlo throughput (robust adaptive; studies run adaptive and robust adaptive)",
+            "columns": ["case", "value", "unit"], "rows": rows, "targets": targets, "raw": out}
+
+
 CONFIGS = {
     "full": {"update_number": 2000, "update_repeat": 15, "loop_steps": 2000, "loop_repeat": 5,
-             "chain_n": [2, 5, 10, 20, 30, 50, 70, 100], "chain_steps": 500, "chain_repeat": 3},
+             "chain_n": [2, 5, 10, 20, 30, 50, 70, 100], "chain_steps": 500, "chain_repeat": 3,
+             "batched_quick": False},
     "quick": {"update_number": 500, "update_repeat": 5, "loop_steps": 500, "loop_repeat": 3,
-              "chain_n": [2, 10, 30, 100], "chain_steps": 200, "chain_repeat": 2},
+              "chain_n": [2, 10, 30, 100], "chain_steps": 200, "chain_repeat": 2, "batched_quick": True},
 }
 
 
@@ -327,4 +349,5 @@ def main(argv=None) -> int:
 
 if __name__ == "__main__":
     sys.path.insert(0, str(HERE.parent))
+    sys.path.insert(0, str(HERE))
     raise SystemExit(main())
