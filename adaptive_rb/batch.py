@@ -45,7 +45,8 @@ from ._validate import positive_scalar
 from .integrators import INTEGRATORS
 from .model import Robot
 from .nonlinearities import (Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction)
-from .plant import Plant
+from .plant import Plant, constrained_acceleration
+from .simulate import divergence_bounds
 
 __all__ = ["BatchPlant", "BatchResult", "simulate_batch", "scaled_robot", "default_threads"]
 
@@ -360,15 +361,6 @@ class BatchResult:
         return int(self.diverged.shape[0])
 
 
-def _bounds(robot: Robot):
-    lim = robot.limits
-    span = np.where(np.isfinite(lim.upper - lim.lower), lim.upper - lim.lower, np.inf)
-    margin = np.where(np.isfinite(span), np.maximum(span, 1e-3), np.inf)
-    lo = np.where(np.isfinite(lim.lower), lim.lower - margin, -1e6)
-    hi = np.where(np.isfinite(lim.upper), lim.upper + margin, 1e6)
-    vmax = np.where(np.isfinite(lim.velocity), 100.0 * lim.velocity, 1e6)
-    return lo, hi, vmax
-
 
 class _Dynamics:
     """The vectorised plant step of a :class:`BatchPlant` (mirrors :meth:`Plant.step`)."""
@@ -379,7 +371,6 @@ class _Dynamics:
         self.model = robot.model
         self.data = robot.model.createData()
         self.n = plant.n_joints
-        self.lower = np.tril_indices(self.n, -1)
         self.alpha = plant.inertia_scale
         self.unit_alpha = bool(np.all(plant.inertia_scale == 1.0))
         if plant.models is None:
@@ -419,19 +410,7 @@ class _Dynamics:
     def constrained(self, r: int, q, v, tau, free_idx, stuck_idx):
         """Plant._constrained for run r on its (nominal or own) model; τ in the model's units (÷α)."""
         model, data = self.md(r)
-        rhs = tau - pin.nonLinearEffects(model, data, q, v)
-        a = np.zeros(self.n)
-        if free_idx.size == 0:
-            return a, rhs
-        M = pin.crba(model, data, q).copy()
-        M[self.lower] = M.T[self.lower]
-        if free_idx.size == 1:
-            j = free_idx[0]
-            a[j] = rhs[j] / M[j, j]
-        else:
-            a[free_idx] = np.linalg.solve(M[free_idx[:, None], free_idx], rhs[free_idx])
-        hold = rhs[stuck_idx] - M[stuck_idx[:, None], free_idx] @ a[free_idx]
-        return a, hold
+        return constrained_acceleration(model, data, q, v, tau, free_idx, stuck_idx)
 
     def resolve_row(self, r: int, q, v, stuck, direction, tau) -> np.ndarray:
         """Plant._resolve_sticking for run r (``stuck``/``direction`` are updated in place)."""
@@ -729,7 +708,7 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
     for c, sl in zip(ctrls, slices):
         c.reset(batch=sl.stop - sl.start)
     dyn = _Dynamics(plant)
-    lo, hi, vmax = _bounds(plant.robot)
+    lo, hi, vmax = divergence_bounds(plant.robot)
     h = control_dt / substeps
 
     sen = plant.sensor

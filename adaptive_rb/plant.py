@@ -30,7 +30,35 @@ from .integrators import INTEGRATORS
 from .model import Robot
 from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
 
-__all__ = ["Plant", "PlantState"]
+__all__ = ["Plant", "PlantState", "constrained_acceleration"]
+
+
+def constrained_acceleration(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
+                             free_idx: np.ndarray, stuck_idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Accelerations with the joints ``stuck_idx`` held, and the forces that hold them.
+
+    q̈_S = 0,  q̈_F = M_FF⁻¹ (τ_F − h_F),  f_S = τ_S − h_S − M_SF q̈_F,  h = C q̇ + G
+    (``tau`` is the net force without the stuck joints' friction; M from ``crba``).
+
+    Returns
+    -------
+    a : ndarray, shape (n,)
+    hold : ndarray, shape (len(stuck_idx),)
+    """
+    rhs = tau - pin.nonLinearEffects(model, data, q, v)
+    a = np.zeros(model.nv)
+    if free_idx.size == 0:
+        return a, rhs
+    M = pin.crba(model, data, q)  # upper triangle filled; only M_FF (symmetrised) and M_SF are read
+    if free_idx.size == 1:
+        j = free_idx[0]
+        a[j] = rhs[j] / M[j, j]
+    else:
+        M_ff = M[free_idx[:, None], free_idx]
+        a[free_idx] = np.linalg.solve(np.triu(M_ff) + np.triu(M_ff, 1).T, rhs[free_idx])
+    rows, cols = np.minimum(stuck_idx[:, None], free_idx), np.maximum(stuck_idx[:, None], free_idx)
+    hold = rhs[stuck_idx] - M[rows, cols] @ a[free_idx]
+    return a, hold
 
 
 @dataclass
@@ -88,7 +116,6 @@ class Plant:
         self._model, self._data = robot.model, robot.data
         self._tustin = isinstance(friction, TustinFriction)
         self._lugre = isinstance(friction, LuGreFriction)
-        self._lower = np.tril_indices(n, -1)
         if self._tustin:  # constants of the friction law, computed once (same values as inline)
             self._f_span = friction.static - friction.coulomb
         self._sat_low = -saturation.limit if saturation is not None else None
@@ -120,25 +147,9 @@ class Plant:
         x = v / fr.stribeck_velocity
         return direction * (fr.coulomb + self._f_span * np.exp(-x * x)) + fr.viscous * v
 
-    def _mass(self, q: np.ndarray) -> np.ndarray:
-        M = pin.crba(self._model, self._data, q).copy()
-        M[self._lower] = M.T[self._lower]  # crba fills the upper triangle
-        return M
-
     def _constrained(self, q, v, tau, stuck, free_idx, stuck_idx):
         """q̈ with the stuck joints held (q̈_S = 0), and the holding forces f_S."""
-        rhs = tau - pin.nonLinearEffects(self._model, self._data, q, v)
-        a = np.zeros(self.n_joints)
-        if free_idx.size == 0:
-            return a, rhs
-        M = self._mass(q)
-        if free_idx.size == 1:
-            j = free_idx[0]
-            a[j] = rhs[j] / M[j, j]
-        else:
-            a[free_idx] = np.linalg.solve(M[free_idx[:, None], free_idx], rhs[free_idx])
-        hold = rhs[stuck_idx] - M[stuck_idx[:, None], free_idx] @ a[free_idx]
-        return a, hold
+        return constrained_acceleration(self._model, self._data, q, v, tau, free_idx, stuck_idx)
 
     def _resolve_sticking(self, state: PlantState, tau: np.ndarray) -> np.ndarray:
         """Release stuck joints whose holding force exceeds static friction (one at a time).

@@ -31,8 +31,12 @@ class SimulationDiverged(RuntimeError):
         self.result, self.t, self.joint = result, t, joint
 
 
-def _bounds(plant: Plant):
-    lim = plant.robot.limits
+def divergence_bounds(robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What counts as diverged: q beyond its limits by more than their span, |v| over 100× its limit.
+
+    Unbounded joints get ±1e6; returns (q_low, q_high, v_max), each shape (n,).
+    """
+    lim = robot.limits
     span = np.where(np.isfinite(lim.upper - lim.lower), lim.upper - lim.lower, np.inf)
     margin = np.where(np.isfinite(span), np.maximum(span, 1e-3), np.inf)
     lo = np.where(np.isfinite(lim.lower), lim.lower - margin, -1e6)
@@ -107,7 +111,7 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
            ("q", "v", "q_meas", "v_meas", "q_d", "v_d", "a_d", "u", "tau", "friction", "disturbance")}
     t_log = np.arange(N) * control_dt
     diags: dict[str, np.ndarray] = {}
-    lo, hi, vmax = _bounds(plant)
+    lo, hi, vmax = divergence_bounds(plant.robot)
     h = control_dt / substeps
 
     sensor = plant.sensor
