@@ -35,7 +35,7 @@ def rms(preset_name, controller, **kw):
 # ----------------------------------------------------------------- bounds
 # RMS bounds per joint, m (XY table) or rad (arm). Measured (10 s): XY table, µm:
 # pd 35/33, pid 2.0/2.2, model_based 0.8/2.0, sliding_mode 3.7/4.5, adaptive_no_comp
-# 194/149, adaptive 6.3/5.3, robust_adaptive 4.9/5.0. Arm, mrad: pd 14.5/5.1, pid
+# 194/149, adaptive 5.9/4.9, robust_adaptive 5.0/4.6. Arm, mrad: pd 14.5/5.1, pid
 # 0.19/0.25, model_based 0.008/0.022, sliding_mode 0.34/0.75, adaptive_no_comp 2.1/1.9,
 # adaptive 1.17/0.59, robust_adaptive 0.54/0.39. Each bound is 1.5× the larger joint's
 # figure: tight enough that a sign error, a lost module or a halved gain fails it.
@@ -129,7 +129,7 @@ def test_estimates_move_toward_the_truth_and_stay_bounded_over_300_s():
 
     While u_d and q̇ share their sign the deadzone width and the Coulomb level enter the
     plant only as their sum, so the sums d̂_r + F̂_c and |d̂_l| + F̂_c are what can
-    converge (measured after 250 s: 30.4 vs 26 N and 27.1 vs 24 N on X, 12.0 vs 13 N and
+    converge (measured after 250 s: 28.7 vs 26 N and 24.0 vs 24 N on X, 13.1 vs 13 N and
     13.9 vs 12 N on Y). F̂_v is not checked: F_v v is 3 N at these speeds and its regressor v
     (0.02 m/s) is 50× smaller than the others', so at a rate shared by the three it barely moves.
     """
