@@ -82,7 +82,6 @@ class Robot:
         self.source = source
         self.joint_names = [model.names[i] for i in range(1, model.njoints)]
         self._check_joints()
-        nv = model.nv
         lower = np.array(model.lowerPositionLimit, dtype=float)
         upper = np.array(model.upperPositionLimit, dtype=float)
         for jname in continuous:
@@ -102,7 +101,6 @@ class Robot:
         self._model_no_gravity = model.copy()
         self._model_no_gravity.gravity.setZero()
         self._data_no_gravity = self._model_no_gravity.createData()
-        assert nv == model.nq  # guaranteed by _check_joints
 
     # ------------------------------------------------------------------ sizes
     @property
