@@ -125,7 +125,7 @@ def _cmd_run(args) -> int:
     _check_controller(name)
     _err(f"{preset.name}: {name}, {preset.simulation['duration']:g} s")
     try:
-        outcome = run_controller(preset, name)
+        outcome = run_controller(preset, name, progress=None if args.progress else False)
     except ValueError as exc:  # an invalid gain or setting in the preset or --set
         raise UsageError(str(exc)) from None
     _progress(name, outcome)
@@ -189,7 +189,8 @@ def _cmd_compare(args) -> int:
         raise UsageError(str(exc)) from None
     _err(f"{preset.name}: {', '.join(names)}; {preset.simulation['duration']:g} s each")
     try:
-        comp = compare(preset, names, progress=_progress, overrides=args.set or ())
+        comp = compare(preset, names, progress=_progress, overrides=args.set or (),
+                       bar=None if args.progress else False)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     if args.plot:
@@ -236,6 +237,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="override a preset value (TOML literal), e.g. plant.friction.coulomb=[12,8]; repeatable")
         p.add_argument("--json", action="store_true", help="print one JSON object on stdout (schema: see --help)")
         p.add_argument("--plot", metavar="FILE.png", help="write a figure")
+        p.add_argument("--no-progress", dest="progress", action="store_false",
+                       help="no progress bar (it is shown only on a terminal, for runs over 5000 steps)")
 
     epilog = JSON_SCHEMA
     p = sub.add_parser("run", help="run one controller on a preset", epilog=epilog,

@@ -259,11 +259,15 @@ def _metrics(res: SimResult, transient: float) -> dict | None:
     return summarize(res, transient)
 
 
-def compare(preset: Preset, controllers: Sequence[str], progress=None, overrides: Sequence[str] = ()) -> Comparison:
-    """Run each controller on the same preset; ``progress(name, outcome)`` is called after each."""
+def compare(preset: Preset, controllers: Sequence[str], progress=None, overrides: Sequence[str] = (),
+            bar: bool | None = None) -> Comparison:
+    """Run each controller on the same preset; ``progress(name, outcome)`` is called after each.
+
+    ``bar`` is simulate's progress bar (None: on a terminal for long runs; False: never).
+    """
     outcomes: dict[str, RunOutcome] = {}
     for name in controllers:
-        outcomes[name] = run_controller(preset, name)
+        outcomes[name] = run_controller(preset, name, progress=bar)
         if progress is not None:
             progress(name, outcomes[name])
     return Comparison(preset, outcomes, list(overrides))
