@@ -45,8 +45,8 @@ from ._validate import positive_scalar
 from .integrators import INTEGRATORS
 from .model import Robot
 from .nonlinearities import (Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction)
-from .plant import Plant, constrained_acceleration
-from .simulate import divergence_bounds
+from .plant import Plant, breakaway_joint, constrained_acceleration
+from .simulate import divergence_bounds, step_settings
 
 __all__ = ["BatchPlant", "BatchResult", "simulate_batch", "scaled_robot", "default_threads"]
 
@@ -429,10 +429,8 @@ class _Dynamics:
             _, hold = self.constrained(r, q, v, net, free_idx, stuck_idx)
             if alpha != 1.0:
                 hold = alpha * hold
-            excess = np.abs(hold) - fs[stuck_idx]
-            k = int(np.argmax(np.where(fs[stuck_idx] > 0, excess / np.where(fs[stuck_idx] > 0, fs[stuck_idx], 1),
-                                       np.where(excess > 0, np.inf, 0.0))))
-            if excess[k] <= 0.0:
+            k = breakaway_joint(hold, fs[stuck_idx])
+            if k is None:
                 f[stuck_idx] = hold
                 break
             j = stuck_idx[k]
@@ -683,17 +681,10 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
     slices = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
     duration = positive_scalar("simulate_batch.duration", duration)
     dts = {float(getattr(c, "dt", np.nan)) for c in ctrls}
-    dt = dts.pop() if len(dts) == 1 else np.nan
-    if control_dt is None:
-        control_dt = dt
-    control_dt = positive_scalar("simulate_batch.control_dt", control_dt)
-    if np.isfinite(dt) and abs(dt - control_dt) > 1e-12 * control_dt or dts:
-        raise ValueError(f"simulate_batch.control_dt must equal every controller's dt; got {control_dt}")
-    if int(substeps) != substeps or substeps < 1:
-        raise ValueError(f"simulate_batch.substeps must be an integer >= 1; got {substeps!r}")
-    substeps = int(substeps)
-    if integrator not in INTEGRATORS:
-        raise ValueError(f"simulate_batch.integrator must be one of {sorted(INTEGRATORS)}; got {integrator!r}")
+    if len(dts) > 1:
+        raise ValueError(f"simulate_batch: every controller must have the same dt; got {sorted(dts)}")
+    control_dt, substeps = step_settings("simulate_batch", dts.pop() if dts else np.nan, control_dt, substeps,
+                                         integrator)
     for c in ctrls:
         if getattr(c, "n_joints", n) != n:
             raise ValueError(f"controller has n_joints = {c.n_joints}, plant {plant.robot.name!r} has {n}")

@@ -30,7 +30,19 @@ from .integrators import INTEGRATORS
 from .model import Robot
 from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
 
-__all__ = ["Plant", "PlantState", "constrained_acceleration"]
+__all__ = ["Plant", "PlantState", "constrained_acceleration", "breakaway_joint"]
+
+
+def breakaway_joint(hold: np.ndarray, static: np.ndarray) -> int | None:
+    """The stuck joint to release, as an index into ``hold``: the largest |f_i| / F_s,i above 1.
+
+    None when every holding force is within static friction (a joint with F_s = 0 breaks
+    away under any non-zero force).
+    """
+    excess = np.abs(hold) - static
+    ratio = np.where(static > 0, excess / np.where(static > 0, static, 1), np.where(excess > 0, np.inf, 0.0))
+    k = int(np.argmax(ratio))
+    return None if excess[k] <= 0.0 else k
 
 
 def constrained_acceleration(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
@@ -163,10 +175,8 @@ class Plant:
             stuck_idx = np.flatnonzero(state.stuck)
             free_idx = np.flatnonzero(~state.stuck)
             _, hold = self._constrained(state.q, state.v, tau - f, state.stuck, free_idx, stuck_idx)
-            excess = np.abs(hold) - fs[stuck_idx]
-            k = int(np.argmax(np.where(fs[stuck_idx] > 0, excess / np.where(fs[stuck_idx] > 0, fs[stuck_idx], 1),
-                                       np.where(excess > 0, np.inf, 0.0))))
-            if excess[k] <= 0.0:
+            k = breakaway_joint(hold, fs[stuck_idx])
+            if k is None:
                 f[stuck_idx] = hold
                 break
             j = stuck_idx[k]

@@ -45,6 +45,23 @@ def divergence_bounds(robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return lo, hi, vmax
 
 
+def step_settings(owner: str, controller_dt: float, control_dt: float | None, substeps, integrator: str):
+    """Check the control period (defaults to, and must equal, the controller's dt), substeps and integrator.
+
+    Returns ``(control_dt, substeps)``; ``controller_dt`` is NaN when the controllers disagree or have none.
+    """
+    if control_dt is None:
+        control_dt = controller_dt
+    control_dt = positive_scalar(f"{owner}.control_dt", control_dt)
+    if np.isfinite(controller_dt) and abs(controller_dt - control_dt) > 1e-12 * control_dt:
+        raise ValueError(f"{owner}.control_dt must equal the controller's dt ({controller_dt}); got {control_dt}")
+    if int(substeps) != substeps or substeps < 1:
+        raise ValueError(f"{owner}.substeps must be an integer >= 1; got {substeps!r}")
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"{owner}.integrator must be one of {sorted(INTEGRATORS)}; got {integrator!r}")
+    return control_dt, int(substeps)
+
+
 def simulate(plant: Plant, controller, reference: Trajectory, duration: float, control_dt: float | None = None,
              substeps: int = 1, integrator: str = "rk4", q0=None, v0=None, progress: bool | None = None,
              controller_name: str | None = None) -> SimResult:
@@ -84,16 +101,7 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
     n = plant.n_joints
     duration = positive_scalar("simulate.duration", duration)
     dt = float(getattr(controller, "dt", control_dt if control_dt is not None else np.nan))
-    if control_dt is None:
-        control_dt = dt
-    control_dt = positive_scalar("simulate.control_dt", control_dt)
-    if np.isfinite(dt) and abs(dt - control_dt) > 1e-12 * control_dt:
-        raise ValueError(f"simulate.control_dt must equal the controller's dt ({dt}); got {control_dt}")
-    if int(substeps) != substeps or substeps < 1:
-        raise ValueError(f"simulate.substeps must be an integer >= 1; got {substeps!r}")
-    substeps = int(substeps)
-    if integrator not in INTEGRATORS:
-        raise ValueError(f"simulate.integrator must be one of {sorted(INTEGRATORS)}; got {integrator!r}")
+    control_dt, substeps = step_settings("simulate", dt, control_dt, substeps, integrator)
     if getattr(controller, "n_joints", n) != n:
         raise ValueError(f"controller has n_joints = {controller.n_joints}, plant {plant.robot.name!r} has {n}")
     if getattr(reference, "n_joints", n) != n:
