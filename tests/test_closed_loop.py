@@ -35,7 +35,7 @@ def rms(preset_name, controller, **kw):
 # ----------------------------------------------------------------- bounds
 # RMS bounds per joint, m (XY table) or rad (arm). Measured (10 s): XY table, µm:
 # pd 35/33, pid 2.0/2.2, model_based 0.8/2.0, sliding_mode 3.7/4.5, adaptive_no_comp
-# 194/149, adaptive 5.9/4.9, robust_adaptive 5.0/4.6. Arm, mrad: pd 14.5/5.1, pid
+# 194/149, adaptive 5.9/4.9, robust_adaptive 5.0/4.0. Arm, mrad: pd 14.5/5.1, pid
 # 0.19/0.25, model_based 0.008/0.022, sliding_mode 0.34/0.75, adaptive_no_comp 2.1/1.9,
 # adaptive 1.17/0.59, robust_adaptive 0.54/0.39. Each bound is 1.5× the larger joint's
 # figure: tight enough that a sign error, a lost module or a halved gain fails it.
@@ -83,8 +83,8 @@ def test_orderings_of_the_adaptive_family(preset_name):
 def test_the_larger_nonlinearitys_compensation_matters_more(plant, larger):
     """Paper Fig. 5(g)(h) found the deadzone compensation mattered more on its rig. Here the
     ordering follows whichever nonlinearity is larger, and each alone beats none. Both together
-    are not always better than the better one alone on every axis (measured: Y 5.3 µm with
-    both, 4.9 µm with friction only): the two sign-like feed-forwards share one identifiable sum."""
+    are barely better than the better one alone on some axes (measured, preset: Y 4.88 µm with
+    both, 4.93 µm with friction only): the two sign-like feed-forwards share one identifiable sum."""
     kw = {"overrides": plant} if plant else {}
     only_dz = rms("xy_table", "adaptive", compensation=["deadzone"], **kw)
     only_fr = rms("xy_table", "adaptive", compensation=["friction"], **kw)
