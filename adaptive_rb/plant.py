@@ -21,6 +21,7 @@ velocity, so there is no chatter around v = 0 at any step size.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,16 +62,21 @@ def constrained_acceleration(model: pin.Model, data: pin.Data, q: np.ndarray, v:
     a = np.zeros(model.nv)
     if free_idx.size == 0:
         return a, rhs
-    M = pin.crba(model, data, q)  # upper triangle filled; only M_FF (symmetrised) and M_SF are read
+    M = pin.crba(model, data, q).copy()
+    lower = _lower_triangle(model.nv)
+    M[lower] = M.T[lower]  # crba fills the upper triangle
     if free_idx.size == 1:
         j = free_idx[0]
         a[j] = rhs[j] / M[j, j]
     else:
-        M_ff = M[free_idx[:, None], free_idx]
-        a[free_idx] = np.linalg.solve(np.triu(M_ff) + np.triu(M_ff, 1).T, rhs[free_idx])
-    rows, cols = np.minimum(stuck_idx[:, None], free_idx), np.maximum(stuck_idx[:, None], free_idx)
-    hold = rhs[stuck_idx] - M[rows, cols] @ a[free_idx]
+        a[free_idx] = np.linalg.solve(M[free_idx[:, None], free_idx], rhs[free_idx])
+    hold = rhs[stuck_idx] - M[stuck_idx[:, None], free_idx] @ a[free_idx]
     return a, hold
+
+
+@functools.lru_cache(maxsize=None)
+def _lower_triangle(n: int):
+    return np.tril_indices(n, -1)
 
 
 @dataclass
