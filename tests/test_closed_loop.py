@@ -68,7 +68,11 @@ def test_pd_error_is_set_by_stiction_over_stiffness():
 
 @pytest.mark.parametrize("preset_name", ["xy_table", "two_link_arm"])
 def test_orderings_of_the_adaptive_family(preset_name):
-    """Oracle < robust adaptive < adaptive < adaptive without compensation, on every joint."""
+    """Oracle < robust adaptive < adaptive < adaptive without compensation, on every joint (10 s).
+
+    Over the XY table's full 60 s the oracle's Y error grows to 3.6 µm, above robust adaptive's
+    2.6 µm: there the encoder and the stick at reversals, not the model, limit it.
+    """
     r = {c: rms(preset_name, c) for c in ("model_based", "robust_adaptive", "adaptive", "adaptive_no_comp")}
     assert np.all(r["robust_adaptive"] < r["adaptive"]), r
     assert np.all(r["adaptive"] < 0.7 * r["adaptive_no_comp"]), r  # measured 0.03 (XY), 0.56 and 0.31 (arm)
