@@ -16,9 +16,18 @@ PANDA_TARGET = 500_000.0
 STUDY_TARGET_S = 60.0
 
 
+def _panda_dt() -> float:
+    from adaptive_rb.presets import load_preset
+
+    return float(load_preset("panda").simulation["control_dt"])
+
+
 def _panda_chunk(batch: int, duration: float, controller: str, integrator: str, num_threads, start: int = 0,
-                 total: int | None = None) -> tuple[float, int]:
-    """Wall time of runs [start, start + batch) of the Panda batch (a warm-up first); (wall, diverged)."""
+                 total: int | None = None) -> tuple[float, int, int]:
+    """Wall time of runs [start, start + batch) of the Panda batch (a warm-up first).
+
+    Returns (wall s, runs diverged, ABA threads used).
+    """
     import warnings
 
     from adaptive_rb.batch import simulate_batch
@@ -35,7 +44,7 @@ def _panda_chunk(batch: int, duration: float, controller: str, integrator: str, 
         simulate_batch(plant, ctrl, ref, 0.02, integrator=integrator)  # warm-up (numba, caches)
         t0 = time.perf_counter()
         res = simulate_batch(plant, ctrl, ref, duration, integrator=integrator)
-        return time.perf_counter() - t0, int(res.diverged.sum())
+        return time.perf_counter() - t0, int(res.diverged.sum()), plant.num_threads
 
 
 def panda_throughput_dask(batch: int = 1000, duration: float = 0.5, workers: int = 2,
@@ -53,36 +62,23 @@ def panda_throughput_dask(batch: int = 1000, duration: float = 0.5, workers: int
                    for b, s in zip(parts, starts)]
         out = client.gather(futures)
         total = time.perf_counter() - t0
-    steps = int(round(duration / 1e-3))
-    slowest = max(w for w, _ in out)
+    steps = int(round(duration / _panda_dt()))
+    slowest = max(w for w, _, _ in out)
     rate = batch * steps / slowest
     return {"robot": "panda", "batch": batch, "steps": steps, "workers": workers, "integrator": integrator,
             "controller": controller, "wall_s": slowest, "wall_incl_setup_s": total, "instance_steps_per_s": rate,
-            "target": PANDA_TARGET, "met": rate >= PANDA_TARGET, "diverged": sum(d for _, d in out)}
+            "target": PANDA_TARGET, "met": rate >= PANDA_TARGET, "diverged": sum(d for _, d, _ in out)}
 
 
 def panda_throughput(batch: int = 1000, duration: float = 0.5, controller: str = "robust_adaptive",
                      integrator: str = "euler", num_threads: int | None = None) -> dict:
     """Closed-loop instance-steps per second of ``batch`` perturbed Pandas in lockstep, in this process."""
-    from adaptive_rb.batch import simulate_batch
-    from adaptive_rb.montecarlo import draw_plants
-    from adaptive_rb.presets import load_preset
-
-    preset = load_preset("panda")
-    plant = draw_plants(preset, batch, 0.3, seed=0).batch_plant(preset, num_threads=num_threads)
-    ctrl = preset.build_controller(controller, plant=preset.build_plant())
-    ref = preset.build_reference()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        simulate_batch(plant, ctrl, ref, 0.02, integrator=integrator)  # warm-up (numba, caches)
-        t0 = time.perf_counter()
-        res = simulate_batch(plant, ctrl, ref, duration, integrator=integrator)
-        wall = time.perf_counter() - t0
-    steps = int(round(duration / ctrl.dt))
+    wall, diverged, threads = _panda_chunk(batch, duration, controller, integrator, num_threads)
+    steps = int(round(duration / _panda_dt()))
     rate = batch * steps / wall
     return {"robot": "panda", "batch": batch, "steps": steps, "integrator": integrator, "controller": controller,
             "wall_s": wall, "instance_steps_per_s": rate, "target": PANDA_TARGET, "met": rate >= PANDA_TARGET,
-            "diverged": int(res.diverged.sum()), "threads": plant.num_threads}
+            "diverged": diverged, "threads": threads}
 
 
 def xy_table_study(runs: int = 1000, duration: float = 20.0, controllers=("robust_adaptive",),
