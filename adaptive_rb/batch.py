@@ -41,6 +41,7 @@ from typing import Any, Sequence
 import numpy as np
 import pinocchio as pin
 
+from ._kernels import tustin_sliding
 from ._validate import positive_scalar
 from .integrators import INTEGRATORS
 from .model import Robot
@@ -403,9 +404,8 @@ class _Dynamics:
 
     def sliding_friction(self, rows, v, direction):
         p = self.p
-        x = v / p.stribeck_velocity[rows]
-        return direction * (p.coulomb[rows] + (p.static[rows] - p.coulomb[rows]) * np.exp(-x * x)) \
-            + p.viscous[rows] * v
+        return tustin_sliding(v, direction, p.coulomb[rows], p.static[rows] - p.coulomb[rows], p.viscous[rows],
+                              p.stribeck_velocity[rows])
 
     def constrained(self, r: int, q, v, tau, free_idx, stuck_idx):
         """Plant._constrained for run r on its (nominal or own) model; τ in the model's units (÷α)."""

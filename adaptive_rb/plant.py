@@ -21,12 +21,12 @@ velocity, so there is no chatter around v = 0 at any step size.
 """
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
+from ._kernels import constrained_solve, tustin_sliding
 from .integrators import INTEGRATORS
 from .model import Robot
 from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
@@ -51,7 +51,8 @@ def constrained_acceleration(model: pin.Model, data: pin.Data, q: np.ndarray, v:
     """Accelerations with the joints ``stuck_idx`` held, and the forces that hold them.
 
     q̈_S = 0,  q̈_F = M_FF⁻¹ (τ_F − h_F),  f_S = τ_S − h_S − M_SF q̈_F,  h = C q̇ + G
-    (``tau`` is the net force without the stuck joints' friction; M from ``crba``).
+    (``tau`` is the net force without the stuck joints' friction; M from ``crba``, M_FF
+    solved by Cholesky in :func:`~adaptive_rb._kernels.constrained_solve`).
 
     Returns
     -------
@@ -62,21 +63,11 @@ def constrained_acceleration(model: pin.Model, data: pin.Data, q: np.ndarray, v:
     a = np.zeros(model.nv)
     if free_idx.size == 0:
         return a, rhs
-    M = pin.crba(model, data, q).copy()
-    lower = _lower_triangle(model.nv)
-    M[lower] = M.T[lower]  # crba fills the upper triangle
-    if free_idx.size == 1:
-        j = free_idx[0]
-        a[j] = rhs[j] / M[j, j]
-    else:
-        a[free_idx] = np.linalg.solve(M[free_idx[:, None], free_idx], rhs[free_idx])
-    hold = rhs[stuck_idx] - M[stuck_idx[:, None], free_idx] @ a[free_idx]
+    hold = np.empty(stuck_idx.size)
+    if not constrained_solve(pin.crba(model, data, q), rhs, free_idx, stuck_idx, a, hold):
+        raise np.linalg.LinAlgError(f"the mass matrix of the free joints {free_idx.tolist()} is not positive "
+                                    f"definite at q = {q}")
     return a, hold
-
-
-@functools.lru_cache(maxsize=None)
-def _lower_triangle(n: int):
-    return np.tril_indices(n, -1)
 
 
 @dataclass
@@ -162,8 +153,7 @@ class Plant:
     # ------------------------------------------------------------- dynamics
     def _sliding_friction(self, v: np.ndarray, direction: np.ndarray) -> np.ndarray:
         fr = self.friction
-        x = v / fr.stribeck_velocity
-        return direction * (fr.coulomb + self._f_span * np.exp(-x * x)) + fr.viscous * v
+        return tustin_sliding(v, direction, fr.coulomb, self._f_span, fr.viscous, fr.stribeck_velocity)
 
     def _constrained(self, q, v, tau, stuck, free_idx, stuck_idx):
         """q̈ with the stuck joints held (q̈_S = 0), and the holding forces f_S."""

@@ -5,14 +5,17 @@ import sys
 import warnings
 
 import numpy as np
+import pinocchio as pin
 
+from . import _kernels
 from ._validate import positive_scalar, state_vector
 from .integrators import INTEGRATORS
 from .log import SimResult
-from .plant import Plant
+from .nonlinearities import LuGreFriction
+from .plant import Plant, PlantState
 from .reference import Reference, Trajectory
 
-__all__ = ["simulate", "SimulationDiverged"]
+__all__ = ["simulate", "SimulationDiverged", "compiled_loop_applies"]
 
 
 class SimulationDiverged(RuntimeError):
@@ -64,7 +67,7 @@ def step_settings(owner: str, controller_dt: float, control_dt: float | None, su
 
 def simulate(plant: Plant, controller, reference: Trajectory, duration: float, control_dt: float | None = None,
              substeps: int = 1, integrator: str = "rk4", q0=None, v0=None, progress: bool | None = None,
-             controller_name: str | None = None) -> SimResult:
+             controller_name: str | None = None, compiled: bool | None = None) -> SimResult:
     """Run ``controller`` on ``plant`` tracking ``reference`` for ``duration`` seconds.
 
     Parameters
@@ -87,6 +90,14 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
         A tqdm bar; default on for runs over 5000 steps when stderr is a terminal.
     controller_name : str, optional
         Recorded in ``meta``.
+    compiled : bool, optional
+        Run the step around Pinocchio's ``aba`` (sensor, actuator, friction, integrator,
+        stick detection, divergence test, logging) as compiled kernels
+        (:mod:`adaptive_rb._kernels`). Default: whenever it applies, i.e. numba is
+        importable and the plant is a :class:`Plant` with Tustin friction or none.
+        False runs the same step in Python, one numpy operation at a time; both give the
+        same log bit for bit. A step that starts with a joint stuck is the plant's own
+        :meth:`Plant.step` either way.
 
     Returns
     -------
@@ -106,158 +117,333 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
         raise ValueError(f"controller has n_joints = {controller.n_joints}, plant {plant.robot.name!r} has {n}")
     if getattr(reference, "n_joints", n) != n:
         raise ValueError(f"reference has n_joints = {reference.n_joints}, plant {plant.robot.name!r} has {n}")
+    supported = compiled_loop_applies(plant)
+    if compiled is None:
+        compiled = supported
+    elif compiled and not supported:
+        raise ValueError(f"simulate.compiled=True needs numba and a Plant with Tustin friction or none; got "
+                         f"{plant!r}" + ("" if _kernels.AVAILABLE else " (numba is not importable)"))
 
-    steps = int(round(duration / control_dt))
     ref0 = reference(0.0)
     q = state_vector("q0", ref0.q if q0 is None else q0, n, robot=plant.robot.name).copy()
     v = state_vector("v0", np.zeros(n) if v0 is None else v0, n, robot=plant.robot.name).copy()
-    state = plant.initial_state(q, v)
     controller.reset()
-
-    N = steps
-    log = {name: np.full((N, n), np.nan) for name in
-           ("q", "v", "q_meas", "v_meas", "q_d", "v_d", "a_d", "u", "tau", "friction", "disturbance")}
-    t_log = np.arange(N) * control_dt
-    diags: dict[str, np.ndarray] = {}
-    lo, hi, vmax = divergence_bounds(plant.robot)
-    h = control_dt / substeps
-
-    sensor = plant.sensor
-    rng = np.random.default_rng(sensor.seed)
-    ideal = sensor.ideal
-    q_prev = None
-    v_filt = np.zeros(n)
-    alpha = 1.0 - np.exp(-sensor.velocity_cutoff * control_dt) if np.isfinite(sensor.velocity_cutoff) else 1.0
-    disturb = plant.disturbance
-    no_disturbance = disturb.is_zero
-    zero = np.zeros(n)
-    res_all = bool(np.all(sensor.resolution > 0))  # then quantize(q) == round(q / r) * r, without the masks
-    res_any = bool(np.any(sensor.resolution > 0))
-    resolution = sensor.resolution
-    pos_noise = bool(np.any(sensor.position_noise))
-    vel_noise = bool(np.any(sensor.velocity_noise))
-    differenced = sensor.velocity == "difference"
-    log_q, log_v, log_qm, log_vm = log["q"], log["v"], log["q_meas"], log["v_meas"]
-    log_qd, log_vd, log_ad, log_u, log_tau = log["q_d"], log["v_d"], log["a_d"], log["u"], log["tau"]
-    log_friction, log_dist = log["friction"], log["disturbance"]
-    # a controller may hand its diagnostics over as a few packed arrays (one copy each per step)
-    packed_fn = getattr(controller, "diagnostics_packed", None)
-    unpack = getattr(controller, "unpack_diagnostics", None)
-    packed_logs: list[np.ndarray] | None = None
-    actuate, step = plant.actuate, plant.step
-    update = controller.update
-
+    run = _Run(plant, controller, reference, int(round(duration / control_dt)), control_dt, substeps, integrator,
+               {"robot": plant.robot.name, "joint_names": plant.robot.joint_names, "control_dt": control_dt,
+                "substeps": substeps, "integrator": integrator, "duration": duration,
+                "controller": controller_name or type(controller).__name__, "status": "ok", "message": ""})
     if progress is None:
-        progress = N > 5000 and sys.stderr.isatty()
-    bar = None
+        progress = run.N > 5000 and sys.stderr.isatty()
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=N, unit="step", desc=f"{plant.robot.name}", leave=False, file=sys.stderr)
-
-    meta = {"robot": plant.robot.name, "joint_names": plant.robot.joint_names, "control_dt": control_dt,
-            "substeps": substeps, "integrator": integrator, "duration": duration,
-            "controller": controller_name or type(controller).__name__, "status": "ok", "message": ""}
-
-    def result_upto(k: int) -> SimResult:
-        if packed_logs is not None:
-            diagnostics = {key: np.ascontiguousarray(val, dtype=float)
-                           for key, val in unpack(*(a[:k] for a in packed_logs)).items()}
-        else:
-            diagnostics = {key: val[:k] for key, val in diags.items()}
-        res = SimResult(t=t_log[:k], **{name: arr[:k] for name, arr in log.items()},
-                        diagnostics=diagnostics, meta=meta)
-        return res
-
-    k = 0
+        run.bar = tqdm(total=run.N, unit="step", desc=f"{plant.robot.name}", leave=False, file=sys.stderr)
     try:
-        for k in range(N):
-            t = k * control_dt
-            ref = reference(t)
-            # ------------------------------------------------------ sensing
-            if ideal:
-                qm, vm = state.q, state.v
-            else:
-                if res_all:
-                    qm = np.round(state.q / resolution) * resolution
-                elif res_any:
-                    qm = sensor.quantize(state.q)
-                else:
-                    qm = state.q
-                if pos_noise:
-                    qm = qm + sensor.position_noise * rng.standard_normal(n)
-                if differenced:
-                    raw = zero if q_prev is None else (qm - q_prev) / control_dt
-                    v_filt = v_filt + alpha * (raw - v_filt)
-                    vm = v_filt
-                    q_prev = qm
-                else:
-                    vm = state.v
-                if vel_noise:
-                    vm = vm + sensor.velocity_noise * rng.standard_normal(n)
-            # ---------------------------------------------------- control
-            u = update(t, qm, vm, ref)
-            if type(u) is not np.ndarray or u.dtype != np.float64:
-                u = np.asarray(u, dtype=float)
-            if u.shape != (n,) or not np.isfinite(u).all():
-                meta["status"] = "diverged"
-                bad = u.shape != (n,)
-                j = 0 if bad else int(np.flatnonzero(~np.isfinite(u))[0])
-                msg = (f"controller returned shape {u.shape}, expected ({n},)" if bad else
-                       f"controller returned a non-finite command at joint {j} "
-                       f"({plant.robot.joint_names[j]}), t = {t:.6g} s")
-                meta["message"] = msg
-                raise SimulationDiverged(msg, result_upto(k), t, j)
-            tau_applied = actuate(u)
-            # -------------------------------------------------------- log
-            log_q[k], log_v[k] = state.q, state.v
-            log_qm[k], log_vm[k] = qm, vm
-            log_qd[k], log_vd[k], log_ad[k] = ref.q, ref.v, ref.a
-            log_u[k], log_tau[k] = u, tau_applied
-            d = zero if no_disturbance else disturb(t)
-            log_dist[k] = d
-            if k == 0:
-                packed = packed_fn() if packed_fn is not None and unpack is not None else None
-                if packed is not None:
-                    packed_logs = [np.full((N,) + np.shape(a), np.nan) for a in packed]
-                else:
-                    for key, val in controller.diagnostics.items():
-                        val = np.asarray(val, dtype=float)
-                        diags[key] = np.full((N,) + val.shape, np.nan)
-            if packed_logs is not None:
-                for buf, a in zip(packed_logs, packed_fn()):
-                    buf[k] = a
-            else:
-                for key, val in controller.diagnostics.items():
-                    diags[key][k] = val
-            # ------------------------------------------------------ plant
-            net = tau_applied - d
-            for i in range(substeps):
-                if not no_disturbance and i:
-                    net = tau_applied - disturb(t + i * h)
-                state, friction = step(state, net, h, integrator)
-                if i == 0:
-                    log_friction[k] = friction
-            # ------------------------------------------------- divergence
-            qn, vn = state.q, state.v
-            # NaN fails every comparison and vmax is finite; lo or hi may be infinite, hence isfinite(q)
-            if not (((qn >= lo) & (qn <= hi) & np.isfinite(qn)).all() and (np.abs(vn) <= vmax).all()):
-                bad = ~(np.isfinite(qn) & np.isfinite(vn) & (qn >= lo) & (qn <= hi) & (np.abs(vn) <= vmax))
-                j = int(np.flatnonzero(bad)[0])
-                what = "non-finite" if not (np.isfinite(qn[j]) and np.isfinite(vn[j])) else "far outside its limits"
-                msg = (f"simulation diverged at t = {t + control_dt:.6g} s: joint {j} "
-                       f"({plant.robot.joint_names[j]}) state is {what} (q = {qn[j]:.6g}, v = {vn[j]:.6g})")
-                meta["status"], meta["message"] = "diverged", msg
-                raise SimulationDiverged(msg, result_upto(k + 1), t + control_dt, j)
-            if bar is not None and k % 1000 == 999:
-                bar.update(1000)
-        k = N
-    except KeyboardInterrupt:
-        meta["status"] = "interrupted"
-        meta["message"] = f"interrupted at t = {k * control_dt:.6g} s"
-        warnings.warn(f"simulation {meta['message']}; the log up to then is returned", RuntimeWarning,
-                      stacklevel=2)
+        state = plant.initial_state(q, v)
+        return run.compiled_loop(state) if compiled else run.python_loop(state)
     finally:
-        if bar is not None:
-            bar.close()
-    return result_upto(k)
+        if run.bar is not None:
+            run.bar.close()
+
+
+def compiled_loop_applies(plant) -> bool:
+    """Whether :func:`simulate` can run ``plant`` in its compiled loop (numba, a Plant, Tustin or no friction)."""
+    return _kernels.AVAILABLE and type(plant) is Plant and not isinstance(plant.friction, LuGreFriction)
+
+
+class _Run:
+    """One simulation's log, controller diagnostics, failure reports, and its two loops."""
+
+    def __init__(self, plant: Plant, controller, reference: Trajectory, N: int, control_dt: float, substeps: int,
+                 integrator: str, meta: dict):
+        self.plant, self.controller, self.reference = plant, controller, reference
+        self.N, self.n, self.control_dt, self.substeps, self.integrator = N, plant.n_joints, control_dt, substeps, \
+            integrator
+        self.h = control_dt / substeps
+        self.meta = meta
+        self.bar = None
+        #: the logs, one contiguous (N, n) block per name of LOG_FIELDS
+        self.L = np.full((len(_kernels.LOG_FIELDS), N, self.n), np.nan)
+        self.log = dict(zip(_kernels.LOG_FIELDS, self.L))
+        self.t_log = np.arange(N) * control_dt
+        self.bounds = divergence_bounds(plant.robot)
+        # a controller may hand its diagnostics over as a few packed arrays (one copy each per step)
+        self.packed_fn = getattr(controller, "diagnostics_packed", None)
+        self.unpack = getattr(controller, "unpack_diagnostics", None)
+        self.packed_logs: list[np.ndarray] | None = None
+        self.diags: dict[str, np.ndarray] = {}
+
+    # ------------------------------------------------------------ the log
+    def result(self, k: int) -> SimResult:
+        """The log of the first ``k`` steps."""
+        if self.packed_logs is not None:
+            diagnostics = {key: np.ascontiguousarray(val, dtype=float)
+                           for key, val in self.unpack(*(a[:k] for a in self.packed_logs)).items()}
+        else:
+            diagnostics = {key: val[:k] for key, val in self.diags.items()}
+        return SimResult(t=self.t_log[:k], **{name: arr[:k] for name, arr in self.log.items()},
+                         diagnostics=diagnostics, meta=self.meta)
+
+    def start_diagnostics(self) -> None:
+        """Allocate the diagnostics log from the first update's (packed) diagnostics."""
+        N, ctrl = self.N, self.controller
+        packed = self.packed_fn() if self.packed_fn is not None and self.unpack is not None else None
+        if packed is not None:
+            self.packed_logs = [np.full((N,) + np.shape(a), np.nan) for a in packed]
+        else:
+            for key, val in ctrl.diagnostics.items():
+                val = np.asarray(val, dtype=float)
+                self.diags[key] = np.full((N,) + val.shape, np.nan)
+
+    def log_diagnostics(self, k: int) -> None:
+        if self.packed_logs is not None:
+            for buf, a in zip(self.packed_logs, self.packed_fn()):
+                buf[k] = a
+        else:
+            diags = self.diags
+            for key, val in self.controller.diagnostics.items():
+                diags[key][k] = val
+
+    # ------------------------------------------------------------ failures
+    def bad_command(self, u: np.ndarray, t: float, k: int):
+        """Raise SimulationDiverged for a command of the wrong shape or with NaN/inf."""
+        n = self.n
+        bad = u.shape != (n,)
+        j = 0 if bad else int(np.flatnonzero(~np.isfinite(u))[0])
+        msg = (f"controller returned shape {u.shape}, expected ({n},)" if bad else
+               f"controller returned a non-finite command at joint {j} "
+               f"({self.plant.robot.joint_names[j]}), t = {t:.6g} s")
+        self.meta["status"], self.meta["message"] = "diverged", msg
+        raise SimulationDiverged(msg, self.result(k), t, j)
+
+    def diverged(self, k: int, q: np.ndarray, v: np.ndarray):
+        """Raise SimulationDiverged after step ``k`` left the finite or physical range."""
+        lo, hi, vmax = self.bounds
+        t = (k + 1) * self.control_dt
+        bad = ~(np.isfinite(q) & np.isfinite(v) & (q >= lo) & (q <= hi) & (np.abs(v) <= vmax))
+        j = int(np.flatnonzero(bad)[0])
+        what = "non-finite" if not (np.isfinite(q[j]) and np.isfinite(v[j])) else "far outside its limits"
+        msg = (f"simulation diverged at t = {t:.6g} s: joint {j} "
+               f"({self.plant.robot.joint_names[j]}) state is {what} (q = {q[j]:.6g}, v = {v[j]:.6g})")
+        self.meta["status"], self.meta["message"] = "diverged", msg
+        raise SimulationDiverged(msg, self.result(k + 1), t, j)
+
+    def not_positive_definite(self, k: int, q: np.ndarray):
+        """Raise SimulationDiverged (joint −1) when the held-joint solve meets a singular mass matrix."""
+        t = k * self.control_dt
+        msg = f"simulation stopped at t = {t:.6g} s: the mass matrix of the free joints is not positive " \
+              f"definite at q = {np.array2string(np.asarray(q), precision=6)}"
+        self.meta["status"], self.meta["message"] = "diverged", msg
+        raise SimulationDiverged(msg, self.result(k), t, -1)
+
+    def interrupted(self, k: int) -> SimResult:
+        self.meta["status"] = "interrupted"
+        self.meta["message"] = f"interrupted at t = {k * self.control_dt:.6g} s"
+        warnings.warn(f"simulation {self.meta['message']}; the log up to then is returned", RuntimeWarning,
+                      stacklevel=4)
+        return self.result(k)
+
+    # ------------------------------------------------------------ loops
+    def python_loop(self, state: PlantState) -> SimResult:
+        """The step in numpy, one operation at a time: the reference the compiled loop is tested against."""
+        plant, reference, N, n, control_dt = self.plant, self.reference, self.N, self.n, self.control_dt
+        substeps, integrator, h = self.substeps, self.integrator, self.h
+        sensor = plant.sensor
+        rng = np.random.default_rng(sensor.seed)
+        ideal = sensor.ideal
+        q_prev = None
+        v_filt = np.zeros(n)
+        alpha = _velocity_filter_gain(sensor, control_dt)
+        disturb = plant.disturbance
+        no_disturbance = disturb.is_zero
+        zero = np.zeros(n)
+        res_all = bool(np.all(sensor.resolution > 0))  # then quantize(q) == round(q / r) * r, without the masks
+        res_any = bool(np.any(sensor.resolution > 0))
+        resolution = sensor.resolution
+        pos_noise = bool(np.any(sensor.position_noise))
+        vel_noise = bool(np.any(sensor.velocity_noise))
+        differenced = sensor.velocity == "difference"
+        log = self.log
+        log_q, log_v, log_qm, log_vm = log["q"], log["v"], log["q_meas"], log["v_meas"]
+        log_qd, log_vd, log_ad, log_u, log_tau = log["q_d"], log["v_d"], log["a_d"], log["u"], log["tau"]
+        log_friction, log_dist = log["friction"], log["disturbance"]
+        lo, hi, vmax = self.bounds
+        actuate, step = plant.actuate, plant.step
+        update = self.controller.update
+        bar = self.bar
+
+        k = 0
+        try:
+            for k in range(N):
+                t = k * control_dt
+                ref = reference(t)
+                # ------------------------------------------------------ sensing
+                if ideal:
+                    qm, vm = state.q, state.v
+                else:
+                    if res_all:
+                        qm = np.round(state.q / resolution) * resolution
+                    elif res_any:
+                        qm = sensor.quantize(state.q)
+                    else:
+                        qm = state.q
+                    if pos_noise:
+                        qm = qm + sensor.position_noise * rng.standard_normal(n)
+                    if differenced:
+                        raw = zero if q_prev is None else (qm - q_prev) / control_dt
+                        v_filt = v_filt + alpha * (raw - v_filt)
+                        vm = v_filt
+                        q_prev = qm
+                    else:
+                        vm = state.v
+                    if vel_noise:
+                        vm = vm + sensor.velocity_noise * rng.standard_normal(n)
+                # ---------------------------------------------------- control
+                u = update(t, qm, vm, ref)
+                if type(u) is not np.ndarray or u.dtype != np.float64:
+                    u = np.asarray(u, dtype=float)
+                if u.shape != (n,) or not np.isfinite(u).all():
+                    self.bad_command(u, t, k)
+                tau_applied = actuate(u)
+                # -------------------------------------------------------- log
+                log_q[k], log_v[k] = state.q, state.v
+                log_qm[k], log_vm[k] = qm, vm
+                log_qd[k], log_vd[k], log_ad[k] = ref.q, ref.v, ref.a
+                log_u[k], log_tau[k] = u, tau_applied
+                d = zero if no_disturbance else disturb(t)
+                log_dist[k] = d
+                if k == 0:
+                    self.start_diagnostics()
+                self.log_diagnostics(k)
+                # ------------------------------------------------------ plant
+                net = tau_applied - d
+                for i in range(substeps):
+                    if not no_disturbance and i:
+                        net = tau_applied - disturb(t + i * h)
+                    try:
+                        state, friction = step(state, net, h, integrator)
+                    except np.linalg.LinAlgError:
+                        self.not_positive_definite(k, state.q)
+                    if i == 0:
+                        log_friction[k] = friction
+                # ------------------------------------------------- divergence
+                qn, vn = state.q, state.v
+                # NaN fails every comparison and vmax is finite; lo or hi may be infinite, hence isfinite(q)
+                if not (((qn >= lo) & (qn <= hi) & np.isfinite(qn)).all() and (np.abs(vn) <= vmax).all()):
+                    self.diverged(k, qn, vn)
+                if bar is not None and k % 1000 == 999:
+                    bar.update(1000)
+            k = N
+        except KeyboardInterrupt:
+            return self.interrupted(k)
+        return self.result(k)
+
+    def compiled_loop(self, state: PlantState) -> SimResult:
+        """The same step with everything but ``aba`` and the controller in compiled kernels (:mod:`._kernels`).
+
+        The state lives in the workspace ``W``; sensing writes the controller's q, v straight
+        into the log, whose rows it is handed. A step that starts with a joint stuck calls
+        ``crba`` and ``nonLinearEffects`` for the holding forces and, while joints stay held,
+        at every RK4 stage.
+        """
+        K = _kernels
+        plant, reference, N, n, control_dt = self.plant, self.reference, self.N, self.n, self.control_dt
+        substeps, integrator, h = self.substeps, self.integrator, self.h
+        model, data = plant.robot.model, plant.robot.data
+        aba, crba, nle = pin.aba, pin.crba, pin.nonLinearEffects
+        sense, actuate, begin_step, end_step = K.sense, K.actuate, K.begin_step, K.end_step
+        resolve_sticking, constrained_stage = K.resolve_sticking, K.constrained_stage
+        euler_end, rk4_stage, rk4_end = K.euler_end, K.rk4_stage, K.rk4_end
+        euler = INTEGRATORS[integrator] is INTEGRATORS["euler"]
+        P, flags = K.pack_plant(plant, *self.bounds)
+        W = np.zeros((K.N_WORK, n))
+        W[K.W_Q], W[K.W_V], W[K.W_STUCK], W[K.W_DIR] = state.q, state.v, state.stuck, state.direction
+        Wq, Wv, Wtau, Wd, Wnet, Wf, Wacc, Wqs, Wvs, Wv2, Wv3, Wv4, Wa = (
+            W[r] for r in (K.W_Q, K.W_V, K.W_TAU, K.W_D, K.W_NET, K.W_F, K.W_ACC, K.W_QS, K.W_VS, K.W_V2, K.W_V3,
+                           K.W_V4, K.W_A))
+        L = self.L
+        log_qm, log_vm, log_qd, log_vd, log_ad, log_friction = (
+            L[r] for r in (K.L_QM, K.L_VM, K.L_QD, K.L_VD, K.L_AD, K.L_FRICTION))
+        # the sensor's draws, position then velocity, a chunk of steps at a time (the same stream
+        # as one draw per step)
+        sensor = plant.sensor
+        rng = np.random.default_rng(sensor.seed)
+        width = n * (int(flags[K.F_POS_NOISE]) + int(flags[K.F_VEL_NOISE])) if not sensor.ideal else 0
+        chunk = 1024
+        noise = rng.standard_normal((chunk, width)) if width else np.zeros((1, 1))
+        alpha = _velocity_filter_gain(sensor, control_dt)
+        disturb = plant.disturbance
+        no_disturbance = disturb.is_zero
+        presampled = type(reference).sample is not Trajectory.sample  # a vectorised sample(): all of it at once
+        if presampled and N:
+            r = reference.sample(self.t_log)
+            log_qd[:], log_vd[:], log_ad[:] = r.q, r.v, r.a
+        update = self.controller.update
+        f8 = np.dtype(np.float64)
+        bar = self.bar
+
+        k = 0
+        try:
+            if N:
+                sense(0, True, W, P, flags, alpha, control_dt, noise, 0, L)
+            for k in range(N):
+                t = k * control_dt
+                if presampled:
+                    ref = Reference(log_qd[k], log_vd[k], log_ad[k])
+                else:
+                    ref = reference(t)
+                    log_qd[k], log_vd[k], log_ad[k] = ref.q, ref.v, ref.a
+                u = update(t, log_qm[k], log_vm[k], ref)
+                if type(u) is not np.ndarray or u.dtype != f8:
+                    u = np.asarray(u, dtype=float)
+                if u.shape != (n,):
+                    self.bad_command(u, t, k)
+                if not no_disturbance:
+                    Wd[:] = disturb(t)
+                if actuate(k, u, W, P, flags, L) >= 0:
+                    self.bad_command(u, t, k)
+                if k == 0:
+                    self.start_diagnostics()
+                self.log_diagnostics(k)
+                for i in range(substeps):
+                    if i and not no_disturbance:
+                        np.subtract(Wtau, disturb(t + i * h), out=Wnet)
+                    mode = 0
+                    if begin_step(W, P, flags):  # a joint is stuck: solve the holding forces
+                        mode = resolve_sticking(W, P, crba(model, data, Wq), nle(model, data, Wq, Wv))
+                        if mode < 0:
+                            self.not_positive_definite(k, Wq)
+                    if mode == 0:  # every joint slides
+                        if euler:
+                            euler_end(aba(model, data, Wq, Wv, Wacc), h, W, flags)
+                        else:
+                            rk4_stage(1, aba(model, data, Wq, Wv, Wacc), h, W, P, flags)
+                            rk4_stage(2, aba(model, data, Wqs, Wv2, Wacc), h, W, P, flags)
+                            rk4_stage(3, aba(model, data, Wqs, Wv3, Wacc), h, W, P, flags)
+                            rk4_end(aba(model, data, Wqs, Wv4, Wacc), h, W, flags)
+                    elif mode == 2:  # some joints held: q̈_S = 0, the rest from M_FF⁻¹ (row A)
+                        if euler:
+                            euler_end(Wa, h, W, flags)
+                        else:
+                            for stage in (1, 2, 3):
+                                rk4_stage(stage, Wa, h, W, P, flags)
+                                if not constrained_stage(W, crba(model, data, Wqs), nle(model, data, Wqs, Wvs)):
+                                    self.not_positive_definite(k, Wqs)
+                            rk4_end(Wa, h, W, flags)
+                    if i == 0:
+                        log_friction[k] = Wf
+                if width and (k + 1) % chunk == 0:
+                    noise = rng.standard_normal((chunk, width))
+                if end_step(k, N, W, P, flags, alpha, control_dt, noise, (k + 1) % chunk if width else 0, L) >= 0:
+                    self.diverged(k, Wq.copy(), Wv.copy())
+                if bar is not None and k % 1000 == 999:
+                    bar.update(1000)
+            k = N
+        except KeyboardInterrupt:
+            return self.interrupted(k)
+        return self.result(k)
+
+
+def _velocity_filter_gain(sensor, control_dt: float) -> float:
+    """α of the differenced-velocity low-pass v_f ← v_f + α (raw − v_f)."""
+    return 1.0 - np.exp(-sensor.velocity_cutoff * control_dt) if np.isfinite(sensor.velocity_cutoff) else 1.0

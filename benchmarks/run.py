@@ -133,13 +133,16 @@ def bare_loop(robot, reference, steps: int, dt: float, integrator: str, kp, kd) 
     return elapsed
 
 
-def closed_loop(plant, ctrl, reference, steps: int, dt: float, integrator: str) -> float:
-    """Seconds per step of :func:`adaptive_rb.simulate` (logging on); a diverged run counts its steps."""
+def closed_loop(plant, ctrl, reference, steps: int, dt: float, integrator: str, compiled: bool | None = None) -> float:
+    """Seconds per step of :func:`adaptive_rb.simulate` (logging on); a diverged run counts its steps.
+
+    ``compiled=False`` times simulate's Python loop (the same step, one numpy operation at a time).
+    """
     from adaptive_rb.simulate import SimulationDiverged, simulate
 
     t0 = time.perf_counter()
     try:
-        res = simulate(plant, ctrl, reference, steps * dt, integrator=integrator, progress=False)
+        res = simulate(plant, ctrl, reference, steps * dt, integrator=integrator, progress=False, compiled=compiled)
         done = res.n_steps
     except SimulationDiverged as exc:
         done = max(exc.result.n_steps, 1)
@@ -216,19 +219,21 @@ def closed_loop_section(cfg: dict) -> dict:
         kp = np.asarray(preset.gains("pd").get("kp", 100.0), dtype=float) * np.ones(n)
         kd = np.asarray(preset.gains("pd").get("kd", 20.0), dtype=float) * np.ones(n)
         for integrator, goal in (("euler", 0.4), ("rk4", 0.6)):
-            sim, bare = [], []
+            sim, bare, python = [], [], []
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
                 closed_loop(plant, ctrl, ref, 50, dt, integrator)  # warm-up
-                for _ in range(repeat):  # interleaved, so both see the same load
+                for _ in range(repeat):  # interleaved, so all see the same load
                     sim.append(closed_loop(plant, ctrl, ref, steps, dt, integrator))
                     bare.append(bare_loop(plant.robot, ref, steps, dt, integrator, kp, kd) / steps)
+                python.append(closed_loop(plant, ctrl, ref, steps, dt, integrator, compiled=False))
             sim_rate, bare_rate = 1.0 / median(sim), 1.0 / median(bare)
             ratio = median([b / s for s, b in zip(sim, bare)])
-            rows.append([name, n, integrator, sim_rate, bare_rate, ratio, goal])
+            rows.append([name, n, integrator, sim_rate, bare_rate, ratio, goal, 1.0 / median(python)])
             targets[f"{name} {integrator} >= {goal}x bare"] = bool(ratio >= goal)
     return {"title": "Closed loop (robust adaptive, logging on) vs bare Pinocchio loop (aba + integrator + PD)",
-            "columns": ["preset", "n", "integrator", "steps/s", "bare steps/s", "ratio", "target"],
+            "columns": ["preset", "n", "integrator", "steps/s", "bare steps/s", "ratio", "target",
+                        "Python-loop steps/s"],
             "rows": rows, "targets": targets}
 
 

@@ -1,0 +1,175 @@
+"""The compiled simulation loop against the Python one, and the kernels it is built from.
+
+``simulate(compiled=True)`` restates the step around Pinocchio (sensor, actuator, Tustin
+friction, stick resolution, integrator stages, divergence test, logging) in numba
+kernels, in the same order of operations as the numpy code of ``simulate(compiled=False)``
+and ``Plant.step``. The claim is equality bit for bit, so these tests use
+``assert_array_equal``, not a tolerance: a reordered sum or a different exp would show.
+"""
+import warnings
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import adaptive_rb as ar
+from adaptive_rb import _kernels
+from adaptive_rb.controllers import make_controller
+from adaptive_rb.plant import Plant, constrained_acceleration
+from adaptive_rb.presets import load_preset
+from adaptive_rb.reference import Hold, MultiSine
+from adaptive_rb.simulate import compiled_loop_applies
+
+FIELDS = ("q", "v", "q_meas", "v_meas", "q_d", "v_d", "a_d", "u", "tau", "friction", "disturbance")
+
+
+def run_both(preset, controller, duration, integrator, reference=None, **kw):
+    plant = preset.build_plant()
+    out = []
+    for compiled in (False, True):
+        ctrl = preset.build_controller(controller, plant=plant)
+        ref = reference if reference is not None else preset.build_reference()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            out.append(ar.simulate(plant, ctrl, ref, duration, integrator=integrator, progress=False,
+                                   compiled=compiled, **kw))
+    return out
+
+
+def assert_same_log(a, b):
+    assert a.n_steps == b.n_steps and a.status == b.status
+    for name in FIELDS:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert a.diagnostics.keys() == b.diagnostics.keys()
+    for key in a.diagnostics:
+        np.testing.assert_array_equal(a.diagnostics[key], b.diagnostics[key], err_msg=key)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rk4"])
+def test_xy_table_stick_slip_is_bit_identical(integrator):
+    """The XY table sticks at every reversal (about one step in eight): the holding-force
+    resolution, breakaway and masked stages run in the kernels, on a run that amplifies
+    a last-bit difference (negative damping of the Stribeck regime)."""
+    p = load_preset("xy_table")
+    a, b = run_both(p, "robust_adaptive", 2.0, integrator)
+    stuck_steps = np.count_nonzero(np.any(a.v == 0.0, axis=1))
+    assert stuck_steps > 100  # the stuck path is exercised, not just the sliding one
+    assert_same_log(a, b)
+
+
+def test_noise_disturbance_substeps_and_sampled_reference_are_bit_identical():
+    """Position and velocity noise (one stream, drawn in chunks by the compiled loop), a
+    sinusoidal and a step disturbance evaluated at every substep, 3 substeps, and a
+    reference without a vectorised ``sample`` (called step by step)."""
+    p = load_preset("two_link_arm").with_overrides({
+        "plant.sensor.position_noise": [1e-5, 0.0], "plant.sensor.velocity_noise": [1e-3, 2e-3],
+        "plant.sensor.velocity": "true", "plant.disturbance.step": [0.3, -0.2],
+        "plant.disturbance.step_time": 0.4})
+    ref = MultiSine([[0.1, 0.02], [0.15, 0.03]], [0.4, 3.0])
+    for integrator in ("euler", "rk4"):
+        a, b = run_both(p, "adaptive", 1.5, integrator, reference=ref, substeps=3)
+        assert np.any(a.disturbance[-1] != a.disturbance[0])
+        assert_same_log(a, b)
+
+
+def test_panda_held_joints_use_the_same_cholesky_solve():
+    """Seven joints, several free while others are held: the M_FF solve of the kernels is
+    the one the Python loop calls too (phase 1.3 rad: every joint reverses within 0.5 s)."""
+    p = load_preset("panda").with_overrides({"reference.phase": [1.3] * 7})
+    a, b = run_both(p, "robust_adaptive", 0.6, "rk4")
+    held = np.any(a.v == 0.0, axis=1) & np.any(a.v != 0.0, axis=1)
+    assert np.count_nonzero(held) > 10
+    assert_same_log(a, b)
+
+
+def test_frictionless_plant_and_pd_are_bit_identical(two_link_arm):
+    plant = Plant(two_link_arm, saturation=ar.Saturation([2.0, 1.0], n_joints=2),
+                  sensor=ar.Sensor(2, resolution=[1e-4, 0.0]))
+    out = []
+    for compiled in (False, True):
+        ctrl = make_controller("pd", 2, 1e-3, kp=[80.0, 40.0], kd=[8.0, 4.0])
+        out.append(ar.simulate(plant, ctrl, ar.Sinusoid([0.3, 0.2], [2.0, 3.0]), 0.5, integrator="rk4",
+                               compiled=compiled))
+    assert np.any(np.abs(out[0].u) > np.abs(out[0].tau))  # the saturation acted
+    assert_same_log(*out)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_divergence_and_bad_commands_keep_the_log_in_both_loops(xy_table, compiled):
+    class Unstable:
+        n_joints, dt = 2, 1e-3
+
+        def reset(self):
+            pass
+
+        def update(self, t, q, v, ref):
+            return np.array([2e3 * v[0], 0.0])  # negative damping
+
+        diagnostics = {}
+
+    with pytest.raises(ar.SimulationDiverged, match=r"joint 0 \(x\).*far outside") as info:
+        ar.simulate(Plant(xy_table), Unstable(), Hold([0.0, 0.0]), 10.0, v0=[1e-3, 0.0], compiled=compiled)
+    res = info.value.result
+    assert 0 < res.n_steps < 10_000 and np.all(np.isfinite(res.q))
+
+    class NaNAt:
+        n_joints, dt = 2, 1e-3
+
+        def reset(self):
+            pass
+
+        def update(self, t, q, v, ref):
+            return np.array([0.0, np.nan if t >= 0.1 else 0.0])
+
+        diagnostics = {}
+
+    with pytest.raises(ar.SimulationDiverged, match=r"non-finite command at joint 1 \(y\), t = 0.1") as info:
+        ar.simulate(Plant(xy_table), NaNAt(), Hold([0.0, 0.0]), 1.0, compiled=compiled)
+    assert info.value.result.n_steps == 100
+
+
+def test_compiled_loop_applies_only_where_it_is_exact(two_link_arm):
+    lugre = Plant(two_link_arm, friction=ar.LuGreFriction(0.3, 0.45, 0.02, 1e3, 1.0, 0.1, n_joints=2))
+    assert compiled_loop_applies(Plant(two_link_arm)) and not compiled_loop_applies(lugre)
+    ctrl = make_controller("pd", 2, 1e-3, kp=10.0, kd=1.0)
+    with pytest.raises(ValueError, match="simulate.compiled=True needs .*Tustin friction or none"):
+        ar.simulate(lugre, ctrl, Hold([0.0, 0.0]), 0.01, compiled=True)
+    res = ar.simulate(lugre, ctrl, Hold([0.0, 0.0]), 0.01)  # default: the Python loop
+    assert res.n_steps == 10
+
+
+# ----------------------------------------------------------------- kernels
+def test_tustin_ufunc_is_the_friction_law():
+    fr = ar.TustinFriction([4.0, 0.3], [6.0, 0.45], [1.5, 0.1], [0.01, 0.02], n_joints=2)
+    v = np.array([[0.003, -0.05], [-2e-4, 0.2], [1.0, -1e-6]])
+    f = _kernels.tustin_sliding(v, np.sign(v), fr.coulomb, fr.static - fr.coulomb, fr.viscous,
+                                fr.stribeck_velocity)
+    np.testing.assert_allclose(f, fr.force(v), rtol=1e-15, atol=0)
+    assert f.shape == v.shape
+
+
+def test_constrained_solve_matches_a_dense_solve(rng):
+    robot = load_preset("panda").build_robot()
+    model, data = robot.model, robot.data
+    for _ in range(20):
+        q, v = robot.random_state(rng)
+        tau = rng.normal(size=robot.nv)
+        stuck = rng.random(robot.nv) < 0.4
+        free_idx, stuck_idx = np.flatnonzero(~stuck), np.flatnonzero(stuck)
+        a, hold = constrained_acceleration(model, data, q, v, tau, free_idx, stuck_idx)
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        rhs = tau - pin.nonLinearEffects(model, data, q, v)
+        expected = np.zeros(robot.nv)
+        if free_idx.size:
+            expected[free_idx] = np.linalg.solve(M[np.ix_(free_idx, free_idx)], rhs[free_idx])
+        np.testing.assert_allclose(a, expected, rtol=1e-10, atol=1e-12 * np.abs(expected).max(initial=1.0))
+        assert np.all(a[stuck_idx] == 0.0)
+        # the holding forces make the held joints' rows of M q̈ = rhs + f hold exactly
+        np.testing.assert_allclose(hold, (rhs - M @ a)[stuck_idx], rtol=1e-10, atol=1e-10)
+
+
+def test_constrained_solve_reports_a_singular_mass_matrix():
+    M = np.array([[1.0, 1.0], [1.0, 1.0]])
+    a, hold = np.empty(2), np.empty(0)
+    assert not _kernels.constrained_solve(M, np.ones(2), np.array([0, 1]), np.array([], dtype=np.int64), a, hold)
