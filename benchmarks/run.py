@@ -287,9 +287,11 @@ def batched_section(cfg: dict) -> dict:
             targets[f"{key}: >= {r['target']:,.0f} instance-steps/s"] = bool(r["met"])
     for key in ("xy_table_study", "xy_table_study_euler"):
         s = out[key]
-        rows.append([f"xy_table {s['runs']} runs x {s['duration']:g} s, {s['integrator']}", s["wall_s"], "s"])
+        fails = sum(s["failures"].values())
+        rows.append([f"xy_table {s['runs']} runs x {s['duration']:g} s, {s['integrator']} ({fails} runs failed)",
+                     s["wall_s"], "s"])
         targets[f"{key}: < {s['target_s']:g} s"] = bool(s["met"])
-    return {"title": "Batched Monte-Carlo throughput (robust adaptive; studies run adaptive and robust adaptive)",
+    return {"title": "Batched Monte-Carlo throughput (robust adaptive throughout)",
             "columns": ["case", "value", "unit"], "rows": rows, "targets": targets, "raw": out}
 
 
