@@ -4,6 +4,7 @@
     python3 dev.py demo    # build .venv, install adaptive_rb, reproduce the paper's XY-table table
     python3 dev.py test    # build .venv, install adaptive_rb (a regular install), run the test suite
     python3 dev.py bench   # the benchmark command (benchmarks/run.py)
+    python3 dev.py study   # the README's funnel and compensation figures (benchmarks/funnel_study.py)
 
 The first call creates ``.venv`` beside this file and installs the package with
 its test and plot extras from PyPI; later calls reinstall only the package.
@@ -41,7 +42,7 @@ def ensure_env() -> None:
 
 def main(argv: list[str]) -> int:
     task = argv[0] if argv else "help"
-    if task not in ("demo", "test", "bench"):
+    if task not in ("demo", "test", "bench", "study"):
         print(__doc__)
         return 0 if task == "help" else 2
     ensure_env()
@@ -51,8 +52,10 @@ def main(argv: list[str]) -> int:
         elif task == "test":
             # from tests/, so the installed package (not the checkout) is what gets imported
             sh(PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", *argv[1:], cwd=ROOT / "tests")
-        else:
+        elif task == "bench":
             sh(PY, ROOT / "benchmarks" / "run.py", *argv[1:])
+        else:
+            sh(PY, ROOT / "benchmarks" / "funnel_study.py", *argv[1:])
     except subprocess.CalledProcessError as exc:
         return exc.returncode
     return 0

@@ -27,7 +27,7 @@ except ImportError:  # pragma: no cover
 
 AVAILABLE = numba is not None
 
-__all__ = ["AVAILABLE", "LOG_FIELDS", "tustin_sliding", "constrained_solve", "pack_plant", "sense", "actuate",
+__all__ = ["AVAILABLE", "LOG_FIELDS", "DENSE_MAX_JOINTS", "tustin_sliding", "constrained_solve", "pack_plant", "sense", "actuate",
            "begin_step", "resolve_sticking", "constrained_stage", "euler_end", "rk4_stage", "rk4_end", "end_step"]
 
 #: The per-step logs of a SimResult, in the order of the log block ``L``.
@@ -66,52 +66,102 @@ else:  # pragma: no cover
         return direction * (coulomb + span * np.exp(-x * x)) + viscous * v
 
 
-def constrained_solve(M, rhs, free_idx, stuck_idx, a, hold):
-    """q̈_F = M_FF⁻¹ rhs_F (Cholesky), q̈_S = 0, f_S = rhs_S − M_SF q̈_F, into ``a`` and ``hold``.
+#: Up to this many joints, held-joint steps solve M_FF by Cholesky (from ``crba``); above, they use
+#: the Schur complement of M⁻¹ (``computeMinverse``): O(n²) instead of O(n_free³) a stuck step.
+DENSE_MAX_JOINTS = 12
 
-    ``M`` is read from its upper triangle (what ``crba`` fills); ``hold`` has one entry per
-    stuck joint. A single free joint is one division. Returns False if M_FF is not
-    positive definite (``a`` is then NaN on the free joints).
+
+def _sym(M, i, j):
+    """M[i, j] read from the upper triangle (what ``crba`` and ``computeMinverse`` fill)."""
+    return M[i, j] if i <= j else M[j, i]
+
+
+def _cholesky_solve(A, idx, b, out):
+    """out[idx] = A[idx, idx]⁻¹ b (b indexed like idx) by Cholesky, A read from its upper triangle.
+
+    Returns False (out is NaN) if A[idx, idx] is not positive definite."""
+    m = idx.shape[0]
+    C = np.zeros((m, m))  # lower factor
+    ok = True
+    for i in range(m):
+        for j in range(i + 1):
+            acc = _sym(A, idx[j], idx[i])
+            for k in range(j):
+                acc -= C[i, k] * C[j, k]
+            if i == j:
+                if not acc > 0.0:
+                    ok = False
+                    acc = np.nan
+                C[i, i] = math.sqrt(acc)
+            else:
+                C[i, j] = acc / C[j, j]
+    y = np.empty(m)
+    for i in range(m):
+        acc = b[i]
+        for k in range(i):
+            acc -= C[i, k] * y[k]
+        y[i] = acc / C[i, i]
+    for i in range(m - 1, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, m):
+            acc -= C[k, i] * out[idx[k]]
+        out[idx[i]] = acc / C[i, i]
+    return ok
+
+
+def constrained_solve(M, rhs, free_idx, stuck_idx, a, hold, inverse):
+    """The accelerations ``a`` and holding forces ``hold`` with the joints ``stuck_idx`` held.
+
+    q̈_S = 0, q̈_F = M_FF⁻¹ rhs_F, f_S = rhs_S − M_SF q̈_F, with ``M`` the mass matrix
+    (``inverse`` False: Cholesky of M_FF; one free joint is one division), or ``M`` = M⁻¹
+    (``inverse`` True: x = M⁻¹ rhs, f_S = (M⁻¹)_SS⁻¹ x_S, q̈_F = x_F − (M⁻¹)_FS f_S, the same
+    solution through the Schur complement). Either is read from its upper triangle;
+    ``hold`` has one entry per stuck joint. Returns False if the block to factor is not
+    positive definite.
     """
     nf, ns = free_idx.shape[0], stuck_idx.shape[0]
     for j in range(a.shape[0]):
         a[j] = 0.0
+    if nf == 0:
+        for i in range(ns):
+            hold[i] = rhs[stuck_idx[i]]
+        return True
+    if inverse:
+        n = a.shape[0]
+        x = np.empty(n)
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += _sym(M, i, j) * rhs[j]
+            x[i] = acc
+        xs = np.empty(ns)
+        for i in range(ns):
+            xs[i] = x[stuck_idx[i]]
+        f = np.zeros(n)
+        ok = _cholesky_solve(M, stuck_idx, xs, f)
+        for i in range(ns):
+            hold[i] = f[stuck_idx[i]]
+        for m in range(nf):
+            r = free_idx[m]
+            acc = 0.0
+            for i in range(ns):
+                acc += _sym(M, r, stuck_idx[i]) * hold[i]
+            a[r] = x[r] - acc
+        return ok
     ok = True
     if nf == 1:
-        f = free_idx[0]
-        a[f] = rhs[f] / M[f, f]
-    elif nf > 1:
-        C = np.zeros((nf, nf))  # lower Cholesky factor of M_FF
+        f0 = free_idx[0]
+        a[f0] = rhs[f0] / M[f0, f0]
+    else:
+        b = np.empty(nf)
         for i in range(nf):
-            for j in range(i + 1):
-                fi, fj = free_idx[i], free_idx[j]
-                acc = M[fj, fi] if fj <= fi else M[fi, fj]
-                for m in range(j):
-                    acc -= C[i, m] * C[j, m]
-                if i == j:
-                    if not acc > 0.0:
-                        ok = False
-                        acc = np.nan
-                    C[i, i] = math.sqrt(acc)
-                else:
-                    C[i, j] = acc / C[j, j]
-        y = np.empty(nf)
-        for i in range(nf):
-            acc = rhs[free_idx[i]]
-            for m in range(i):
-                acc -= C[i, m] * y[m]
-            y[i] = acc / C[i, i]
-        for i in range(nf - 1, -1, -1):
-            acc = y[i]
-            for m in range(i + 1, nf):
-                acc -= C[m, i] * a[free_idx[m]]
-            a[free_idx[i]] = acc / C[i, i]
+            b[i] = rhs[free_idx[i]]
+        ok = _cholesky_solve(M, free_idx, b, a)
     for i in range(ns):
         s = stuck_idx[i]
         acc = 0.0
         for m in range(nf):
-            f = free_idx[m]
-            acc += (M[s, f] if s <= f else M[f, s]) * a[f]
+            acc += _sym(M, s, free_idx[m]) * a[free_idx[m]]
         hold[i] = rhs[s] - acc
     return ok
 
@@ -245,9 +295,10 @@ def begin_step(W, P, flags):
     return False
 
 
-def resolve_sticking(W, P, M, nle):
+def resolve_sticking(W, P, M, nle, inverse):
     """Release stuck joints whose holding force exceeds static friction, one at a time, as
-    :meth:`~adaptive_rb.plant.Plant.step` does, with ``M`` = crba(q) and ``nle`` = h(q, v).
+    :meth:`~adaptive_rb.plant.Plant.step` does, with ``M`` = crba(q) (or M⁻¹ when ``inverse``,
+    see :func:`constrained_solve`) and ``nle`` = h(q, v).
 
     Writes the friction at the step start (holding force on the joints that stay stuck)
     and returns 0 when every joint now slides (the force of the first ``aba`` call is
@@ -266,11 +317,7 @@ def resolve_sticking(W, P, M, nle):
             return 0
         for j in range(n):
             rhs[j] = (W[W_NET, j] - W[W_F, j]) - nle[j]
-        if free.shape[0] == 0:
-            for j in range(n):
-                a[j] = 0.0
-                hold[j] = rhs[j]
-        elif not constrained_solve(M, rhs, free, stuck, a, hold):
+        if not constrained_solve(M, rhs, free, stuck, a, hold, inverse):
             return -1
         # breakaway_joint: the largest |f_i| / F_s,i above 1 (NaN first, as numpy's argmax)
         best, best_ratio = -1, -np.inf
@@ -294,15 +341,15 @@ def resolve_sticking(W, P, M, nle):
             W[W_F, i] = _tustin(W[W_V, i], W[W_DIR, i], P[P_FC, i], P[P_FSPAN, i], P[P_FV, i], P[P_VS, i])
 
 
-def constrained_stage(W, M, nle):
+def constrained_stage(W, M, nle, inverse):
     """Row A = the constrained acceleration at the stage state (QS, VS) with the force in ACC
-    (``M`` = crba(QS), ``nle`` = h(QS, VS)); False if M_FF is not positive definite."""
+    (``M`` = crba(QS) or its inverse, ``nle`` = h(QS, VS)); False if the solve fails."""
     n = W.shape[1]
     free, stuck = _split(W)
     rhs, hold = np.empty(n), np.empty(stuck.shape[0])
     for j in range(n):
         rhs[j] = W[W_ACC, j] - nle[j]
-    return constrained_solve(M, rhs, free, stuck, W[W_A], hold)
+    return constrained_solve(M, rhs, free, stuck, W[W_A], hold, inverse)
 
 
 def _finish(j, q_new, v_new, W, tustin):
@@ -377,6 +424,8 @@ if AVAILABLE:
     actuate = _jit(actuate)
     begin_step = _jit(begin_step)
     _finish = numba.njit(cache=True, inline="always")(_finish)
+    _sym = numba.njit(cache=True, inline="always")(_sym)
+    _cholesky_solve = _jit(_cholesky_solve)
     constrained_solve = _jit(constrained_solve)
     _split = _jit(_split)
     resolve_sticking = _jit(resolve_sticking)

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ._kernels import constrained_solve, tustin_sliding
+from ._kernels import DENSE_MAX_JOINTS, constrained_solve, tustin_sliding
 from .integrators import INTEGRATORS
 from .model import Robot
 from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
@@ -51,8 +51,10 @@ def constrained_acceleration(model: pin.Model, data: pin.Data, q: np.ndarray, v:
     """Accelerations with the joints ``stuck_idx`` held, and the forces that hold them.
 
     q̈_S = 0,  q̈_F = M_FF⁻¹ (τ_F − h_F),  f_S = τ_S − h_S − M_SF q̈_F,  h = C q̇ + G
-    (``tau`` is the net force without the stuck joints' friction; M from ``crba``, M_FF
-    solved by Cholesky in :func:`~adaptive_rb._kernels.constrained_solve`).
+    (``tau`` is the net force without the stuck joints' friction). Up to
+    :data:`~adaptive_rb._kernels.DENSE_MAX_JOINTS` joints, M from ``crba`` and M_FF by Cholesky;
+    above, M⁻¹ from ``computeMinverse`` and the Schur complement, O(n²) instead of O(n_F³)
+    (:func:`~adaptive_rb._kernels.constrained_solve`).
 
     Returns
     -------
@@ -64,7 +66,9 @@ def constrained_acceleration(model: pin.Model, data: pin.Data, q: np.ndarray, v:
     if free_idx.size == 0:
         return a, rhs
     hold = np.empty(stuck_idx.size)
-    if not constrained_solve(pin.crba(model, data, q), rhs, free_idx, stuck_idx, a, hold):
+    inverse = model.nv > DENSE_MAX_JOINTS
+    mass = pin.computeMinverse(model, data, q) if inverse else pin.crba(model, data, q)
+    if not constrained_solve(mass, rhs, free_idx, stuck_idx, a, hold, inverse):
         raise np.linalg.LinAlgError(f"the mass matrix of the free joints {free_idx.tolist()} is not positive "
                                     f"definite at q = {q}")
     return a, hold

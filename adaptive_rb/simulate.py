@@ -343,14 +343,16 @@ class _Run:
 
         The state lives in the workspace ``W``; sensing writes the controller's q, v straight
         into the log, whose rows it is handed. A step that starts with a joint stuck calls
-        ``crba`` and ``nonLinearEffects`` for the holding forces and, while joints stay held,
-        at every RK4 stage.
+        ``crba`` (``computeMinverse`` above DENSE_MAX_JOINTS) and ``nonLinearEffects`` for the
+        holding forces and, while joints stay held, at every RK4 stage.
         """
         K = _kernels
         plant, reference, N, n, control_dt = self.plant, self.reference, self.N, self.n, self.control_dt
         substeps, integrator, h = self.substeps, self.integrator, self.h
         model, data = plant.robot.model, plant.robot.data
-        aba, crba, nle = pin.aba, pin.crba, pin.nonLinearEffects
+        aba, nle = pin.aba, pin.nonLinearEffects
+        inverse = n > K.DENSE_MAX_JOINTS  # held joints: Schur complement of M⁻¹ rather than Cholesky of M_FF
+        mass = pin.computeMinverse if inverse else pin.crba
         sense, actuate, begin_step, end_step = K.sense, K.actuate, K.begin_step, K.end_step
         resolve_sticking, constrained_stage = K.resolve_sticking, K.constrained_stage
         euler_end, rk4_stage, rk4_end = K.euler_end, K.rk4_stage, K.rk4_end
@@ -410,7 +412,7 @@ class _Run:
                         np.subtract(Wtau, disturb(t + i * h), out=Wnet)
                     mode = 0
                     if begin_step(W, P, flags):  # a joint is stuck: solve the holding forces
-                        mode = resolve_sticking(W, P, crba(model, data, Wq), nle(model, data, Wq, Wv))
+                        mode = resolve_sticking(W, P, mass(model, data, Wq), nle(model, data, Wq, Wv), inverse)
                         if mode < 0:
                             self.not_positive_definite(k, Wq)
                     if mode == 0:  # every joint slides
@@ -427,7 +429,8 @@ class _Run:
                         else:
                             for stage in (1, 2, 3):
                                 rk4_stage(stage, Wa, h, W, P, flags)
-                                if not constrained_stage(W, crba(model, data, Wqs), nle(model, data, Wqs, Wvs)):
+                                ok = constrained_stage(W, mass(model, data, Wqs), nle(model, data, Wqs, Wvs), inverse)
+                                if not ok:
                                     self.not_positive_definite(k, Wqs)
                             rk4_end(Wa, h, W, flags)
                     if i == 0:

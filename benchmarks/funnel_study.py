@@ -3,7 +3,8 @@
     python benchmarks/funnel_study.py [--json FILE] [--only NAME ...]
 
 Each study is a function listed in ``STUDIES`` that prints its figures and returns them;
-all of them go to ``benchmarks/funnel_study.json`` (about 3 minutes on 2 cores). Runs use
+all of them go to ``benchmarks/funnel_study.json`` (about 6 minutes on 2 cores, most of it the
+Monte-Carlo drift study; ``--only`` picks studies). Runs use
 the presets with ``--set``-style overrides, the preset's RK4 plant at 1 kHz unless
 said, and RMS of the true position after the preset's 2 s transient.
 """
@@ -153,6 +154,42 @@ def compensation(out: dict) -> None:
         rows[label] = m["rms_error"]
         print(f"{label}: {um(m['rms_error'])} µm")
     out["compensation"] = rows
+
+
+@study
+def deadzone_drift_montecarlo(out: dict) -> None:
+    """The deadzone-estimate drift over 200 plants (the Monte-Carlo draws, p = 0.3, seed 0), 60 s, σ_d = 1e-6 and 3e-6."""
+    from adaptive_rb.batch import simulate_batch
+    from adaptive_rb.montecarlo import draw_plants
+    from adaptive_rb.presets import load_preset
+
+    p = load_preset("xy_table")
+    draws = draw_plants(p, 200, 0.3, 0)
+    bp = draws.batch_plant(p)
+    fs_fc = draws.static[:, 1] / draws.coulomb[:, 1]
+    rows = {}
+    for sigma in (1e-6, 3e-6):
+        for name in ("adaptive", "robust_adaptive"):
+            ctrl = p.build_controller(name, deadzone_leakage=sigma)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                res = simulate_batch(bp, ctrl, p.build_reference(), 60.0, integrator="rk4", transient=2.0)
+            st = ctrl.state
+            dz = np.maximum(np.abs(st.deadzone_right), np.abs(st.deadzone_left))  # (200, 2), N
+            drifted = dz.max(1) > 200.0
+            failed = np.flatnonzero(res.funnel_violations.sum(1) > 0)
+            row = {"drifted_runs": int(drifted.sum()), "max_deadzone_estimate": dz.max(0).tolist(),
+                   "rms_worst": res.rms_error.max(0).tolist(),
+                   "fs_fc_y_median_drifted": float(np.median(fs_fc[drifted])) if drifted.any() else None,
+                   "fs_fc_y_median_all": float(np.median(fs_fc)), "funnel_exit_runs": failed.tolist(),
+                   "worst_y_run": int(np.argmax(res.rms_error[:, 1]))}
+            rows[f"{name}, sigma_d={sigma:g}"] = row
+            print(f"{name}, sigma_d {sigma:g}: {row['drifted_runs']} runs with |d̂| > 200 N after 60 s "
+                  f"(F_s/F_c on Y: median {row['fs_fc_y_median_drifted'] or float('nan'):.2f} against "
+                  f"{row['fs_fc_y_median_all']:.2f}); "
+                  f"max |d̂| {dz.max(0)} N; worst RMS {um(row['rms_worst'])} µm; {failed.size} runs leave the funnel"
+                  f"{' (' + str(failed.tolist()) + ')' if 0 < failed.size <= 5 else ''}, worst Y run {row['worst_y_run']}")
+    out["deadzone_drift_montecarlo"] = rows
 
 
 def main(argv=None) -> int:

@@ -77,18 +77,30 @@ def per_call(fn: Callable[[], object], number: int, repeat: int) -> dict:
 
 
 def chain_setup(n: int, tmp: Path):
+    """A geared n-link planar chain (links 5 cm, 0.1 kg, armature 1 kg·m²) with stick–slip and a deadzone.
+
+    Armature-dominated, as geared joints are, so that decentralised gains track at every n
+    (with light joints a 100-link chain under per-joint gains diverges, and a diverging run's
+    cost per step is not the one to fit).
+    """
     from adaptive_rb.model import chain_urdf, load_robot
     from adaptive_rb.nonlinearities import Deadzone, TustinFriction
     from adaptive_rb.plant import Plant
     from adaptive_rb.reference import Sinusoid
 
     path = tmp / f"chain{n}.urdf"
-    path.write_text(chain_urdf(n))
-    robot = load_robot(str(path), armature=0.01)
-    plant = Plant(robot, friction=TustinFriction(0.02, 0.03, 0.01, 0.02, n_joints=n),
-                  deadzone=Deadzone(0.01, -0.01, n_joints=n))
+    path.write_text(chain_urdf(n, length=0.05, mass=0.1))
+    robot = load_robot(str(path), armature=1.0)
+    plant = Plant(robot, friction=TustinFriction(0.2, 0.3, 0.1, 0.02, n_joints=n),
+                  deadzone=Deadzone(0.1, -0.1, n_joints=n))
     ref = Sinusoid(amplitude=np.full(n, 0.05), frequency=np.linspace(0.5, 1.5, n))
     return plant, ref
+
+
+#: Gains of the chain's robust adaptive controller (those of tests/test_closed_loop.py::test_thirty_joint_chain).
+CHAIN_GAINS = dict(slope=10.0, feedback_gain=30.0, boundary_layer=0.01, bound_adaptation_rate=0.01,
+                   bound_leakage=0.05, regressor="local", finite_time_gain=0.1, friction_velocity="desired",
+                   stribeck_velocity=0.02, deadzone_leakage=0.05, funnel_final=0.2, funnel_initial_gain=3.0)
 
 
 def robust_adaptive(n: int, dt: float = 1e-3, **gains):
@@ -133,8 +145,10 @@ def bare_loop(robot, reference, steps: int, dt: float, integrator: str, kp, kd) 
     return elapsed
 
 
-def closed_loop(plant, ctrl, reference, steps: int, dt: float, integrator: str, compiled: bool | None = None) -> float:
-    """Seconds per step of :func:`adaptive_rb.simulate` (logging on); a diverged run counts its steps.
+def closed_loop(plant, ctrl, reference, steps: int, dt: float, integrator: str,
+                compiled: bool | None = None) -> tuple[float, bool]:
+    """Seconds per step of :func:`adaptive_rb.simulate` (logging on), and whether the run diverged
+    (a diverged run counts the steps it made).
 
     ``compiled=False`` times simulate's Python loop (the same step, one numpy operation at a time).
     """
@@ -143,10 +157,10 @@ def closed_loop(plant, ctrl, reference, steps: int, dt: float, integrator: str, 
     t0 = time.perf_counter()
     try:
         res = simulate(plant, ctrl, reference, steps * dt, integrator=integrator, progress=False, compiled=compiled)
-        done = res.n_steps
+        done, diverged = res.n_steps, False
     except SimulationDiverged as exc:
-        done = max(exc.result.n_steps, 1)
-    return (time.perf_counter() - t0) / done
+        done, diverged = max(exc.result.n_steps, 1), True
+    return (time.perf_counter() - t0) / done, diverged
 
 
 def preset_reference(preset):
@@ -219,14 +233,18 @@ def closed_loop_section(cfg: dict) -> dict:
         kp = np.asarray(preset.gains("pd").get("kp", 100.0), dtype=float) * np.ones(n)
         kd = np.asarray(preset.gains("pd").get("kd", 20.0), dtype=float) * np.ones(n)
         for integrator, goal in (("euler", 0.4), ("rk4", 0.6)):
-            sim, bare, python = [], [], []
+            sim, bare, python, diverged = [], [], [], False
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
                 closed_loop(plant, ctrl, ref, 50, dt, integrator)  # warm-up
                 for _ in range(repeat):  # interleaved, so all see the same load
-                    sim.append(closed_loop(plant, ctrl, ref, steps, dt, integrator))
+                    per_step, div = closed_loop(plant, ctrl, ref, steps, dt, integrator)
+                    sim.append(per_step)
+                    diverged |= div
                     bare.append(bare_loop(plant.robot, ref, steps, dt, integrator, kp, kd) / steps)
-                python.append(closed_loop(plant, ctrl, ref, steps, dt, integrator, compiled=False))
+                python.append(closed_loop(plant, ctrl, ref, steps, dt, integrator, compiled=False)[0])
+            if diverged:
+                raise RuntimeError(f"closed_loop: {name} diverged with {integrator}; its cost per step is not a figure")
             sim_rate, bare_rate = 1.0 / median(sim), 1.0 / median(bare)
             ratio = median([b / s for s, b in zip(sim, bare)])
             rows.append([name, n, integrator, sim_rate, bare_rate, ratio, goal, 1.0 / median(python)])
@@ -246,7 +264,7 @@ def scaling(cfg: dict) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         for n in ns:
             plant, ref = chain_setup(n, Path(tmp))
-            ctrl = robust_adaptive(n)
+            ctrl = robust_adaptive(n, **CHAIN_GAINS)
             q, v, r = _update_inputs(n)
             ctrl.update(0.0, q, v, r)
             upd = per_call(lambda: ctrl.update(0.1, q, v, r), 200, 5)["median_us"]
@@ -255,7 +273,10 @@ def scaling(cfg: dict) -> dict:
                 closed_loop(plant, ctrl, ref, 20, 1e-3, "euler")
                 sim, bare = [], []
                 for _ in range(repeat):
-                    sim.append(closed_loop(plant, ctrl, ref, steps, 1e-3, "euler"))
+                    per_step, diverged = closed_loop(plant, ctrl, ref, steps, 1e-3, "euler")
+                    if diverged:
+                        raise RuntimeError(f"scaling: the {n}-link chain diverged; its cost per step is not a figure")
+                    sim.append(per_step)
                     bare.append(bare_loop(plant.robot, ref, steps, 1e-3, "euler", 5.0, 0.5) / steps)
             rows.append([n, median(sim) * 1e6, median(bare) * 1e6, upd])
     arr = np.array([[r[0], r[1], r[2]] for r in rows if r[0] >= 10], dtype=float)
@@ -263,7 +284,7 @@ def scaling(cfg: dict) -> dict:
     if len(arr) >= 2:
         for col, key in ((1, "closed_loop"), (2, "bare")):
             fit[key] = float(np.polyfit(np.log(arr[:, 0]), np.log(arr[:, col]), 1)[0])
-    return {"title": "Growth with n (planar revolute chain, robust adaptive, semi-implicit Euler)",
+    return {"title": "Growth with n (geared planar revolute chain, robust adaptive, semi-implicit Euler)",
             "columns": ["n", "closed-loop µs/step", "bare µs/step", "update µs"], "rows": rows,
             "exponent_n10_100": fit,
             "targets": {"closed-loop exponent <= 1.1": bool(fit.get("closed_loop", np.inf) <= 1.1)},

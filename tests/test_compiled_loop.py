@@ -15,6 +15,7 @@ import pytest
 import adaptive_rb as ar
 from adaptive_rb import _kernels
 from adaptive_rb.controllers import make_controller
+from adaptive_rb.model import chain_urdf
 from adaptive_rb.plant import Plant, constrained_acceleration
 from adaptive_rb.presets import load_preset
 from adaptive_rb.reference import Hold, MultiSine
@@ -148,8 +149,15 @@ def test_tustin_ufunc_is_the_friction_law():
     assert f.shape == v.shape
 
 
-def test_constrained_solve_matches_a_dense_solve(rng):
-    robot = load_preset("panda").build_robot()
+@pytest.mark.parametrize("robot_name", ["panda", "chain20"])
+def test_constrained_solve_matches_a_dense_solve(rng, robot_name):
+    """Cholesky of M_FF (7 joints) and the Schur complement of M⁻¹ (20 joints, above
+    DENSE_MAX_JOINTS) against numpy's dense solve of the same constrained system."""
+    if robot_name == "panda":
+        robot = load_preset("panda").build_robot()
+    else:
+        robot = ar.load_robot(chain_urdf(20, length=0.05, mass=0.1), armature=0.05)
+    assert (robot.nv > _kernels.DENSE_MAX_JOINTS) == (robot_name == "chain20")
     model, data = robot.model, robot.data
     for _ in range(20):
         q, v = robot.random_state(rng)
@@ -163,13 +171,31 @@ def test_constrained_solve_matches_a_dense_solve(rng):
         expected = np.zeros(robot.nv)
         if free_idx.size:
             expected[free_idx] = np.linalg.solve(M[np.ix_(free_idx, free_idx)], rhs[free_idx])
-        np.testing.assert_allclose(a, expected, rtol=1e-10, atol=1e-12 * np.abs(expected).max(initial=1.0))
+        np.testing.assert_allclose(a, expected, rtol=1e-9, atol=1e-11 * np.abs(expected).max(initial=1.0))
         assert np.all(a[stuck_idx] == 0.0)
-        # the holding forces make the held joints' rows of M q̈ = rhs + f hold exactly
-        np.testing.assert_allclose(hold, (rhs - M @ a)[stuck_idx], rtol=1e-10, atol=1e-10)
+        # the holding forces make the held joints' rows of M q̈ = rhs − f hold
+        np.testing.assert_allclose(hold, (rhs - M @ a)[stuck_idx], rtol=1e-9, atol=1e-9 * np.abs(rhs).max())
+
+
+def test_long_chain_held_steps_are_bit_identical():
+    """A 16-joint geared chain (above DENSE_MAX_JOINTS: the M⁻¹ path) with stick–slip, RK4."""
+    n = 16
+    robot = ar.load_robot(chain_urdf(n, length=0.05, mass=0.1), armature=1.0)
+    plant = Plant(robot, friction=ar.TustinFriction(0.2, 0.3, 0.1, 0.02, n_joints=n),
+                  deadzone=ar.Deadzone(0.1, -0.1, n_joints=n))
+    ref = ar.Sinusoid(np.full(n, 0.05), np.linspace(0.5, 1.5, n), phase=1.3)
+    out = []
+    for compiled in (False, True):
+        ctrl = make_controller("adaptive", n, 1e-3, slope=10.0, feedback_gain=30.0, friction_velocity="desired",
+                               stribeck_velocity=0.02, deadzone_leakage=0.05)
+        out.append(ar.simulate(plant, ctrl, ref, 0.5, integrator="rk4", progress=False, compiled=compiled))
+    held = np.any(out[0].v == 0.0, axis=1) & np.any(out[0].v != 0.0, axis=1)
+    assert np.count_nonzero(held) > 50
+    assert_same_log(*out)
 
 
 def test_constrained_solve_reports_a_singular_mass_matrix():
     M = np.array([[1.0, 1.0], [1.0, 1.0]])
     a, hold = np.empty(2), np.empty(0)
-    assert not _kernels.constrained_solve(M, np.ones(2), np.array([0, 1]), np.array([], dtype=np.int64), a, hold)
+    none = np.array([], dtype=np.int64)
+    assert not _kernels.constrained_solve(M, np.ones(2), np.array([0, 1]), none, a, hold, False)
