@@ -1,7 +1,7 @@
 """Compiled pieces of the plant step, shared by :class:`~adaptive_rb.plant.Plant`, the batched
 plant and the compiled loop of :func:`~adaptive_rb.simulate.simulate`.
 
-Pinocchio does the dynamics (``aba``, ``crba``, ``nonLinearEffects``); what runs around
+Pinocchio does the dynamics (``aba``, ``crba`` or ``computeMinverse``, ``nonLinearEffects``); what runs around
 it at every step (sensor, actuator, Tustin friction, the integrator's stage
 arithmetic, stick detection, the divergence test and the logging) is restated
 here joint by joint, in the same order of operations as the numpy expressions of
@@ -27,8 +27,9 @@ except ImportError:  # pragma: no cover
 
 AVAILABLE = numba is not None
 
-__all__ = ["AVAILABLE", "LOG_FIELDS", "DENSE_MAX_JOINTS", "tustin_sliding", "constrained_solve", "pack_plant", "sense", "actuate",
-           "begin_step", "resolve_sticking", "constrained_stage", "euler_end", "rk4_stage", "rk4_end", "end_step"]
+__all__ = ["AVAILABLE", "LOG_FIELDS", "DENSE_MAX_JOINTS", "tustin_sliding", "constrained_solve", "pack_plant",
+           "sense", "actuate", "begin_step", "resolve_sticking", "constrained_stage", "euler_end", "rk4_stage",
+           "rk4_end", "end_step"]
 
 #: The per-step logs of a SimResult, in the order of the log block ``L``.
 LOG_FIELDS = ("q", "v", "q_meas", "v_meas", "q_d", "v_d", "a_d", "u", "tau", "friction", "disturbance")
@@ -36,8 +37,8 @@ LOG_FIELDS = ("q", "v", "q_meas", "v_meas", "q_d", "v_d", "a_d", "u", "tau", "fr
 
 # workspace rows
 (W_Q, W_V, W_STUCK, W_DIR, W_QPREV, W_VFILT, W_TAU, W_D, W_NET, W_F, W_ACC, W_QS, W_VS, W_V2, W_V3, W_V4,
- W_A1, W_A2, W_A3, W_A, W_HOLD) = range(21)
-N_WORK = 21
+ W_A1, W_A2, W_A3, W_A) = range(20)
+N_WORK = 20
 
 # parameter rows
 (P_RES, P_PNOISE, P_VNOISE, P_SAT, P_DZR, P_DZL, P_MR, P_ML, P_FC, P_FS, P_FSPAN, P_FV, P_VS, P_LO, P_HI,

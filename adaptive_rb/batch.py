@@ -33,8 +33,6 @@ and agree with it bit for bit.
 """
 from __future__ import annotations
 
-import math
-import warnings
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -221,7 +219,7 @@ class BatchPlant:
         if not plants:
             raise ValueError("BatchPlant.from_plants needs at least one plant")
         p0 = plants[0]
-        B, n = len(plants), p0.n_joints
+        B = len(plants)
         kinds = {type(p.friction) for p in plants}
         if len(kinds) > 1:
             raise ValueError(f"BatchPlant.from_plants: every plant needs the same friction model; got {kinds}")
@@ -819,7 +817,7 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
                 trace["q"][k], trace["v"][k], trace["q_meas"][k], trace["v_meas"][k] = q, v, qm, vm
                 trace["u"][k], trace["tau"][k], trace["q_d"][k] = u, tau_applied, ref.q
             # ------------------------------------------------------ plant
-            q_old, v_old = q, v
+            q_old = q
             net = tau_applied if no_dist else tau_applied - plant.disturbance_at(t)
             for i in range(substeps):
                 if not no_dist and i:

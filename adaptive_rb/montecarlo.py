@@ -116,7 +116,7 @@ class PlantDraws:
 
         preset = _preset(preset)
         nominal = preset.build_plant()
-        R, n = self.runs, nominal.n_joints
+        R = self.runs
         fr = nominal.friction
         kw: dict[str, Any] = {}
         kind = None

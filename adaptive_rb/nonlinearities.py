@@ -12,7 +12,7 @@ from typing import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validate import per_joint, positive_scalar
+from ._validate import per_joint
 
 __all__ = ["TustinFriction", "LuGreFriction", "Deadzone", "Saturation", "Sensor", "Disturbance"]
 

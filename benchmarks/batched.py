@@ -28,7 +28,6 @@ def _panda_chunk(batch: int, duration: float, controller: str, integrator: str, 
 
     Returns (wall s, runs diverged, ABA threads used).
     """
-    import warnings
 
     from adaptive_rb.batch import simulate_batch
     from adaptive_rb.montecarlo import draw_plants

@@ -158,7 +158,7 @@ def compensation(out: dict) -> None:
 
 @study
 def deadzone_drift_montecarlo(out: dict) -> None:
-    """The deadzone-estimate drift over 200 plants (the Monte-Carlo draws, p = 0.3, seed 0), 60 s, σ_d = 1e-6 and 3e-6."""
+    """Deadzone-estimate drift over the Monte-Carlo's 200 plants (p = 0.3, seed 0), 60 s, σ_d = 1e-6 and 3e-6."""
     from adaptive_rb.batch import simulate_batch
     from adaptive_rb.montecarlo import draw_plants
     from adaptive_rb.presets import load_preset
@@ -188,7 +188,8 @@ def deadzone_drift_montecarlo(out: dict) -> None:
                   f"(F_s/F_c on Y: median {row['fs_fc_y_median_drifted'] or float('nan'):.2f} against "
                   f"{row['fs_fc_y_median_all']:.2f}); "
                   f"max |d̂| {dz.max(0)} N; worst RMS {um(row['rms_worst'])} µm; {failed.size} runs leave the funnel"
-                  f"{' (' + str(failed.tolist()) + ')' if 0 < failed.size <= 5 else ''}, worst Y run {row['worst_y_run']}")
+                  f"{' (' + str(failed.tolist()) + ')' if 0 < failed.size <= 5 else ''}, "
+                  f"worst Y run {row['worst_y_run']}")
     out["deadzone_drift_montecarlo"] = rows
 
 

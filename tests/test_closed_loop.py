@@ -9,7 +9,7 @@ import pytest
 
 import adaptive_rb as ar
 from adaptive_rb.controllers import make_controller
-from adaptive_rb.metrics import chattering, funnel_violations, max_error, rms_error
+from adaptive_rb.metrics import chattering, funnel_violations, rms_error
 from adaptive_rb.model import chain_urdf
 
 DURATION, TRANSIENT = 10.0, 2.0

@@ -5,7 +5,6 @@ import sys
 import xml.etree.ElementTree as ET
 
 import numpy as np
-import pinocchio as pin
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 

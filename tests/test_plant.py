@@ -1,13 +1,12 @@
 """Plant and simulator physics: energy, convergence order, stick-slip, nonlinearities, failure handling."""
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, strategies as st
 
 import adaptive_rb as ar
 from adaptive_rb.controllers import PDController
-from adaptive_rb.model import data_dir
 from adaptive_rb.plant import Plant
-from adaptive_rb.reference import Hold, Reference
+from adaptive_rb.reference import Hold
 
 BLOCK = """<robot name="block">
   <link name="ground"/>
