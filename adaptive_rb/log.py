@@ -39,7 +39,8 @@ class SimResult:
         The controller's diagnostics at each step.
     meta : dict
         Robot, joint names, controller, settings, ``status`` ("ok", "diverged",
-        "interrupted") and ``message``.
+        "interrupted", or "error": the partial log an exception from user code carries)
+        and ``message``.
     """
 
     t: np.ndarray

@@ -108,6 +108,9 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
     ------
     SimulationDiverged
         NaN/inf, or q or v far outside the robot's limits; ``.result`` keeps the log so far.
+    Exception
+        Whatever the controller, the reference or the disturbance raised mid-run, with the log
+        of the steps before it as ``.result`` (``meta["status"]`` "error").
     """
     n = plant.n_joints
     duration = positive_scalar("simulate.duration", duration)
@@ -236,6 +239,19 @@ class _Run:
         self.meta["status"], self.meta["message"] = "diverged", msg
         raise SimulationDiverged(msg, self.result(k), t, -1)
 
+    def keep_log(self, exc: Exception, k: int) -> None:
+        """An error raised by the controller, reference or disturbance at step ``k`` carries the log so far."""
+        if isinstance(exc, SimulationDiverged) or hasattr(exc, "result"):
+            return
+        self.meta["status"] = "error"
+        self.meta["message"] = f"{type(exc).__name__} at t = {k * self.control_dt:.6g} s: {exc}"
+        try:
+            exc.result = self.result(k)
+        except AttributeError:  # an exception type without a __dict__
+            return
+        exc.add_note(f"simulate: stopped at t = {k * self.control_dt:.6g} s; the log of the {k} steps before is "
+                     f"on this exception's .result")
+
     def interrupted(self, k: int) -> SimResult:
         self.meta["status"] = "interrupted"
         self.meta["message"] = f"interrupted at t = {k * self.control_dt:.6g} s"
@@ -336,6 +352,9 @@ class _Run:
             k = N
         except KeyboardInterrupt:
             return self.interrupted(k)
+        except Exception as exc:
+            self.keep_log(exc, k)
+            raise
         return self.result(k)
 
     def compiled_loop(self, state: PlantState) -> SimResult:
@@ -444,6 +463,9 @@ class _Run:
             k = N
         except KeyboardInterrupt:
             return self.interrupted(k)
+        except Exception as exc:
+            self.keep_log(exc, k)
+            raise
         return self.result(k)
 
 

@@ -129,6 +129,29 @@ def test_divergence_and_bad_commands_keep_the_log_in_both_loops(xy_table, compil
     assert info.value.result.n_steps == 100
 
 
+@pytest.mark.parametrize("compiled", [False, True])
+def test_an_error_in_user_code_keeps_the_log(xy_table, compiled):
+    class FailsAt:
+        n_joints, dt = 2, 1e-3
+
+        def reset(self):
+            pass
+
+        def update(self, t, q, v, ref):
+            if t >= 0.2:
+                raise RuntimeError("sensor bus timeout")
+            return np.array([1.0, -1.0])
+
+        diagnostics = {}
+
+    with pytest.raises(RuntimeError, match="sensor bus timeout") as info:
+        ar.simulate(Plant(xy_table), FailsAt(), Hold([0.0, 0.0]), 1.0, compiled=compiled)
+    res = info.value.result
+    assert res.n_steps == 200 and res.status == "error" and "t = 0.2 s" in res.meta["message"]
+    assert np.all(np.isfinite(res.q)) and np.all(res.u == [1.0, -1.0])
+    assert any("the log of the 200 steps" in note for note in info.value.__notes__)
+
+
 def test_compiled_loop_applies_only_where_it_is_exact(two_link_arm):
     lugre = Plant(two_link_arm, friction=ar.LuGreFriction(0.3, 0.45, 0.02, 1e3, 1.0, 0.1, n_joints=2))
     assert compiled_loop_applies(Plant(two_link_arm)) and not compiled_loop_applies(lugre)
