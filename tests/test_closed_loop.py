@@ -36,7 +36,7 @@ def rms(preset_name, controller, **kw):
 # RMS bounds per joint, m (XY table) or rad (arm). Measured (10 s): XY table, µm:
 # pd 35/33, pid 2.0/2.2, model_based 0.8/2.0, sliding_mode 3.7/4.5, adaptive_no_comp
 # 194/149, adaptive 5.9/4.9, robust_adaptive 5.0/4.0. Arm, mrad: pd 14.5/5.1, pid
-# 0.19/0.25, model_based 0.008/0.022, sliding_mode 0.34/0.75, adaptive_no_comp 2.1/1.9,
+# 0.18/0.25, model_based 0.008/0.021, sliding_mode 0.34/0.75, adaptive_no_comp 2.1/2.0,
 # adaptive 1.17/0.59, robust_adaptive 0.54/0.39. Each bound is 1.5× the larger joint's
 # figure: tight enough that a sign error, a lost module or a halved gain fails it.
 BOUNDS = {
