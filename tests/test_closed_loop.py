@@ -75,7 +75,7 @@ def test_orderings_of_the_adaptive_family(preset_name):
     """
     r = {c: rms(preset_name, c) for c in ("model_based", "robust_adaptive", "adaptive", "adaptive_no_comp")}
     assert np.all(r["robust_adaptive"] < r["adaptive"]), r
-    assert np.all(r["adaptive"] < 0.7 * r["adaptive_no_comp"]), r  # measured 0.03 (XY), 0.56 and 0.31 (arm)
+    assert np.all(r["adaptive"] < 0.7 * r["adaptive_no_comp"]), r  # measured 0.03 (XY), 0.55 and 0.30 (arm)
     assert np.all(r["model_based"] < r["robust_adaptive"]), r
 
 
@@ -166,7 +166,7 @@ def test_panda_tracks_with_the_same_controller_class():
     assert type(ctrl).__name__ == "RobustAdaptiveController"
     amp = ar.load_preset("panda").build_reference().amplitude
     r = rms_error(res, 1.0)
-    # measured 0.05–7 mrad: under 5 % of each joint's 0.2–0.3 rad amplitude
+    # measured 0.07–8.1 mrad (joint 4: 4 % of its 0.2 rad): under 5 % of each joint's 0.2–0.3 rad amplitude
     assert np.all(r < 0.05 * amp), r / amp
 
 
