@@ -11,6 +11,7 @@ import warnings
 import numpy as np
 import pinocchio as pin
 import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 import adaptive_rb as ar
 from adaptive_rb import _kernels
@@ -92,6 +93,48 @@ def test_frictionless_plant_and_pd_are_bit_identical(two_link_arm):
         out.append(ar.simulate(plant, ctrl, ar.Sinusoid([0.3, 0.2], [2.0, 3.0]), 0.5, integrator="rk4",
                                compiled=compiled))
     assert np.any(np.abs(out[0].u) > np.abs(out[0].tau))  # the saturation acted
+    assert_same_log(*out)
+
+
+@settings(max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), integrator=st.sampled_from(["euler", "rk4"]), substeps=st.integers(1, 3))
+def test_random_plants_are_bit_identical(two_link_arm, seed, integrator, substeps):
+    """Any mix of the plant's pieces: each of Tustin friction, deadzone, saturation, encoder,
+    noise, differenced velocity and disturbance on or off, with random levels, under a
+    randomly tuned PD law (0.3 s)."""
+    rng = np.random.default_rng(seed)
+    on = rng.random(7) < 0.6
+    n = 2
+
+    def level(lo, hi):
+        return np.exp(rng.uniform(np.log(lo), np.log(hi), n))
+
+    fc = level(0.02, 0.5)
+    kw = {
+        "friction": ar.TustinFriction(fc, fc * rng.uniform(1.0, 2.0, n), level(1e-3, 0.2), level(1e-3, 0.1),
+                                      n_joints=n) if on[0] else None,
+        "deadzone": ar.Deadzone(level(0.01, 0.3), -level(0.01, 0.3), n_joints=n,
+                                slope_right=rng.uniform(0.8, 1.2, n), slope_left=rng.uniform(0.8, 1.2, n))
+        if on[1] else None,
+        "saturation": ar.Saturation(level(0.5, 5.0), n_joints=n) if on[2] else None,
+        "sensor": ar.Sensor(n, resolution=level(1e-6, 1e-3) * (rng.random(n) < 0.8),
+                            position_noise=level(1e-6, 1e-4) if on[4] else 0.0,
+                            velocity_noise=level(1e-4, 1e-2) if on[5] else 0.0,
+                            velocity="difference" if on[5] and rng.random() < 0.5 else "true",
+                            velocity_cutoff=float(rng.uniform(50, 500)), seed=int(rng.integers(100)))
+        if on[3] else None,
+        "disturbance": ar.Disturbance(n, constant=rng.normal(0, 0.2, n), amplitude=level(0.01, 0.3),
+                                      frequency=level(0.5, 20.0), step=rng.normal(0, 0.3, n),
+                                      step_time=float(rng.uniform(0, 0.3))) if on[6] else None,
+    }
+    plant = Plant(two_link_arm, **kw)
+    kp, kd = level(5.0, 80.0), level(0.5, 8.0)
+    ref = ar.Sinusoid(rng.uniform(0.05, 0.3, n), level(0.5, 10.0), phase=rng.uniform(0, 6.3, n))
+    out = []
+    for compiled in (False, True):
+        ctrl = make_controller("pd", n, 1e-3, kp=kp, kd=kd)
+        out.append(ar.simulate(plant, ctrl, ref, 0.3, substeps=substeps, integrator=integrator, progress=False,
+                               compiled=compiled))
     assert_same_log(*out)
 
 
