@@ -141,12 +141,7 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
         from tqdm import tqdm
 
         run.bar = tqdm(total=run.N, unit="step", desc=f"{plant.robot.name}", leave=False, file=sys.stderr)
-    try:
-        state = plant.initial_state(q, v)
-        return run.compiled_loop(state) if compiled else run.python_loop(state)
-    finally:
-        if run.bar is not None:
-            run.bar.close()
+    return run.drive(run.compiled_loop if compiled else run.python_loop, plant.initial_state(q, v))
 
 
 def compiled_loop_applies(plant) -> bool:
@@ -260,7 +255,23 @@ class _Run:
         return self.result(k)
 
     # ------------------------------------------------------------ loops
-    def python_loop(self, state: PlantState) -> SimResult:
+    def drive(self, loop, state: PlantState) -> SimResult:
+        """Run ``loop(state)`` (which sets ``self.k`` at each step) and return the log, also after Ctrl-C;
+        an error from user code carries the log so far."""
+        self.k = 0
+        try:
+            loop(state)
+        except KeyboardInterrupt:
+            return self.interrupted(self.k)
+        except Exception as exc:
+            self.keep_log(exc, self.k)
+            raise
+        finally:
+            if self.bar is not None:
+                self.bar.close()
+        return self.result(self.N)
+
+    def python_loop(self, state: PlantState) -> None:
         """The step in numpy, one operation at a time: the reference the compiled loop is tested against."""
         plant, reference, N, n, control_dt = self.plant, self.reference, self.N, self.n, self.control_dt
         substeps, integrator, h = self.substeps, self.integrator, self.h
@@ -288,76 +299,68 @@ class _Run:
         update = self.controller.update
         bar = self.bar
 
-        k = 0
-        try:
-            for k in range(N):
-                t = k * control_dt
-                ref = reference(t)
-                # ------------------------------------------------------ sensing
-                if ideal:
-                    qm, vm = state.q, state.v
+        for k in range(N):
+            self.k = k
+            t = k * control_dt
+            ref = reference(t)
+            # ------------------------------------------------------ sensing
+            if ideal:
+                qm, vm = state.q, state.v
+            else:
+                if res_all:
+                    qm = np.round(state.q / resolution) * resolution
+                elif res_any:
+                    qm = sensor.quantize(state.q)
                 else:
-                    if res_all:
-                        qm = np.round(state.q / resolution) * resolution
-                    elif res_any:
-                        qm = sensor.quantize(state.q)
-                    else:
-                        qm = state.q
-                    if pos_noise:
-                        qm = qm + sensor.position_noise * rng.standard_normal(n)
-                    if differenced:
-                        raw = zero if q_prev is None else (qm - q_prev) / control_dt
-                        v_filt = v_filt + alpha * (raw - v_filt)
-                        vm = v_filt
-                        q_prev = qm
-                    else:
-                        vm = state.v
-                    if vel_noise:
-                        vm = vm + sensor.velocity_noise * rng.standard_normal(n)
-                # ---------------------------------------------------- control
-                u = update(t, qm, vm, ref)
-                if type(u) is not np.ndarray or u.dtype != np.float64:
-                    u = np.asarray(u, dtype=float)
-                if u.shape != (n,) or not np.isfinite(u).all():
-                    self.bad_command(u, t, k)
-                tau_applied = actuate(u)
-                # -------------------------------------------------------- log
-                log_q[k], log_v[k] = state.q, state.v
-                log_qm[k], log_vm[k] = qm, vm
-                log_qd[k], log_vd[k], log_ad[k] = ref.q, ref.v, ref.a
-                log_u[k], log_tau[k] = u, tau_applied
-                d = zero if no_disturbance else disturb(t)
-                log_dist[k] = d
-                if k == 0:
-                    self.start_diagnostics()
-                self.log_diagnostics(k)
-                # ------------------------------------------------------ plant
-                net = tau_applied - d
-                for i in range(substeps):
-                    if not no_disturbance and i:
-                        net = tau_applied - disturb(t + i * h)
-                    try:
-                        state, friction = step(state, net, h, integrator)
-                    except np.linalg.LinAlgError:
-                        self.not_positive_definite(k, state.q)
-                    if i == 0:
-                        log_friction[k] = friction
-                # ------------------------------------------------- divergence
-                qn, vn = state.q, state.v
-                # NaN fails every comparison and vmax is finite; lo or hi may be infinite, hence isfinite(q)
-                if not (((qn >= lo) & (qn <= hi) & np.isfinite(qn)).all() and (np.abs(vn) <= vmax).all()):
-                    self.diverged(k, qn, vn)
-                if bar is not None and k % 1000 == 999:
-                    bar.update(1000)
-            k = N
-        except KeyboardInterrupt:
-            return self.interrupted(k)
-        except Exception as exc:
-            self.keep_log(exc, k)
-            raise
-        return self.result(k)
+                    qm = state.q
+                if pos_noise:
+                    qm = qm + sensor.position_noise * rng.standard_normal(n)
+                if differenced:
+                    raw = zero if q_prev is None else (qm - q_prev) / control_dt
+                    v_filt = v_filt + alpha * (raw - v_filt)
+                    vm = v_filt
+                    q_prev = qm
+                else:
+                    vm = state.v
+                if vel_noise:
+                    vm = vm + sensor.velocity_noise * rng.standard_normal(n)
+            # ---------------------------------------------------- control
+            u = update(t, qm, vm, ref)
+            if type(u) is not np.ndarray or u.dtype != np.float64:
+                u = np.asarray(u, dtype=float)
+            if u.shape != (n,) or not np.isfinite(u).all():
+                self.bad_command(u, t, k)
+            tau_applied = actuate(u)
+            # -------------------------------------------------------- log
+            log_q[k], log_v[k] = state.q, state.v
+            log_qm[k], log_vm[k] = qm, vm
+            log_qd[k], log_vd[k], log_ad[k] = ref.q, ref.v, ref.a
+            log_u[k], log_tau[k] = u, tau_applied
+            d = zero if no_disturbance else disturb(t)
+            log_dist[k] = d
+            if k == 0:
+                self.start_diagnostics()
+            self.log_diagnostics(k)
+            # ------------------------------------------------------ plant
+            net = tau_applied - d
+            for i in range(substeps):
+                if not no_disturbance and i:
+                    net = tau_applied - disturb(t + i * h)
+                try:
+                    state, friction = step(state, net, h, integrator)
+                except np.linalg.LinAlgError:
+                    self.not_positive_definite(k, state.q)
+                if i == 0:
+                    log_friction[k] = friction
+            # ------------------------------------------------- divergence
+            qn, vn = state.q, state.v
+            # NaN fails every comparison and vmax is finite; lo or hi may be infinite, hence isfinite(q)
+            if not (((qn >= lo) & (qn <= hi) & np.isfinite(qn)).all() and (np.abs(vn) <= vmax).all()):
+                self.diverged(k, qn, vn)
+            if bar is not None and k % 1000 == 999:
+                bar.update(1000)
 
-    def compiled_loop(self, state: PlantState) -> SimResult:
+    def compiled_loop(self, state: PlantState) -> None:
         """The same step with everything but ``aba`` and the controller in compiled kernels (:mod:`._kernels`).
 
         The state lives in the workspace ``W``; sensing writes the controller's q, v straight
@@ -403,70 +406,62 @@ class _Run:
         f8 = np.dtype(np.float64)
         bar = self.bar
 
-        k = 0
-        try:
-            if N:
-                sense(0, True, W, P, flags, alpha, control_dt, noise, 0, L)
-            for k in range(N):
-                t = k * control_dt
-                if presampled:
-                    ref = Reference(log_qd[k], log_vd[k], log_ad[k])
-                else:
-                    ref = reference(t)
-                    log_qd[k], log_vd[k], log_ad[k] = ref.q, ref.v, ref.a
-                u = update(t, log_qm[k], log_vm[k], ref)
-                if type(u) is not np.ndarray or u.dtype != f8:
-                    u = np.asarray(u, dtype=float)
-                if u.shape != (n,):
-                    self.bad_command(u, t, k)
-                if not no_disturbance:
-                    Wd[:] = disturb(t)
-                if actuate(k, u, W, P, flags, L) >= 0:
-                    self.bad_command(u, t, k)
-                if k == 0:
-                    self.start_diagnostics()
-                self.log_diagnostics(k)
-                for i in range(substeps):
-                    if i and not no_disturbance:
-                        np.subtract(Wtau, disturb(t + i * h), out=Wnet)
-                    mode = 0
-                    if begin_step(W, P, flags):  # a joint is stuck: solve the holding forces
-                        mode = resolve_sticking(W, P, mass(model, data, Wq), nle(model, data, Wq, Wv), inverse)
-                        if mode < 0:
-                            self.not_positive_definite(k, Wq)
-                    if mode == 0:  # every joint slides
-                        if euler:
-                            euler_end(aba(model, data, Wq, Wv, Wacc), h, W, flags)
-                        else:
-                            rk4_stage(1, aba(model, data, Wq, Wv, Wacc), h, W, P, flags)
-                            rk4_stage(2, aba(model, data, Wqs, Wv2, Wacc), h, W, P, flags)
-                            rk4_stage(3, aba(model, data, Wqs, Wv3, Wacc), h, W, P, flags)
-                            rk4_end(aba(model, data, Wqs, Wv4, Wacc), h, W, flags)
-                    elif mode == 2:  # some joints held: q̈_S = 0, the rest from M_FF⁻¹ (row A)
-                        if euler:
-                            euler_end(Wa, h, W, flags)
-                        else:
-                            for stage in (1, 2, 3):
-                                rk4_stage(stage, Wa, h, W, P, flags)
-                                ok = constrained_stage(W, mass(model, data, Wqs), nle(model, data, Wqs, Wvs), inverse)
-                                if not ok:
-                                    self.not_positive_definite(k, Wqs)
-                            rk4_end(Wa, h, W, flags)
-                    if i == 0:
-                        log_friction[k] = Wf
-                if width and (k + 1) % chunk == 0:
-                    noise = rng.standard_normal((chunk, width))
-                if end_step(k, N, W, P, flags, alpha, control_dt, noise, (k + 1) % chunk if width else 0, L) >= 0:
-                    self.diverged(k, Wq.copy(), Wv.copy())
-                if bar is not None and k % 1000 == 999:
-                    bar.update(1000)
-            k = N
-        except KeyboardInterrupt:
-            return self.interrupted(k)
-        except Exception as exc:
-            self.keep_log(exc, k)
-            raise
-        return self.result(k)
+        if N:
+            sense(0, True, W, P, flags, alpha, control_dt, noise, 0, L)
+        for k in range(N):
+            self.k = k
+            t = k * control_dt
+            if presampled:
+                ref = Reference(log_qd[k], log_vd[k], log_ad[k])
+            else:
+                ref = reference(t)
+                log_qd[k], log_vd[k], log_ad[k] = ref.q, ref.v, ref.a
+            u = update(t, log_qm[k], log_vm[k], ref)
+            if type(u) is not np.ndarray or u.dtype != f8:
+                u = np.asarray(u, dtype=float)
+            if u.shape != (n,):
+                self.bad_command(u, t, k)
+            if not no_disturbance:
+                Wd[:] = disturb(t)
+            if actuate(k, u, W, P, flags, L) >= 0:
+                self.bad_command(u, t, k)
+            if k == 0:
+                self.start_diagnostics()
+            self.log_diagnostics(k)
+            for i in range(substeps):
+                if i and not no_disturbance:
+                    np.subtract(Wtau, disturb(t + i * h), out=Wnet)
+                mode = 0
+                if begin_step(W, P, flags):  # a joint is stuck: solve the holding forces
+                    mode = resolve_sticking(W, P, mass(model, data, Wq), nle(model, data, Wq, Wv), inverse)
+                    if mode < 0:
+                        self.not_positive_definite(k, Wq)
+                if mode == 0:  # every joint slides
+                    if euler:
+                        euler_end(aba(model, data, Wq, Wv, Wacc), h, W, flags)
+                    else:
+                        rk4_stage(1, aba(model, data, Wq, Wv, Wacc), h, W, P, flags)
+                        rk4_stage(2, aba(model, data, Wqs, Wv2, Wacc), h, W, P, flags)
+                        rk4_stage(3, aba(model, data, Wqs, Wv3, Wacc), h, W, P, flags)
+                        rk4_end(aba(model, data, Wqs, Wv4, Wacc), h, W, flags)
+                elif mode == 2:  # some joints held: q̈_S = 0, the rest from M_FF⁻¹ (row A)
+                    if euler:
+                        euler_end(Wa, h, W, flags)
+                    else:
+                        for stage in (1, 2, 3):
+                            rk4_stage(stage, Wa, h, W, P, flags)
+                            ok = constrained_stage(W, mass(model, data, Wqs), nle(model, data, Wqs, Wvs), inverse)
+                            if not ok:
+                                self.not_positive_definite(k, Wqs)
+                        rk4_end(Wa, h, W, flags)
+                if i == 0:
+                    log_friction[k] = Wf
+            if width and (k + 1) % chunk == 0:
+                noise = rng.standard_normal((chunk, width))
+            if end_step(k, N, W, P, flags, alpha, control_dt, noise, (k + 1) % chunk if width else 0, L) >= 0:
+                self.diverged(k, Wq.copy(), Wv.copy())
+            if bar is not None and k % 1000 == 999:
+                bar.update(1000)
 
 
 def _velocity_filter_gain(sensor, control_dt: float) -> float:

@@ -138,57 +138,45 @@ def test_random_plants_are_bit_identical(two_link_arm, seed, integrator, substep
     assert_same_log(*out)
 
 
+class Law:
+    """A two-joint controller u = law(t, q, v) at 1 kHz, without state or diagnostics."""
+
+    n_joints, dt, diagnostics = 2, 1e-3, {}
+
+    def __init__(self, law):
+        self.law = law
+
+    def reset(self):
+        pass
+
+    def update(self, t, q, v, ref):
+        return self.law(t, q, v)
+
+
+def _fail_at_0_2(t, q, v):
+    if t >= 0.2:
+        raise RuntimeError("sensor bus timeout")
+    return np.array([1.0, -1.0])
+
+
 @pytest.mark.parametrize("compiled", [False, True])
 def test_divergence_and_bad_commands_keep_the_log_in_both_loops(xy_table, compiled):
-    class Unstable:
-        n_joints, dt = 2, 1e-3
-
-        def reset(self):
-            pass
-
-        def update(self, t, q, v, ref):
-            return np.array([2e3 * v[0], 0.0])  # negative damping
-
-        diagnostics = {}
-
+    unstable = Law(lambda t, q, v: np.array([2e3 * v[0], 0.0]))  # negative damping
     with pytest.raises(ar.SimulationDiverged, match=r"joint 0 \(x\).*far outside") as info:
-        ar.simulate(Plant(xy_table), Unstable(), Hold([0.0, 0.0]), 10.0, v0=[1e-3, 0.0], compiled=compiled)
+        ar.simulate(Plant(xy_table), unstable, Hold([0.0, 0.0]), 10.0, v0=[1e-3, 0.0], compiled=compiled)
     res = info.value.result
     assert 0 < res.n_steps < 10_000 and np.all(np.isfinite(res.q))
 
-    class NaNAt:
-        n_joints, dt = 2, 1e-3
-
-        def reset(self):
-            pass
-
-        def update(self, t, q, v, ref):
-            return np.array([0.0, np.nan if t >= 0.1 else 0.0])
-
-        diagnostics = {}
-
+    nan_at = Law(lambda t, q, v: np.array([0.0, np.nan if t >= 0.1 else 0.0]))
     with pytest.raises(ar.SimulationDiverged, match=r"non-finite command at joint 1 \(y\), t = 0.1") as info:
-        ar.simulate(Plant(xy_table), NaNAt(), Hold([0.0, 0.0]), 1.0, compiled=compiled)
+        ar.simulate(Plant(xy_table), nan_at, Hold([0.0, 0.0]), 1.0, compiled=compiled)
     assert info.value.result.n_steps == 100
 
 
 @pytest.mark.parametrize("compiled", [False, True])
 def test_an_error_in_user_code_keeps_the_log(xy_table, compiled):
-    class FailsAt:
-        n_joints, dt = 2, 1e-3
-
-        def reset(self):
-            pass
-
-        def update(self, t, q, v, ref):
-            if t >= 0.2:
-                raise RuntimeError("sensor bus timeout")
-            return np.array([1.0, -1.0])
-
-        diagnostics = {}
-
     with pytest.raises(RuntimeError, match="sensor bus timeout") as info:
-        ar.simulate(Plant(xy_table), FailsAt(), Hold([0.0, 0.0]), 1.0, compiled=compiled)
+        ar.simulate(Plant(xy_table), Law(_fail_at_0_2), Hold([0.0, 0.0]), 1.0, compiled=compiled)
     res = info.value.result
     assert res.n_steps == 200 and res.status == "error" and "t = 0.2 s" in res.meta["message"]
     assert np.all(np.isfinite(res.q)) and np.all(res.u == [1.0, -1.0])
