@@ -244,8 +244,12 @@ class _Run:
             exc.result = self.result(k)
         except AttributeError:  # an exception type without a __dict__
             return
-        exc.add_note(f"simulate: stopped at t = {k * self.control_dt:.6g} s; the log of the {k} steps before is "
-                     f"on this exception's .result")
+        note = f"simulate: stopped at t = {k * self.control_dt:.6g} s; the log of the {k} steps before is " \
+               f"on this exception's .result"
+        if hasattr(exc, "add_note"):
+            exc.add_note(note)
+        else:  # Python 3.10 has no add_note: set __notes__ as 3.11's add_note does
+            exc.__notes__ = [*getattr(exc, "__notes__", ()), note]
 
     def interrupted(self, k: int) -> SimResult:
         self.meta["status"] = "interrupted"
