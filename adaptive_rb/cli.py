@@ -10,14 +10,17 @@
                         [--plot FILE.png]
 
 Tables and ``--json`` go to stdout; progress and notes go to stderr. Exit codes:
-0 success, 1 a failed check or a diverged run, 2 a usage error (unknown preset,
-controller or ``--set`` key, bad value), with the message on stderr.
+0 success (a degraded run warns on stderr), 1 a failed check, a diverged run, or a
+degraded one with ``--strict``, 2 a usage error (unknown preset, controller or
+``--set`` key, bad value, an output path that cannot be written), with the message on
+stderr, 130 after Ctrl-C and 143 after SIGTERM (what had finished is written first).
 """
 from __future__ import annotations
 
 import argparse
 import contextlib
 import json
+import signal
 import sys
 import time
 from typing import Sequence
@@ -99,7 +102,7 @@ def _prepare(args):
     from .experiments import prepare
 
     try:
-        return prepare(args.preset, args.set or (), args.duration)
+        return prepare(args.preset, args.set or (), args.duration, args.transient)
     except (ValueError, FileNotFoundError) as exc:
         raise UsageError(str(exc)) from None
 
@@ -112,13 +115,60 @@ def _progress(name, outcome) -> None:
 
 
 def _emit_json(payload: dict) -> None:
-    sys.stdout.write(json.dumps(payload, allow_nan=False, default=str) + "\n")
+    from .experiments import _jsonable
+
+    sys.stdout.write(json.dumps(_jsonable(payload), allow_nan=False, default=str) + "\n")
     sys.stdout.flush()
+
+
+#: Suffixes each output option accepts (the path is used exactly as given).
+_OUTPUTS = {"save": (".npz",), "csv": (".csv",), "html": (".html", ".htm"), "plot": (".png", ".pdf", ".svg")}
+
+
+def _check_outputs(args) -> None:
+    """Refuse a bad output path before the run (a usage error), not after it."""
+    from ._atomic import check_output_path
+
+    for key, suffixes in _OUTPUTS.items():
+        path = getattr(args, key, None)
+        if path is not None:
+            try:
+                check_output_path(path, suffixes, what=f"--{key}")
+            except ValueError as exc:
+                raise UsageError(str(exc)) from None
+
+
+def _warn_unhealthy(outcomes) -> None:
+    for name, o in outcomes.items():
+        if o.status == "degraded":
+            _err(f"warning: {name} is degraded: " + "; ".join(o.reasons))
+
+
+def _exit_code(statuses, strict: bool) -> int:
+    """0 healthy (or degraded without --strict), 1 a diverged, failed or (with --strict) degraded run,
+    128 + the signal number when interrupted (130 for Ctrl-C, 143 for SIGTERM)."""
+    statuses = list(statuses)
+    if "interrupted" in statuses or _SIGNAL["received"] is not None:
+        return 128 + (_SIGNAL["received"] or signal.SIGINT)
+    bad = {"diverged", "error"} | ({"degraded"} if strict else set())
+    return 1 if any(s in bad for s in statuses) else 0
+
+
+#: The signal that interrupted the command (None: not interrupted by SIGTERM).
+_SIGNAL: dict = {"received": None}
+
+
+def _on_sigterm(signum, frame):
+    """SIGTERM (what ``timeout`` and batch schedulers send) ends the command like Ctrl-C: what was
+    finished is written, marked interrupted."""
+    _SIGNAL["received"] = signum
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def _cmd_run(args) -> int:
     from .experiments import Comparison, format_table, run_controller
 
+    _check_outputs(args)
     preset = _prepare(args)
     name = args.controller or ("robust_adaptive" if "robust_adaptive" in preset.controller_names
                                else _first_controller(preset))
@@ -129,27 +179,30 @@ def _cmd_run(args) -> int:
     except ValueError as exc:  # an invalid gain or setting in the preset or --set
         raise UsageError(str(exc)) from None
     _progress(name, outcome)
+    _warn_unhealthy({name: outcome})
     comp = Comparison(preset, {name: outcome}, list(args.set or ()))
     res = outcome.result
+    transient = outcome.metrics["transient"] if outcome.metrics else preset.simulation["transient"]
     if args.save:
-        path = res.save(args.save)
-        _err(f"saved the log to {path}")
+        res.save(args.save)
+        _err(f"saved the log to {args.save}")
     if args.csv:
-        _err(f"wrote {res.to_csv(args.csv)}")
+        res.to_csv(args.csv)
+        _err(f"wrote {args.csv}")
     if args.plot:
         from .plots import plot_run
 
         from .experiments import joint_units
 
-        path = plot_run(res, args.plot, plant=outcome.plant, transient=preset.simulation["transient"],
-                        units=joint_units(preset.build_robot()))
-        _err(f"wrote {path}")
+        plot_run(res, args.plot, plant=outcome.plant, transient=transient, units=joint_units(preset.build_robot()))
+        _err(f"wrote {args.plot}")
     if args.html or args.meshcat:
         from . import visualize
 
         robot = preset.build_robot()
         if args.html:
-            _err(f"wrote {visualize.export_html(res, robot, args.html, plant=outcome.plant)}")
+            visualize.export_html(res, robot, args.html, plant=outcome.plant, transient=transient)
+            _err(f"wrote {args.html}")
     if args.json:
         _emit_json(comp.to_dict("run"))
     else:
@@ -159,7 +212,7 @@ def _cmd_run(args) -> int:
             replay = visualize.live(res, robot)
         _err(f"meshcat: {replay.url} (Ctrl-C to quit)")
         replay.serve_forever()
-    return 0 if outcome.status == "ok" else 1
+    return _exit_code([outcome.status], args.strict)
 
 
 def _first_controller(preset) -> str:
@@ -182,6 +235,7 @@ def _check_controller(name: str) -> None:
 def _cmd_compare(args) -> int:
     from .experiments import compare, format_table, parse_controllers
 
+    _check_outputs(args)
     preset = _prepare(args)
     try:
         names = parse_controllers(args.controllers, preset)
@@ -193,22 +247,24 @@ def _cmd_compare(args) -> int:
                        bar=None if args.progress else False)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    _warn_unhealthy(comp.outcomes)
+    if comp.not_run:
+        _err(f"interrupted: not run: {', '.join(comp.not_run)}")
     if args.plot:
         from .plots import plot_comparison
 
         from .experiments import PAPER_RESULTS, joint_units
 
         paper = PAPER_RESULTS.get(preset.name, {}).get("rms_error")
-        path = plot_comparison({n: o.result for n, o in comp.outcomes.items()}, args.plot,
-                               transient=preset.simulation["transient"], units=joint_units(preset.build_robot()),
-                               title=f"{preset.name}: every controller on the same plant and reference",
-                               paper=paper)
-        _err(f"wrote {path}")
+        plot_comparison({n: o.result for n, o in comp.outcomes.items()}, args.plot,
+                        transient=preset.simulation["transient"], units=joint_units(preset.build_robot()),
+                        title=f"{preset.name}: every controller on the same plant and reference", paper=paper)
+        _err(f"wrote {args.plot}")
     if args.json:
         _emit_json(comp.to_dict("compare"))
     else:
         print(format_table(comp))
-    return 0 if all(o.status == "ok" for o in comp.outcomes.values()) else 1
+    return _exit_code([o.status for o in comp.outcomes.values()], args.strict)
 
 
 # ---------------------------------------------------------------------- parser
@@ -233,12 +289,17 @@ def build_parser() -> argparse.ArgumentParser:
     def common(p):
         p.add_argument("preset", metavar="PRESET", help="name in robots/ or a path to a preset TOML")
         p.add_argument("--duration", type=float, help="s (default: the preset's simulation.duration)")
+        p.add_argument("--transient", type=float,
+                       help="s excluded from the metrics (default: the preset's simulation.transient)")
         p.add_argument("--set", action="append", metavar="KEY=VALUE",
                        help="override a preset value (TOML literal), e.g. plant.friction.coulomb=[12,8]; repeatable")
         p.add_argument("--json", action="store_true", help="print one JSON object on stdout (schema: see --help)")
         p.add_argument("--plot", metavar="FILE.png", help="write a figure")
         p.add_argument("--no-progress", dest="progress", action="store_false",
                        help="no progress bar (it is shown only on a terminal, for runs over 5000 steps)")
+        p.add_argument("--strict", action="store_true",
+                       help="exit 1 when a run is degraded (funnel left, saturated or over the effort limit "
+                            "after the transient), not only when it diverged")
 
     epilog = JSON_SCHEMA
     p = sub.add_parser("run", help="run one controller on a preset", epilog=epilog,
@@ -268,6 +329,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``adaptive-rb``; returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    _SIGNAL["received"] = None
+    previous = None
+    with contextlib.suppress(ValueError):  # signal handlers can be set only in the main thread
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return int(args.func(args) or 0)
     except UsageError as exc:
@@ -275,7 +340,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         _err("interrupted")
-        return 130
+        return 128 + (_SIGNAL["received"] or signal.SIGINT)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

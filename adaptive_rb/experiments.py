@@ -22,7 +22,7 @@ import numpy as np
 
 from .controllers import CONTROLLER_NAMES
 from .log import SimResult
-from .metrics import summarize
+from .metrics import degradations, summarize
 from .presets import Preset, load_preset
 from .simulate import SimulationDiverged, simulate
 
@@ -66,22 +66,30 @@ JSON_SCHEMA = """\
   "reference_controller": "adaptive", # RMS ratios are to this controller
   "controllers": {                    # in run order
     NAME: {
-      "status": "ok" | "diverged" | "interrupted",
-      "message": str,                 # why it diverged, else ""
+      "status": "ok" | "degraded" | "diverged" | "interrupted" | "error",
+      "message": str,                 # why it is not "ok", else ""
+      "reasons": [str, ...],          # "degraded": after the transient the funnel was left, the
+                                      # command saturated on > 1 % of the steps, or |u| exceeded
+                                      # the robot's effort limit (one sentence per joint and cause)
       "rms_error": [n floats],        # m or rad, after the transient
       "max_error": [n floats],        # m or rad
       "control_effort": [n floats],   # RMS of u, N or N·m
       "chattering": [n floats],       # total variation of u per second, N/s or N·m/s
       "funnel_violations": [n ints],  # control steps with |s_i| >= F_i(t) (0 without a funnel)
-      "rms_ratio": [n floats] | null, # rms_error / rms_error of "adaptive" (null if it did not run)
+      "rms_ratio": [n floats|null] | null, # rms_error / rms_error of "adaptive" (null if it did not
+                                      # run; an entry is null where the ratio is undefined, e.g. 0/0)
       "transient": s,                 # the transient actually used (0 if a diverged run ended before it)
       "steps": int,                   # control steps logged
       "wall_time": s
     }, ...
   },
+  "interrupted": bool,                # Ctrl-C or SIGTERM ended the command (what finished is here)
+  "not_run": [str, ...],              # controllers a comparison did not reach before it was interrupted
   "paper": null | {"source": str, "joints": [str, ...],
                    "rms_error": {NAME: [n floats]}, "ratio": {NAME: [n floats]}}
 }
+
+Every figure that is undefined (a 0/0 ratio, a non-finite value) is null.
 
 A diverged run keeps its partial metrics (over the steps logged before it
 diverged) with status "diverged"; a run with no logged step has null metrics.
@@ -100,10 +108,16 @@ class RunOutcome:
     metrics : dict or None
         :func:`adaptive_rb.metrics.summarize` after the transient, or None without a logged step.
     status : str
-        "ok", "diverged" or "interrupted".
+        "ok" (a healthy run), "degraded" (it finished, but after the transient the funnel was
+        left, the command saturated on more than 1 % of the steps or exceeded the effort limit:
+        ``reasons`` says which), "diverged", "interrupted" or "error".
     message : str
     wall_time : float
         s.
+    plant : Plant
+        The plant it ran on.
+    reasons : list of str
+        Why a finished run is "degraded" (:func:`adaptive_rb.metrics.degradations`).
     """
 
     controller: str
@@ -113,6 +127,7 @@ class RunOutcome:
     message: str = ""
     wall_time: float = 0.0
     plant: Any = field(default=None, repr=False)
+    reasons: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -122,6 +137,8 @@ class Comparison:
     preset: Preset
     outcomes: dict[str, RunOutcome]
     overrides: list[str] = field(default_factory=list)
+    #: Controllers that did not run because the comparison was interrupted before them.
+    not_run: list[str] = field(default_factory=list)
 
     def ratios(self, reference: str = REFERENCE_CONTROLLER) -> dict[str, list[float] | None]:
         """RMS per joint divided by the RMS of ``reference`` (None where either is missing)."""
@@ -148,17 +165,18 @@ class Comparison:
                 "status": o.status, "message": o.message,
                 **{k: m.get(k) for k in ("rms_error", "max_error", "control_effort", "chattering",
                                          "funnel_violations", "transient", "steps")},
-                "rms_ratio": ratios[name], "wall_time": o.wall_time,
+                "rms_ratio": ratios[name], "wall_time": o.wall_time, "reasons": list(o.reasons),
             }
             if o.metrics is None:
                 ctrls[name]["steps"] = o.result.n_steps
-        return {
+        return _jsonable({
             "schema": "adaptive_rb.experiment/1", "command": command, "preset": p.name,
             "preset_path": str(p.path), "preset_values": _jsonable(p.to_dict()), "overrides": list(self.overrides),
             "simulation": _jsonable(p.simulation), "joint_names": list(robot.joint_names),
             "units": joint_units(robot), "reference_controller": REFERENCE_CONTROLLER, "controllers": ctrls,
-            "paper": PAPER_RESULTS.get(p.name),
-        }
+            "interrupted": any(o.status == "interrupted" for o in self.outcomes.values()),
+            "not_run": list(self.not_run), "paper": PAPER_RESULTS.get(p.name),
+        })
 
 
 def _jsonable(obj):
@@ -171,11 +189,12 @@ def _jsonable(obj):
     if isinstance(obj, (np.floating, np.integer)):
         return obj.item()
     if isinstance(obj, float) and not math.isfinite(obj):
-        return str(obj)  # JSON has no inf/nan
+        return None  # JSON has no inf/nan: an undefined figure (a 0/0 ratio, say) is null
     return obj
 
 
-def prepare(preset: str | Path | Preset, overrides: Sequence[str] = (), duration: float | None = None) -> Preset:
+def prepare(preset: str | Path | Preset, overrides: Sequence[str] = (), duration: float | None = None,
+            transient: float | None = None) -> Preset:
     """Load a preset and apply ``--set`` overrides and a duration.
 
     Parameters
@@ -186,6 +205,8 @@ def prepare(preset: str | Path | Preset, overrides: Sequence[str] = (), duration
         ``"KEY=VALUE"`` strings (value a TOML literal), e.g. ``"plant.friction.coulomb=[12, 8]"``.
     duration : float, optional
         s; recorded as ``simulation.duration`` so it shows in the preset values.
+    transient : float, optional
+        s; recorded as ``simulation.transient`` (it must be shorter than the duration).
 
     Raises
     ------
@@ -198,7 +219,17 @@ def prepare(preset: str | Path | Preset, overrides: Sequence[str] = (), duration
         if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
             raise ValueError(f"duration must be > 0 s; got {duration!r}")
         extra.append(f"simulation.duration={float(duration)!r}")
-    return p.with_overrides(extra) if extra else p
+    if transient is not None:
+        if not (isinstance(transient, (int, float)) and math.isfinite(transient) and transient >= 0):
+            raise ValueError(f"transient must be >= 0 s; got {transient!r}")
+        extra.append(f"simulation.transient={float(transient)!r}")
+    try:
+        return p.with_overrides(extra) if extra else p
+    except ValueError as exc:
+        if duration is not None and transient is None and "simulation.transient" in str(exc):
+            raise ValueError(f"{exc} (--duration {duration:g} is not longer than the preset's transient: "
+                             f"pass --transient, e.g. --transient {duration / 4:g})") from None
+        raise
 
 
 def default_controllers(preset: Preset) -> list[str]:
@@ -248,7 +279,14 @@ def run_controller(preset: Preset, name: str, progress: bool | None = None) -> R
     wall = time.perf_counter() - t0
     status = res.status
     message = message or res.meta.get("message", "")
-    return RunOutcome(name, res, _metrics(res, float(sim["transient"])), status, message, wall, plant)
+    metrics = _metrics(res, float(sim["transient"]))
+    reasons: list[str] = []
+    if status == "ok" and metrics is not None:
+        sat = plant.saturation.limit if plant.saturation is not None else None
+        reasons = degradations(res, metrics["transient"], saturation=sat, effort=plant.robot.limits.effort)
+        if reasons:
+            status, message = "degraded", "; ".join(reasons)
+    return RunOutcome(name, res, metrics, status, message, wall, plant, reasons)
 
 
 def _metrics(res: SimResult, transient: float) -> dict | None:
@@ -264,13 +302,18 @@ def compare(preset: Preset, controllers: Sequence[str], progress=None, overrides
     """Run each controller on the same preset; ``progress(name, outcome)`` is called after each.
 
     ``bar`` is simulate's progress bar (None: on a terminal for long runs; False: never).
+    An interrupted run (Ctrl-C, or SIGTERM where the caller maps it to KeyboardInterrupt) ends
+    the comparison: the controllers after it are listed in ``Comparison.not_run``.
     """
     outcomes: dict[str, RunOutcome] = {}
     for name in controllers:
         outcomes[name] = run_controller(preset, name, progress=bar)
         if progress is not None:
             progress(name, outcomes[name])
-    return Comparison(preset, outcomes, list(overrides))
+        if outcomes[name].status == "interrupted":  # Ctrl-C or SIGTERM ends the whole comparison
+            break
+    not_run = [name for name in controllers if name not in outcomes]
+    return Comparison(preset, outcomes, list(overrides), not_run)
 
 
 def joint_units(robot) -> list[str]:
@@ -346,4 +389,6 @@ def format_table(comparison: Comparison) -> str:
     for name, o in comparison.outcomes.items():
         if o.status != "ok":
             lines.append(f"{name}: {o.status}: {o.message}")
+    if comparison.not_run:
+        lines.append(f"interrupted: not run: {', '.join(comparison.not_run)}")
     return "\n".join(lines)

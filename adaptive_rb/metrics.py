@@ -7,7 +7,12 @@ import numpy as np
 
 from .log import SimResult
 
-__all__ = ["summarize", "rms_error", "max_error", "chattering", "control_effort", "funnel_violations"]
+__all__ = ["summarize", "rms_error", "max_error", "chattering", "control_effort", "funnel_violations",
+           "saturated_fraction", "degradations", "SATURATION_TOLERANCE"]
+
+#: A run is "degraded" when, after the transient, a joint's command sat at the saturation limit on
+#: more than this fraction of the control steps.
+SATURATION_TOLERANCE = 0.01
 
 
 def _window(res: SimResult, transient: float) -> np.ndarray:
@@ -63,3 +68,50 @@ def summarize(res: SimResult, transient: float = 0.0) -> dict[str, Any]:
         "transient": transient,
         "steps": res.n_steps,
     }
+
+
+def saturated_fraction(res: SimResult, limit, transient: float = 0.0) -> np.ndarray:
+    """Fraction of the control steps over t ≥ transient with |u| ≥ ``limit``, per joint, shape (n,).
+
+    ``limit`` (shape (n,) or scalar, N or N·m) is the plant's saturation; inf gives 0.
+    """
+    u = res.u[_window(res, transient)]
+    lim = np.broadcast_to(np.asarray(limit, dtype=float), (res.n_joints,))
+    return np.mean(np.abs(u) >= lim, axis=0)
+
+
+def degradations(res: SimResult, transient: float = 0.0, *, saturation=None, effort=None) -> list[str]:
+    """Why a run that finished is not healthy, one sentence per joint and cause (empty if healthy).
+
+    After the transient: a step outside the funnel; the command at the saturation limit on more
+    than :data:`SATURATION_TOLERANCE` of the steps; |u| above the robot's effort limit.
+
+    Parameters
+    ----------
+    res : SimResult
+    transient : float
+        s.
+    saturation : array_like, shape (n,), optional
+        The plant's saturation limit, N or N·m (None: no saturation).
+    effort : array_like, shape (n,), optional
+        The robot's effort limits, N or N·m (inf where the URDF gives none).
+    """
+    names = res.meta.get("joint_names") or [str(j) for j in range(res.n_joints)]
+    window = _window(res, transient)
+    steps = int(np.count_nonzero(window))
+    reasons = []
+    for j, k in enumerate(funnel_violations(res, transient)):
+        if k:
+            reasons.append(f"joint {names[j]!r} was outside the funnel on {k} of {steps} steps after the transient")
+    if saturation is not None:
+        lim = np.broadcast_to(np.asarray(saturation, dtype=float), (res.n_joints,))
+        for j, f in enumerate(saturated_fraction(res, lim, transient)):
+            if f > SATURATION_TOLERANCE:
+                reasons.append(f"joint {names[j]!r}: the command was at the saturation limit ±{lim[j]:.4g} on "
+                               f"{100 * f:.1f} % of the steps (more than {100 * SATURATION_TOLERANCE:g} %)")
+    if effort is not None:
+        eff = np.broadcast_to(np.asarray(effort, dtype=float), (res.n_joints,))
+        peak = np.max(np.abs(res.u[window]), axis=0)
+        for j in np.flatnonzero(peak > eff):
+            reasons.append(f"joint {names[j]!r}: |u| reached {peak[j]:.4g}, above the effort limit {eff[j]:.4g}")
+    return reasons

@@ -237,24 +237,41 @@ def _run_chunk(task: dict) -> dict:
                              v0=sim.get("v0"))
     R = draws.runs
     out = []
+    plants = np.asarray(task["plants"])
     for i in range(len(specs)):
         sl = slice(i * R, (i + 1) * R)
         out.append({"rms_error": res.rms_error[sl], "max_error": res.max_error[sl],
                     "control_effort": res.control_effort[sl], "funnel_violations": res.funnel_violations[sl],
                     "diverged": res.diverged[sl], "failure_time": res.failure_time[sl],
-                    "messages": res.messages[sl]})
+                    "messages": res.messages[sl], "plant": plants})
     return {"index": task["index"], "results": out}
 
 
-def _split(runs: int, chunks: int | None) -> list[np.ndarray]:
-    chunks = 1 if chunks is None else max(1, min(int(chunks), runs))
+#: In-process studies run in chunks of at most this many plants, so that Ctrl-C keeps the finished ones.
+CHUNK_RUNS = 100
+#: Seconds to wait for a Dask scheduler before giving up.
+SCHEDULER_TIMEOUT = 10.0
+
+
+def _split(runs: int, chunks: int) -> list[np.ndarray]:
+    chunks = max(1, min(int(chunks), runs))
     return [a for a in np.array_split(np.arange(runs), chunks) if a.size]
 
 
-def _execute(tasks: list[dict], scheduler: str | None, workers: int | None) -> list[dict]:
-    """Run the chunk tasks in-process (scheduler None, workers None) or on dask.distributed."""
+def _execute(tasks: list[dict], scheduler: str | None, workers: int | None) -> tuple[list[dict], bool]:
+    """Run the chunk tasks in-process (scheduler None, workers None) or on dask.distributed.
+
+    Returns the finished chunks' results and whether Ctrl-C (or SIGTERM mapped to it) stopped the
+    study early: the chunks finished by then are kept.
+    """
+    results: list[dict] = []
     if scheduler is None and workers is None:
-        return [_run_chunk(t) for t in tasks]
+        try:
+            for t in tasks:
+                results.append(_run_chunk(t))
+        except KeyboardInterrupt:
+            return results, True
+        return results, False
     from dask.distributed import Client, LocalCluster
 
     cluster = None
@@ -263,17 +280,26 @@ def _execute(tasks: list[dict], scheduler: str | None, workers: int | None) -> l
                                dashboard_address=None)
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+        except (OSError, TimeoutError) as exc:
+            raise ValueError(f"--scheduler {scheduler!r}: no Dask scheduler answered within "
+                             f"{SCHEDULER_TIMEOUT:g} s ({type(exc).__name__}: {exc})") from None
+    interrupted = False
     try:
         for t in tasks:
             t["num_threads"] = 1
         futures = client.map(_run_chunk, tasks, pure=False)
-        results = client.gather(futures)
+        try:
+            results = client.gather(futures)
+        except KeyboardInterrupt:
+            interrupted = True
+            results = [f.result() for f in futures if f.status == "finished"]
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
-    return sorted(results, key=lambda r: r["index"])
+    return sorted(results, key=lambda r: r["index"]), interrupted
 
 
 def _sim_settings(preset: Preset, duration, integrator, substeps, transient) -> dict:
@@ -282,8 +308,9 @@ def _sim_settings(preset: Preset, duration, integrator, substeps, transient) -> 
            "integrator": sim["integrator"] if integrator is None else integrator,
            "substeps": int(sim["substeps"] if substeps is None else substeps),
            "transient": float(sim["transient"] if transient is None else transient)}
-    if out["transient"] >= out["duration"]:
-        out["transient"] = 0.0
+    if not 0 <= out["transient"] < out["duration"]:
+        raise ValueError(f"the transient ({out['transient']:g} s) must be >= 0 and shorter than the duration "
+                         f"({out['duration']:g} s), or no sample is left for the metrics")
     for key in ("q0", "v0"):
         if key in sim:
             out[key] = np.asarray(sim[key], dtype=float)
@@ -294,13 +321,40 @@ def _gather(results: list[dict], n_specs: int) -> list[dict]:
     merged = []
     for i in range(n_specs):
         parts = [r["results"][i] for r in results]
+        if not parts:
+            merged.append({"rms_error": np.zeros((0, 0)), "max_error": np.zeros((0, 0)),
+                           "control_effort": np.zeros((0, 0)), "funnel_violations": np.zeros((0, 0), int),
+                           "diverged": np.zeros(0, bool), "failure_time": np.zeros(0), "messages": [],
+                           "plant": np.zeros(0, int)})
+            continue
         merged.append({k: (sum((p[k] for p in parts), []) if k == "messages" else
                            np.concatenate([p[k] for p in parts])) for k in parts[0]})
     return merged
 
 
+def failures(per_run: dict, joint_names: Sequence[str]) -> list[dict]:
+    """Each failed plant of one controller: its index, what happened, when and at which joint.
+
+    A failure is a divergence, or a step outside the funnel after the transient.
+    """
+    out = []
+    for k, plant in enumerate(per_run["plant"]):
+        if per_run["diverged"][k]:
+            out.append({"plant": int(plant), "kind": "diverged", "time": float(per_run["failure_time"][k]),
+                        "message": per_run["messages"][k]})
+        elif per_run["funnel_violations"][k].sum() > 0:
+            steps = per_run["funnel_violations"][k]
+            where = ", ".join(f"joint {joint_names[j]!r} on {int(steps[j])} steps" for j in np.flatnonzero(steps))
+            out.append({"plant": int(plant), "kind": "funnel", "time": None,
+                        "message": f"outside the funnel after the transient: {where}"})
+    return out
+
+
 def _stats(per_run: dict) -> dict:
     rms, diverged = per_run["rms_error"], per_run["diverged"]
+    if rms.shape[0] == 0:  # an interrupted study that finished no chunk
+        return {"rms_median": [], "rms_p95": [], "rms_worst": [],
+                "failures": {"diverged": 0, "funnel_violation": 0, "total": 0}}
     funnel = (per_run["funnel_violations"].sum(axis=1) > 0) & ~diverged
     ok = rms[~diverged]
     pick = lambda f: (f(ok, axis=0).tolist() if ok.shape[0] else [None] * rms.shape[1])  # noqa: E731
@@ -381,6 +435,9 @@ def run_study(preset: str | Preset, controllers: Sequence[str] = DEFAULT_CONTROL
     controllers = [controllers] if isinstance(controllers, str) else list(controllers)
     if not controllers:
         raise ValueError("run_study.controllers must name at least one controller")
+    for key, value in (("runs", runs), ("workers", workers), ("chunks", chunks)):
+        if value is not None and (isinstance(value, bool) or int(value) != value or value < 1):
+            raise ValueError(f"run_study.{key} (--{key}) must be an integer >= 1; got {value!r}")
     gains = gains or {}
     specs = [(name, dict(gains.get(name, {}))) for name in controllers]
     for name, g in specs:  # fail early on an unknown name or gain
@@ -388,16 +445,22 @@ def run_study(preset: str | Preset, controllers: Sequence[str] = DEFAULT_CONTROL
     draws = draw_plants(preset, runs, perturb, seed)
     sim = _sim_settings(preset, duration, integrator, substeps, transient)
     dask = not (scheduler is None and workers is None)
-    if chunks is None and dask:
-        chunks = 2 * int(workers or 2)
+    if chunks is None:
+        chunks = 2 * int(workers or 2) if dask else math.ceil(runs / CHUNK_RUNS)
     payload = _portable(preset)
-    tasks = [{"index": i, "preset": payload, "draws": draws.take(idx), "controllers": specs, "sim": sim}
-             for i, idx in enumerate(_split(runs, chunks))]
-    merged = _gather(_execute(tasks, scheduler, workers), len(specs))
+    tasks = [{"index": i, "preset": payload, "draws": draws.take(idx), "controllers": specs, "sim": sim,
+              "plants": idx} for i, idx in enumerate(_split(runs, chunks))]
+    results, interrupted = _execute(tasks, scheduler, workers)
+    merged = _gather(results, len(specs))
     per_run = {name: m for (name, _), m in zip(specs, merged)}
     stats = {name: _stats(m) for name, m in per_run.items()}
-    settings = {"runs": int(runs), "seed": int(seed), **{k: v for k, v in sim.items() if k not in ("q0", "v0")}}
-    return StudyResult(preset.name, preset.build_robot().joint_names, draws, settings, per_run, stats)
+    names = preset.build_robot().joint_names
+    for name, m in per_run.items():
+        stats[name]["failed_plants"] = failures(m, names)
+    done = int(merged[0]["diverged"].shape[0]) if merged else 0
+    settings = {"runs": int(runs), "runs_completed": done, "interrupted": interrupted, "seed": int(seed),
+                **{k: v for k, v in sim.items() if k not in ("q0", "v0")}}
+    return StudyResult(preset.name, names, draws, settings, per_run, stats)
 
 
 # ------------------------------------------------------------------- sweeps
@@ -423,21 +486,11 @@ class SweepResult:
         return self.ranked[0]
 
     def summary(self, top: int = 5) -> dict:
-        return {"controller": self.controller, "criterion": self.criterion,
-                "best": [{"gains": _jsonable(r["gains"]), "score": (None if not math.isfinite(r["score"])
-                                                                    else r["score"]),
-                          "diverged": r["diverged"], "funnel_violations": r["funnel_violations"]}
-                         for r in self.ranked[:top]]}
+        from .experiments import _jsonable
 
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {k: _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    return obj
+        return _jsonable({"controller": self.controller, "criterion": self.criterion,
+                          "best": [{"gains": r["gains"], "score": r["score"], "diverged": r["diverged"],
+                                    "funnel_violations": r["funnel_violations"]} for r in self.ranked[:top]]})
 
 
 def gain_sets(grid: dict[str, Sequence] | None = None, ranges: dict[str, tuple[float, float]] | None = None,
@@ -506,9 +559,11 @@ def sweep(preset: str | Preset, controller: str, sets: Sequence[dict] | None = N
         chunks = 2 * int(workers or 2) if dask else 1
     payload = _portable(preset)
     groups = [a for a in np.array_split(np.arange(len(specs)), max(1, min(int(chunks), len(specs)))) if a.size]
-    tasks = [{"index": i, "preset": payload, "draws": draws, "controllers": [specs[j] for j in g], "sim": sim}
-             for i, g in enumerate(groups)]
-    results = _execute(tasks, scheduler, workers)
+    tasks = [{"index": i, "preset": payload, "draws": draws, "controllers": [specs[j] for j in g], "sim": sim,
+              "plants": np.arange(draws.runs)} for i, g in enumerate(groups)]
+    results, interrupted = _execute(tasks, scheduler, workers)
+    if interrupted:
+        raise KeyboardInterrupt("sweep interrupted")
     flat = [res for r in results for res in r["results"]]
     ranked = []
     for s, res in zip(all_sets, flat):
@@ -572,6 +627,7 @@ def _arguments(p) -> None:
                    help="comma-separated controller names (default adaptive,robust_adaptive)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=None, help="s (default: the preset's)")
+    p.add_argument("--transient", type=float, default=None, help="s excluded from the metrics (default: the preset's)")
     p.add_argument("--integrator", default=None, help="rk4 or euler (default: the preset's)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--plot", default=None, metavar="FILE.png", help="box plot of the RMS distributions")
@@ -583,32 +639,59 @@ def _arguments(p) -> None:
 
 
 def main(args) -> int:
-    """Entry point of ``adaptive-rb montecarlo``; returns the exit status."""
+    """Entry point of ``adaptive-rb montecarlo``; returns the exit status.
+
+    0 when no plant diverged, 1 when one did, 2 a usage error, 128 + the signal number after
+    Ctrl-C or SIGTERM (the plants finished by then are reported).
+    """
     try:
+        if args.plot:
+            from ._atomic import check_output_path
+
+            check_output_path(args.plot, (".png", ".pdf", ".svg"), what="--plot")
+        if not 0 <= args.perturb < 1:
+            raise ValueError(f"--perturb must be in [0, 1); got {args.perturb!r}")
         study = run_study(args.preset, [c.strip() for c in args.controllers.split(",") if c.strip()], args.runs,
                           args.perturb, args.seed, args.duration, scheduler=args.scheduler, chunks=args.chunks,
-                          workers=args.workers, integrator=args.integrator)
+                          workers=args.workers, integrator=args.integrator, transient=args.transient)
     except (ValueError, FileNotFoundError) as exc:
         print(f"adaptive-rb montecarlo: error: {exc}", file=sys.stderr)
         return 2
     summary = study.summary()
-    if args.plot:
-        summary["plot"] = str(plot_study(study, args.plot))
-    if args.json:
-        json.dump(summary, sys.stdout)
-        sys.stdout.write("\n")
-        return 0
     s = study.settings
-    print(f"{study.preset}: {s['runs']} plants (perturb {study.draws.perturb:g}, seed {s['seed']}), "
+    if args.plot and s["runs_completed"]:
+        plot_study(study, args.plot)
+        summary["plot"] = str(args.plot)
+    diverged = sum(st["failures"]["diverged"] for st in study.stats.values())
+    code = 128 + (_interrupt_signal() or 2) if s["interrupted"] else (1 if diverged else 0)
+    if s["interrupted"]:
+        print(f"adaptive-rb montecarlo: interrupted: {s['runs_completed']} of {s['runs']} plants finished; "
+              f"reporting those", file=sys.stderr)
+    if args.json:
+        from .experiments import _jsonable
+
+        json.dump(_jsonable(summary), sys.stdout, allow_nan=False)
+        sys.stdout.write("\n")
+        return code
+    print(f"{study.preset}: {s['runs_completed']} plants (perturb {study.draws.perturb:g}, seed {s['seed']}), "
           f"{s['duration']:g} s, {s['integrator']}; RMS error per joint ({', '.join(study.joint_names)})")
     fmt = lambda xs: "[" + ", ".join("   n/a  " if x is None else f"{x:.3e}" for x in xs) + "]"  # noqa: E731
     for name, st in study.stats.items():
         f = st["failures"]
         print(f"  {name:<18} median {fmt(st['rms_median'])}  p95 {fmt(st['rms_p95'])}  worst {fmt(st['rms_worst'])}"
               f"  failures {f['total']} (diverged {f['diverged']}, funnel {f['funnel_violation']})")
-    if args.plot:
+        for f in st["failed_plants"]:
+            when = "" if f["time"] is None else f" at t = {f['time']:.6g} s"
+            print(f"    plant {f['plant']}: {f['kind']}{when}: {f['message']}")
+    if "plot" in summary:
         print(f"  plot: {summary['plot']}")
-    return 0
+    return code
+
+
+def _interrupt_signal() -> int | None:
+    from .cli import _SIGNAL
+
+    return _SIGNAL["received"]
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,6 +8,9 @@ name the file, the key and the rule.
 from __future__ import annotations
 
 import copy
+import math
+import os
+import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -114,7 +117,7 @@ def _resolve_path(name_or_path: str | Path) -> Path:
 def _check_table(where: str, table: dict, schema: dict, n: int | None) -> None:
     for key, value in table.items():
         if key not in schema:
-            raise unknown_name(f"key in {where}:", key, schema)
+            raise unknown_name(f"key in {where or 'the preset'}:", key, schema)
         spec = schema[key]
         path = f"{where}.{key}" if where else key
         if isinstance(spec, dict):
@@ -132,8 +135,9 @@ def _check_table(where: str, table: dict, schema: dict, n: int | None) -> None:
             raise ValueError(f"{path} must be a list of strings; got {value!r}")
         elif kind == "int" and not (isinstance(value, int) and not isinstance(value, bool)):
             raise ValueError(f"{path} must be an integer; got {value!r}")
-        elif kind == "float" and not (isinstance(value, (int, float)) and not isinstance(value, bool)):
-            raise ValueError(f"{path} must be a number; got {value!r}")
+        elif kind == "float" and not (isinstance(value, (int, float)) and not isinstance(value, bool)
+                                      and math.isfinite(value)):
+            raise ValueError(f"{path} must be a finite number; got {value!r}")
         elif kind in ("vec", "mat"):
             _check_array(path, value, n, kind)
 
@@ -143,6 +147,8 @@ def _check_array(path: str, value, n: int | None, kind: str) -> None:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise ValueError(f"{path} must be numeric; got {value!r}") from None
+    if np.any(np.isnan(arr)):
+        raise ValueError(f"{path} must not be NaN; got {value!r}")
     if n is None or arr.ndim == 0:
         return
     if kind == "vec" and arr.shape != (n,):
@@ -205,23 +211,40 @@ class Preset:
         return list(self.section("controllers"))
 
     # ------------------------------------------------------------- builders
+    def robot_source(self) -> str:
+        """``robot.source`` resolved: an absolute URDF path, or an example-robot-data name.
+
+        A source that looks like a path (a ``.urdf``/``.xml`` suffix or a directory
+        separator) is taken relative to the preset file and must exist: a missing file is
+        an error, never replaced by another robot.
+        """
+        source = self.section("robot").get("source")
+        if source is None:
+            raise ValueError(f"preset {str(self.path)!r}: robot.source is required (a URDF path or an "
+                             f"example-robot-data name)")
+        if source.endswith((".urdf", ".xml")) or "/" in source or os.sep in source:
+            path = Path(source).expanduser()
+            if not path.is_absolute():
+                path = self.path.parent / path
+            if not path.is_file():
+                raise FileNotFoundError(f"preset {str(self.path)!r}: robot.source = {source!r}: the URDF file "
+                                        f"{str(path)!r} does not exist")
+            return str(path.resolve())
+        return source
+
     def build_robot(self, lock_joints=None, armature=None) -> Robot:
         """The preset's robot (cached when built with the preset's own settings)."""
         if lock_joints is None and armature is None and self._robot is not None:
             return self._robot
         r = self.section("robot")
-        source = r.get("source")
-        if source is None:
-            raise ValueError(f"preset {self.name!r} ({self.path}) needs robot.source")
-        if source.endswith(".urdf"):
-            local = (self.path.parent / source)
-            source = str(local if local.is_file() else data_dir("urdf") / Path(source).name)
+        source = self.robot_source()
         lock = r.get("lock_joints") if lock_joints is None else lock_joints
         arm = r.get("armature") if armature is None else armature
-        if source.endswith(".urdf"):
-            robot = load_robot(source, lock_joints=lock, armature=arm)
-        else:
-            robot = load_example_robot(source, lock_joints=lock, armature=arm)
+        with _owned_by(self.path, {"lock_joints": "robot.lock_joints", "armature": "robot.armature"}):
+            if source.endswith((".urdf", ".xml")) or os.sep in source:
+                robot = load_robot(Path(source), lock_joints=lock, armature=arm)
+            else:
+                robot = load_example_robot(source, lock_joints=lock, armature=arm)
         robot.name = self.name
         if lock_joints is None and armature is None:
             self._robot = robot
@@ -334,21 +357,130 @@ class Preset:
             else:
                 raise ValueError(f"--set {key!r}: {'.'.join(parts[:-1])} is not a table")
             node[last] = value
-        return _validated(self.name, self.path, data, self._robot)
+        # a robot.* override changes the model: build it again rather than reuse the cached one
+        robot = None if any(k.split(".")[0] == "robot" for k in overrides) else self._robot
+        return _validated(data.get("name", self.name), self.path, data, robot)
 
     def to_dict(self) -> dict:
         return copy.deepcopy(self.data)
 
 
+#: Where the classes a preset builds take their parameters from: errors raised by
+#: ``Class.param`` are reported as the TOML key ``section.param`` of the preset.
+_SECTIONS = {"TustinFriction": "plant.friction", "LuGreFriction": "plant.friction", "Deadzone": "plant.deadzone",
+             "Saturation": "plant.saturation", "Sensor": "plant.sensor", "Disturbance": "plant.disturbance",
+             "Sinusoid": "reference", "MultiSine": "reference", "MinimumJerk": "reference", "Hold": "reference"}
+_RENAMED = {"MinimumJerk.duration": "move_duration", "Hold.position": "goal"}
+_OWNER = re.compile(r"\b([A-Z][A-Za-z]+)\.([a-z_]+)\b")
+
+#: A log holds about this many float64 per joint and step (the 11 logged arrays and the diagnostics).
+_LOG_FLOATS_PER_JOINT = 40
+
+
+class _owned_by:
+    """Re-raise a ValueError from building the preset's objects with the preset file and its TOML key."""
+
+    def __init__(self, path: Path, keys: dict[str, str] | None = None):
+        self.path, self.keys = path, keys or {}
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, tb):
+        if kind is None or not issubclass(kind, (ValueError, TypeError)) or str(exc).startswith("preset "):
+            return False
+
+        def key(m):
+            cls, param = m.group(1), m.group(2)
+            if cls in _SECTIONS:
+                return f"{_SECTIONS[cls]}.{_RENAMED.get(f'{cls}.{param}', param)}"
+            return self.keys.get(param, m.group(0))
+
+        raise ValueError(f"preset {str(self.path)!r}: {_OWNER.sub(key, str(exc))}") from None
+
+
+def _available_memory() -> float:
+    """Bytes of memory available to a new allocation (MemAvailable), or inf when unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return math.inf
+
+
+def _check_simulation(p: Preset, robot: Robot) -> None:
+    """The simulation settings' values (types and lengths are checked by the schema)."""
+    from .integrators import INTEGRATORS
+
+    where = f"preset {str(p.path)!r}: simulation"
+    sim = p.simulation
+    dt, duration, transient = sim["control_dt"], sim["duration"], sim["transient"]
+    if not dt > 0:
+        raise ValueError(f"{where}.control_dt must be > 0 s; got {dt!r}")
+    if not duration >= dt:
+        raise ValueError(f"{where}.duration must be at least one control period ({dt:g} s); got {duration!r}")
+    if not 0 <= transient < duration:
+        raise ValueError(f"{where}.transient must be >= 0 and shorter than simulation.duration ({duration:g} s), "
+                         f"or no sample is left for the metrics; got {transient!r}")
+    if int(sim["substeps"]) != sim["substeps"] or sim["substeps"] < 1:
+        raise ValueError(f"{where}.substeps must be an integer >= 1; got {sim['substeps']!r}")
+    if sim["integrator"] not in INTEGRATORS:
+        raise ValueError(f"{where}.integrator must be one of {sorted(INTEGRATORS)}; got {sim['integrator']!r}")
+    steps = int(round(duration / dt))
+    need = steps * robot.nv * _LOG_FLOATS_PER_JOINT * 8.0
+    free = _available_memory()
+    if need > 0.5 * free:
+        raise ValueError(f"{where}.duration = {duration:g} s at control_dt = {dt:g} s is {steps} steps; the log "
+                         f"would take about {need / 2**30:.3g} GiB of the {free / 2**30:.3g} GiB available "
+                         f"(limit: half of it). Shorten the run or lengthen control_dt")
+    lo, hi = robot.limits.lower, robot.limits.upper
+    q0 = sim.get("q0")
+    q_start = p.build_reference()(0.0).q if q0 is None else np.broadcast_to(np.asarray(q0, float), (robot.nv,))
+    what = "simulation.q0" if q0 is not None else "the reference at t = 0 (the initial position)"
+    for j in range(robot.nv):
+        if not lo[j] - 1e-9 <= q_start[j] <= hi[j] + 1e-9:
+            raise ValueError(f"preset {str(p.path)!r}: {what} puts joint {robot.joint_names[j]!r} at "
+                             f"{q_start[j]:.6g}, outside its URDF limits [{lo[j]:.6g}, {hi[j]:.6g}]")
+
+
+def _check_controllers(p: Preset, plant) -> None:
+    """Build every controller of the preset once, so a bad gain is refused at load with its key."""
+    from .controllers import make_controller
+
+    for cname in p.controller_names:
+        gains = p.gains(cname)
+        try:
+            p.build_controller(cname, plant=plant)
+        except (ValueError, TypeError) as exc:
+            for key, value in gains.items():  # find the gain that is invalid on its own
+                try:
+                    make_controller(cname, p.n_joints, p.simulation["control_dt"], robot=plant.robot,
+                                    plant_truth=plant, **{key: value})
+                except (ValueError, TypeError) as alone:
+                    raise ValueError(f"preset {str(p.path)!r}: controllers.{cname}.{key} = {value!r} is invalid: "
+                                     f"{alone}") from None
+            raise ValueError(f"preset {str(p.path)!r}: the gains of [controllers.{cname}] do not fit together: "
+                             f"{exc}") from None
+
+
 def _validated(name: str, path: Path, data: dict, robot: Robot | None = None) -> Preset:
-    _check_table(f"preset {name!r}", {k: v for k, v in data.items()}, SCHEMA, None)
+    """Check every key and value of ``data`` and build the robot: errors name the file and the key."""
+    with _owned_by(path):
+        _check_table("", dict(data), SCHEMA, None)
     p = Preset(name, path, data, 0, robot)
     robot = p.build_robot() if robot is None else robot
     p._robot = robot
     p.n_joints = robot.nv
-    for section in ("robot", "plant", "reference", "simulation"):
-        if section in data:
-            _check_table(section, data[section], SCHEMA[section], robot.nv)
+    with _owned_by(path):
+        for section in ("robot", "plant", "reference", "simulation"):
+            if section in data:
+                _check_table(section, data[section], SCHEMA[section], robot.nv)
     ctrls = data.get("controllers", {})
     if ctrls:
         from .controllers import CONTROLLER_NAMES, controller_parameters
@@ -360,6 +492,11 @@ def _validated(name: str, path: Path, data: dict, robot: Robot | None = None) ->
             for key in gains:
                 if key not in valid:
                     raise unknown_name(f"gain of {cname!r} in preset {name!r}:", key, valid)
+    with _owned_by(path):
+        plant = p.build_plant(robot)
+        p.build_reference()
+    _check_simulation(p, robot)
+    _check_controllers(p, plant)
     return p
 
 

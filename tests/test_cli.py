@@ -9,12 +9,13 @@ import numpy as np
 from adaptive_rb.cli import main
 from adaptive_rb.log import SimResult
 from adaptive_rb.metrics import summarize
+from adaptive_rb.model import data_dir
 
 UNSTABLE = """\
 name = "unstable_arm"
 description = "2-link arm, PD with a derivative gain far beyond what the 1 ms period allows"
 [robot]
-source = "two_link_arm.urdf"
+source = "{URDF}"
 [reference]
 kind = "sinusoid"
 amplitude = [0.1, 0.15]
@@ -73,7 +74,7 @@ def test_robots_lists_presets_and_example_robots(capsys):
 
 def test_run_json_agrees_with_saved_log(capsys, tmp_path):
     npz, csv = tmp_path / "run.npz", tmp_path / "run.csv"
-    rc, out, err = run_cli(capsys, "run", "xy_table", "--controller", "robust_adaptive", "--duration", "1",
+    rc, out, err = run_cli(capsys, "run", "xy_table", "--controller", "robust_adaptive", "--duration", "1", "--transient", "0.5",
                            "--set", "plant.friction.coulomb=[12, 8]", "--json", "--save", str(npz),
                            "--csv", str(csv))
     assert rc == 0, err
@@ -99,7 +100,7 @@ def test_run_json_agrees_with_saved_log(capsys, tmp_path):
 
 def test_compare_json_has_every_controller_and_the_paper(capsys):
     rc, out, err = run_cli(capsys, "compare", "xy_table", "--controllers", "pd,adaptive,robust_adaptive",
-                           "--duration", "1", "--json")
+                           "--duration", "1", "--transient", "0.5", "--json")
     assert rc == 0, err
     payload = one_json(out)
     assert list(payload["controllers"]) == ["pd", "adaptive", "robust_adaptive"]
@@ -118,7 +119,7 @@ def test_compare_json_has_every_controller_and_the_paper(capsys):
 
 def test_compare_table_shows_paper_columns(capsys):
     rc, out, _ = run_cli(capsys, "compare", "two_link_arm", "--controllers", "adaptive,robust_adaptive",
-                         "--duration", "1")
+                         "--duration", "1", "--transient", "0.5")
     assert rc == 0
     assert "paper RMS" in out and "0.38" in out and "0.50" in out
     assert "mrad" in out and "Table 3" in out
@@ -126,7 +127,7 @@ def test_compare_table_shows_paper_columns(capsys):
 
 def test_unknown_set_key_exits_2_without_traceback(tmp_path):
     exe = shutil.which("adaptive-rb") or str((__import__("pathlib").Path(sys.executable).parent / "adaptive-rb"))
-    proc = subprocess.run([exe, "run", "xy_table", "--duration", "1", "--set", "plant.frictoin.coulomb=[1, 2]"],
+    proc = subprocess.run([exe, "run", "xy_table", "--duration", "1", "--transient", "0.5", "--set", "plant.frictoin.coulomb=[1, 2]"],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert "frictoin" in proc.stderr and "did you mean 'friction'" in proc.stderr
@@ -135,15 +136,15 @@ def test_unknown_set_key_exits_2_without_traceback(tmp_path):
 
 
 def test_unknown_gain_and_controller_exit_2(capsys):
-    rc, _, err = run_cli(capsys, "run", "xy_table", "--duration", "1", "--set", "controllers.adaptive.slop=3")
+    rc, _, err = run_cli(capsys, "run", "xy_table", "--duration", "1", "--transient", "0.5", "--set", "controllers.adaptive.slop=3")
     assert rc == 2 and "'slop'" in err
-    rc, _, err = run_cli(capsys, "compare", "xy_table", "--duration", "1", "--controllers", "pd,adaptiv")
+    rc, _, err = run_cli(capsys, "compare", "xy_table", "--duration", "1", "--transient", "0.5", "--controllers", "pd,adaptiv")
     assert rc == 2 and "did you mean 'adaptive'" in err
 
 
 def test_diverged_controller_is_reported_not_raised(capsys, tmp_path):
     preset = tmp_path / "unstable.toml"
-    preset.write_text(UNSTABLE)
+    preset.write_text(UNSTABLE.replace("{URDF}", str(data_dir("urdf") / "two_link_arm.urdf")))
     rc, out, _ = run_cli(capsys, "compare", str(preset), "--controllers", "pd,adaptive", "--json")
     assert rc == 1
     payload = one_json(out)
@@ -157,10 +158,10 @@ def test_plots_are_written_and_not_blank(capsys, tmp_path):
     import matplotlib.image as mpimg
 
     cmp_png, run_png = tmp_path / "cmp.png", tmp_path / "run.png"
-    rc, _, _ = run_cli(capsys, "compare", "xy_table", "--controllers", "pd,robust_adaptive", "--duration", "1",
+    rc, _, _ = run_cli(capsys, "compare", "xy_table", "--controllers", "pd,robust_adaptive", "--duration", "1", "--transient", "0.5",
                        "--plot", str(cmp_png))
     assert rc == 0
-    rc, _, _ = run_cli(capsys, "run", "two_link_arm", "--controller", "robust_adaptive", "--duration", "1",
+    rc, _, _ = run_cli(capsys, "run", "two_link_arm", "--controller", "robust_adaptive", "--duration", "1", "--transient", "0.5",
                        "--plot", str(run_png))
     assert rc == 0
     for png, min_rows in ((cmp_png, 600), (run_png, 1000)):

@@ -41,7 +41,7 @@ def test_draws_follow_the_documented_distributions(xy):
 
 
 def test_study_is_independent_of_the_split(xy):
-    kw = dict(runs=5, perturb=0.3, seed=2, duration=0.4, gains=GAINS)
+    kw = dict(runs=5, perturb=0.3, seed=2, duration=0.4, transient=0.1, gains=GAINS)
     one = run_study(xy, ["adaptive", "robust_adaptive"], chunks=1, **kw)
     three = run_study(xy, ["adaptive", "robust_adaptive"], chunks=3, **kw)
     for name in one.per_run:
@@ -56,7 +56,7 @@ def test_study_is_independent_of_the_split(xy):
 
 def test_dask_local_cluster_gives_the_local_numbers(xy):
     pytest.importorskip("dask.distributed")
-    kw = dict(runs=6, perturb=0.3, seed=11, duration=0.3, gains=GAINS)
+    kw = dict(runs=6, perturb=0.3, seed=11, duration=0.3, transient=0.1, gains=GAINS)
     local = run_study(xy, ["robust_adaptive"], chunks=1, **kw)
     dask = run_study(xy, ["robust_adaptive"], workers=2, chunks=4, **kw)
     np.testing.assert_array_equal(local.per_run["robust_adaptive"]["rms_error"],
@@ -66,7 +66,7 @@ def test_dask_local_cluster_gives_the_local_numbers(xy):
 
 def test_sweep_ranks_gain_sets(xy):
     res = sweep(xy, "adaptive", grid={"feedback_gain": [[300.0, 150.0], [3000.0, 1500.0]], "slope": [50.0]},
-                duration=0.5)
+                duration=0.5, transient=0.1)
     assert len(res.ranked) == 2
     scores = [r["score"] for r in res.ranked]
     assert scores == sorted(scores)
@@ -76,7 +76,7 @@ def test_sweep_ranks_gain_sets(xy):
 
 def test_cli_montecarlo_json():
     exe = Path(sys.executable).with_name("adaptive-rb")
-    out = subprocess.run([str(exe), "montecarlo", "xy_table", "--runs", "8", "--duration", "1", "--json"],
+    out = subprocess.run([str(exe), "montecarlo", "xy_table", "--runs", "8", "--duration", "1", "--transient", "0.5", "--json"],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
