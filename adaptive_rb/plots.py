@@ -1,7 +1,9 @@
-"""Figures of a run or a comparison, like the paper's Figures 5 and 7 (matplotlib, Agg backend).
+"""Figures of a run or a comparison, like the paper's Figures 5 and 7 (matplotlib).
 
-Every function writes a file (or returns PNG bytes) and closes its figure; nothing
-is shown on screen.
+Every function builds a :class:`matplotlib.figure.Figure` with the object-oriented
+API (no pyplot state, no backend switch, no display needed) and returns it; given a
+``path`` it also writes the figure there atomically (:func:`save_figure`: the old file
+stays whole until the new one is complete). Nothing is shown on screen.
 
 - :func:`plot_comparison`: tracking error and command per joint, one line per
   controller, and the RMS of each controller beside the paper's (Fig. 5).
@@ -13,13 +15,17 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
+from ._atomic import atomic_write, check_output_path
 from .log import SimResult
 
-__all__ = ["plot_comparison", "plot_run", "replay_png", "CONTROLLER_COLORS"]
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["plot_comparison", "plot_run", "replay_png", "save_figure", "FIGURE_SUFFIXES", "CONTROLLER_COLORS"]
 
 #: A fixed colour per controller, the same in every figure.
 CONTROLLER_COLORS = {
@@ -31,15 +37,51 @@ _EFFORT = {"m": "N", "rad": "N·m"}
 _MAX_POINTS = 20000
 
 
-def _pyplot():
-    import matplotlib
+#: The file suffixes a figure can be saved to (matplotlib's formats, without a display).
+FIGURE_SUFFIXES = tuple(f".{ext}" for ext in ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif",
+                                              "tiff", "webp", "pgf"))
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
 
-    if matplotlib.get_backend().lower() != "agg":
-        plt.switch_backend("Agg")
-    return plt
+def _figure(**kwargs) -> "Figure":
+    """A Figure not known to pyplot (nothing global, garbage-collected when dropped)."""
+    from matplotlib.figure import Figure
+
+    return Figure(**kwargs)
+
+
+def _check_path(path, what: str) -> Path | None:
+    return None if path is None else check_output_path(path, FIGURE_SUFFIXES, what=what)
+
+
+def save_figure(fig: "Figure", path: str | Path, *, dpi: float = 110, bbox_inches: str | None = "tight",
+                what: str = "figure path") -> Path:
+    """Write ``fig`` to ``path`` atomically, in the format its suffix names.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : str or Path
+        Used exactly as given; its suffix (one of :data:`FIGURE_SUFFIXES`) picks the format.
+    dpi : float
+    bbox_inches : str or None
+        As for ``Figure.savefig``.
+    what : str
+        Who the path belongs to, for error messages.
+
+    Returns
+    -------
+    Path
+        ``Path(path)``.
+
+    Raises
+    ------
+    ValueError
+        A path that is a directory, in a missing or read-only directory, or with another suffix.
+    """
+    path = check_output_path(path, FIGURE_SUFFIXES, what=what)
+    with atomic_write(path, "wb", what=what) as fh:
+        fig.savefig(fh, format=path.suffix[1:].lower(), dpi=dpi, bbox_inches=bbox_inches)
+    return path
 
 
 def _units(res: SimResult, units: Sequence[str] | None) -> list[str]:
@@ -66,25 +108,19 @@ def _shade(ax, transient: float) -> None:
         ax.axvspan(0.0, transient, color="0.92", zorder=0, lw=0)
 
 
-def _save(fig, path: str | Path, dpi: int) -> Path:
-    path = Path(path)
-    fig.savefig(path, dpi=dpi, bbox_inches="tight")
-    _pyplot().close(fig)
-    return path
-
-
 # ------------------------------------------------------------------ comparison
-def plot_comparison(results: Mapping[str, SimResult], path: str | Path, *, transient: float = 0.0,
+def plot_comparison(results: Mapping[str, SimResult], path: str | Path | None = None, *, transient: float = 0.0,
                     units: Sequence[str] | None = None, title: str | None = None,
-                    paper: Mapping[str, Sequence[float]] | None = None, dpi: int = 110) -> Path:
+                    paper: Mapping[str, Sequence[float]] | None = None, dpi: int = 110) -> "Figure":
     """Tracking error and command per joint for several controllers, and their RMS (Fig. 5).
 
     Parameters
     ----------
     results : mapping of str to SimResult
         Controller name → its run on the same preset (partial runs are drawn as far as they got).
-    path : str or Path
-        The PNG to write.
+    path : str or Path, optional
+        Also write the figure there (PNG, PDF, SVG… by suffix), atomically; checked
+        before anything is drawn.
     transient : float
         s; shaded, and excluded from the RMS bars.
     units : sequence of {"m", "rad"}, optional
@@ -96,16 +132,16 @@ def plot_comparison(results: Mapping[str, SimResult], path: str | Path, *, trans
 
     Returns
     -------
-    Path
+    matplotlib.figure.Figure
     """
     if not results:
         raise ValueError("plot_comparison.results must hold at least one run; got none")
-    plt = _pyplot()
+    path = _check_path(path, "plot_comparison.path")
     first = next(iter(results.values()))
     n = first.n_joints
     units = _units(first, units)
     names = _joint_names(first)
-    fig = plt.figure(figsize=(12, 2.6 * n + 3.0), layout="constrained")
+    fig = _figure(figsize=(12, 2.6 * n + 3.0), layout="constrained")
     grid = fig.add_gridspec(n + 1, 2, height_ratios=[1.0] * n + [1.1])
     ax_bar = fig.add_subplot(grid[n, :])
     for j in range(n):
@@ -132,7 +168,9 @@ def plot_comparison(results: Mapping[str, SimResult], path: str | Path, *, trans
     _rms_bars(ax_bar, results, transient, units, names, paper)
     if title:
         fig.suptitle(title)
-    return _save(fig, path, dpi)
+    if path is not None:
+        save_figure(fig, path, dpi=dpi, what="plot_comparison.path")
+    return fig
 
 
 def _rms_bars(ax, results, transient, units, names, paper) -> None:
@@ -271,14 +309,13 @@ def _has(res: SimResult, row: str) -> bool:
 
 def _run_figure(res: SimResult, rows: Sequence[str], plant, transient: float, units, width: float,
                 row_height: float, title: str | None):
-    plt = _pyplot()
     n = res.n_joints
     units = _units(res, units)
     names = _joint_names(res)
     truth = _truth(plant, n)
     present = [row for row in rows if _has(res, row)]
-    fig, axes = plt.subplots(len(present), n, figsize=(width, row_height * len(present) + 0.6), sharex=True,
-                             squeeze=False, layout="constrained")
+    fig = _figure(figsize=(width, row_height * len(present) + 0.6), layout="constrained")
+    axes = fig.subplots(len(present), n, sharex=True, squeeze=False)
     for j in range(n):
         for i, row in enumerate(present):
             ax = axes[i, j]
@@ -294,15 +331,16 @@ def _run_figure(res: SimResult, rows: Sequence[str], plant, transient: float, un
     return fig
 
 
-def plot_run(res: SimResult, path: str | Path, *, plant=None, transient: float = 0.0,
-             units: Sequence[str] | None = None, title: str | None = None, dpi: int = 110) -> Path:
+def plot_run(res: SimResult, path: str | Path | None = None, *, plant=None, transient: float = 0.0,
+             units: Sequence[str] | None = None, title: str | None = None, dpi: int = 110) -> "Figure":
     """One run, one column per joint (Fig. 7): e, |s| with F(t), K̂, θ̂_f, d̂, ρ̂ and u.
 
     Parameters
     ----------
     res : SimResult
-    path : str or Path
-        The PNG to write.
+    path : str or Path, optional
+        Also write the figure there (PNG, PDF, SVG… by suffix), atomically; checked
+        before anything is drawn.
     plant : Plant, optional
         The true plant: its Tustin friction [F_c, F_s, F_v] and deadzone (d_r, d_l)
         are drawn dashed beside the estimates.
@@ -313,13 +351,20 @@ def plot_run(res: SimResult, path: str | Path, *, plant=None, transient: float =
     title : str, optional
     dpi : int
 
+    Returns
+    -------
+    matplotlib.figure.Figure
+
     Notes
     -----
     Rows a run has no data for (a PD run has no s, no estimates) are left out.
     """
+    path = _check_path(path, "plot_run.path")
     fig = _run_figure(res, _RUN_ROWS, plant, transient, units, width=min(5.0 * res.n_joints, 28.0),
                       row_height=1.9, title=title)
-    return _save(fig, path, dpi)
+    if path is not None:
+        save_figure(fig, path, dpi=dpi, what="plot_run.path")
+    return fig
 
 
 def replay_png(res: SimResult, *, transient: float = 0.0, units: Sequence[str] | None = None,
@@ -329,5 +374,4 @@ def replay_png(res: SimResult, *, transient: float = 0.0, units: Sequence[str] |
                       width=min(3.6 * res.n_joints, 16.0), row_height=1.8, title=None)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
-    _pyplot().close(fig)
     return buf.getvalue()

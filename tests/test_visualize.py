@@ -129,3 +129,58 @@ def test_export_rejects_a_run_of_another_robot(xy_run, tmp_path):
     arm = prepare("two_link_arm").build_robot()
     with pytest.raises(ValueError, match="the run has 1 joints, robot 'two_link_arm' has 2"):
         visualize.export_html(one_joint, arm, tmp_path / "x.html")
+
+
+# ------------------------------------------------------------------ figures
+def test_plots_return_a_figure_and_write_only_when_given_a_path(tmp_path):
+    from matplotlib.figure import Figure
+
+    from adaptive_rb.plots import plot_comparison, plot_run
+    from fake_logs import big_result
+
+    res = big_result(400, seed=0, writer="x")
+    res.diagnostics["funnel_boundary"] = np.full((400, 2), 0.5)
+    fig = plot_run(res)
+    assert isinstance(fig, Figure) and len(fig.axes) >= 3 * res.n_joints
+    assert list(tmp_path.iterdir()) == []
+    png, svg = tmp_path / "run.png", tmp_path / "cmp.svg"
+    assert isinstance(plot_run(res, png), Figure)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert isinstance(plot_comparison({"pd": res}, svg, transient=0.1), Figure)
+    assert b"<svg" in svg.read_bytes()[:400]  # the suffix picks the format
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cmp.svg", "run.png"]
+
+
+def test_a_bad_figure_path_fails_before_drawing(tmp_path, monkeypatch):
+    from adaptive_rb import plots
+    from fake_logs import big_result
+
+    res = big_result(50, seed=0, writer="x")
+    monkeypatch.setattr(plots, "_run_figure", lambda *a, **k: pytest.fail("drew before checking the path"))
+    with pytest.raises(ValueError, match=r"plot_run.path must end in '.png', '.pdf'.*got '.*run.txt'"):
+        plots.plot_run(res, tmp_path / "run.txt")
+    with pytest.raises(ValueError, match=r"plot_run.path must be a file, not a directory"):
+        (tmp_path / "d.png").mkdir()
+        plots.plot_run(res, tmp_path / "d.png")
+    with pytest.raises(ValueError, match=r"plot_comparison.path: the directory '.*missing' .* does not exist"):
+        plots.plot_comparison({"pd": res}, tmp_path / "missing" / "c.png")
+
+
+def test_plotting_leaves_matplotlib_backend_and_pyplot_alone(tmp_path):
+    """The figures need no display and switch no backend: a program using another backend keeps it."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; sys.path.insert(0, %r)\n"
+        "import matplotlib; matplotlib.use('svg')\n"
+        "import matplotlib.pyplot as plt\n"
+        "from adaptive_rb.plots import plot_run\n"
+        "from fake_logs import big_result\n"
+        "fig = plot_run(big_result(100, 0, 'x'), %r)\n"
+        "print(matplotlib.get_backend(), plt.get_fignums())\n"
+    ) % (str(__import__("pathlib").Path(__file__).parent), str(tmp_path / "r.png"))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["svg", "[]"]
+    assert (tmp_path / "r.png").read_bytes()[:4] == b"\x89PNG"
