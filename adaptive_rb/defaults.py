@@ -1,0 +1,476 @@
+"""A default preset for any robot: reference, plant and simulation settings derived from its URDF.
+
+``default_preset("ur10")`` returns the data of a preset (the nested dict a TOML preset parses
+to, valid under :data:`adaptive_rb.presets.SCHEMA`) with no controller gains, so each default
+controller takes its model-scaled gains. ``preset_toml(data)`` writes it as commented TOML a
+user can edit; :func:`derive_defaults` also says what was chosen and why.
+
+Every value is an assumption, stated in :func:`default_preset` and in the TOML's comments.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from ._validate import unknown_name
+from .model import Robot, load_example_robot, load_robot
+
+__all__ = ["Defaults", "derive_defaults", "default_preset", "preset_toml", "DEFAULT_CONTROLLERS"]
+
+DEFAULT_CONTROLLERS = ("pd", "pid", "adaptive", "robust_adaptive")
+
+GRAVITY_BUDGET = 0.5         # max |G_i(q_d(t))| / effort_i along the reference
+SPEED_BUDGET = 0.5           # max |q̇_d,i| / velocity limit_i
+AMPLITUDE_FRACTION = 0.1     # of the joint range
+AMPLITUDE_CAP = (0.3, 0.05)  # rad (revolute), m (prismatic); also the amplitude of an unbounded joint
+BASE_FREQUENCY, FREQUENCY_STEP = 0.5, 0.13   # ω_k = 0.5 (1 + 0.13 k) rad/s
+PLACEHOLDER_RATIO = 1e3      # effort limits this far above the model's own torque scale are placeholders
+ARMATURE_TIME2 = 1e-3        # armature = effort · 1e-3 s² (a drive that accelerates its rotor at 1000 rad/s²)
+DURATION, TRANSIENT = 10.0, 2.0
+
+
+@dataclass(frozen=True)
+class Defaults:
+    """A derived preset and the reasons for its values.
+
+    Attributes
+    ----------
+    data : dict
+        The preset (as :func:`default_preset` returns it).
+    notes : list of str
+        What was chosen for this robot and why (the TOML's header).
+    comments : dict
+        Dotted key → comment written above that key in the TOML.
+    posture : str
+        Where the reference is centred: ``"mid-range"``, ``"example-robot-data q0"``,
+        ``"neutral"`` or ``"sample k"``.
+    gravity_ratio : float
+        max over joints and the sampled reference of |G_i(q)| / effort_i.
+    torque_ratio : float
+        The same with the whole torque the reference needs (RNEA with the armature, plus
+        static friction, viscous friction and the deadzone).
+    """
+
+    data: dict
+    notes: list[str]
+    comments: dict[str, str]
+    posture: str
+    gravity_ratio: float
+    torque_ratio: float
+    effort_scale: np.ndarray = field(repr=False)
+
+    def toml(self) -> str:
+        """The preset as commented TOML (:func:`preset_toml` with these notes and comments)."""
+        return preset_toml(self.data, header="\n".join(self.notes), comments=self.comments)
+
+
+def default_preset(source: str | os.PathLike, lock_joints: Sequence[str] | None = None,
+                   name: str | None = None) -> dict:
+    """The data of a preset for any robot :func:`adaptive_rb.load_robot` takes, gains left to the model.
+
+    Parameters
+    ----------
+    source : str or path
+        An example-robot-data name (``"ur10"``), a ``.urdf`` file path, or a shipped preset's
+        name (its URDF is used, not its values). URDF text is refused: a preset names a file.
+    lock_joints : sequence of str, optional
+        Joints fixed at the reference posture. None: every joint whose name contains
+        ``finger`` or ``gripper`` (case-insensitive) is locked; pass ``[]`` to lock none.
+    name : str, optional
+        The preset's name (default: the robot's name or the URDF file's stem).
+
+    Returns
+    -------
+    dict
+        ``name``, ``description``, ``robot``, ``plant``, ``reference``, ``simulation`` and empty
+        ``controllers`` tables for pd, pid, adaptive and robust_adaptive.
+
+    Notes
+    -----
+    The assumptions, per joint i (N·m and rad for revolute joints, N and m for prismatic):
+
+    - Effort scale τ_i: the URDF effort limit; where it has none, the model's own scale
+      2 max_q |G_i(q)| + 10 s⁻² · max_q M_ii(q) over 64 seeded postures in the joint range.
+      Limits more than 1000× that scale on every joint (e.g. finger_edu's 1000 N·m) are taken
+      as placeholders and the model scale is used for friction, deadzone and armature.
+    - Position limits: the URDF's; a joint with lower ≥ upper (example-robot-data's
+      double_pendulum writes 0, 0) is treated as unbounded.
+    - Reference: sinusoids q_d = offset + A sin(ω t). ω_k = 0.5 (1 + 0.13 k) rad/s.
+      A = min(10 % of the range, 0.3 rad or 0.05 m), reduced so that A ω ≤ 50 % of the
+      velocity limit and offset ± A stays 10 % inside the limits. The offset is the first of
+      mid-range (unbounded: the neutral value), example-robot-data's q0, and the neutral
+      posture (each moved inside the limits) that keeps |G_i| ≤ 50 % of τ_i at 401 times over
+      10 s and 256 seeded points of the box offset ± A; if none does, the one with the lowest
+      max |G_i|/τ_i among those and 64 seeded postures. A robot whose best posture needs more
+      than its effort limits is an error.
+    - Friction (Tustin): Coulomb = URDF ``<dynamics friction>`` where non-zero (Pinocchio's
+      ``model.friction``; a zero reads as absent), else 1 % of τ_i; static = 1.5 × Coulomb;
+      viscous = URDF ``<dynamics damping>`` where non-zero, else 0.5 % of τ_i per rad/s
+      (5 % per m/s); Stribeck velocity 0.02 rad/s or 2 mm/s.
+    - Deadzone: right 0.5 %, left −0.4 % of τ_i (asymmetric, like the shipped presets).
+    - Saturation at the URDF effort limit; a joint without one (when others have one) at
+      100 τ_i, i.e. effectively none; no saturation when no joint has a limit.
+    - Encoder: 2π/2¹⁸ rad (18 bits a turn) or 1 µm, velocity by backward difference, no filter.
+    - Armature (reflected rotor inertia), only when the model has none: τ_i · 1e-3 s², a drive
+      that accelerates its own rotor at 1000 rad/s² (0.15 kg·m² for a 150 N·m joint, as the
+      hand-written ur5 preset).
+    - Simulation: 10 s, 1 kHz control, RK4, 2 s transient; q0 defaults to the reference at t = 0.
+    """
+    return derive_defaults(source, lock_joints, name).data
+
+
+# ---------------------------------------------------------------------------- robot
+def _resolve(source: str | os.PathLike) -> tuple[str, bool]:
+    """(robot.source for the preset, whether it is an example-robot-data name)."""
+    import example_robot_data as erd
+
+    from .presets import load_preset, preset_names
+
+    src = os.fspath(source)
+    if "<robot" in src:
+        raise ValueError("default_preset.source must be a .urdf file path or an example-robot-data name; "
+                         "got URDF text (a preset's robot.source names a file: write the text to a .urdf file)")
+    if src in erd.ROBOTS and not os.path.exists(src):
+        return src, True
+    path = Path(src)
+    if path.suffix == ".urdf" or os.sep in src or path.exists():
+        if not path.is_file():
+            raise FileNotFoundError(f"URDF file {src!r} does not exist")
+        if path.suffix != ".urdf":
+            raise ValueError(f"default_preset.source must be a .urdf file (a preset's robot.source is read as "
+                             f"a URDF only by that suffix); got {src!r}")
+        return str(path.resolve()), False
+    if src in preset_names():
+        p = load_preset(src)
+        inner = p.section("robot")["source"]
+        if not inner.endswith(".urdf"):
+            return inner, True
+        local = p.path.parent / inner
+        return str((local if local.is_file() else Path(p.path).parent.parent / "urdf" / Path(inner).name)
+                   .resolve()), False
+    raise unknown_name("robot", src, preset_names() + sorted(erd.ROBOTS))
+
+
+def _auto_lock(names: Sequence[str]) -> list[str]:
+    """Finger and gripper joints, unless they are all the robot has (finger_edu is one finger)."""
+    auto = [j for j in names if "finger" in j.lower() or "gripper" in j.lower()]
+    return auto if len(auto) < len(names) else []
+
+
+def _load(source: str, erd_name: bool, lock: Sequence[str] | None) -> tuple[Robot, list[str], np.ndarray | None]:
+    """The robot as the preset will build it, the locked joints, and example-robot-data's q0 on its joints."""
+    if not erd_name:
+        robot = load_robot(source, lock_joints=lock)
+        auto = _auto_lock(robot.joint_names) if lock is None else list(lock)
+        return (load_robot(source, lock_joints=auto) if auto and lock is None else robot), auto, None
+    import example_robot_data as erd
+
+    full = erd.load(source)  # the reference posture q0 and the joint names, before locking
+    names = [full.model.names[i] for i in range(1, full.model.njoints)]
+    locked = _auto_lock(names) if lock is None else list(lock)
+    robot = load_example_robot(source, lock_joints=locked)
+    try:
+        idx = [full.model.joints[full.model.getJointId(j)].idx_q for j in robot.joint_names]
+        q0 = np.asarray(full.q0, dtype=float)[idx]
+    except Exception:  # joints that do not map one to one: no q0 candidate
+        q0 = None
+    return robot, locked, q0
+
+
+def _prismatic(robot: Robot) -> np.ndarray:
+    kinds = [robot.model.joints[i].shortname() for i in range(1, robot.model.njoints)]
+    return np.array(["Prismatic" in k or k.startswith("JointModelP") for k in kinds])
+
+
+# ---------------------------------------------------------------------- reference
+def _sig(x, digits: int = 4):
+    """Round to ``digits`` significant digits (plain floats, for readable TOML)."""
+    return [float(f"{v:.{digits}g}") for v in np.asarray(x, dtype=float)]
+
+
+def _floor_sig(x, digits: int = 3):
+    """Round down to ``digits`` significant digits (amplitudes: a bound stays a bound)."""
+    out = []
+    for v in np.asarray(x, dtype=float):
+        if v <= 0:
+            out.append(0.0)
+            continue
+        scale = 10.0 ** (math.floor(math.log10(v)) - digits + 1)
+        out.append(float(f"{math.floor(v / scale * (1 + 1e-12)) * scale:.{digits}g}"))
+    return out
+
+
+def _amplitude(offset, lo, hi, cap, omega, vmax):
+    rng = np.where(np.isfinite(hi - lo), hi - lo, np.inf)
+    amp = np.minimum(AMPLITUDE_FRACTION * rng, cap)
+    amp = np.minimum(amp, SPEED_BUDGET * vmax / omega)
+    room = np.minimum(offset - lo, hi - offset) / (1 + AMPLITUDE_FRACTION)  # stay 10 % inside the limits
+    return np.array(_floor_sig(np.clip(np.minimum(amp, room), 0.0, None)))
+
+
+def _inside(q, lo, hi, cap):
+    """Move ``q`` so that q ± cap (at most a tenth of the range) fits 10 % inside the limits."""
+    margin = (1 + AMPLITUDE_FRACTION) * np.minimum(cap, AMPLITUDE_FRACTION * np.where(np.isfinite(hi - lo),
+                                                                                     hi - lo, np.inf))
+    return np.clip(q, lo + margin, hi - margin)
+
+
+def _box(offset, amp, omega, rng) -> np.ndarray:
+    """Postures along the reference (401 times over the run) and 256 seeded points of offset ± A."""
+    t = np.linspace(0.0, DURATION, 401)[:, None]
+    along = offset + amp * np.sin(omega * t)
+    return np.vstack([along, offset + amp * rng.uniform(-1, 1, (256, offset.size))])
+
+
+# ---------------------------------------------------------------------- the preset
+def derive_defaults(source: str | os.PathLike, lock_joints: Sequence[str] | None = None,
+                    name: str | None = None) -> Defaults:
+    """:func:`default_preset` with what was chosen and why (see its Notes for every rule)."""
+    src, erd_name = _resolve(source)
+    robot, locked, q0 = _load(src, erd_name, lock_joints)
+    n, prismatic = robot.nv, _prismatic(robot)
+    unit, per_s = np.where(prismatic, "N", "N·m"), np.where(prismatic, "m/s", "rad/s")
+    lim = robot.limits
+    degenerate = lim.lower >= lim.upper
+    lo, hi = np.where(degenerate, -np.inf, lim.lower), np.where(degenerate, np.inf, lim.upper)
+    cap = np.where(prismatic, AMPLITUDE_CAP[1], AMPLITUDE_CAP[0])
+    rng = np.random.default_rng(0)
+    notes = [f"Default preset for {src!r} ({n} joints), written by adaptive_rb.defaults: every value is an",
+             "assumption from the URDF (rules in adaptive_rb.defaults.default_preset); edit freely.",
+             "No controller gains: pd, pid, adaptive and robust_adaptive take gains scaled from the model."]
+    if locked:
+        notes.append(f"Locked {locked} ({'finger/gripper joints, by default' if lock_joints is None else 'as asked'}).")
+    if degenerate.any():
+        notes.append(f"Joints {_names(robot, degenerate)} have lower >= upper in the URDF: treated as unbounded.")
+
+    # effort scale
+    span = np.where(prismatic, 1.0, np.pi)
+    samples = rng.uniform(np.where(np.isfinite(lo), lo, -span), np.where(np.isfinite(hi), hi, span), (64, n))
+    g_max = np.max([np.abs(robot.gravity(q)) for q in samples], axis=0)
+    m_max = np.max([np.diag(robot.mass_matrix(q)) for q in samples], axis=0)
+    model_scale = 2 * g_max + 10.0 * m_max
+    has_limit = np.isfinite(lim.effort)
+    effort = np.where(has_limit, lim.effort, model_scale)
+    if has_limit.all() and np.all(lim.effort > PLACEHOLDER_RATIO * model_scale):
+        notes.append(f"The URDF effort limits {_fmt(lim.effort)} exceed 1000x the model's own torque scale on "
+                     f"every joint: taken as placeholders; friction, deadzone and armature use")
+        notes.append(f"  2 max|G| + 10 s^-2 max M_ii = {_fmt(model_scale)} instead.")
+        effort = model_scale
+    elif not has_limit.all():
+        notes.append(f"Joints {_names(robot, ~has_limit)} have no effort limit: effort scale 2 max|G| + "
+                     f"10 s^-2 max M_ii = {_fmt(model_scale[~has_limit])}.")
+    effort = np.array(_sig(effort))
+
+    # reference posture
+    omega = np.array(_sig(BASE_FREQUENCY * (1 + FREQUENCY_STEP * np.arange(n))))
+    neutral = robot.neutral()
+    mid = np.where(np.isfinite(lo) & np.isfinite(hi), (lo + hi) / 2, neutral)
+    named = [("mid-range", mid)]
+    if q0 is not None:
+        named.append(("example-robot-data q0", q0))
+    named.append(("neutral", neutral))
+    sampled = [(f"sample {k}", q) for k, q in enumerate(rng.uniform(np.where(np.isfinite(lo), lo, -span),
+                                                                    np.where(np.isfinite(hi), hi, span), (64, n)))]
+    box_rng = np.random.default_rng(1)
+    scored = []
+    for label, q in named + sampled:
+        offset = np.array(_sig(_inside(q, lo, hi, cap)))
+        amp = _amplitude(offset, lo, hi, cap, omega, lim.velocity)
+        ratio = max(np.max(np.abs(robot.gravity(p)) / effort) for p in _box(offset, amp, omega, box_rng))
+        scored.append((label, offset, amp, float(ratio)))
+    passing = [s for s in scored[:len(named)] if s[3] <= GRAVITY_BUDGET]
+    label, offset, amp, g_ratio = passing[0] if passing else min(scored, key=lambda s: s[3])
+    tried = ", ".join(f"{s[0]} {s[3]:.2f}" for s in scored[:len(named)])
+    notes.append(f"Reference centred at the {label} posture: max |G|/effort along it = {g_ratio:.2f} "
+                 f"(budget {GRAVITY_BUDGET}; tried {tried}).")
+    if g_ratio > GRAVITY_BUDGET:
+        notes.append(f"No candidate met the {GRAVITY_BUDGET:.0%} gravity budget: the lowest was taken; check the "
+                     f"posture (a seeded sample may be awkward) and the saturation margin.")
+    if g_ratio > 1.0:
+        raise ValueError(f"default_preset({src!r}): gravity exceeds the effort limits at every candidate posture "
+                         f"(best: {label}, max |G|/effort = {g_ratio:.2f}); write the preset by hand")
+
+    # plant
+    urdf_friction, urdf_damping = np.array(robot.model.friction), np.array(robot.model.damping)
+    coulomb = np.where(urdf_friction > 0, urdf_friction, 0.01 * effort)
+    viscous = np.where(urdf_damping > 0, urdf_damping, np.where(prismatic, 0.05, 0.005) * effort)
+    has_armature = np.any(robot.armature > 0)
+    armature = robot.armature if has_armature else ARMATURE_TIME2 * effort
+    friction = {"model": "tustin", "coulomb": _sig(coulomb), "static": _sig(1.5 * coulomb),
+                "viscous": _sig(viscous), "stribeck_velocity": _sig(np.where(prismatic, 2e-3, 0.02))}
+    deadzone = {"right": _sig(0.005 * effort), "left": _sig(-0.004 * effort)}
+    plant: dict[str, Any] = {"friction": friction, "deadzone": deadzone}
+    if has_limit.any():
+        plant["saturation"] = {"limit": [float(x) for x in np.where(has_limit, lim.effort, 100 * effort)]}
+    plant["sensor"] = {"resolution": _sig(np.where(prismatic, 1e-6, 2 * np.pi / 2 ** 18)),
+                       "velocity": "difference"}
+
+    data: dict[str, Any] = {
+        "name": name or robot.name,
+        "description": f"{src if erd_name else Path(src).name} with default plant and reference "
+                       f"(adaptive_rb.defaults): {n} joints",
+        "robot": {"source": src, "lock_joints": list(locked), "armature": _sig(armature)},
+        "plant": plant,
+        "reference": {"kind": "sinusoid", "offset": [float(x) for x in offset], "amplitude": [float(x) for x in amp],
+                      "frequency": [float(x) for x in omega]},
+        "simulation": {"duration": DURATION, "control_dt": 1e-3, "substeps": 1, "integrator": "rk4",
+                       "transient": TRANSIENT},
+        "controllers": {c: {} for c in DEFAULT_CONTROLLERS},
+    }
+
+    # the whole torque the reference needs, against the effort limits
+    m = robot.model.copy()
+    m.armature = np.array(data["robot"]["armature"])
+    d = m.createData()
+    t = np.linspace(0.0, DURATION, 401)[:, None]
+    qs, vs, accs = offset + amp * np.sin(omega * t), amp * omega * np.cos(omega * t), -amp * omega ** 2 * np.sin(
+        omega * t)
+    need = np.max([np.abs(pin.rnea(m, d, q, v, a)) + np.array(friction["static"]) + np.array(friction["viscous"])
+                   * np.abs(v) + np.array(deadzone["right"]) for q, v, a in zip(qs, vs, accs)], axis=0)
+    torque_ratio = float(np.max(need / effort))
+    notes.append(f"Torque the reference needs (RNEA + static + viscous friction + deadzone) / effort: "
+                 f"max {torque_ratio:.2f}.")
+    comments = _comments(robot, urdf_friction > 0, urdf_damping > 0, has_armature, has_limit, unit, per_s)
+    return Defaults(data, notes, comments, label, g_ratio, torque_ratio, effort)
+
+
+def _names(robot: Robot, mask) -> list[str]:
+    return [j for j, m in zip(robot.joint_names, mask) if m]
+
+
+def _fmt(x) -> str:
+    return "[" + ", ".join(f"{v:.4g}" for v in np.asarray(x, dtype=float)) + "]"
+
+
+def _which(robot: Robot, mask, yes: str, no: str) -> str:
+    if mask.all():
+        return yes
+    if not mask.any():
+        return no
+    return f"{yes} on {_names(robot, mask)}, else {no}"
+
+
+def _comments(robot, friction_urdf, damping_urdf, has_armature, has_limit, unit, per_s) -> dict[str, str]:
+    u = "N·m" if set(unit) == {"N·m"} else "N·m or N"
+    return {
+        "robot.source": "example-robot-data name or absolute URDF path",
+        "robot.lock_joints": "fixed at the reference posture; finger/gripper joints by default",
+        "robot.armature": ("the model's own" if has_armature else
+                           "reflected rotor inertia = effort scale x 1e-3 s^2 (none in the URDF), kg·m² or kg"),
+        "plant.friction.coulomb": _which(robot, friction_urdf, "URDF <dynamics friction>", "1 % of the effort")
+                                  + f", {u}",
+        "plant.friction.static": "1.5 x Coulomb (stick-slip)",
+        "plant.friction.viscous": _which(robot, damping_urdf, "URDF <dynamics damping>",
+                                         "0.5 % of the effort per rad/s (5 % per m/s)"),
+        "plant.friction.stribeck_velocity": "0.02 rad/s (2 mm/s prismatic)",
+        "plant.deadzone.right": f"0.5 % of the effort, {u}",
+        "plant.deadzone.left": f"-0.4 % of the effort (asymmetric), {u}",
+        "plant.saturation.limit": _which(robot, has_limit, "the URDF effort limit",
+                                         "100 x the effort scale (the URDF gives none)") + f", {u}",
+        "plant.sensor.resolution": "encoder: 2 pi / 2^18 rad (18 bits a turn), 1 µm prismatic",
+        "plant.sensor.velocity": "backward difference of the counts, unfiltered",
+        "reference.offset": "the posture named in the header, moved inside the limits",
+        "reference.amplitude": "min(10 % of the range, 0.3 rad | 0.05 m), A w <= 50 % of the velocity limit",
+        "reference.frequency": "w_k = 0.5 (1 + 0.13 k) rad/s, staggered across joints",
+        "simulation.transient": "s excluded from the metrics; q0 defaults to the reference at t = 0",
+        "controllers": "no gains: each controller takes gains scaled from the model; add keys to override",
+    }
+
+
+# --------------------------------------------------------------------------- TOML
+_BARE = re.compile(r"[A-Za-z0-9_-]+")
+_ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
+
+
+def preset_toml(data: dict, header: str = "", comments: dict[str, str] | None = None) -> str:
+    """TOML text of a preset that parses back (``tomllib.loads``) to exactly ``data``.
+
+    Parameters
+    ----------
+    data : dict
+        Nested tables of str, int, float, bool and lists of them (NaN is refused: it would not
+        compare equal after the round trip).
+    header : str
+        Lines written as comments at the top.
+    comments : dict, optional
+        Dotted key (``"plant.friction.coulomb"``) → comment written above that key; a key of
+        :data:`adaptive_rb.presets.SCHEMA` without one gets the schema's description.
+
+    Returns
+    -------
+    str
+    """
+    from .presets import SCHEMA
+
+    comments = comments or {}
+    lines = [f"# {line}".rstrip() for line in header.splitlines()]
+
+    def describe(path: tuple[str, ...]) -> str | None:
+        key = ".".join(path)
+        if key in comments:
+            return comments[key]
+        spec: Any = SCHEMA
+        for p in path:
+            if not isinstance(spec, dict) or p not in spec:
+                return None
+            spec = spec[p]
+        return spec[1] if isinstance(spec, tuple) else None
+
+    def table(path: tuple[str, ...], tab: dict) -> None:
+        scalars = {k: v for k, v in tab.items() if not isinstance(v, dict)}
+        subs = {k: v for k, v in tab.items() if isinstance(v, dict)}
+        if path and (scalars or not subs):
+            lines.append("")
+            note = comments.get(".".join(path)) or (comments.get(path[0]) if path[0] == "controllers" else None)
+            if note:
+                lines.append(f"# {note}")
+            lines.append("[" + ".".join(_key(p) for p in path) + "]")
+        for k, v in scalars.items():
+            note = describe(path + (k,))
+            lines.append(f"{_key(k)} = {_value(v, '.'.join(path + (k,)))}" + (f"  # {note}" if note else ""))
+        for k, v in subs.items():
+            table(path + (k,), v)
+
+    if not isinstance(data, dict):
+        raise TypeError(f"preset_toml.data must be a dict of tables; got {type(data).__name__}")
+    table((), data)
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def _key(k: str) -> str:
+    if not isinstance(k, str):
+        raise TypeError(f"preset_toml: table keys must be strings; got {k!r}")
+    return k if _BARE.fullmatch(k) else _string(k)
+
+
+def _string(s: str) -> str:
+    return '"' + "".join(_ESCAPES.get(c) or (f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F else c)
+                         for c in s) + '"'
+
+
+def _value(v: Any, where: str) -> str:
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            raise ValueError(f"preset_toml: {where} is NaN, which TOML cannot round-trip")
+        return repr(v)  # shortest round-trip form; 'inf', '-inf' and '1e-05' are valid TOML
+    if isinstance(v, str):
+        return _string(v)
+    if isinstance(v, (list, tuple, np.ndarray)):
+        items = list(v)
+        if any(isinstance(x, dict) for x in items):
+            raise TypeError(f"preset_toml: {where} is a list of tables, which presets do not use")
+        return "[" + ", ".join(_value(x, f"{where}[{i}]") for i, x in enumerate(items)) + "]"
+    raise TypeError(f"preset_toml: {where} has unsupported type {type(v).__name__}: {v!r}")
