@@ -31,7 +31,7 @@ import sys
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -258,17 +258,21 @@ def _split(runs: int, chunks: int) -> list[np.ndarray]:
     return [a for a in np.array_split(np.arange(runs), chunks) if a.size]
 
 
-def _execute(tasks: list[dict], scheduler: str | None, workers: int | None) -> tuple[list[dict], bool]:
+def _execute(tasks: list[dict], scheduler: str | None, workers: int | None,
+             progress: Callable[[int, int], None] | None = None) -> tuple[list[dict], bool]:
     """Run the chunk tasks in-process (scheduler None, workers None) or on dask.distributed.
 
     Returns the finished chunks' results and whether Ctrl-C (or SIGTERM mapped to it) stopped the
-    study early: the chunks finished by then are kept.
+    study early: the chunks finished by then are kept. ``progress(done, total)`` is called after
+    each chunk that finishes in-process.
     """
     results: list[dict] = []
     if scheduler is None and workers is None:
         try:
             for t in tasks:
                 results.append(_run_chunk(t))
+                if progress is not None:
+                    progress(len(results), len(tasks))
         except KeyboardInterrupt:
             return results, True
         return results, False
@@ -403,7 +407,7 @@ def run_study(preset: str | Preset, controllers: Sequence[str] = DEFAULT_CONTROL
               perturb: float = 0.3, seed: int = 0, duration: float | None = None, *, scheduler: str | None = None,
               chunks: int | None = None, workers: int | None = None, gains: dict[str, dict] | None = None,
               integrator: str | None = None, substeps: int | None = None,
-              transient: float | None = None) -> StudyResult:
+              transient: float | None = None, progress: Callable[[int, int], None] | None = None) -> StudyResult:
     """Every controller on ``runs`` plants drawn around ``preset``; the distribution of RMS error.
 
     Parameters
@@ -426,10 +430,14 @@ def run_study(preset: str | Preset, controllers: Sequence[str] = DEFAULT_CONTROL
         ``{controller: {gain: value}}`` overrides.
     integrator, substeps, transient : optional
         Default: the preset's simulation settings.
+    progress : callable, optional
+        ``progress(chunks_done, chunks)`` after each in-process chunk.
 
     Returns
     -------
     StudyResult
+        ``settings["interrupted"]`` after Ctrl-C (or SIGTERM, from the CLI): the statistics are
+        over the ``settings["runs_completed"]`` plants of the chunks that finished.
     """
     preset = _preset(preset)
     controllers = [controllers] if isinstance(controllers, str) else list(controllers)
@@ -450,7 +458,7 @@ def run_study(preset: str | Preset, controllers: Sequence[str] = DEFAULT_CONTROL
     payload = _portable(preset)
     tasks = [{"index": i, "preset": payload, "draws": draws.take(idx), "controllers": specs, "sim": sim,
               "plants": idx} for i, idx in enumerate(_split(runs, chunks))]
-    results, interrupted = _execute(tasks, scheduler, workers)
+    results, interrupted = _execute(tasks, scheduler, workers, progress)
     merged = _gather(results, len(specs))
     per_run = {name: m for (name, _), m in zip(specs, merged)}
     stats = {name: _stats(m) for name, m in per_run.items()}
@@ -653,7 +661,9 @@ def main(args) -> int:
             raise ValueError(f"--perturb must be in [0, 1); got {args.perturb!r}")
         study = run_study(args.preset, [c.strip() for c in args.controllers.split(",") if c.strip()], args.runs,
                           args.perturb, args.seed, args.duration, scheduler=args.scheduler, chunks=args.chunks,
-                          workers=args.workers, integrator=args.integrator, transient=args.transient)
+                          workers=args.workers, integrator=args.integrator, transient=args.transient,
+                          progress=lambda done, total: print(f"montecarlo: chunk {done}/{total} finished",
+                                                             file=sys.stderr, flush=True))
     except (ValueError, FileNotFoundError) as exc:
         print(f"adaptive-rb montecarlo: error: {exc}", file=sys.stderr)
         return 2
