@@ -27,6 +27,7 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
+from ._atomic import check_output_path, write_text
 from .log import SimResult
 from .model import Robot
 
@@ -210,6 +211,11 @@ def make_animation(viewer, res: SimResult, viz, ghost_viz=None, fps: float = DEF
 
 
 def _metrics_rows(res: SimResult, transient: float, units: Sequence[str]) -> str:
+    """The side panel's table: :func:`adaptive_rb.metrics.summarize` after ``transient``, and the window it used.
+
+    A run that ended inside the transient (diverged or stopped) is summarised over all its
+    steps, as the terminal's table does, and the page says so.
+    """
     from .metrics import summarize
 
     if res.n_steps == 0:
@@ -220,9 +226,15 @@ def _metrics_rows(res: SimResult, transient: float, units: Sequence[str]) -> str
     rows = ["<tr><th>joint</th><th>RMS e</th><th>max |e|</th><th>steps outside F</th></tr>"]
     for j, name in enumerate(names):
         u = {"m": "mm", "rad": "mrad"}[units[j]]
-        rows.append(f"<tr><td>{html.escape(name)}</td><td>{1e3 * m['rms_error'][j]:.4f} {u}</td>"
-                    f"<td>{1e3 * m['max_error'][j]:.4f} {u}</td><td>{m['funnel_violations'][j]}</td></tr>")
-    return f"<p>after t = {t0:g} s</p><table>{''.join(rows)}</table>"
+        rows.append(f"<tr><td>{html.escape(name)}</td><td>{1e3 * m['rms_error'][j]:.4g} {u}</td>"
+                    f"<td>{1e3 * m['max_error'][j]:.4g} {u}</td><td>{m['funnel_violations'][j]}</td></tr>")
+    if t0 == transient:
+        window = f"over t &ge; {t0:g} s" + (f" (the first {transient:g} s, the transient, excluded)" if t0 > 0
+                                               else " (the whole run, no transient excluded)")
+    else:
+        window = (f"over the whole run: it ended at t = {res.t[-1]:g} s, inside the transient of {transient:g} s")
+    return f'<p id="metrics-window">RMS and max |e| {window}</p><table>{"".join(rows)}</table>'
+
 
 
 _PAGE = """<!DOCTYPE html>
@@ -283,6 +295,8 @@ def export_html(res: SimResult, robot: Robot, path: str | Path, *, plant=None, f
     robot : Robot
         The robot that was simulated (its ``model`` must match ``res``).
     path : str or Path
+        Ends in ``.html`` or ``.htm``; checked before any work, written atomically (a
+        reader sees the old page or the new one, never a partial one).
     plant : Plant, optional
         Unused by the 3-D view; reserved for the true values in the plots.
     fps : float
@@ -290,7 +304,9 @@ def export_html(res: SimResult, robot: Robot, path: str | Path, *, plant=None, f
     ghost : bool
         Draw the reference q_d as a translucent green robot.
     transient : float, optional
-        s; the RMS in the side panel is taken after it (default: ``res.meta["transient"]`` or 0).
+        s, ≥ 0; the RMS and max |e| in the side panel are
+        :func:`adaptive_rb.metrics.summarize` over t ≥ transient (the terminal's figures), and
+        the page states the window. Default: ``res.meta["transient"]`` if the log records one, else 0.
     units : sequence of {"m", "rad"}, optional
         Per joint (default: from the joint types).
     title : str, optional
@@ -306,10 +322,18 @@ def export_html(res: SimResult, robot: Robot, path: str | Path, *, plant=None, f
     from .experiments import joint_units
     from .plots import replay_png
 
+    path = check_output_path(path, (".html", ".htm"), what="export_html.path")
     if res.n_joints != robot.nv:
         raise ValueError(f"export_html: the run has {res.n_joints} joints, robot {robot.name!r} has {robot.nv}")
     units = list(units) if units is not None else joint_units(robot)
-    transient = float(res.meta.get("transient", 0.0) if transient is None else transient)
+    source = "export_html.transient" if transient is not None else "export_html: the log's meta['transient']"
+    given = res.meta.get("transient", 0.0) if transient is None else transient
+    try:
+        transient = float(given)
+    except (TypeError, ValueError):
+        transient = float("nan")
+    if not (np.isfinite(transient) and transient >= 0):
+        raise ValueError(f"{source} must be a finite number of seconds >= 0; got {given!r}")
     rec = SceneRecorder()
     viewer = meshcat.Visualizer(window=rec)
     viz, ghost_viz = build_scene(viewer, robot, ghost=ghost)
@@ -325,9 +349,7 @@ def export_html(res: SimResult, robot: Robot, path: str | Path, *, plant=None, f
     commands = json.dumps([base64.b64encode(c).decode("ascii") for c in rec.commands()])
     page = _PAGE.format(title=html.escape(title), caption=caption, metrics=_metrics_rows(res, transient, units),
                         png=png, meshcat_js=_meshcat_js(), commands=commands.replace("</", "<\\/"))
-    path = Path(path)
-    path.write_text(page, encoding="utf-8")
-    return path
+    return write_text(path, page, what="export_html.path")
 
 
 class LiveReplay:

@@ -17,7 +17,7 @@ BLUE, ORANGE = 0x3366CC, 0xF28C26  # the URDF materials (0.2, 0.4, 0.8) and (0.9
 
 @pytest.fixture(scope="module")
 def xy_run():
-    preset = prepare("xy_table", duration=1.0)
+    preset = prepare("xy_table", ["simulation.transient=0.25"], duration=1.0)  # the preset's 2 s would outlast it
     outcome = run_controller(preset, "robust_adaptive")
     return preset.build_robot(), outcome.result
 
@@ -184,3 +184,63 @@ def test_plotting_leaves_matplotlib_backend_and_pyplot_alone(tmp_path):
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["svg", "[]"]
     assert (tmp_path / "r.png").read_bytes()[:4] == b"\x89PNG"
+
+
+# ------------------------------------------------------- html: RMS window, file
+def page_rms(text: str) -> list[float]:
+    """The RMS column of the side panel, in mm (xy_table's joints are prismatic)."""
+    return [float(x) for x in re.findall(r"<tr><td>[^<]*</td><td>([-0-9.e+]+) mm</td>", text)]
+
+
+def test_html_rms_is_summarize_after_the_transient_and_says_the_window(xy_run, tmp_path):
+    from adaptive_rb.metrics import summarize
+
+    robot, res = xy_run
+    page = visualize.export_html(res, robot, tmp_path / "t.html", transient=0.5).read_text()
+    after = 1e3 * np.array(summarize(res, 0.5)["rms_error"])
+    whole = 1e3 * np.array(summarize(res, 0.0)["rms_error"])
+    assert not np.allclose(after, whole, rtol=0.05)  # the transient matters on this run
+    np.testing.assert_allclose(page_rms(page), after, rtol=5e-4)  # printed to 4 significant digits
+    assert "over t &ge; 0.5 s (the first 0.5 s, the transient, excluded)" in page
+    # a run that ends inside the transient is summarised whole, as the terminal's table does, and says it
+    page = visualize.export_html(res, robot, tmp_path / "long.html", transient=2.0).read_text()
+    np.testing.assert_allclose(page_rms(page), whole, rtol=5e-4)
+    assert "over the whole run: it ended at t = 0.999 s, inside the transient of 2 s" in page
+
+
+def test_html_transient_defaults_to_the_logged_one(xy_run, tmp_path, monkeypatch):
+    robot, res = xy_run
+    logged = res.truncated(res.n_steps)
+    logged.meta["transient"] = 0.25
+    page = visualize.export_html(logged, robot, tmp_path / "m.html").read_text()
+    assert "over t &ge; 0.25 s" in page
+    page = visualize.export_html(res, robot, tmp_path / "z.html").read_text()
+    assert "over t &ge; 0 s (the whole run, no transient excluded)" in page
+
+
+@pytest.mark.parametrize("bad", [-0.1, float("nan"), float("inf"), "2s"])
+def test_html_refuses_a_bad_transient(xy_run, tmp_path, bad):
+    robot, res = xy_run
+    with pytest.raises(ValueError, match=r"export_html.transient must be a finite number of seconds >= 0; got"):
+        visualize.export_html(res, robot, tmp_path / "x.html", transient=bad)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_html_path_is_checked_before_any_work(xy_run, tmp_path, monkeypatch):
+    robot, res = xy_run
+    monkeypatch.setattr(visualize, "build_scene", lambda *a, **k: pytest.fail("built the scene first"))
+    with pytest.raises(ValueError, match=r"export_html.path must end in '.html', '.htm'.*got '.*replay.png'"):
+        visualize.export_html(res, robot, tmp_path / "replay.png")
+    with pytest.raises(ValueError, match=r"export_html.path: the directory '.*gone' .* does not exist"):
+        visualize.export_html(res, robot, tmp_path / "gone" / "replay.html")
+
+
+def test_a_failed_html_write_keeps_the_old_page(xy_run, tmp_path):
+    """A write that fails half-way (here: a title the UTF-8 codec refuses) leaves the previous page whole."""
+    robot, res = xy_run
+    path = visualize.export_html(res, robot, tmp_path / "r.html")
+    old = path.read_bytes()
+    with pytest.raises(UnicodeEncodeError):
+        visualize.export_html(res, robot, path, title="run \ud800")
+    assert path.read_bytes() == old
+    assert [p.name for p in tmp_path.iterdir()] == ["r.html"]
