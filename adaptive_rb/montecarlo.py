@@ -611,9 +611,12 @@ def plot_study(study: StudyResult, path: str | Path) -> Path:
                             va="top", fontsize=7, color="C3")
     fig.suptitle(f"{study.preset}: {study.settings['runs']} plants, perturb {study.draws.perturb:g}", fontsize=10)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    from .plots import save_figure
+
+    try:
+        path = save_figure(fig, path, dpi=110, bbox_inches=None, what="plot_study.path")  # atomic
+    finally:
+        plt.close(fig)
     return path
 
 
