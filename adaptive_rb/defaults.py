@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import textwrap
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
@@ -68,7 +69,8 @@ class Defaults:
 
     def toml(self) -> str:
         """The preset as commented TOML (:func:`preset_toml` with these notes and comments)."""
-        return preset_toml(self.data, header="\n".join(self.notes), comments=self.comments)
+        header = "\n".join(textwrap.fill(n, 100, subsequent_indent="  ") for n in self.notes)
+        return preset_toml(self.data, header=header, comments=self.comments)
 
 
 def default_preset(source: str | os.PathLike, lock_joints: Sequence[str] | None = None,
@@ -148,13 +150,8 @@ def _resolve(source: str | os.PathLike) -> tuple[str, bool]:
                              f"a URDF only by that suffix); got {src!r}")
         return str(path.resolve()), False
     if src in preset_names():
-        p = load_preset(src)
-        inner = p.section("robot")["source"]
-        if not inner.endswith(".urdf"):
-            return inner, True
-        local = p.path.parent / inner
-        return str((local if local.is_file() else Path(p.path).parent.parent / "urdf" / Path(inner).name)
-                   .resolve()), False
+        inner = load_preset(src).robot_source()
+        return inner, not inner.endswith(".urdf")
     raise unknown_name("robot", src, preset_names() + sorted(erd.ROBOTS))
 
 
@@ -193,6 +190,12 @@ def _prismatic(robot: Robot) -> np.ndarray:
 def _sig(x, digits: int = 4):
     """Round to ``digits`` significant digits (plain floats, for readable TOML)."""
     return [float(f"{v:.{digits}g}") for v in np.asarray(x, dtype=float)]
+
+
+def _compact(x) -> float | list[float]:
+    """A per-joint list, or one scalar when every joint has the same value (presets broadcast it)."""
+    values = _sig(x)
+    return values[0] if len(set(values)) == 1 else values
 
 
 def _floor_sig(x, digits: int = 3):
@@ -251,8 +254,9 @@ def derive_defaults(source: str | os.PathLike, lock_joints: Sequence[str] | None
         notes.append(f"Joints {_names(robot, degenerate)} have lower >= upper in the URDF: treated as unbounded.")
 
     # effort scale
-    span = np.where(prismatic, 1.0, np.pi)
-    samples = rng.uniform(np.where(np.isfinite(lo), lo, -span), np.where(np.isfinite(hi), hi, span), (64, n))
+    span = np.where(prismatic, 1.0, np.pi)  # sampled range of an unbounded joint, m or rad
+    lo_s, hi_s = np.where(np.isfinite(lo), lo, -span), np.where(np.isfinite(hi), hi, span)
+    samples = rng.uniform(lo_s, hi_s, (64, n))
     g_max = np.max([np.abs(robot.gravity(q)) for q in samples], axis=0)
     m_max = np.max([np.diag(robot.mass_matrix(q)) for q in samples], axis=0)
     model_scale = 2 * g_max + 10.0 * m_max
@@ -271,13 +275,12 @@ def derive_defaults(source: str | os.PathLike, lock_joints: Sequence[str] | None
     # reference posture
     omega = np.array(_sig(BASE_FREQUENCY * (1 + FREQUENCY_STEP * np.arange(n))))
     neutral = robot.neutral()
-    mid = np.where(np.isfinite(lo) & np.isfinite(hi), (lo + hi) / 2, neutral)
+    mid = np.where(np.isfinite(lo) & np.isfinite(hi), (lo_s + hi_s) / 2, neutral)
     named = [("mid-range", mid)]
     if q0 is not None:
         named.append(("example-robot-data q0", q0))
     named.append(("neutral", neutral))
-    sampled = [(f"sample {k}", q) for k, q in enumerate(rng.uniform(np.where(np.isfinite(lo), lo, -span),
-                                                                    np.where(np.isfinite(hi), hi, span), (64, n)))]
+    sampled = [(f"sample {k}", q) for k, q in enumerate(rng.uniform(lo_s, hi_s, (64, n)))]
     box_rng = np.random.default_rng(1)
     scored = []
     for label, q in named + sampled:
@@ -304,12 +307,12 @@ def derive_defaults(source: str | os.PathLike, lock_joints: Sequence[str] | None
     has_armature = np.any(robot.armature > 0)
     armature = robot.armature if has_armature else ARMATURE_TIME2 * effort
     friction = {"model": "tustin", "coulomb": _sig(coulomb), "static": _sig(1.5 * coulomb),
-                "viscous": _sig(viscous), "stribeck_velocity": _sig(np.where(prismatic, 2e-3, 0.02))}
+                "viscous": _sig(viscous), "stribeck_velocity": _compact(np.where(prismatic, 2e-3, 0.02))}
     deadzone = {"right": _sig(0.005 * effort), "left": _sig(-0.004 * effort)}
     plant: dict[str, Any] = {"friction": friction, "deadzone": deadzone}
     if has_limit.any():
         plant["saturation"] = {"limit": [float(x) for x in np.where(has_limit, lim.effort, 100 * effort)]}
-    plant["sensor"] = {"resolution": _sig(np.where(prismatic, 1e-6, 2 * np.pi / 2 ** 18)),
+    plant["sensor"] = {"resolution": _compact(np.where(prismatic, 1e-6, 2 * np.pi / 2 ** 18)),
                        "velocity": "difference"}
 
     data: dict[str, Any] = {
@@ -410,6 +413,7 @@ def preset_toml(data: dict, header: str = "", comments: dict[str, str] | None = 
     from .presets import SCHEMA
 
     comments = comments or {}
+    done: set[str] = set()  # top-level tables whose own comment is written
     lines = [f"# {line}".rstrip() for line in header.splitlines()]
 
     def describe(path: tuple[str, ...]) -> str | None:
@@ -428,7 +432,10 @@ def preset_toml(data: dict, header: str = "", comments: dict[str, str] | None = 
         subs = {k: v for k, v in tab.items() if isinstance(v, dict)}
         if path and (scalars or not subs):
             lines.append("")
-            note = comments.get(".".join(path)) or (comments.get(path[0]) if path[0] == "controllers" else None)
+            note = comments.get(".".join(path))
+            if path[0] not in done and len(path) > 1 and comments.get(path[0]):
+                note = comments[path[0]] + (f"; {note}" if note else "")
+            done.add(path[0])
             if note:
                 lines.append(f"# {note}")
             lines.append("[" + ".".join(_key(p) for p in path) + "]")
