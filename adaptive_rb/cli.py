@@ -8,6 +8,10 @@
                     [--plot FILE.png] [--save FILE.npz] [--csv FILE.csv] [--meshcat] [--html FILE.html]
     adaptive-rb compare PRESET [--controllers a,b,...] [--duration T] [--set KEY=VALUE ...] [--json]
                         [--plot FILE.png]
+    adaptive-rb init ROBOT [--lock JOINT ...] [-o FILE.toml]
+
+PRESET may also be any robot (an example-robot-data name or a URDF path): it then runs on the
+default preset that ``init`` writes (a plant and reference derived from the URDF, model-scaled gains).
 
 Tables and ``--json`` go to stdout; progress and notes go to stderr. Exit codes:
 0 success (a degraded run warns on stderr), 1 a failed check, a diverged run, or a
@@ -102,7 +106,7 @@ def _prepare(args):
     from .experiments import prepare
 
     try:
-        return prepare(args.preset, args.set or (), args.duration, args.transient)
+        return prepare(args.preset, args.set or (), args.duration, args.transient, args.lock)
     except (ValueError, FileNotFoundError) as exc:
         raise UsageError(str(exc)) from None
 
@@ -267,6 +271,35 @@ def _cmd_compare(args) -> int:
     return _exit_code([o.status for o in comp.outcomes.values()], args.strict)
 
 
+# ------------------------------------------------------------------------ init
+def _cmd_init(args) -> int:
+    from pathlib import Path
+
+    from ._atomic import check_output_path, write_text
+    from .defaults import derive_defaults, preset_toml
+    from .presets import _validated
+
+    if args.output:
+        try:
+            check_output_path(args.output, (".toml",), what="--output")
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        if Path(args.output).exists() and not args.force:
+            raise UsageError(f"--output {args.output!r} exists; pass --force to overwrite it")
+    try:
+        d = derive_defaults(args.robot, args.lock)
+        _validated(d.data["name"], Path(args.output or f"<default preset of {args.robot}>").resolve(), d.data)
+    except (ValueError, FileNotFoundError) as exc:
+        raise UsageError(str(exc)) from None
+    text = preset_toml(d.data, header="\n".join(d.notes), comments=d.comments)
+    if args.output:
+        write_text(args.output, text, what="--output")
+        _err(f"wrote {args.output}: run it with `adaptive-rb run {args.output}`")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
 # ---------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     from .experiments import JSON_SCHEMA
@@ -287,7 +320,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_robots)
 
     def common(p):
-        p.add_argument("preset", metavar="PRESET", help="name in robots/ or a path to a preset TOML")
+        p.add_argument("preset", metavar="PRESET|ROBOT",
+                       help="name in robots/ or a path to a preset TOML; or any robot (an example-robot-data "
+                            "name or a URDF path), run on its default preset (see `adaptive-rb init`)")
+        p.add_argument("--lock", nargs="+", metavar="JOINT",
+                       help="joints to lock (grippers, a floating base); default: the preset's, or for a robot "
+                            "its finger and gripper joints")
         p.add_argument("--duration", type=float, help="s (default: the preset's simulation.duration)")
         p.add_argument("--transient", type=float,
                        help="s excluded from the metrics (default: the preset's simulation.transient)")
@@ -319,6 +357,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated (default: those with a [controllers.NAME] section, in the order "
                         "pd, pid, model_based, sliding_mode, adaptive_no_comp, adaptive, robust_adaptive)")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("init", help="write the default preset of any robot, with comments, for you to edit")
+    p.add_argument("robot", metavar="ROBOT", help="example-robot-data name or URDF path")
+    p.add_argument("--lock", nargs="+", metavar="JOINT", help="joints to lock (default: finger and gripper joints)")
+    p.add_argument("-o", "--output", metavar="FILE.toml", help="write here (default: print on stdout)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing FILE.toml")
+    p.set_defaults(func=_cmd_init)
 
     from .montecarlo import add_subparser as add_montecarlo  # adaptive-rb montecarlo PRESET --runs N ...
     add_montecarlo(sub)

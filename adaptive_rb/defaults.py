@@ -27,7 +27,7 @@ __all__ = ["Defaults", "derive_defaults", "default_preset", "preset_toml", "DEFA
 
 DEFAULT_CONTROLLERS = ("pd", "pid", "adaptive", "robust_adaptive")
 
-GRAVITY_BUDGET = 0.5         # max |G_i(q_d(t))| / effort_i along the reference
+GRAVITY_BUDGET = 0.9         # max |G_i(q_d(t))| / effort_i along the reference
 SPEED_BUDGET = 0.5           # max |q̇_d,i| / velocity limit_i
 AMPLITUDE_FRACTION = 0.1     # of the joint range
 AMPLITUDE_CAP = (0.3, 0.05)  # rad (revolute), m (prismatic); also the amplitude of an unbounded joint

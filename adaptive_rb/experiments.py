@@ -12,6 +12,7 @@ table can print them beside ours.
 """
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -23,7 +24,7 @@ import numpy as np
 from .controllers import CONTROLLER_NAMES
 from .log import SimResult
 from .metrics import degradations, summarize
-from .presets import Preset, load_preset
+from .presets import Preset, is_preset, load_preset, preset_for_robot
 from .simulate import SimulationDiverged, simulate
 
 __all__ = ["PAPER_RESULTS", "RunOutcome", "Comparison", "prepare", "default_controllers", "parse_controllers",
@@ -194,13 +195,19 @@ def _jsonable(obj):
 
 
 def prepare(preset: str | Path | Preset, overrides: Sequence[str] = (), duration: float | None = None,
-            transient: float | None = None) -> Preset:
-    """Load a preset and apply ``--set`` overrides and a duration.
+            transient: float | None = None, lock_joints: Sequence[str] | None = None) -> Preset:
+    """Load a preset (or a robot's default preset) and apply ``--set`` overrides and a duration.
 
     Parameters
     ----------
     preset : str, path or Preset
-        A name in ``robots/`` or a TOML path.
+        A name in ``robots/`` or a TOML path; or a robot without a preset (an
+        example-robot-data name or a URDF path), which gets
+        :func:`adaptive_rb.presets.preset_for_robot`: a default plant and reference and the
+        model-scaled gains.
+    lock_joints : sequence of str, optional
+        Joints to lock (``robot.lock_joints``); for a robot without a preset, None locks its
+        finger and gripper joints.
     overrides : sequence of str
         ``"KEY=VALUE"`` strings (value a TOML literal), e.g. ``"plant.friction.coulomb=[12, 8]"``.
     duration : float, optional
@@ -213,8 +220,16 @@ def prepare(preset: str | Path | Preset, overrides: Sequence[str] = (), duration
     ValueError
         Unknown preset or key (naming it, with the closest valid one), a bad value.
     """
-    p = preset if isinstance(preset, Preset) else load_preset(preset)
     extra = list(overrides)
+    if isinstance(preset, Preset):
+        p = preset
+    elif is_preset(preset):
+        p = load_preset(preset)
+    else:
+        p = preset_for_robot(preset, lock_joints)
+        lock_joints = None
+    if lock_joints is not None:
+        extra.insert(0, "robot.lock_joints=[" + ", ".join(json.dumps(str(j)) for j in lock_joints) + "]")
     if duration is not None:
         if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
             raise ValueError(f"duration must be > 0 s; got {duration!r}")
