@@ -5,11 +5,13 @@
 from __future__ import annotations
 
 import difflib
-from typing import Any, Callable
+import warnings
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
 from .._validate import unknown_name
+from ..scaling import KNOBS, SCALED_KEYS, check_rates, knob_keys, model_scale, scaled_gains
 from ..terms import (BoundAdaptation, DeadzoneInverse, FiniteTimeTerm, FrictionCompensator, FunnelBoundary,
                      FunnelCompensator)
 from .adaptive import (AdaptiveController, AdaptiveState, RobustAdaptiveController, SlidingLawController,
@@ -20,7 +22,8 @@ from .pd import PDController, PIDController
 
 __all__ = ["Controller", "check_controller", "PDController", "PIDController", "ModelBasedController",
            "SlidingModeController", "SlidingLawController", "AdaptiveController", "RobustAdaptiveController",
-           "AdaptiveState", "CONTROLLER_NAMES", "make_controller", "controller_parameters"]
+           "AdaptiveState", "CONTROLLER_NAMES", "make_controller", "controller_parameters", "controller_defaults",
+           "Parameter"]
 
 CONTROLLER_NAMES = ("pd", "pid", "model_based", "sliding_mode", "adaptive_no_comp", "adaptive", "robust_adaptive")
 
@@ -56,16 +59,81 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
     "robust_adaptive": {**_ADAPTIVE_CORE, **_COMP, **_FUNNEL},
 }
 
+_SCALING_CHOICES = ("auto", "model", "none")
 
-def controller_parameters(name: str) -> set[str]:
-    """The valid gain keys of controller ``name`` (what ``make_controller`` accepts as ``**gains``)."""
+# key -> (unit, meaning); the unit "1" is dimensionless, "-" a choice
+_INFO: dict[str, tuple[str, str]] = {
+    "kp": ("N/m or N·m/rad", "proportional gain K_p"),
+    "kd": ("N·s/m or N·m·s/rad", "derivative gain K_d"),
+    "ki": ("N/(m·s) or N·m/(rad·s)", "integral gain K_i"),
+    "integral_limit": ("N or N·m", "anti-windup clamp on the integral torque"),
+    "gravity_compensation": ("-", "add the model's G(q) to u"),
+    "slope": ("1/s", "Λ of s = ė + Λ e"),
+    "feedback_gain": ("N·s/m or N·m·s/rad", "Γ of −Γ s"),
+    "switching_gain": ("N or N·m", "K (sliding_mode) or ζ (model_based) of −K sgn(s)"),
+    "sign": ("-", "sgn(s) as 'tanh' (tanh(s/δ)) or 'exact'"),
+    "boundary_layer": ("m/s or rad/s", "δ of tanh(s/δ)"),
+    "friction_velocity": ("-", "friction regressor at the 'measured' or 'desired' velocity"),
+    "deadzone_right": ("N or N·m", "fixed deadzone inverse width d_r ≥ 0"),
+    "deadzone_left": ("N or N·m", "fixed deadzone inverse width d_l ≤ 0"),
+    "regressor": ("-", "'global' (norms over joints, the paper) or 'local' bound regressor"),
+    "bound_adaptation_rate": ("per K̂ column", "γ of K̂ (length 4 or (n, 4))"),
+    "bound_leakage": ("per K̂ column", "σ of K̂"),
+    "bound_initial": ("kg, N·s/m, N, N", "K̂(0)"),
+    "finite_time_gain": ("N/(m/s)^γ", "β of −β|s|^γ sgn(s)"),
+    "finite_time_exponent": ("1", "γ in (0, 1)"),
+    "compensation": ("-", "subset of ('friction', 'deadzone')"),
+    "friction_adaptation_rate": ("per θ̂_f column", "Γ_f (length 3 or (n, 3))"),
+    "friction_leakage": ("per θ̂_f column", "σ_f"),
+    "friction_initial": ("N, N, N·s/m", "θ̂_f(0) = [F̂_c, F̂_s, F̂_v]"),
+    "stribeck_velocity": ("m/s or rad/s", "v_s (known, not adapted)"),
+    "deadzone_adaptation_rate": ("N/m or N·m/rad", "[γ_r, γ_l] of d̂"),
+    "deadzone_leakage": ("(m/s)/N", "[σ_r, σ_l] of d̂"),
+    "deadzone_initial_right": ("N or N·m", "d̂_r(0) ≥ 0"),
+    "deadzone_initial_left": ("N or N·m", "d̂_l(0) ≤ 0"),
+    "funnel_initial": ("m/s or rad/s", "ε_0 (None: from s(0))"),
+    "funnel_final": ("m/s or rad/s", "ε_∞"),
+    "funnel_decay_rate": ("1/s", "a of F(t)"),
+    "funnel_adaptation_rate": ("N/m or N·m/rad", "γ_ρ"),
+    "funnel_leakage": ("(m/s)/N", "σ_ρ"),
+    "funnel_initial_gain": ("N or N·m", "ρ̂(0)"),
+    "funnel_gap_floor": ("1", "c: the gap max(F − |s|, c ε_∞) (None: the paper's Remark 4); per joint"),
+    "scaling": ("-", "'auto', 'model' (gains from robot=) or 'none' (the fixed defaults)"),
+}
+
+
+class Parameter(NamedTuple):
+    """One gain key of a controller: its fixed default, unit and meaning.
+
+    ``default`` is the value used without a model (``scaling="none"``); with
+    ``robot=`` the keys of :data:`adaptive_rb.scaling.SCALED_KEYS` are computed from
+    the model instead (:mod:`adaptive_rb.scaling`).
+    """
+
+    default: Any
+    unit: str
+    meaning: str
+
+
+def controller_parameters(name: str) -> dict[str, Parameter]:
+    """The gain keys of controller ``name``, in order: key -> :class:`Parameter` (default, unit, meaning).
+
+    The mapping supports ``key in params`` and iteration over the keys (what
+    ``make_controller`` accepts as ``**gains``): the SI keys, then the dimensionless
+    knobs of :mod:`adaptive_rb.scaling` and ``scaling``.
+    """
     if name not in _DEFAULTS:
         raise unknown_name("controller", name, CONTROLLER_NAMES)
-    return set(_DEFAULTS[name])
+    out = {key: Parameter(default, *_INFO[key]) for key, default in _DEFAULTS[name].items()}
+    for key in knob_keys(name):
+        default, unit, meaning = KNOBS[key]
+        out[key] = Parameter(default, unit, meaning)
+    out["scaling"] = Parameter("auto", *_INFO["scaling"])
+    return out
 
 
 def controller_defaults(name: str) -> dict[str, Any]:
-    """Default value of every gain key of controller ``name``."""
+    """Default value of every SI gain key of controller ``name`` (the fixed defaults, no model)."""
     if name not in _DEFAULTS:
         raise unknown_name("controller", name, CONTROLLER_NAMES)
     return dict(_DEFAULTS[name])
@@ -112,7 +180,58 @@ def _robot_for(name: str, robot, plant_truth, required: bool):
     return robot
 
 
-def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth=None, **gains: Any):
+_PRIMARY = ("kp", "kd", "ki", "slope", "feedback_gain")
+
+
+def _resolve_gains(name, n, dt, robot, plant_truth, reference, sensor, gains: dict[str, Any]) -> dict[str, Any]:
+    """The SI gains in use: fixed defaults or model-scaled ones, then the caller's keys."""
+    scaling = gains.pop("scaling", "auto")
+    if scaling not in _SCALING_CHOICES:
+        raise ValueError(f"{name}.scaling must be one of {_SCALING_CHOICES}; got {scaling!r}")
+    knobs = {key: gains.pop(key) for key in list(gains) if key in KNOBS}
+    model = robot if robot is not None else _truth(plant_truth, "robot")
+    if model is not None and not all(hasattr(model, a) for a in ("nv", "mass_matrix", "limits", "random_state",
+                                                                    "neutral")):
+        if scaling == "model" or knobs:
+            raise ValueError(f"{name}: the model-scaled gains need an adaptive_rb Robot (mass_matrix, limits, "
+                             f"random_state, neutral); got {model!r}")
+        model = None  # a stand-in model (e.g. for model_based only): the fixed defaults
+    si_given = [key for key in gains if key in SCALED_KEYS[name]]
+    if scaling == "auto":
+        scaling = "model" if model is not None and (knobs or not si_given) else "none"
+    g = {**_DEFAULTS[name], **gains}
+    if scaling == "none":
+        if knobs:
+            why = "scaling='none'" if model is not None else "no robot= is given"
+            raise ValueError(f"{name}.{sorted(knobs)[0]} is a model-scaled knob, but {why}: pass robot= "
+                             f"(and scaling='model' or 'auto') or give the SI gains instead")
+        if model is not None:
+            missing = [key for key in SCALED_KEYS[name] if key in _PRIMARY and key not in gains]
+            if missing:
+                warnings.warn(f"{name}: robot= is given with SI gains, so the omitted {missing} take the fixed "
+                              f"defaults {[_DEFAULTS[name][k] for k in missing]}, not the model's scale; pass "
+                              f"scaling='model' to scale them", RuntimeWarning, stacklevel=3)
+        return g
+    if model is None:
+        raise ValueError(f"{name}.scaling='model' needs robot= (the gains are scaled from its inertia); got None")
+    if getattr(model, "nv", None) != n:
+        raise ValueError(f"{name}: robot {getattr(model, 'name', model)!r} has nv = {getattr(model, 'nv', None)}, "
+                         f"but n_joints = {n}")
+    if sensor is None:
+        sensor = _truth(plant_truth, "sensor")
+    scale = model_scale(model, dt, reference=reference, sensor=sensor)
+    options = {key: g[key] for key in ("regressor", "compensation", "finite_time_exponent") if key in g}
+    options.update({key: gains[key] for key in ("funnel_final", "funnel_initial_gain") if key in gains})
+    if "compensation" in options:
+        options["compensation"] = _check_compensation(name, options["compensation"])
+    scaled = scaled_gains(name, scale, knobs, options)
+    g = {**_DEFAULTS[name], **scaled, **gains}
+    check_rates(name, scale, g)
+    return g
+
+
+def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth=None, *, reference=None,
+                    sensor=None, **gains: Any):
     """Build a registered controller by name.
 
     Parameters
@@ -128,7 +247,11 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
     plant_truth : object or dict, optional
         Attributes (or keys) ``friction`` (``force(v)``), ``deadzone`` (``right``,
         ``left``), ``disturbance`` (``d(t)``), ``robot``: the true plant, for
-        ``"model_based"`` only.
+        ``"model_based"`` only (its ``sensor`` also refines the scaled gains).
+    reference : Trajectory, optional
+        Refines the scaled gains: M̄ over its postures, v̄ and ā from it.
+    sensor : Sensor, optional
+        The noise floor of s for the scaled gains (default ``plant_truth.sensor``, else ideal).
     **gains
         The controller's gain keys (:func:`controller_parameters`); missing keys
         take their defaults (:func:`controller_defaults`).
@@ -148,6 +271,25 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
         (a), funnel_adaptation_rate (γ_ρ), funnel_leakage (σ_ρ), funnel_initial_gain
         (ρ̂(0)), funnel_gap_floor (None: the paper's Remark 4).
 
+        Dimensionless knobs (:data:`adaptive_rb.scaling.KNOBS`): ``bandwidth``,
+        ``feedback_ratio``, ``finite_time_ratio``, ``adaptation_ratio``,
+        ``noise_margin``, ``funnel_gain_ratio``, ``funnel_cap_ratio``, and
+        ``scaling`` ("auto", "model", "none").
+
+    Notes
+    -----
+    Which defaults apply. ``scaling="model"``: every SI key the caller omits is
+    computed from ``robot`` (:func:`adaptive_rb.scaling.scaled_gains`; given SI
+    keys override one by one) and the adaptation rates in use are checked against
+    their discrete-time limit (:func:`adaptive_rb.scaling.check_rates`, an error
+    above it). ``scaling="none"``: the fixed defaults of
+    :func:`controller_defaults` (no model needed). ``scaling="auto"`` (default):
+    "model" when a :class:`~adaptive_rb.model.Robot` is known and the caller gives a knob or none of the
+    scaled SI keys (:data:`adaptive_rb.scaling.SCALED_KEYS`); otherwise "none",
+    so a preset that writes its gains in SI keeps exactly those gains (with a
+    warning if ``robot=`` is given but a primary gain such as ``kp`` or
+    ``feedback_gain`` is left at its fixed default).
+
     Raises
     ------
     ValueError
@@ -156,13 +298,13 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
     """
     if name not in _DEFAULTS:
         raise unknown_name("controller", name, CONTROLLER_NAMES)
-    valid = _DEFAULTS[name]
+    params = controller_parameters(name)
     for key in gains:
-        if key not in valid:
-            close = difflib.get_close_matches(key, list(valid), n=1)
+        if key not in params:
+            close = difflib.get_close_matches(key, list(params), n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
-            raise ValueError(f"controller {name!r} has no gain {key!r}{hint} Valid keys: {', '.join(sorted(valid))}")
-    g = {**valid, **gains}
+            raise ValueError(f"controller {name!r} has no gain {key!r}{hint} Valid keys: {', '.join(sorted(params))}")
+    g = _resolve_gains(name, n_joints, dt, robot, plant_truth, reference, sensor, dict(gains))
     n = n_joints
     if name in ("pd", "pid"):
         grav = g.pop("gravity_compensation")

@@ -122,13 +122,33 @@ class SlidingLawController:
                 raise ValueError(f"{owner}.{name} must have n_joints = {n}; got {term.n_joints}")
         self.bounds, self.friction, self.finite_time = bounds, friction, finite_time
         self.switching, self.funnel, self.deadzone = switching, funnel, deadzone
-        #: Run the law as one compiled kernel (default when numba is importable); False runs
-        #: the terms one by one. Both give the same u and estimates (tests/test_fused.py).
-        self.fused = _fused.AVAILABLE
+        self._fused_on = _fused.AVAILABLE
+        #: Number of updates the compiled kernel ran since construction (tests check the kernel did run).
+        self.fused_calls = 0
         self._P = _fused.pack_parameters(self)
         self._P.setflags(write=False)
         self._flags = _fused.pack_flags(self)
         self.reset()
+
+    @property
+    def fused(self) -> bool:
+        """Run the law as one compiled kernel (default when numba is importable).
+
+        False runs the terms one by one; both give the same u and estimates
+        (tests/test_fused.py). An assignment takes effect at the next update.
+        """
+        return self._fused_on
+
+    @fused.setter
+    def fused(self, value: bool) -> None:
+        if not isinstance(value, (bool, np.bool_)):
+            raise ValueError(f"{self._owner}.fused must be True or False; got {value!r}")
+        self._fused_on = bool(value)
+        if getattr(self, "_shape", None) is not None and not getattr(self, "_first", True):
+            self._use_fused = self._fused_on and _fused.AVAILABLE and self._span.shape == self._shape
+            self._hot = self._use_fused and len(self._shape) == 1
+        else:
+            self._hot = self._use_fused = False
 
     # ------------------------------------------------------------------ state
     def reset(self, batch: int | None = None) -> None:
@@ -272,6 +292,7 @@ class SlidingLawController:
     def _update_fused(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
         """The whole law in one compiled call (:mod:`._fused`); same u and estimates as the terms."""
         shape, est, count = self._shape, self._est, self._count
+        self.fused_calls += 1
         out = np.empty(shape[:-1] + (_fused.N_SIG, shape[-1]))
         est_new = np.empty_like(est)
         count_new = np.empty_like(count)

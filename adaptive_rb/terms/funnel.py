@@ -6,7 +6,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._validate import _fmt, per_joint, positive_scalar
+from .._validate import _fmt, per_joint
 from ._common import check_n_joints, set_field
 from .sliding import Sliding
 
@@ -104,11 +104,14 @@ class FunnelCompensator:
         σ_ρ ≥ 0.
     initial_gain : float or ndarray, shape (n,)
         ρ̂(0) ≥ 0, N (or N·m).
-    gap_floor : float, optional
+    gap_floor : float or ndarray, shape (n,), optional
         None (default, the paper with Remark 4): outside the funnel (|s_i| ≥ F_i)
-        u_u,i = 0 and ρ̂_i is frozen. A fraction c in (0, 1]: the bounded variant,
+        u_u,i = 0 and ρ̂_i is frozen; the gain ρ̂/(F − |s|) is unbounded just inside
+        and zero outside. A fraction c in (0, 1] per joint: the bounded variant,
         **not the paper's**, that uses the gap max(F − |s|, c ε_∞) everywhere, so
-        u_u stays on (and ρ̂ keeps adapting) outside the funnel.
+        u_u is continuous at the boundary, its gain is at most ρ̂/(c ε_∞) and it
+        stays on (and ρ̂ keeps adapting) outside the funnel. The model-scaled
+        gains (:mod:`adaptive_rb.scaling`) choose c from a gain cap.
 
     Notes
     -----
@@ -142,10 +145,11 @@ class FunnelCompensator:
         set_field(self, "initial_gain",
                   per_joint("FunnelCompensator.initial_gain", self.initial_gain, n, rule=">= 0"))
         if self.gap_floor is not None:
-            c = positive_scalar("FunnelCompensator.gap_floor", self.gap_floor)
-            if c > 1:
+            c = per_joint("FunnelCompensator.gap_floor", self.gap_floor, n, rule="> 0")
+            if np.any(c > 1):
                 raise ValueError(f"FunnelCompensator.gap_floor must be in (0, 1] (a fraction of ε_∞); "
-                                 f"got {self.gap_floor!r}")
+                                 f"got {_fmt(c)}")
+            c.setflags(write=False)
             set_field(self, "gap_floor", c)
             floor = c * self.boundary.final
         else:

@@ -1,0 +1,452 @@
+"""Gains from the model: dimensionless or bandwidth knobs, SI gains from the robot and the control period.
+
+:func:`model_scale` measures, per joint, the inertia the loop drives, the control
+period, the effort limit and the noise floor of s; :func:`scaled_gains` turns the
+user-facing knobs (:data:`KNOBS`) into the SI gains of each controller;
+:func:`check_rates` refuses adaptation rates above their discrete-time limit.
+``make_controller(name, n, dt, robot=robot)`` calls both (see its docstring for
+when the scaling applies).
+
+Notes
+-----
+Per joint i, with T the control period (s):
+
+*Inertia.* M̄_i = max_q M_ii(q) (armature included; Pinocchio's ``crba`` via
+:meth:`Robot.mass_matrix`) over the reference's postures (when a reference is
+given) or over 64 seeded random postures within the limits plus neutral. It is
+reported (``max_inertia``) but it is **not** the inertia the gains use: a sampled
+loop u = −Γ s is stable only if every eigenvalue of T M(q)⁻¹ Γ lies in (0, 2),
+and with Γ_i ∝ M̄_i that fails on coupled arms (z1: λ_max(M⁻¹ diag M̄) = 113 over
+random postures, ur10: 43). The gains use the *effective inertia*
+
+    m_i = 1 / (c · max_q (M(q)⁻¹)_ii),   c = max_q λ_max(M(q)⁻¹ D),  D = diag(1 / max_q (M⁻¹)_ii)
+
+(1/(M⁻¹)_ii is the inertia joint i sees with the other joints free; c ≥ 1 is the
+coupling factor), so that λ_max(T M(q)⁻¹ Γ) ≤ κ_Γ at every sampled posture. On a
+decoupled constant-inertia plant (the XY table) m_i = M̄_i = M_ii.
+
+*Noise floor of s* (s = ė + Λ e), from the sensor (encoder count r, Gaussian σ_q, σ_v)::
+
+    ν_e = r/2 + 3 σ_q                                  (position: half a count, 3σ)
+    ν_ė = r/T + 3 √2 σ_q / T   (velocity="difference")   the velocity quantum r/T
+        = 3 σ_v                (velocity="true")
+    ν_s = ν_ė + Λ ν_e
+
+The low-pass on a differenced velocity is ignored (the bound is conservative).
+
+*Gains* (knob, default)::
+
+    Λ   = bandwidth ω_Λ                    (default 0.02/T; refused unless ω_Λ T ≤ 0.1)
+    Γ   = κ_Γ m / T                        (feedback_ratio, 0.3; refused unless 0 < κ_Γ < 1)
+    ε_∞ = k_ε ν_s                          (noise_margin, 10; refused unless k_ε > 1)
+          ν_s = 0 (true velocity, no noise): 0.05 max|q̇_d| with a reference, else Λ·10⁻⁴·range
+    δ   = ε_∞ / k_ε                        (the tanh layer at the noise floor)
+    β   = κ_β (m/T) δ^(1−γ)                (finite_time_ratio, 0.05: gain κ_β m/T at |s| = δ)
+    K   = m δ / T                          (sliding_mode's switching gain: chatter ≈ δ/(2 − κ_Γ))
+    ρ̂(0) = κ_ρ ε_∞ m / T                   (funnel_gain_ratio, 0.1: gain κ_ρ m/T at the centre)
+    gap floor c = ρ̂(0) T / (κ_cap m ε_∞)   (funnel_cap_ratio, 0.5), so ρ̂/max(F − |s|, c ε_∞) ≤ κ_cap m/T
+          while ρ̂ ≤ ρ̂(0): u_u is continuous at the boundary and |u_u| ≤ ρ̂ |s| / (c ε_∞)
+    a   = Λ / 2                            (funnel decay rate)
+    PD:  k_p = ω² m, k_d = 2 ω m           (critically damped at ω = bandwidth, default 0.05/T, ω T ≤ 0.25)
+    PID: k_p = 3 ω² m, k_d = 3 ω m, k_i = ω³ m   (a triple pole at −ω)
+
+*Adaptation rates.* Every estimate θ̂_j enters u_d through a regressor ψ_j
+(u ∋ ψ_j θ̂_j, θ̂̇_j = −γ_j ψ_j s or γ_j |s| ψ_j) of scale ψ̄_j: K̂: [ā, v̄, 1, 1]
+(ā, v̄ = the largest |q̈_d|, |q̇_d| of the reference, or Λ v̄ and min(velocity limit, 1)
+without one; for the global regressor the norm over the joints); θ̂_f: [1, 1, v̄];
+d̂_r, d̂_l: 1 (one of the two is active at a time); ρ̂: 1 (ψ = s/(F − |s|)). The
+explicit-Euler step θ̂_{k+1} = θ̂_k − T γ ψ s_k closes, with the zero-order hold
+m(s_{k+1} − s_k) = T(−Γ s_k − ψ θ̃_k), the loop
+
+    z² − (2 − a) z + (1 − a + b) = 0,   a = Γ T / m,   b = Σ_j γ_j ψ̄_j² T² / m
+
+and Jury's test gives stability iff 0 < b < a < 2 + b/2. Hence the limit, per joint::
+
+    η = Σ_j γ_j ψ̄_j² T² / m  <  Γ T / m = κ_Γ            (enforced: :func:`check_rates` refuses)
+
+The scaled rates are γ_j = (η / N) m / (T² ψ̄_j²) over the N estimates of the joint
+(adaptation_ratio η, default 2e-3, i.e. κ_Γ/150: convergence at ≈ η/(κ_Γ T) 1/s).
+
+*Relay drift.* K̂, ρ̂ and the deadzone width sum d̂_r − d̂_l only grow while u_d
+opposes s (the control review's H1). Sampled, an over-estimate K_ex acts as a relay
+−K_ex sgn(s) with a period-2 chatter |s| = K_ex T / (m (2 − a)) that feeds it, so the
+excess grows like exp(r t) with r = γ ψ̄² T / (2 m (2 − a)) — at any rate, only
+faster at a higher one (XY table, Y axis, γ_d = 4e4: predicted 0.98/s, measured
+1.1/s). σ-modification bounds it when γσ > r, i.e. σ > σ* = ψ̄² T / (2 m (2 − a)),
+a condition on σ alone. The scaled leakages are σ = 2σ* (K̂, d̂, ρ̂; θ̂_f, a true
+gradient, gets σ* to bound its bias the same way).
+
+Effort: in the normal regime (|s| ≲ ε_∞) the scaled feedback is |Γ s| ≤ κ_Γ m ε_∞/T;
+:attr:`ModelScale.effort` is reported and :func:`scaled_gains` warns when that bound,
+or the PD term at the reference's amplitude, exceeds it.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ModelScale", "model_scale", "scaled_gains", "check_rates", "KNOBS", "knob_keys", "rate_limit_ratio",
+           "drift_leakage"]
+
+#: Dimensionless / bandwidth knobs: key -> (default, unit, meaning). A default None is
+#: computed from T (bandwidth) at scaling time.
+KNOBS: dict[str, tuple[Any, str, str]] = {
+    "bandwidth": (None, "rad/s", "Λ (sliding laws; default 0.02/T) or the PD/PID closed-loop bandwidth ω "
+                                 "(default 0.05/T)"),
+    "feedback_ratio": (0.3, "1", "κ_Γ = Γ T / m, < 1"),
+    "finite_time_ratio": (0.05, "1", "κ_β: the finite-time term's gain at |s| = δ, in m/T"),
+    "adaptation_ratio": (2e-3, "1", "η = Σ γ ψ̄² T²/m over a joint's estimates, < κ_Γ (discrete-time limit)"),
+    "noise_margin": (10.0, "1", "k_ε = ε_∞ / ν_s (funnel width over the noise floor of s), > 1"),
+    "funnel_gain_ratio": (0.1, "1", "κ_ρ: the funnel's gain ρ̂(0)/ε_∞ at its centre, in m/T"),
+    "funnel_cap_ratio": (0.5, "1", "κ_cap: the funnel's gain cap ρ̂/gap at the floored boundary, in m/T"),
+}
+
+_FAMILY_KNOBS = {
+    "pd": ("bandwidth",),
+    "pid": ("bandwidth",),
+    "model_based": ("bandwidth", "feedback_ratio", "noise_margin"),
+    "sliding_mode": ("bandwidth", "feedback_ratio", "noise_margin"),
+    "adaptive_no_comp": ("bandwidth", "feedback_ratio", "finite_time_ratio", "adaptation_ratio", "noise_margin"),
+    "adaptive": ("bandwidth", "feedback_ratio", "finite_time_ratio", "adaptation_ratio", "noise_margin"),
+    "robust_adaptive": ("bandwidth", "feedback_ratio", "finite_time_ratio", "adaptation_ratio", "noise_margin",
+                        "funnel_gain_ratio", "funnel_cap_ratio"),
+}
+
+#: The SI keys each controller's scaling computes (a caller giving any of them, with no
+#: knob, keeps the fixed defaults for the rest: the presets' form).
+SCALED_KEYS = {
+    "pd": ("kp", "kd"),
+    "pid": ("kp", "kd", "ki"),
+    "model_based": ("slope", "feedback_gain", "boundary_layer"),
+    "sliding_mode": ("slope", "feedback_gain", "switching_gain", "boundary_layer"),
+    "adaptive_no_comp": ("slope", "feedback_gain", "boundary_layer", "bound_adaptation_rate", "bound_leakage",
+                         "finite_time_gain"),
+}
+SCALED_KEYS["adaptive"] = SCALED_KEYS["adaptive_no_comp"] + (
+    "friction_adaptation_rate", "friction_leakage", "deadzone_adaptation_rate", "deadzone_leakage")
+SCALED_KEYS["robust_adaptive"] = SCALED_KEYS["adaptive"] + (
+    "funnel_final", "funnel_decay_rate", "funnel_adaptation_rate", "funnel_leakage", "funnel_initial_gain",
+    "funnel_gap_floor")
+
+_SAMPLES = 64
+_REFERENCE_HORIZON = 20.0  # s of the reference sampled for postures and speeds
+_REFERENCE_POINTS = 400
+
+
+def knob_keys(name: str) -> tuple[str, ...]:
+    """The dimensionless keys controller ``name`` accepts."""
+    return _FAMILY_KNOBS[name]
+
+
+@dataclass(frozen=True)
+class ModelScale:
+    """What the scaling reads from the robot, the sensor and the reference, per joint.
+
+    Attributes
+    ----------
+    dt : float
+        Control period T, s.
+    inertia : ndarray, shape (n,)
+        Effective inertia m_i the gains use (Notes of :mod:`adaptive_rb.scaling`), kg or kg·m².
+    max_inertia : ndarray, shape (n,)
+        M̄_i = max M_ii(q) over the postures, kg or kg·m².
+    coupling : float
+        c ≥ 1, max λ_max(M⁻¹ D) over the postures.
+    effort : ndarray, shape (n,)
+        Effort limits, N or N·m (inf where the URDF gives none).
+    speed, acceleration : ndarray, shape (n,)
+        v̄, ā: the reference's largest |q̇_d|, |q̈_d| (NaN without a reference).
+    velocity_limit, position_range : ndarray, shape (n,)
+        From the URDF (inf where none).
+    velocity_noise, position_noise : ndarray, shape (n,)
+        ν_ė (m/s or rad/s) and ν_e (m or rad) of the sensor; zeros for an ideal one.
+    """
+
+    dt: float
+    inertia: np.ndarray
+    max_inertia: np.ndarray
+    coupling: float
+    effort: np.ndarray
+    speed: np.ndarray
+    acceleration: np.ndarray
+    velocity_limit: np.ndarray
+    position_range: np.ndarray
+    velocity_noise: np.ndarray
+    position_noise: np.ndarray
+
+    @property
+    def n_joints(self) -> int:
+        return self.inertia.shape[0]
+
+    def noise_floor(self, slope: np.ndarray) -> np.ndarray:
+        """ν_s = ν_ė + Λ ν_e, shape (n,), m/s or rad/s."""
+        return self.velocity_noise + np.asarray(slope, dtype=float) * self.position_noise
+
+    def speed_scale(self) -> np.ndarray:
+        """v̄: the reference's speed, else min(velocity limit, 1), shape (n,)."""
+        fallback = np.minimum(self.velocity_limit, 1.0)
+        return np.where(np.isfinite(self.speed) & (self.speed > 0), self.speed, fallback)
+
+    def acceleration_scale(self, slope: np.ndarray) -> np.ndarray:
+        """ā: the reference's acceleration, else Λ v̄, shape (n,)."""
+        fallback = np.asarray(slope, dtype=float) * self.speed_scale()
+        return np.where(np.isfinite(self.acceleration) & (self.acceleration > 0), self.acceleration, fallback)
+
+
+def _sensor_noise(sensor, n: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    if sensor is None:
+        return np.zeros(n), np.zeros(n)
+    for attr in ("resolution", "position_noise", "velocity_noise", "velocity"):
+        if not hasattr(sensor, attr):
+            raise ValueError(f"model_scale.sensor must be an adaptive_rb.Sensor (no attribute {attr!r}); "
+                             f"got {sensor!r}")
+    r = np.broadcast_to(np.asarray(sensor.resolution, dtype=float), (n,))
+    sq = np.broadcast_to(np.asarray(sensor.position_noise, dtype=float), (n,))
+    sv = np.broadcast_to(np.asarray(sensor.velocity_noise, dtype=float), (n,))
+    nu_e = r / 2 + 3 * sq
+    if sensor.velocity == "difference":
+        nu_v = r / dt + 3 * math.sqrt(2.0) * sq / dt
+    else:
+        nu_v = 3 * sv
+    return np.array(nu_v, dtype=float), np.array(nu_e, dtype=float)
+
+
+def model_scale(robot, dt: float, reference=None, sensor=None, *, samples: int = _SAMPLES,
+                seed: int = 0) -> ModelScale:
+    """Measure the scales of ``robot`` for control period ``dt``.
+
+    Parameters
+    ----------
+    robot : Robot
+    dt : float
+        Control period T > 0, s.
+    reference : Trajectory, optional
+        Its postures over the first 20 s (400 samples) replace the random ones, and
+        give v̄, ā (and the fallback ε_∞ of a noise-free sensor).
+    sensor : Sensor, optional
+        The noise floor of s (None: an ideal sensor).
+    samples : int
+        Random postures without a reference (plus neutral).
+    seed : int
+        Seed of the random postures.
+
+    Returns
+    -------
+    ModelScale
+
+    Raises
+    ------
+    ValueError
+        ``dt`` not > 0, a reference of the wrong size, a singular M(q).
+    """
+    if not (isinstance(dt, (int, float, np.floating)) and math.isfinite(dt) and dt > 0):
+        raise ValueError(f"model_scale.dt must be a finite float > 0 s; got {dt!r}")
+    n = robot.nv
+    if reference is not None:
+        t = np.linspace(0.0, _REFERENCE_HORIZON, _REFERENCE_POINTS)
+        ref = reference.sample(t)
+        if ref.q.shape[-1] != n:
+            raise ValueError(f"model_scale.reference has {ref.q.shape[-1]} joints; robot {robot.name!r} has {n}")
+        postures = list(ref.q)
+        speed, accel = np.max(np.abs(ref.v), axis=0), np.max(np.abs(ref.a), axis=0)
+    else:
+        rng = np.random.default_rng(seed)
+        postures = [robot.random_state(rng)[0] for _ in range(int(samples))] + [robot.neutral()]
+        speed = accel = np.full(n, np.nan)
+    Ms = [robot.mass_matrix(q) for q in postures]
+    max_inertia = np.max([np.diag(M) for M in Ms], axis=0)
+    try:
+        Minv = [np.linalg.inv(M) for M in Ms]
+    except np.linalg.LinAlgError:
+        raise ValueError(f"model_scale: M(q) of {robot.name!r} is singular at a sampled posture "
+                         f"(a joint without inertia? give it armature)") from None
+    D = 1.0 / np.max([np.diag(X) for X in Minv], axis=0)
+    c = max(1.0, max(float(np.max(np.linalg.eigvals(X * D[None, :]).real)) for X in Minv))
+    nu_v, nu_e = _sensor_noise(sensor, n, float(dt))
+    lim = robot.limits
+    rng_pos = np.array(lim.upper, dtype=float) - np.array(lim.lower, dtype=float)
+    return ModelScale(float(dt), D / c, max_inertia, c, np.array(lim.effort, dtype=float), speed, accel,
+                      np.array(lim.velocity, dtype=float), rng_pos, nu_v, nu_e)
+
+
+def rate_limit_ratio(gains: dict[str, Any]) -> float:
+    """κ_Γ: the bound on η = Σ γ ψ̄² T²/m (it equals Γ T/m, see the module Notes)."""
+    return float(gains["feedback_ratio"])
+
+
+def drift_leakage(scale: ModelScale, psi: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """σ* = ψ̄² T / (2 m (2 − a)), the leakage that balances the relay drift, shape like ``psi``."""
+    m = scale.inertia.reshape((-1,) + (1,) * (np.ndim(psi) - 1))
+    a = np.asarray(a, dtype=float).reshape(m.shape)
+    return psi ** 2 * scale.dt / (2 * m * (2 - a))
+
+
+def _knob(name: str, key: str, value: Any, n: int, rule, text: str) -> np.ndarray:
+    arr = np.array(value, dtype=float) if value is not None else None
+    if arr is None or arr.ndim not in (0, 1) or (arr.ndim == 1 and arr.shape != (n,)):
+        raise ValueError(f"{name}.{key} must be a scalar or have shape ({n},); got {value!r}")
+    arr = np.broadcast_to(arr, (n,)).copy()
+    if not np.all(np.isfinite(arr)) or not np.all(rule(arr)):
+        raise ValueError(f"{name}.{key} must be {text}; got {np.array2string(arr, separator=', ')}")
+    return arr
+
+
+def _regressor_scales(name: str, scale: ModelScale, slope: np.ndarray, regressor: str):
+    vbar, abar = scale.speed_scale(), scale.acceleration_scale(slope)
+    if regressor == "global":
+        vbar_k, abar_k = np.full_like(vbar, np.linalg.norm(vbar)), np.full_like(abar, np.linalg.norm(abar))
+    else:
+        vbar_k, abar_k = vbar, abar
+    psi_K = np.stack([abar_k, vbar_k, np.ones_like(vbar), np.ones_like(vbar)], axis=-1)
+    psi_f = np.stack([np.ones_like(vbar), np.ones_like(vbar), vbar], axis=-1)
+    return psi_K, psi_f
+
+
+def _estimates(name: str, compensation) -> int:
+    count = 4  # K̂
+    if name in ("adaptive", "robust_adaptive"):
+        count += 3 * ("friction" in compensation) + 1 * ("deadzone" in compensation)
+    return count + (name == "robust_adaptive")
+
+
+def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: dict[str, Any]) -> dict[str, Any]:
+    """The model-scaled SI gains of controller ``name``.
+
+    Parameters
+    ----------
+    name : str
+        A controller name (:data:`adaptive_rb.controllers.CONTROLLER_NAMES`).
+    scale : ModelScale
+    knobs : dict
+        Values of the dimensionless keys given by the user (the rest take their defaults).
+    options : dict
+        The non-scaled keys in use (``regressor``, ``compensation``, ``finite_time_exponent``,
+        ``funnel_initial_gain`` / ``funnel_final`` when the user gave them in SI).
+
+    Returns
+    -------
+    dict
+        SI value of every key of ``SCALED_KEYS[name]``, per joint (ndarray, shape (n,)
+        or (n, k)).
+
+    Raises
+    ------
+    ValueError
+        A knob outside its rule (naming ``name.key``, the rule and the value).
+    """
+    n, T, m = scale.n_joints, scale.dt, scale.inertia
+    k = {key: knobs.get(key, KNOBS[key][0]) for key in _FAMILY_KNOBS[name]}
+    if name in ("pd", "pid"):
+        w = _knob(name, "bandwidth", k["bandwidth"] if k["bandwidth"] is not None else 0.05 / T, n,
+                  lambda x: (x > 0) & (x * T <= 0.25), f"> 0 rad/s and <= 0.25/T = {0.25 / T:.6g} rad/s")
+        if name == "pd":
+            return {"kp": w ** 2 * m, "kd": 2 * w * m}
+        return {"kp": 3 * w ** 2 * m, "kd": 3 * w * m, "ki": w ** 3 * m}
+    lam = _knob(name, "bandwidth", k["bandwidth"] if k["bandwidth"] is not None else 0.02 / T, n,
+                lambda x: (x > 0) & (x * T <= 0.1), f"> 0 rad/s and <= 0.1/T = {0.1 / T:.6g} rad/s (Λ T ≪ 1)")
+    kg = _knob(name, "feedback_ratio", k["feedback_ratio"], n, lambda x: (x > 0) & (x < 1), "in (0, 1)")
+    ke = _knob(name, "noise_margin", k["noise_margin"], n, lambda x: x > 1, "> 1")
+    nu = scale.noise_floor(lam)
+    if np.any(nu <= 0):
+        fallback = lam * 1e-4 * np.where(np.isfinite(scale.position_range), scale.position_range, 2 * np.pi)
+        if np.all(np.isfinite(scale.speed)):
+            fallback = np.where(scale.speed > 0, 0.05 * scale.speed, fallback)
+        eps = np.where(nu > 0, ke * nu, fallback)
+    else:
+        eps = ke * nu
+    delta = eps / ke
+    out: dict[str, Any] = {"slope": lam, "feedback_gain": kg * m / T, "boundary_layer": delta}
+    if name == "model_based":
+        return out
+    if name == "sliding_mode":
+        out["switching_gain"] = m * delta / T
+        return out
+    kb = _knob(name, "finite_time_ratio", k["finite_time_ratio"], n, lambda x: x > 0, "> 0")
+    eta = _knob(name, "adaptation_ratio", k["adaptation_ratio"], n, lambda x: (x > 0) & (x < kg),
+                f"in (0, feedback_ratio) (the discrete-time limit η < κ_Γ = {np.array2string(kg, separator=', ')})")
+    gamma_exp = np.broadcast_to(np.asarray(options.get("finite_time_exponent", 0.5), dtype=float), (n,))
+    out["finite_time_gain"] = kb * (m / T) * delta ** (1 - gamma_exp)
+    compensation = options.get("compensation", ("friction", "deadzone"))
+    eta_col = eta / _estimates(name, compensation)
+    psi_K, psi_f = _regressor_scales(name, scale, lam, options.get("regressor", "global"))
+    base = (eta_col * m / T ** 2)[:, None]
+    out["bound_adaptation_rate"] = base / psi_K ** 2
+    out["bound_leakage"] = 2 * drift_leakage(scale, psi_K, kg)
+    if name == "adaptive_no_comp":
+        return out
+    out["friction_adaptation_rate"] = base / psi_f ** 2
+    out["friction_leakage"] = drift_leakage(scale, psi_f, kg)
+    out["deadzone_adaptation_rate"] = np.repeat(base, 2, axis=1)
+    out["deadzone_leakage"] = np.repeat(2 * drift_leakage(scale, np.ones((n, 1)), kg), 2, axis=1)
+    if name == "adaptive":
+        return out
+    kr = _knob(name, "funnel_gain_ratio", k["funnel_gain_ratio"], n, lambda x: x > 0, "> 0")
+    kc = _knob(name, "funnel_cap_ratio", k["funnel_cap_ratio"], n, lambda x: (x > 0) & (kg + x < 2),
+               "> 0 with feedback_ratio + funnel_cap_ratio < 2 (the sampled loop's limit ΓT/m + cap T/m < 2)")
+    eps_used = np.broadcast_to(np.asarray(options.get("funnel_final", eps), dtype=float), (n,))
+    rho0 = kr * eps_used * m / T
+    rho_used = np.broadcast_to(np.asarray(options.get("funnel_initial_gain", rho0), dtype=float), (n,))
+    floor = np.clip(rho_used * T / (kc * m * eps_used), 1e-3, 1.0)
+    if np.any(rho_used * T / (kc * m * eps_used) > 1.0):
+        warnings.warn(f"{name}: funnel_initial_gain / funnel_final exceeds the cap funnel_cap_ratio·m/T at joint(s) "
+                      f"{np.nonzero(rho_used * T / (kc * m * eps_used) > 1.0)[0].tolist()}; the gap floor is "
+                      f"clipped to ε_∞ and the funnel's gain ρ̂/ε_∞ stays above the cap", RuntimeWarning, stacklevel=3)
+    out.update({"funnel_final": eps, "funnel_decay_rate": lam / 2, "funnel_initial_gain": rho0,
+                "funnel_adaptation_rate": eta_col * m / T ** 2,
+                "funnel_leakage": 2 * drift_leakage(scale, np.ones(n), kg), "funnel_gap_floor": floor})
+    return out
+
+
+def check_rates(name: str, scale: ModelScale, gains: dict[str, Any]) -> None:
+    """Refuse adaptation rates whose explicit-Euler update is past its discrete-time limit.
+
+    Per joint, η = Σ_j γ_j ψ̄_j² T²/m must be < Γ T/m (Jury's test, module Notes), and
+    Γ T/m < 2 (k_d T/m < 2 for PD and PID).
+
+    Raises
+    ------
+    ValueError
+        Naming the controller, the joint, the largest contributing key, the limit and the value.
+    """
+    n, T, m = scale.n_joints, scale.dt, scale.inertia
+    gkey = "kd" if name in ("pd", "pid") else "feedback_gain"
+    G = np.broadcast_to(np.asarray(gains[gkey], dtype=float), (n,))
+    a = G * T / m
+    if np.any(a >= 2):
+        i = int(np.argmax(a))
+        raise ValueError(f"{name}.{gkey} at joint {i} gives Γ T/m = {a[i]:.4g} (m = {m[i]:.4g}, T = {T:g} s); "
+                         f"the sampled loop s_(k+1) = (1 − ΓT/m) s_k needs Γ T/m < 2 (Γ < {2 * m[i] / T:.6g})")
+    if name not in ("adaptive_no_comp", "adaptive", "robust_adaptive"):
+        return
+    lam = np.broadcast_to(np.asarray(gains["slope"], dtype=float), (n,))
+    psi_K, psi_f = _regressor_scales(name, scale, lam, gains.get("regressor", "global"))
+    parts: dict[str, np.ndarray] = {}
+
+    def rate(key, cols):
+        return np.broadcast_to(np.asarray(gains[key], dtype=float), (n, cols)) if cols else \
+            np.broadcast_to(np.asarray(gains[key], dtype=float), (n,))
+
+    parts["bound_adaptation_rate"] = (rate("bound_adaptation_rate", 4) * psi_K ** 2).sum(axis=1)
+    comp = gains.get("compensation", ())
+    comp = (comp,) if isinstance(comp, str) else tuple(comp)
+    if name != "adaptive_no_comp":
+        if "friction" in comp:
+            parts["friction_adaptation_rate"] = (rate("friction_adaptation_rate", 3) * psi_f ** 2).sum(axis=1)
+        if "deadzone" in comp:
+            parts["deadzone_adaptation_rate"] = rate("deadzone_adaptation_rate", 2).max(axis=1)
+    if name == "robust_adaptive":
+        parts["funnel_adaptation_rate"] = rate("funnel_adaptation_rate", 0)
+    eta = {key: v * T ** 2 / m for key, v in parts.items()}
+    total = sum(eta.values())
+    bad = total >= a
+    if np.any(bad):
+        i = int(np.argmax(total / a))
+        key = max(eta, key=lambda kk: eta[kk][i])
+        raise ValueError(
+            f"{name}.{key} at joint {i} is past the discrete-time limit of its Euler update: "
+            f"η = Σ γ ψ̄² T²/m = {total[i]:.4g} (of which {key} {eta[key][i]:.4g}) must be < Γ T/m = {a[i]:.4g} "
+            f"(m = {m[i]:.4g}, T = {T:g} s); divide the adaptation rates by at least {total[i] / a[i]:.3g}")
