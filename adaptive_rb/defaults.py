@@ -27,7 +27,7 @@ __all__ = ["Defaults", "derive_defaults", "default_preset", "preset_toml", "DEFA
 
 DEFAULT_CONTROLLERS = ("pd", "pid", "adaptive", "robust_adaptive")
 
-GRAVITY_BUDGET = 0.9         # max |G_i(q_d(t))| / effort_i along the reference
+GRAVITY_BUDGET = 0.5         # max |G_i(q_d(t))| / effort_i along the reference
 SPEED_BUDGET = 0.5           # max |q̇_d,i| / velocity limit_i
 AMPLITUDE_FRACTION = 0.1     # of the joint range
 AMPLITUDE_CAP = (0.3, 0.05)  # rad (revolute), m (prismatic); also the amplitude of an unbounded joint
@@ -80,7 +80,7 @@ def default_preset(source: str | os.PathLike, lock_joints: Sequence[str] | None 
     Parameters
     ----------
     source : str or path
-        An example-robot-data name (``"ur10"``), a ``.urdf`` file path, or a shipped preset's
+        An example-robot-data name (``"ur10"``), a URDF file path, or a shipped preset's
         name (its URDF is used, not its values). URDF text is refused: a preset names a file.
     lock_joints : sequence of str, optional
         Joints fixed at the reference posture. None: every joint whose name contains
@@ -137,21 +137,18 @@ def _resolve(source: str | os.PathLike) -> tuple[str, bool]:
 
     src = os.fspath(source)
     if "<robot" in src:
-        raise ValueError("default_preset.source must be a .urdf file path or an example-robot-data name; "
+        raise ValueError("default_preset.source must be a URDF file path or an example-robot-data name; "
                          "got URDF text (a preset's robot.source names a file: write the text to a .urdf file)")
     if src in erd.ROBOTS and not os.path.exists(src):
         return src, True
     path = Path(src)
-    if path.suffix == ".urdf" or os.sep in src or path.exists():
+    if path.suffix in (".urdf", ".xml") or os.sep in src or path.exists():
         if not path.is_file():
             raise FileNotFoundError(f"URDF file {src!r} does not exist")
-        if path.suffix != ".urdf":
-            raise ValueError(f"default_preset.source must be a .urdf file (a preset's robot.source is read as "
-                             f"a URDF only by that suffix); got {src!r}")
-        return str(path.resolve()), False
+        return str(path.resolve()), False  # absolute: a preset reads a source with a separator as a URDF file
     if src in preset_names():
         inner = load_preset(src).robot_source()
-        return inner, not inner.endswith(".urdf")
+        return inner, not os.path.isabs(inner)
     raise unknown_name("robot", src, preset_names() + sorted(erd.ROBOTS))
 
 

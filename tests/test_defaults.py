@@ -201,7 +201,9 @@ def test_bad_sources_are_refused(tmp_path):
         default_preset(str(tmp_path / "missing.urdf"))
     other = tmp_path / "robot.xml"
     other.write_text(chain_urdf(2))
-    with pytest.raises(ValueError, match=r"must be a \.urdf file.*robot\.xml"):
+    assert default_preset(str(other))["robot"]["source"] == str(other.resolve())
+    other.write_text("<robot name='x'><link name='a'/><joint name='j' type='revolute'></robot>")
+    with pytest.raises(ValueError, match=r"malformed URDF .*robot\.xml"):
         default_preset(str(other))
 
 
