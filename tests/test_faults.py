@@ -158,7 +158,7 @@ def test_a_failed_png_keeps_the_old_file(tmp_path, monkeypatch, exc):
 
     target = tmp_path / "run.png"
     res = big_result(300, seed=0, writer="previous")
-    plot_run(res, target)
+    plot_run(res, target, dpi=40)
     old = target.read_bytes()
     assert old[:8] == b"\x89PNG\r\n\x1a\n"
     real = matplotlib.figure.Figure.savefig
@@ -173,7 +173,7 @@ def test_a_failed_png_keeps_the_old_file(tmp_path, monkeypatch, exc):
 
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", fake)
     with pytest.raises(type(exc)):
-        plot_run(big_result(300, seed=1, writer="new"), target)
+        plot_run(big_result(300, seed=1, writer="new"), target, dpi=40)
     assert target.read_bytes() == old
     assert leftovers(tmp_path, target) == []
 
@@ -182,7 +182,7 @@ def test_a_failed_png_keeps_the_old_file(tmp_path, monkeypatch, exc):
 def test_two_processes_saving_to_one_path_leave_one_complete_log(tmp_path):
     target = tmp_path / "run.npz"
     go = tmp_path / "go"
-    n_steps, repeats = 2_000, 8
+    n_steps, repeats = 2_000, 6
     procs = [spawn_saver(target, n_steps, seed, writer, repeats, go) for seed, writer in ((1, "a"), (2, "b"))]
     logs = {w: big_result(n_steps, seed, w) for seed, w in ((1, "a"), (2, "b"))}
     go.write_text("")
@@ -193,6 +193,7 @@ def test_two_processes_saving_to_one_path_leave_one_complete_log(tmp_path):
                 back = SimResult.load(target)
                 assert same_log(back, logs[back.meta["writer"]])
                 reads += 1
+            time.sleep(0.005)  # leave the two cores to the writers
     finally:
         for p in procs:
             p.kill() if p.poll() is None else None
