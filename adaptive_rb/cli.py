@@ -126,14 +126,16 @@ def _emit_json(payload: dict) -> None:
 
 
 #: Suffixes each output option accepts (the path is used exactly as given).
-_OUTPUTS = {"save": (".npz",), "csv": (".csv",), "html": (".html", ".htm"), "plot": (".png", ".pdf", ".svg")}
+_OUTPUTS = {"save": (".npz",), "csv": (".csv",), "html": (".html", ".htm"), "plot": None}
 
 
 def _check_outputs(args) -> None:
     """Refuse a bad output path before the run (a usage error), not after it."""
     from ._atomic import check_output_path
+    from .plots import FIGURE_SUFFIXES
 
     for key, suffixes in _OUTPUTS.items():
+        suffixes = suffixes or FIGURE_SUFFIXES
         path = getattr(args, key, None)
         if path is not None:
             try:

@@ -658,8 +658,9 @@ def main(args) -> int:
     try:
         if args.plot:
             from ._atomic import check_output_path
+            from .plots import FIGURE_SUFFIXES
 
-            check_output_path(args.plot, (".png", ".pdf", ".svg"), what="--plot")
+            check_output_path(args.plot, FIGURE_SUFFIXES, what="--plot")
         if not 0 <= args.perturb < 1:
             raise ValueError(f"--perturb must be in [0, 1); got {args.perturb!r}")
         study = run_study(args.preset, [c.strip() for c in args.controllers.split(",") if c.strip()], args.runs,

@@ -208,7 +208,9 @@ def main(argv=None) -> int:
         fn(out)
         print(f"({time.perf_counter() - t0:.0f} s)")
     out["seconds"] = round(time.perf_counter() - t_all, 1)
-    Path(args.json).write_text(json.dumps(out, indent=1, default=float))
+    from adaptive_rb._atomic import write_json
+
+    write_json(args.json, out, indent=1, default=float)
     print(f"\n{out['seconds']:.0f} s; written {args.json}")
     return 0
 

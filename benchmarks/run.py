@@ -370,7 +370,9 @@ def main(argv=None) -> int:
         out["sections"][name] = res
     out["seconds"] = round(time.perf_counter() - t_all, 2)
     out["machine"]["load_average_end"] = machine().get("load_average")
-    Path(args.json).write_text(json.dumps(out, indent=2, default=float))
+    from adaptive_rb._atomic import write_json
+
+    write_json(args.json, out, indent=2, default=float)
     print(f"\n{out['seconds']:.0f} s; written {args.json}")
     return 0
 
