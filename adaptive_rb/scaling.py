@@ -39,22 +39,25 @@ The low-pass on a differenced velocity is ignored (the bound is conservative).
     Λ   = bandwidth ω_Λ                    (default 0.02/T; refused unless ω_Λ T ≤ 0.1)
     Γ   = κ_Γ m / T                        (feedback_ratio, 0.3; refused unless 0 < κ_Γ < 1)
     ε_∞ = k_ε ν_s                          (noise_margin, 10; refused unless k_ε > 1)
-          ν_s = 0 (true velocity, no noise): 0.05 max|q̇_d| with a reference, else Λ·10⁻⁴·range
-    δ   = ε_∞ / k_ε                        (the tanh layer at the noise floor)
+          ν_s = 0 (true velocity, no noise): 0.05 max|q̇_d| with a reference, else Λ·10⁻⁴·range;
+          then ε_∞ ≥ 2δ (below)
+    δ   = max(ε_∞ / k_ε, D T / (0.3 m))    (the tanh layer: at the noise floor, and wide enough that a
+          robust term of the size of the demand D = max|G_i| + M̄_i ā_i has slope D/δ ≤ 0.3 m/T:
+          a narrower layer makes −K̂φ tanh(s/δ) a sampled relay)
     β   = κ_β (m/T) δ^(1−γ)                (finite_time_ratio, 0.05: gain κ_β m/T at |s| = δ)
-    K   = m δ / T                          (sliding_mode's switching gain: chatter ≈ δ/(2 − κ_Γ))
+    K   = max(1.2 D, m δ / T)              (sliding_mode's switching gain: chatter ≈ K T/(m (2 − κ_Γ)))
     ρ̂(0) = κ_ρ ε_∞ m / T                   (funnel_gain_ratio, 0.1: gain κ_ρ m/T at the centre)
     gap floor c = ρ̂(0) T / (κ_cap m ε_∞)   (funnel_cap_ratio, 0.5), so ρ̂/max(F − |s|, c ε_∞) ≤ κ_cap m/T
           while ρ̂ ≤ ρ̂(0): u_u is continuous at the boundary and |u_u| ≤ ρ̂ |s| / (c ε_∞)
     a   = Λ / 2                            (funnel decay rate)
-    PD:  k_p = ω² m, k_d = 2 ω m           (critically damped at ω = bandwidth, default 0.05/T, ω T ≤ 0.25)
+    PD:  k_p = ω² m, k_d = 2 ω m, gravity_compensation on          (critically damped at ω = bandwidth, default 0.05/T, ω T ≤ 0.25)
     PID: k_p = 3 ω² m, k_d = 3 ω m, k_i = ω³ m   (a triple pole at −ω)
 
 *Adaptation rates.* Every estimate θ̂_j enters u_d through a regressor ψ_j
 (u ∋ ψ_j θ̂_j, θ̂̇_j = −γ_j ψ_j s or γ_j |s| ψ_j) of scale ψ̄_j: K̂: [ā, v̄, 1, 1]
 (ā, v̄ = the largest |q̈_d|, |q̇_d| of the reference, or Λ v̄ and min(velocity limit, 1)
 without one; for the global regressor the norm over the joints); θ̂_f: [1, 1, v̄];
-d̂_r, d̂_l: 1 (one of the two is active at a time); ρ̂: 1 (ψ = s/(F − |s|)). The
+d̂_r, d̂_l: 1 (one of the two is active at a time); ρ̂: 1/c (ψ = s/max(F − |s|, c ε_∞)). The
 explicit-Euler step θ̂_{k+1} = θ̂_k − T γ ψ s_k closes, with the zero-order hold
 m(s_{k+1} − s_k) = T(−Γ s_k − ψ θ̃_k), the loop
 
@@ -133,6 +136,7 @@ SCALED_KEYS["robust_adaptive"] = SCALED_KEYS["adaptive"] + (
     "funnel_gap_floor")
 
 _SAMPLES = 64
+_KAPPA_DELTA = 0.3  # the robust terms' tanh(s/δ) at the demand D has slope ≤ 0.3 m/T
 _REFERENCE_HORIZON = 20.0  # s of the reference sampled for postures and speeds
 _REFERENCE_POINTS = 400
 
@@ -164,6 +168,8 @@ class ModelScale:
         From the URDF (inf where none).
     velocity_noise, position_noise : ndarray, shape (n,)
         ν_ė (m/s or rad/s) and ν_e (m or rad) of the sensor; zeros for an ideal one.
+    gravity : ndarray, shape (n,)
+        max |G_i(q)| over the postures, N or N·m.
     """
 
     dt: float
@@ -177,6 +183,7 @@ class ModelScale:
     position_range: np.ndarray
     velocity_noise: np.ndarray
     position_noise: np.ndarray
+    gravity: np.ndarray
 
     @property
     def n_joints(self) -> int:
@@ -259,6 +266,7 @@ def model_scale(robot, dt: float, reference=None, sensor=None, *, samples: int =
         speed = accel = np.full(n, np.nan)
     Ms = [robot.mass_matrix(q) for q in postures]
     max_inertia = np.max([np.diag(M) for M in Ms], axis=0)
+    gravity = np.max([np.abs(robot.gravity(q)) for q in postures], axis=0)
     try:
         Minv = [np.linalg.inv(M) for M in Ms]
     except np.linalg.LinAlgError:
@@ -270,7 +278,7 @@ def model_scale(robot, dt: float, reference=None, sensor=None, *, samples: int =
     lim = robot.limits
     rng_pos = np.array(lim.upper, dtype=float) - np.array(lim.lower, dtype=float)
     return ModelScale(float(dt), D / c, max_inertia, c, np.array(lim.effort, dtype=float), speed, accel,
-                      np.array(lim.velocity, dtype=float), rng_pos, nu_v, nu_e)
+                      np.array(lim.velocity, dtype=float), rng_pos, nu_v, nu_e, gravity)
 
 
 def rate_limit_ratio(gains: dict[str, Any]) -> float:
@@ -344,8 +352,8 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
         w = _knob(name, "bandwidth", k["bandwidth"] if k["bandwidth"] is not None else 0.05 / T, n,
                   lambda x: (x > 0) & (x * T <= 0.25), f"> 0 rad/s and <= 0.25/T = {0.25 / T:.6g} rad/s")
         if name == "pd":
-            return {"kp": w ** 2 * m, "kd": 2 * w * m}
-        return {"kp": 3 * w ** 2 * m, "kd": 3 * w * m, "ki": w ** 3 * m}
+            return {"kp": w ** 2 * m, "kd": 2 * w * m, "gravity_compensation": True}
+        return {"kp": 3 * w ** 2 * m, "kd": 3 * w * m, "ki": w ** 3 * m, "gravity_compensation": True}
     lam = _knob(name, "bandwidth", k["bandwidth"] if k["bandwidth"] is not None else 0.02 / T, n,
                 lambda x: (x > 0) & (x * T <= 0.1), f"> 0 rad/s and <= 0.1/T = {0.1 / T:.6g} rad/s (Λ T ≪ 1)")
     kg = _knob(name, "feedback_ratio", k["feedback_ratio"], n, lambda x: (x > 0) & (x < 1), "in (0, 1)")
@@ -358,12 +366,14 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
         eps = np.where(nu > 0, ke * nu, fallback)
     else:
         eps = ke * nu
-    delta = eps / ke
+    demand = scale.gravity + scale.max_inertia * scale.acceleration_scale(lam)
+    delta = np.maximum(eps / ke, demand * T / (_KAPPA_DELTA * m))
+    eps = np.maximum(eps, 2 * delta)  # the funnel is no narrower than the |s| the demand needs
     out: dict[str, Any] = {"slope": lam, "feedback_gain": kg * m / T, "boundary_layer": delta}
     if name == "model_based":
         return out
     if name == "sliding_mode":
-        out["switching_gain"] = m * delta / T
+        out["switching_gain"] = np.maximum(1.2 * demand, m * delta / T)
         return out
     kb = _knob(name, "finite_time_ratio", k["finite_time_ratio"], n, lambda x: x > 0, "> 0")
     eta = _knob(name, "adaptation_ratio", k["adaptation_ratio"], n, lambda x: (x > 0) & (x < kg),
@@ -396,7 +406,7 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
                       f"{np.nonzero(rho_used * T / (kc * m * eps_used) > 1.0)[0].tolist()}; the gap floor is "
                       f"clipped to ε_∞ and the funnel's gain ρ̂/ε_∞ stays above the cap", RuntimeWarning, stacklevel=3)
     out.update({"funnel_final": eps, "funnel_decay_rate": lam / 2, "funnel_initial_gain": rho0,
-                "funnel_adaptation_rate": eta_col * m / T ** 2,
+                "funnel_adaptation_rate": eta_col * m / T ** 2 * floor ** 2,
                 "funnel_leakage": 2 * drift_leakage(scale, np.ones(n), kg), "funnel_gap_floor": floor})
     return out
 
@@ -439,7 +449,9 @@ def check_rates(name: str, scale: ModelScale, gains: dict[str, Any]) -> None:
         if "deadzone" in comp:
             parts["deadzone_adaptation_rate"] = rate("deadzone_adaptation_rate", 2).max(axis=1)
     if name == "robust_adaptive":
-        parts["funnel_adaptation_rate"] = rate("funnel_adaptation_rate", 0)
+        floor = np.broadcast_to(np.asarray(gains["funnel_gap_floor"] if gains.get("funnel_gap_floor") is not None
+                                           else 1.0, dtype=float), (n,))
+        parts["funnel_adaptation_rate"] = rate("funnel_adaptation_rate", 0) / floor ** 2
     eta = {key: v * T ** 2 / m for key, v in parts.items()}
     total = sum(eta.values())
     bad = total >= a
