@@ -91,6 +91,9 @@ class Robot:
         # Pinocchio fills missing limits with ±max-double; treat those as unbounded
         lower[lower <= -1e300] = -np.inf
         upper[upper >= 1e300] = np.inf
+        # lower >= upper is no range (URDF's default 0, 0 when <limit> omits them, e.g. double_pendulum): unbounded
+        none = lower >= upper
+        lower[none], upper[none] = -np.inf, np.inf
         vel = np.array(model.velocityLimit, dtype=float)
         eff = np.array(model.effortLimit, dtype=float)
         vel[(vel <= 0) | (vel >= 1e300)] = np.inf
