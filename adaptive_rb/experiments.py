@@ -25,7 +25,7 @@ from .controllers import CONTROLLER_NAMES
 from .log import SimResult
 from .metrics import degradations, summarize
 from .presets import Preset, is_preset, load_preset, preset_for_robot
-from .simulate import SimulationDiverged, simulate
+from .simulate import SimulationDiverged
 
 __all__ = ["PAPER_RESULTS", "RunOutcome", "Comparison", "prepare", "default_controllers", "parse_controllers",
            "run_controller", "compare", "joint_units", "format_table", "JSON_SCHEMA"]
@@ -281,14 +281,10 @@ def run_controller(preset: Preset, name: str, progress: bool | None = None) -> R
     """
     sim = preset.simulation
     plant = preset.build_plant()
-    controller = preset.build_controller(name, plant=plant)
-    reference = preset.build_reference()
     t0 = time.perf_counter()
     message = ""
     try:
-        res = simulate(plant, controller, reference, sim["duration"], control_dt=sim["control_dt"],
-                       substeps=sim["substeps"], integrator=sim["integrator"], q0=sim.get("q0"), v0=sim.get("v0"),
-                       progress=progress, controller_name=name)
+        res = preset.simulate(name, plant=plant, progress=progress)
     except SimulationDiverged as exc:
         res, message = exc.result, str(exc)
     wall = time.perf_counter() - t0

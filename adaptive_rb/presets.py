@@ -322,6 +322,38 @@ class Preset:
         return make_controller(name, self.n_joints, self.simulation["control_dt"], robot=plant.robot,
                                plant_truth=plant, **gains)
 
+    def simulate(self, controller: str, *, duration: float | None = None, plant=None, progress: bool | None = None,
+                 compiled: bool | None = None, **gains):
+        """Run controller ``controller`` on this preset: its plant, reference, gains and every
+        simulation setting (duration, control period, substeps, integrator, q0, v0).
+
+        Parameters
+        ----------
+        controller : str
+            A registered controller name; its gains come from ``[controllers.NAME]`` (``gains`` win).
+        duration : float, optional
+            s (default: ``simulation.duration``).
+        plant : Plant, optional
+            Default: :meth:`build_plant`.
+        progress, compiled
+            As for :func:`adaptive_rb.simulate`.
+
+        Returns
+        -------
+        SimResult
+            Raises :class:`adaptive_rb.simulate.SimulationDiverged` (with ``.result``) as
+            :func:`adaptive_rb.simulate` does.
+        """
+        from .simulate import simulate
+
+        sim = self.simulation
+        plant = plant if plant is not None else self.build_plant()
+        ctrl = self.build_controller(controller, plant=plant, **gains)
+        return simulate(plant, ctrl, self.build_reference(), sim["duration"] if duration is None else duration,
+                        control_dt=sim["control_dt"], substeps=sim["substeps"], integrator=sim["integrator"],
+                        q0=sim.get("q0"), v0=sim.get("v0"), progress=progress, controller_name=controller,
+                        compiled=compiled)
+
     # ------------------------------------------------------------ overrides
     def with_overrides(self, overrides: dict[str, Any] | list[str]) -> "Preset":
         """A copy with ``{"plant.friction.coulomb": [12, 8], ...}`` (or ``["KEY=VALUE", ...]``) applied."""

@@ -32,19 +32,14 @@ def run(preset_name: str, controller: str, duration: float, overrides: dict | No
     """One simulation; returns (SimResult, summarize() dict)."""
     from adaptive_rb.metrics import summarize
     from adaptive_rb.presets import load_preset
-    from adaptive_rb.simulate import simulate
 
     p = load_preset(preset_name)
     if overrides:
         p = p.with_overrides(overrides)
-    plant = p.build_plant()
-    ctrl = p.build_controller(controller, plant=plant, **gains)
-    sim = p.simulation
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        res = simulate(plant, ctrl, p.build_reference(), duration, control_dt=sim["control_dt"],
-                       substeps=sim["substeps"], integrator=sim["integrator"], progress=False)
-    return res, summarize(res, sim["transient"])
+        res = p.simulate(controller, duration=duration, progress=False, **gains)
+    return res, summarize(res, p.simulation["transient"])
 
 
 def first_exit(res, transient: float) -> list:

@@ -13,7 +13,6 @@ import argparse
 from adaptive_rb import visualize
 from adaptive_rb.metrics import funnel_violations, rms_error
 from adaptive_rb.presets import load_preset
-from adaptive_rb.simulate import simulate
 
 
 def main(argv=None):
@@ -25,10 +24,8 @@ def main(argv=None):
 
     preset = load_preset("two_link_arm")
     sim = preset.simulation
-    plant = preset.build_plant()
-    controller = preset.build_controller("robust_adaptive", plant=plant)
-    result = simulate(plant, controller, preset.build_reference(), args.duration, control_dt=sim["control_dt"],
-                      substeps=sim["substeps"], integrator=sim["integrator"], controller_name="robust_adaptive")
+    # the true plant (unknown to the controller), the reference, the gains, q0/v0 and the step settings
+    result = preset.simulate("robust_adaptive", duration=args.duration)
 
     transient = min(sim["transient"], 0.5 * args.duration)
     rms = rms_error(result, transient)
