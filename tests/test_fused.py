@@ -31,8 +31,7 @@ def pair(name, n, gains):
     valid = controller_parameters(name)
     gains = {**{k: val for k, val in fast_rates.items() if k in valid}, **gains}
     fast, ref = (make_controller(name, n, 1e-3, **gains) for _ in range(2))
-    ref.fused = False
-    ref.reset()
+    ref.fused = False  # takes effect at the next update, no reset needed
     return fast, ref
 
 
@@ -53,6 +52,7 @@ def test_fused_equals_terms(name, gains, n, seed):
         u_fast, u_ref = fast.update(t, q, v, r), ref.update(t, q, v, r)
         # same formulas; libm vs numpy's tanh/exp/pow and the order of the norm sums differ by ulps
         np.testing.assert_allclose(u_fast, u_ref, rtol=1e-12, atol=1e-12)
+    assert fast.fused_calls == 200 and ref.fused_calls == 0  # the kernel ran on one side only
     df, dr = fast.diagnostics, ref.diagnostics
     assert list(df) == list(dr)
     for key in dr:
@@ -73,6 +73,7 @@ def test_fused_batch_equals_terms_batch(name, gains):
         r = Reference(*(rng.normal(scale=0.1, size=(n,) if k % 2 else (B, n)) for _ in range(3)))
         np.testing.assert_allclose(fast.update(k * 1e-3, q, v, r), ref.update(k * 1e-3, q, v, r),
                                    rtol=1e-12, atol=1e-12)
+    assert fast.fused_calls == 50 and ref.fused_calls == 0
     for key, val in ref.diagnostics.items():
         assert fast.diagnostics[key].shape == val.shape, key
         np.testing.assert_allclose(fast.diagnostics[key], val, rtol=1e-12, atol=1e-12, err_msg=key)
@@ -111,3 +112,21 @@ def test_packed_diagnostics_unpack_to_the_dict():
         np.testing.assert_array_equal(unpacked[key], val, err_msg=key)
     stacked = fast.unpack_diagnostics(*(np.stack([a, a]) for a in packed))
     assert stacked["bound_estimate"].shape == (2, 2, 4) and stacked["u"].shape == (2, 2)
+
+
+def test_switching_fused_off_takes_effect_at_the_next_update():
+    ctrl, _ = pair("robust_adaptive", 3, {})
+    rng = np.random.default_rng(4)
+    steps = inputs(rng, (3,), 6, 0.1)
+    for k, (q, v, r) in enumerate(steps[:3]):
+        ctrl.update(k * 1e-3, q, v, r)
+    assert ctrl.fused_calls == 3
+    ctrl.fused = False
+    for k, (q, v, r) in enumerate(steps[3:], start=3):
+        ctrl.update(k * 1e-3, q, v, r)
+    assert ctrl.fused_calls == 3  # the per-term path ran the last three updates
+    ctrl.fused = True
+    ctrl.update(6e-3, *steps[0])
+    assert ctrl.fused_calls == 4
+    with pytest.raises(ValueError, match=r"RobustAdaptiveController\.fused must be True or False; got 'yes'"):
+        ctrl.fused = "yes"

@@ -1,0 +1,181 @@
+"""Model-scaled gains (adaptive_rb.scaling): tracking with no gains on arms that diverged at the fixed
+defaults, the discrete-time adaptation-rate limit, the relay drift, and the refusals."""
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import adaptive_rb as ar
+from adaptive_rb.controllers import controller_parameters, make_controller
+from adaptive_rb.scaling import model_scale
+
+XY_URDF = str(Path(__file__).resolve().parent.parent / "urdf" / "xy_table.urdf")
+T = 1e-3
+
+pytestmark = pytest.mark.filterwarnings("ignore:.*funnel condition of Remark 3:RuntimeWarning")
+
+
+def rrr_urdf() -> str:
+    """A vertical 3-joint RRR arm (yaw, then two pitch joints under gravity)."""
+    parts = ['<?xml version="1.0"?>', '<robot name="rrr">', '<link name="base"/>']
+    prev, z = "base", 0.0
+    for i, (length, mass) in enumerate([(0.4, 2.0), (0.3, 1.2), (0.2, 0.5)], start=1):
+        axis = "0 0 1" if i == 1 else "0 1 0"
+        parts.append(f'<joint name="j{i}" type="revolute"><parent link="{prev}"/><child link="l{i}"/>'
+                     f'<origin xyz="0 0 {z}"/><axis xyz="{axis}"/>'
+                     f'<limit lower="-2.5" upper="2.5" effort="80" velocity="4"/></joint>')
+        inertia = mass * length ** 2 / 12
+        parts.append(f'<link name="l{i}"><inertial><origin xyz="0 0 {length / 2}"/><mass value="{mass}"/>'
+                     f'<inertia ixx="{inertia}" ixy="0" ixz="0" iyy="{inertia}" iyz="0" izz="1e-3"/>'
+                     f'</inertial></link>')
+        prev, z = f"l{i}", length
+    parts.append("</robot>")
+    return "\n".join(parts)
+
+
+@pytest.fixture(scope="module")
+def arms():
+    return {"z1": ar.load_robot("z1"), "ur10": ar.load_robot("ur10"), "rrr": ar.load_robot(rrr_urdf())}
+
+
+def mid_range_sinusoid(robot):
+    lo = np.where(np.isfinite(robot.limits.lower), robot.limits.lower, -np.pi)
+    hi = np.where(np.isfinite(robot.limits.upper), robot.limits.upper, np.pi)
+    return ar.Sinusoid(0.1 * (hi - lo) / 2, 1.0 + 0.2 * np.arange(robot.nv), offset=(lo + hi) / 2)
+
+
+@pytest.mark.parametrize("arm", ["z1", "ur10", "rrr"])
+@pytest.mark.parametrize("name", ["pd", "adaptive", "robust_adaptive"])
+def test_no_gains_track_without_divergence(arms, arm, name):
+    robot = arms[arm]
+    ref = mid_range_sinusoid(robot)
+    ctrl = make_controller(name, robot.nv, T, robot=robot, reference=ref)
+    res = ar.simulate(ar.Plant(robot), ctrl, ref, 2.0, progress=False)
+    assert res.status == "ok"
+    late = res.t > 0.5
+    rms = np.sqrt(np.mean((res.q - res.q_d)[late] ** 2, axis=0))
+    # measured: worst joint 0.21 of the amplitude (z1 joint4, adaptive laws), ≤ 0.1 on ur10 and the RRR arm
+    assert np.all(rms < 0.3 * ref.amplitude), rms / ref.amplitude
+    # normal regime (after the 0.5 s start-up from rest on a moving reference): |u| within the effort limits
+    assert np.all(np.max(np.abs(res.u[late]), axis=0) <= robot.limits.effort), np.max(np.abs(res.u[late]), axis=0)
+
+
+def test_fixed_defaults_diverge_where_the_scaled_ones_track(arms):
+    robot = arms["ur10"]
+    ref = mid_range_sinusoid(robot)
+    ctrl = make_controller("robust_adaptive", robot.nv, T, scaling="none")
+    with pytest.raises(ar.SimulationDiverged):
+        ar.simulate(ar.Plant(robot), ctrl, ref, 0.2, progress=False)
+
+
+def test_effective_inertia_bounds_the_sampled_loop_on_a_coupled_arm(arms):
+    robot = arms["z1"]
+    scale = model_scale(robot, T)
+    assert scale.coupling > 1.5  # z1 is strongly coupled: the largest M_ii would give λ_max(T M⁻¹ Γ) ≈ 34
+    gain = 0.3 * scale.inertia / T
+    rng = np.random.default_rng(5)  # postures the scaling did not sample
+    for _ in range(20):
+        q = robot.random_state(rng)[0]
+        lam = np.max(np.linalg.eigvals(T * np.linalg.solve(robot.mass_matrix(q), np.diag(gain))).real)
+        assert lam < 2 * 0.3, lam  # κ_Γ = 0.3 at the sampled postures; margin for unsampled ones
+
+
+def test_noise_floor_formula():
+    robot = ar.load_robot(XY_URDF, armature=[16.9, 9.7])
+    sensor = ar.Sensor(2, resolution=1e-7, velocity="difference")
+    scale = model_scale(robot, T, sensor=sensor)
+    np.testing.assert_allclose(scale.noise_floor(10.0), 1e-7 / T + 10.0 * 0.5e-7)  # r/T + Λ r/2
+    gains = make_controller("robust_adaptive", 2, T, robot=robot, sensor=sensor).funnel.boundary.final
+    np.testing.assert_allclose(gains, np.maximum(10 * scale.noise_floor(20.0), gains))  # ε_∞ ≥ 10 ν_s
+
+
+def xy_table_run(compensation, plant_kw, duration, **gains):
+    robot = ar.load_robot(XY_URDF, armature=[16.9, 9.7])
+    ref = ar.Sinusoid([0.01, 0.01], [2.0, 2.5])
+    plant = ar.Plant(robot, **plant_kw)
+    ctrl = make_controller("adaptive", 2, T, robot=robot, reference=ref, compensation=compensation, **gains)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return ar.simulate(plant, ctrl, ref, duration, progress=False)
+
+
+def test_deadzone_only_zero_leakage_is_bounded_at_the_scaled_rate_and_drifts_at_the_presets():
+    dz = {"deadzone": ar.Deadzone(right=[6.0, 3.0], left=[-4.0, -2.0], n_joints=2)}
+    res = xy_table_run(["deadzone"], dz, 10.0, deadzone_leakage=0.0, scaling="model")
+    d_r = res.diagnostics["deadzone_right"]
+    # measured: 4.1 / 2.5 N at 10 s, approaching from below (the width sum only grows: see scaling Notes)
+    assert np.all(d_r.max(axis=0) <= 1.1 * np.array([6.0, 3.0])), d_r.max(axis=0)
+    assert np.all(d_r[-1] > 0.5 * np.array([6.0, 3.0])), d_r[-1]
+    # the preset's rate 4e4 with zero leakage: the excess relay drift r = γT/(2m(2 − a)) ≈ 1/s on Y
+    try:
+        res = xy_table_run(["deadzone"], dz, 10.0, deadzone_leakage=0.0, deadzone_adaptation_rate=4e4,
+                           scaling="model")
+    except ar.SimulationDiverged as exc:  # measured: diverges at t = 4.3 s, the Y estimate past 100 N
+        res = exc.result
+    assert res.diagnostics["deadzone_right"][-1, 1] > 20 * 3.0, res.diagnostics["deadzone_right"][-1]
+
+
+@pytest.mark.parametrize("factor", [0.5, 2.0])
+def test_the_adaptation_rate_limit_is_real(factor):
+    """F̂_c behind a Coulomb-only plant, regressor sgn(q̇_d): the limit is γ T² / m < Γ T / m (Jury)."""
+    m, kappa = np.array([25.9, 12.7]), 0.3
+    rate = np.stack([factor * kappa * m / T ** 2, np.full(2, 1e-9), np.full(2, 1e-9)], axis=1)
+    fr = {"friction": ar.TustinFriction(coulomb=[20.0, 10.0], static=[20.0, 10.0], viscous=0.0,
+                                        stribeck_velocity=1e-3, n_joints=2)}
+    res = xy_table_run(["friction"], fr, 2.0, scaling="none", slope=20.0, feedback_gain=kappa * m / T,
+                       friction_adaptation_rate=rate, friction_leakage=0.0, friction_velocity="desired",
+                       stribeck_velocity=1e-3, bound_adaptation_rate=1e-9, finite_time_gain=1e-9)
+    f_c = res.diagnostics["friction_estimate"][:, :, 0]
+    err = np.abs(f_c[-1] - [20.0, 10.0]) / [20.0, 10.0]
+    if factor < 1:
+        assert np.all(err < 0.1), f_c[-1]  # measured 19.2 / 10.8 N
+    else:
+        assert np.any(err > 0.5), f_c[-1]  # measured 53.7 / 9.8 N, peaks 546 / 333 N
+
+
+def test_a_rate_above_the_limit_is_refused_with_the_key_and_the_limit():
+    robot = ar.load_robot(XY_URDF, armature=[16.9, 9.7])
+    with pytest.raises(ValueError, match=r"adaptive\.deadzone_adaptation_rate at joint 1 is past the discrete-time "
+                                         r"limit.*must be < Γ T/m = 0\.3"):
+        make_controller("adaptive", 2, T, robot=robot, deadzone_adaptation_rate=2e7, scaling="model")
+
+
+@pytest.mark.parametrize("gains, match", [
+    ({"bandwidth": 500.0}, r"adaptive\.bandwidth must be > 0 rad/s and <= 0\.1/T = 100"),
+    ({"feedback_ratio": 1.5}, r"adaptive\.feedback_ratio must be in \(0, 1\)"),
+    ({"adaptation_ratio": 0.5}, r"adaptive\.adaptation_ratio must be in \(0, feedback_ratio\)"),
+    ({"noise_margin": 1.0}, r"adaptive\.noise_margin must be > 1"),
+])
+def test_bad_knobs_are_named(gains, match):
+    robot = ar.load_robot(XY_URDF, armature=[16.9, 9.7])
+    with pytest.raises(ValueError, match=match):
+        make_controller("adaptive", 2, T, robot=robot, **gains)
+
+
+def test_knob_without_a_robot_is_refused():
+    with pytest.raises(ValueError, match=r"pd\.bandwidth is a model-scaled knob, but no robot= is given"):
+        make_controller("pd", 2, T, bandwidth=20.0)
+
+
+def test_explicit_si_gain_overrides_one_key_and_knobs_are_parameters():
+    robot = ar.load_robot(XY_URDF, armature=[16.9, 9.7])
+    scaled = make_controller("pd", 2, T, robot=robot)
+    np.testing.assert_allclose(scaled.kp, (0.05 / T) ** 2 * np.array([25.9, 12.7]))  # ω² m
+    mixed = make_controller("pd", 2, T, robot=robot, kp=5.0, bandwidth=10.0)
+    np.testing.assert_allclose(mixed.kp, 5.0)
+    np.testing.assert_allclose(mixed.kd, 2 * 10.0 * np.array([25.9, 12.7]))
+    params = controller_parameters("robust_adaptive")
+    assert "funnel_cap_ratio" in params and "scaling" in params and "feedback_gain" in params
+    assert params["feedback_gain"].default == 10.0 and params["slope"].unit == "1/s"
+
+
+def test_scaled_funnel_is_floored_and_continuous_at_the_boundary():
+    robot = ar.load_robot(XY_URDF, armature=[16.9, 9.7])
+    ctrl = make_controller("robust_adaptive", 2, T, robot=robot)
+    fu = ctrl.funnel
+    assert fu.gap_floor is not None
+    # the gain at the floor is κ_cap m / T = 0.5 m/T while ρ̂ = ρ̂(0)
+    np.testing.assert_allclose(fu.initial_gain / (fu.gap_floor * fu.boundary.final), 0.5 * np.array([25.9, 12.7]) / T)
