@@ -167,7 +167,8 @@ def test_a_robot_too_weak_to_hold_itself_is_refused(tmp_path):
 
 def test_gripper_lock_can_be_overridden_and_prismatic_units(tmp_path):
     path = _write(tmp_path, _urdf(
-        '<joint name="lift" type="prismatic"><axis xyz="0 0 1"/><limit lower="0" upper="0.2" effort="100" velocity="1"/>',
+        '<joint name="lift" type="prismatic"><axis xyz="0 0 1"/>'
+        '<limit lower="0" upper="0.2" effort="100" velocity="1"/>',
         '<joint name="gripper_slide" type="prismatic"><axis xyz="1 0 0"/>'
         '<limit lower="0" upper="0.04" effort="10" velocity="0.1"/>'))
     data = default_preset(path)
