@@ -392,7 +392,9 @@ class AdaptiveController(SlidingLawController):
     deadzone : DeadzoneInverse, optional
         None: no deadzone inverse.
 
-    See :class:`SlidingLawController` for update, diagnostics and batching.
+    See Also
+    --------
+    SlidingLawController : update, diagnostics and batching.
     """
 
     _owner = "AdaptiveController"
