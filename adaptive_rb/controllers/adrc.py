@@ -82,7 +82,8 @@ class ADRCController:
     (separation), which is unstable at ω_c T = 1; ω_c T ≤ 0.25 is required. The controller
     is exactly the nominal inverse, so a mismatch b/b_0 = J_n/J feeds (b − b_0) u into f;
     the sampled loop at ω_c T = 0.05 was checked stable for 0.5 ≤ J_n/J ≤ 3 at every
-    ω_o T in [0.1, 1] (at 0.2 it diverges for ω_o T ≤ 0.1, at 5 for ω_o T ≤ 0.25).
+    ω_o T in [0.1, 1]; it diverges at J_n/J = 0.2 for ω_o T = 0.1 and at J_n/J = 5 for
+    ω_o T = 0.1, 0.2, 0.25 and 1).
 
     ``update`` accepts ``(n,)`` or ``(B, n)`` inputs. Diagnostics ``e`` (q − q_d), ``z1``, ``z2``,
     ``z3`` (f̂, m/s² or rad/s²), ``disturbance_estimate`` (−z_3/b_0: the external force it
