@@ -256,3 +256,55 @@ def test_gain_matched_feedback_gain_is_gamma_plus_rho0_over_eps_on_the_xy_table(
 def test_gain_matched_refuses_an_incomplete_or_bad_table(bad, match):
     with pytest.raises(ValueError, match=match):
         gain_matched_gains(bad)
+
+
+# --- the registry ---------------------------------------------------------------------------------------------
+
+def test_registry_builds_the_gain_matched_adaptive_law_from_a_robust_adaptive_table():
+    from adaptive_rb.controllers import AdaptiveController, make_controller
+
+    preset = load_preset("xy_table")
+    xy_table = preset.build_robot()  # with the preset's armature (M = 25.9, 12.7 kg)
+    table = preset.gains("robust_adaptive")
+    ctrl = make_controller("adaptive_gain_matched", 2, T, robot=xy_table, **table)
+    assert type(ctrl) is AdaptiveController
+    np.testing.assert_allclose(ctrl.feedback.feedback_gain,
+                               np.asarray(table["feedback_gain"]) + np.asarray(table["funnel_initial_gain"])
+                               / table["funnel_final"], rtol=1e-15)
+    same = make_controller("adaptive", 2, T, robot=xy_table, **gain_matched_gains(table))
+    rng = np.random.default_rng(1)
+    for k in range(30):
+        q, v = rng.normal(scale=1e-4, size=2), rng.normal(scale=1e-4, size=2)
+        ref = Reference(*(rng.normal(scale=1e-4, size=2) for _ in range(3)))
+        np.testing.assert_array_equal(ctrl.update(k * T, q, v, ref), same.update(k * T, q, v, ref))
+    check_controller(ctrl)
+    # the matched Γ is checked against the sampled loop's limit Γ T/m < 2: the bare URDF (M = 9, 3 kg) fails it
+    with pytest.raises(ValueError, match=r"adaptive\.feedback_gain at joint 1 gives Γ T/m = 8\.33"):
+        make_controller("adaptive_gain_matched", 2, T, robot=_bare_xy_table(), **table)
+
+
+def _bare_xy_table():
+    from adaptive_rb.model import data_dir
+
+    return ar.load_robot(str(data_dir("urdf") / "xy_table.urdf"))
+
+
+def test_registry_scales_the_nominal_inertia_to_the_largest_m_ii_along_the_reference(two_link_arm):
+    from adaptive_rb.controllers import make_controller
+
+    ref = ar.Sinusoid([0.8, 1.2], [0.5, 0.7], offset=[0.0, 0.3])
+    fine = ref.sample(np.linspace(0.0, 20.0, 4001)).q
+    m_ii = np.array([np.diag(two_link_arm.mass_matrix(q)) for q in fine])
+    for name in ("dob", "adrc"):
+        ctrl = make_controller(name, 2, T, robot=two_link_arm, reference=ref)
+        # M̄ from the registry's sampling of the reference; a 5x finer grid moves the maximum by < 0.1 %
+        np.testing.assert_allclose(ctrl.nominal_inertia, m_ii.max(axis=0), rtol=1e-3)
+        assert m_ii[:, 0].max() > 1.2 * m_ii[:, 0].min()  # M_11 varies along the reference: the max matters
+        np.testing.assert_allclose(ctrl.control_bandwidth, 0.05 / T)
+        check_controller(ctrl)
+    with pytest.warns(RuntimeWarning, match="nominal_inertia takes the fixed default"):
+        make_controller("dob", 2, T, robot=two_link_arm, scaling="none")
+    with pytest.raises(ValueError, match=r"dob\.scaling='model' needs robot="):
+        make_controller("dob", 2, T, scaling="model")
+    with pytest.raises(ValueError, match="controller 'adrc' has no gain 'damping'"):
+        make_controller("adrc", 2, T, nominal_inertia=1.0, damping=1.0)

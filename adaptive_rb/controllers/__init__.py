@@ -16,16 +16,20 @@ from ..terms import (BoundAdaptation, DeadzoneInverse, FiniteTimeTerm, FrictionC
                      FunnelCompensator)
 from .adaptive import (AdaptiveController, AdaptiveState, RobustAdaptiveController, SlidingLawController,
                        SlidingModeController)
+from ._baselines import BASELINE_DEFAULTS, BASELINE_INFO, BASELINE_NAMES, baseline_knob_keys, build_baseline
+from .adrc import ADRCController
 from .base import Controller, check_controller
+from .dob import DisturbanceObserverController
 from .model_based import ModelBasedController
 from .pd import PDController, PIDController
 
 __all__ = ["Controller", "check_controller", "PDController", "PIDController", "ModelBasedController",
            "SlidingModeController", "SlidingLawController", "AdaptiveController", "RobustAdaptiveController",
            "AdaptiveState", "CONTROLLER_NAMES", "make_controller", "controller_parameters", "controller_defaults",
-           "Parameter"]
+           "Parameter", "DisturbanceObserverController", "ADRCController"]
 
-CONTROLLER_NAMES = ("pd", "pid", "model_based", "sliding_mode", "adaptive_no_comp", "adaptive", "robust_adaptive")
+CONTROLLER_NAMES = ("pd", "pid", "model_based", "sliding_mode", "adaptive_no_comp", "adaptive", "robust_adaptive",
+                    *BASELINE_NAMES)
 
 COMPENSATIONS = ("friction", "deadzone")
 
@@ -57,6 +61,8 @@ _DEFAULTS: dict[str, dict[str, Any]] = {
     "adaptive_no_comp": _ADAPTIVE_CORE,
     "adaptive": {**_ADAPTIVE_CORE, **_COMP},
     "robust_adaptive": {**_ADAPTIVE_CORE, **_COMP, **_FUNNEL},
+    **BASELINE_DEFAULTS,
+    "adaptive_gain_matched": {**_ADAPTIVE_CORE, **_COMP, **_FUNNEL},  # a robust_adaptive table, mapped
 }
 
 _SCALING_CHOICES = ("auto", "model", "none")
@@ -99,6 +105,7 @@ _INFO: dict[str, tuple[str, str]] = {
     "funnel_initial_gain": ("N or N·m", "ρ̂(0)"),
     "funnel_gap_floor": ("1", "c: the gap max(F − |s|, c ε_∞) (None: the paper's Remark 4); per joint"),
     "scaling": ("-", "'auto', 'model' (gains from robot=) or 'none' (the fixed defaults)"),
+    **BASELINE_INFO,
 }
 
 
@@ -125,7 +132,7 @@ def controller_parameters(name: str) -> dict[str, Parameter]:
     if name not in _DEFAULTS:
         raise unknown_name("controller", name, CONTROLLER_NAMES)
     out = {key: Parameter(default, *_INFO[key]) for key, default in _DEFAULTS[name].items()}
-    for key in knob_keys(name):
+    for key in baseline_knob_keys(name):
         default, unit, meaning = KNOBS[key]
         out[key] = Parameter(default, unit, meaning)
     out["scaling"] = Parameter("auto", *_INFO["scaling"])
@@ -304,6 +311,8 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
             close = difflib.get_close_matches(key, list(params), n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise ValueError(f"controller {name!r} has no gain {key!r}{hint} Valid keys: {', '.join(sorted(params))}")
+    if name in BASELINE_NAMES:
+        return build_baseline(name, n_joints, dt, robot, plant_truth, reference, sensor, dict(gains))
     g = _resolve_gains(name, n_joints, dt, robot, plant_truth, reference, sensor, dict(gains))
     n = n_joints
     if name in ("pd", "pid"):

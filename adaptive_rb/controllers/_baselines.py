@@ -1,0 +1,92 @@
+"""Registry entries of the servo baselines ``dob``, ``adrc`` and ``adaptive_gain_matched``.
+
+:func:`adaptive_rb.controllers.make_controller` hands these names to :func:`build_baseline`.
+The model-scaled default of the observers' nominal inertia is J_n,i = M̄_i = max M_ii(q)
+(:func:`adaptive_rb.scaling.model_scale`, over the reference's postures when one is given);
+their bandwidths default to fractions of 1/T (:mod:`.dob`, :mod:`.adrc`).
+"""
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+from ..scaling import knob_keys
+from .adrc import ADRCController
+from .dob import DisturbanceObserverController
+from .gain_matched import gain_matched_gains
+
+__all__ = ["BASELINE_NAMES", "BASELINE_DEFAULTS", "BASELINE_INFO", "baseline_knob_keys", "build_baseline"]
+
+BASELINE_NAMES = ("dob", "adrc", "adaptive_gain_matched")
+
+# key -> fixed default (no model). None bandwidths: from T (0.05/T; ω_Q = 0.2/T, ω_o = 0.25/T).
+BASELINE_DEFAULTS: dict[str, dict[str, Any]] = {
+    "dob": {"nominal_inertia": 1.0, "control_bandwidth": None, "observer_bandwidth": None, "damping": 1.0},
+    "adrc": {"nominal_inertia": 1.0, "control_bandwidth": None, "observer_bandwidth": None},
+}
+
+BASELINE_INFO: dict[str, tuple[str, str]] = {
+    "nominal_inertia": ("kg or kg·m²", "J_n of the nominal model J_n q̈ = u − d (model: M̄ = max M_ii(q)); b_0 = 1/J_n"),
+    "control_bandwidth": ("rad/s", "ω_c of the outer loop: K_p = J_n ω_c², K_d = 2ζ J_n ω_c (None: 0.05/T)"),
+    "observer_bandwidth": ("rad/s", "ω_Q of the Q-filter (dob, None: 0.2/T, 0: off) or ω_o of the ESO (adrc, "
+                                    "None: 0.25/T)"),
+    "damping": ("1", "ζ of the outer loop"),
+}
+
+_SCALING_CHOICES = ("auto", "model", "none")
+_ROBOT_ATTRS = ("nv", "mass_matrix", "limits", "random_state", "neutral")
+
+
+def baseline_knob_keys(name: str) -> tuple[str, ...]:
+    """The dimensionless keys of controller ``name`` (none for dob and adrc; robust_adaptive's for the matched law)."""
+    if name in ("dob", "adrc"):
+        return ()
+    return knob_keys("robust_adaptive" if name == "adaptive_gain_matched" else name)
+
+
+def _model(robot, plant_truth):
+    if robot is not None:
+        return robot
+    if isinstance(plant_truth, dict):
+        return plant_truth.get("robot")
+    return getattr(plant_truth, "robot", None)
+
+
+def build_baseline(name: str, n: int, dt: float, robot, plant_truth, reference, sensor, gains: dict[str, Any]):
+    """Build ``dob``, ``adrc`` or ``adaptive_gain_matched`` from validated gain keys (see ``make_controller``)."""
+    from . import _resolve_gains, make_controller  # the registry's resolution of robust_adaptive's gains
+
+    model = _model(robot, plant_truth)
+    if name == "adaptive_gain_matched":
+        g = gain_matched_gains(_resolve_gains("robust_adaptive", n, dt, robot, plant_truth, reference, sensor,
+                                              dict(gains)))
+        full = model is not None and all(hasattr(model, a) for a in _ROBOT_ATTRS)
+        # every SI key is given: "model" changes none of them, but checks Γ T/m < 2 and the rates at the new Γ
+        return make_controller("adaptive", n, dt, robot, plant_truth, reference=reference, sensor=sensor,
+                               scaling="model" if full else "none", **g)
+    scaling = gains.pop("scaling", "auto")
+    if scaling not in _SCALING_CHOICES:
+        raise ValueError(f"{name}.scaling must be one of {_SCALING_CHOICES}; got {scaling!r}")
+    if model is not None and not all(hasattr(model, a) for a in _ROBOT_ATTRS):
+        if scaling == "model":
+            raise ValueError(f"{name}: the model-scaled nominal inertia needs an adaptive_rb Robot (mass_matrix, "
+                             f"limits, random_state, neutral); got {model!r}")
+        model = None
+    if scaling == "auto":
+        scaling = "model" if model is not None and "nominal_inertia" not in gains else "none"
+    g = {**BASELINE_DEFAULTS[name], **gains}
+    if scaling == "model":
+        if model is None:
+            raise ValueError(f"{name}.scaling='model' needs robot= (J_n = max M_ii(q) from its inertia); got None")
+        if getattr(model, "nv", None) != n:
+            raise ValueError(f"{name}: robot {getattr(model, 'name', model)!r} has nv = {getattr(model, 'nv', None)}, "
+                             f"but n_joints = {n}")
+        if "nominal_inertia" not in gains:
+            from ..scaling import model_scale
+            g["nominal_inertia"] = model_scale(model, dt, reference=reference).max_inertia
+    elif model is not None and "nominal_inertia" not in gains:
+        warnings.warn(f"{name}: robot= is given with scaling='none', so nominal_inertia takes the fixed default "
+                      f"{BASELINE_DEFAULTS[name]['nominal_inertia']}, not the model's M̄; pass scaling='model' to "
+                      f"scale it", RuntimeWarning, stacklevel=3)
+    cls = DisturbanceObserverController if name == "dob" else ADRCController
+    return cls(n, dt, **g)
