@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import signal
 import sys
 import time
 from typing import Sequence
@@ -153,22 +152,13 @@ def _warn_unhealthy(outcomes) -> None:
 def _exit_code(statuses, strict: bool) -> int:
     """0 healthy (or degraded without --strict), 1 a diverged, failed or (with --strict) degraded run,
     128 + the signal number when interrupted (130 for Ctrl-C, 143 for SIGTERM)."""
+    from ._interrupt import exit_code, terminated
+
     statuses = list(statuses)
-    if "interrupted" in statuses or _SIGNAL["received"] is not None:
-        return 128 + (_SIGNAL["received"] or signal.SIGINT)
+    if "interrupted" in statuses or terminated():
+        return exit_code()
     bad = {"diverged", "error"} | ({"degraded"} if strict else set())
     return 1 if any(s in bad for s in statuses) else 0
-
-
-#: The signal that interrupted the command (None: not interrupted by SIGTERM).
-_SIGNAL: dict = {"received": None}
-
-
-def _on_sigterm(signum, frame):
-    """SIGTERM (what ``timeout`` and batch schedulers send) ends the command like Ctrl-C: what was
-    finished is written, marked interrupted."""
-    _SIGNAL["received"] = signum
-    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def _cmd_run(args) -> int:
@@ -374,23 +364,19 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``adaptive-rb``; returns the exit code."""
+    from ._interrupt import exit_code, terminate_as_interrupt
+
     parser = build_parser()
     args = parser.parse_args(argv)
-    _SIGNAL["received"] = None
-    previous = None
-    with contextlib.suppress(ValueError):  # signal handlers can be set only in the main thread
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
-    try:
-        return int(args.func(args) or 0)
-    except UsageError as exc:
-        _err(f"adaptive-rb {args.command}: error: {exc}")
-        return 2
-    except KeyboardInterrupt:
-        _err("interrupted")
-        return 128 + (_SIGNAL["received"] or signal.SIGINT)
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+    with terminate_as_interrupt():
+        try:
+            return int(args.func(args) or 0)
+        except UsageError as exc:
+            _err(f"adaptive-rb {args.command}: error: {exc}")
+            return 2
+        except KeyboardInterrupt:
+            _err("interrupted")
+            return exit_code()
 
 
 if __name__ == "__main__":  # pragma: no cover

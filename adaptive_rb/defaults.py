@@ -23,7 +23,7 @@ import pinocchio as pin
 from ._validate import unknown_name
 from .model import Robot, load_example_robot, load_robot
 
-__all__ = ["Defaults", "derive_defaults", "default_preset", "preset_toml", "DEFAULT_CONTROLLERS"]
+__all__ = ["Defaults", "derive_defaults", "default_preset", "preset_for_robot", "preset_toml", "DEFAULT_CONTROLLERS"]
 
 DEFAULT_CONTROLLERS = ("pd", "pid", "adaptive", "robust_adaptive")
 
@@ -126,6 +126,22 @@ def default_preset(source: str | os.PathLike, lock_joints: Sequence[str] | None 
     - Simulation: 10 s, 1 kHz control, RK4, 2 s transient; q0 defaults to the reference at t = 0.
     """
     return derive_defaults(source, lock_joints, name).data
+
+
+def preset_for_robot(source: str | os.PathLike, lock_joints: Sequence[str] | None = None):
+    """The default preset of any robot (:func:`default_preset`), validated as a :class:`~adaptive_rb.presets.Preset`.
+
+    Parameters
+    ----------
+    source : str or path
+        An example-robot-data name or a URDF file path.
+    lock_joints : sequence of str, optional
+        None: finger and gripper joints are locked.
+    """
+    from .presets import _validated
+
+    data = default_preset(source, lock_joints)
+    return _validated(data["name"], Path(f"<default preset of {source}>"), data)
 
 
 # ---------------------------------------------------------------------------- robot

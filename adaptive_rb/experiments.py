@@ -24,7 +24,8 @@ import numpy as np
 from .controllers import CONTROLLER_NAMES
 from .log import SimResult
 from .metrics import degradations, summarize
-from .presets import Preset, is_preset, load_preset, preset_for_robot
+from .defaults import preset_for_robot
+from .presets import Preset, is_preset, load_preset
 from .simulate import SimulationDiverged
 
 __all__ = ["PAPER_RESULTS", "RunOutcome", "Comparison", "prepare", "default_controllers", "parse_controllers",
@@ -203,7 +204,7 @@ def prepare(preset: str | Path | Preset, overrides: Sequence[str] = (), duration
     preset : str, path or Preset
         A name in ``robots/`` or a TOML path; or a robot without a preset (an
         example-robot-data name or a URDF path), which gets
-        :func:`adaptive_rb.presets.preset_for_robot`: a default plant and reference and the
+        :func:`adaptive_rb.defaults.preset_for_robot`: a default plant and reference and the
         model-scaled gains.
     lock_joints : sequence of str, optional
         Joints to lock (``robot.lock_joints``); for a robot without a preset, None locks its

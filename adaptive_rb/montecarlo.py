@@ -671,13 +671,15 @@ def main(args) -> int:
     except (ValueError, FileNotFoundError) as exc:
         print(f"adaptive-rb montecarlo: error: {exc}", file=sys.stderr)
         return 2
+    from ._interrupt import exit_code
+
     summary = study.summary()
     s = study.settings
     if args.plot and s["runs_completed"]:
         plot_study(study, args.plot)
         summary["plot"] = str(args.plot)
     diverged = sum(st["failures"]["diverged"] for st in study.stats.values())
-    code = 128 + (_interrupt_signal() or 2) if s["interrupted"] else (1 if diverged else 0)
+    code = exit_code() if s["interrupted"] else (1 if diverged else 0)
     if s["interrupted"]:
         print(f"adaptive-rb montecarlo: interrupted: {s['runs_completed']} of {s['runs']} plants finished; "
               f"reporting those", file=sys.stderr)
@@ -700,12 +702,6 @@ def main(args) -> int:
     if "plot" in summary:
         print(f"  plot: {summary['plot']}")
     return code
-
-
-def _interrupt_signal() -> int | None:
-    from .cli import _SIGNAL
-
-    return _SIGNAL["received"]
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -26,7 +26,7 @@ else:  # pragma: no cover
 from ._validate import unknown_name
 from .model import Robot, data_dir, load_example_robot, load_robot
 
-__all__ = ["Preset", "load_preset", "preset_names", "preset_for_robot", "is_preset", "SCHEMA", "parse_override"]
+__all__ = ["Preset", "load_preset", "preset_names", "is_preset", "SCHEMA", "parse_override"]
 
 # kind: "vec" per joint (n,), "mat" per joint (n, k), "float", "int", "str", "strlist"
 SCHEMA: dict[str, Any] = {
@@ -535,22 +535,6 @@ def _validated(name: str, path: Path, data: dict, robot: Robot | None = None) ->
 def is_preset(spec: str | Path) -> bool:
     """Whether ``spec`` names a preset (a shipped name or a ``.toml`` path) rather than a robot."""
     return Path(spec).suffix == ".toml" or str(spec) in preset_names()
-
-
-def preset_for_robot(source: str | Path, lock_joints=None) -> Preset:
-    """The default preset of any robot (:func:`adaptive_rb.defaults.default_preset`), validated.
-
-    Parameters
-    ----------
-    source : str or path
-        An example-robot-data name or a URDF file path.
-    lock_joints : sequence of str, optional
-        None: finger and gripper joints are locked.
-    """
-    from .defaults import default_preset
-
-    data = default_preset(source, lock_joints)
-    return _validated(data["name"], Path(f"<default preset of {source}>"), data)
 
 
 def load_preset(name_or_path: str | Path) -> Preset:
