@@ -126,7 +126,7 @@ def _joint_markers(robot: Robot, links: set[int] | None = None) -> pin.GeometryM
                 continue
             z = np.asarray(end) / length
             rot = pin.Quaternion.FromTwoVectors(np.array([0.0, 0.0, 1.0]), z).matrix()
-            add(f"link_capsule_{i}_{c}", i, pin.SE3(rot, 0.5 * np.asarray(end)), coal.Capsule(0.015, 0.5 * length))
+            add(f"link_capsule_{i}_{c}", i, pin.SE3(rot, 0.5 * np.asarray(end)), coal.Capsule(0.015, length))
     return geom
 
 

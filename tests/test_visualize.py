@@ -30,19 +30,59 @@ def xy_html(xy_run, tmp_path_factory):
     return path.read_text()
 
 
+def block(text: str, name: str) -> str:
+    m = re.search(rf'<script type="application/[a-z-]+" id="{name}"[^>]*>(.*?)</script>', text, re.S)
+    assert m, f"no {name} block"
+    return m.group(1)
+
+
 def scene_commands(text: str) -> list[dict]:
-    m = re.search(r'<script type="application/json" id="meshcat-commands">(.*?)</script>', text, re.S)
-    assert m, "no meshcat command block"
-    return [umsgpack.unpackb(base64.b64decode(c)) for c in json.loads(m.group(1).replace("<\\/", "</"))]
+    """The scene's meshcat commands, then the animation's (the page replays them in that order)."""
+    return [umsgpack.unpackb(c) for name in ("meshcat-commands", "meshcat-animation")
+            for c in visualize.unpack_commands(block(text, name))]
+
+
+def shared_ghost(text: str) -> dict:
+    return json.loads(block(text, "meshcat-shared").replace("<\\/", "</"))
+
+
+def replay_data(text: str) -> dict:
+    return json.loads(block(text, "replay-data").replace("<\\/", "</"))
+
+
+def f32(b64: str) -> np.ndarray:
+    return np.frombuffer(base64.b64decode(b64), dtype=np.float32)
 
 
 def test_html_is_self_contained(xy_html):
     assert "MeshCat.Viewer" in xy_html and "handle_command_bytearray" in xy_html  # the viewer is inlined
     assert not re.search(r"<script[^>]+src=", xy_html)
     assert not re.search(r"<link[^>]+href=", xy_html)
-    png = re.search(r'id="signals"[^>]*src="data:image/png;base64,([A-Za-z0-9+/=]+)"', xy_html)
-    assert png and base64.b64decode(png.group(1))[:8] == b"\x89PNG\r\n\x1a\n"
-    assert len(png.group(1)) > 20_000  # a real figure, not a placeholder
+    assert not re.search(r"https?://[^\s\"']*\.(js|css)", block(xy_html, "replay-data"))
+    assert "DecompressionStream" in xy_html and "animator.time" in xy_html  # the page's own plot script
+
+
+def test_replay_plot_data_is_the_log(xy_html, xy_run):
+    """Each plotted point is the min and max of its slice of the log; the cursor values are the frames' samples."""
+    _, res = xy_run
+    data = replay_data(xy_html)
+    t = f32(data["t"])
+    assert len(t) == min(visualize.PLOT_BUCKETS, res.n_steps) and np.all(np.diff(t) > 0)
+    frames = visualize._frames(res, 30)
+    assert data["nframes"] == len(frames) and data["fps"] == 30
+    for j, joint in enumerate(data["joints"]):
+        axes = {a["signal"]: a for a in joint["axes"]}
+        assert set(axes) == {"e", "s", "u"}
+        e = axes["e"]["series"][0]
+        lo, hi = f32(e["lo"]), f32(e["hi"])
+        # xy_table is prismatic: e in mm; the envelope bounds every sample and reaches its extremes
+        np.testing.assert_allclose(hi.max(), 1e3 * res.error[:, j].max(), rtol=1e-6)
+        np.testing.assert_allclose(lo.min(), 1e3 * res.error[:, j].min(), rtol=1e-6)
+        assert np.all(lo <= hi)
+        np.testing.assert_allclose(f32(axes["e"]["frame"]), 1e3 * res.error[frames, j], rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(f32(axes["u"]["frame"]), res.u[frames, j], rtol=1e-6, atol=1e-6)
+        assert "[mm]" in axes["e"]["label"] and "[N]" in axes["u"]["label"] and "[m/s]" in axes["s"]["label"]
+        assert axes["s"]["log"] and [s["name"] for s in axes["s"]["series"]] == ["|s|", "F(t)"]
 
 
 def test_html_holds_the_robot_geometry_and_the_ghost(xy_html, xy_run):
@@ -57,12 +97,15 @@ def test_html_holds_the_robot_geometry_and_the_ghost(xy_html, xy_run):
     assert (base["width"], base["height"], base["depth"]) == pytest.approx((0.40, 0.40, 0.02))
     colours = {o["materials"][0]["color"] for p, o in objects.items() if p.startswith("/meshcat/robot/")}
     assert BLUE in colours and ORANGE in colours
-    ghosts = [o for p, o in objects.items() if p.startswith("/meshcat/reference/")]
+    # the ghost shares the robot's geometry: no second copy is sent, the page pairs the nodes
+    assert not [p for p in objects if p.startswith("/meshcat/reference/")]
+    shared = shared_ghost(xy_html)
     moving = [g for g in robot.visual_model.geometryObjects if g.parentJoint != 0]
-    assert len(ghosts) == len(moving) >= 2
-    for g in ghosts:
-        mat = g["materials"][0]
-        assert mat["transparent"] and mat["opacity"] == pytest.approx(visualize.GHOST_COLOR[3])
+    assert sorted(shared["pairs"]) == sorted([f"/meshcat/reference/visuals/{g.name}", f"/meshcat/robot/visuals/{g.name}"]
+                                             for g in moving)
+    assert len(moving) >= 2 and shared["color"][3] == pytest.approx(visualize.GHOST_COLOR[3])
+    ghost_moves = {c["path"] for c in scene_commands(xy_html) if c["type"] == "set_transform"}
+    assert all(g in ghost_moves for g, _ in shared["pairs"])  # and its own pose
 
 
 def test_animation_follows_q_and_the_ghost_follows_q_d(xy_html, xy_run):
@@ -91,7 +134,7 @@ def test_animation_follows_q_and_the_ghost_follows_q_d(xy_html, xy_run):
     np.testing.assert_allclose((pos("robot") - pos("reference"))[:, :2], res.error[frames], atol=1e-12)
 
 
-def test_robot_without_visuals_gets_joint_markers(tmp_path):
+def test_robot_without_visuals_gets_joint_markers_and_link_capsules(tmp_path):
     urdf = """<robot name="bare">
       <link name="base"/><link name="l1"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01"
         ixy="0" ixz="0" iyz="0"/></inertial></link>
@@ -103,9 +146,11 @@ def test_robot_without_visuals_gets_joint_markers(tmp_path):
 
     visualize.build_scene(meshcat.Visualizer(window=rec), robot)
     objects = [umsgpack.unpackb(c) for c in rec.commands()]
-    spheres = [c for c in objects if c["type"] == "set_object" and c["object"]["geometries"][0]["type"]
-               == "SphereGeometry"]
-    assert len(spheres) == 2  # the robot's marker and the ghost's
+    kinds = [c["object"]["geometries"][0]["type"] for c in objects if c["type"] == "set_object"
+             and c["object"]["geometries"]]
+    assert kinds.count("SphereGeometry") == 2  # the robot's marker and the ghost's
+    # a leaf link's capsule runs to twice its centre of mass; l1's is at the origin: no capsule
+    assert kinds.count("BufferGeometry") == 0
 
 
 def test_recorder_delete_drops_a_subtree():
@@ -244,3 +289,55 @@ def test_a_failed_html_write_keeps_the_old_page(xy_run, tmp_path):
         visualize.export_html(res, robot, path, title="run \ud800")
     assert path.read_bytes() == old
     assert [p.name for p in tmp_path.iterdir()] == ["r.html"]
+
+
+MESHY = """<robot name="meshy">
+  <link name="base"><visual><geometry><mesh filename="meshes/base.stl"/></geometry></visual></link>
+  <link name="l1"><inertial><mass value="1"/><origin xyz="0 0 0.1"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><geometry><mesh filename="meshes/l1.dae"/></geometry></visual></link>
+  <link name="l2"><inertial><mass value="1"/><origin xyz="0.1 0 0"/>
+    <inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><geometry><mesh filename="package://nowhere/l2.stl"/></geometry></visual></link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="10" velocity="5"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0 0 0.3"/><axis xyz="0 1 0"/>
+    <limit lower="-3" upper="3" effort="10" velocity="5"/></joint>
+</robot>"""
+
+
+def test_missing_meshes_warn_by_name_and_the_links_become_capsules(tmp_path):
+    import coal
+    import trimesh
+
+    (tmp_path / "meshes").mkdir()
+    trimesh.creation.box((0.2, 0.2, 0.05)).export(tmp_path / "meshes" / "base.stl")  # this one exists
+    (tmp_path / "meshy.urdf").write_text(MESHY)
+    robot = load_robot(str(tmp_path / "meshy.urdf"))
+    with pytest.warns(UserWarning, match=r"2 mesh file\(s\) not found.*meshes/l1.dae, package://nowhere/l2.stl"):
+        geom = visualize._visual_model(robot)
+    names = [g.name for g in geom.geometryObjects]
+    assert any(g.meshPath.endswith("base.stl") for g in geom.geometryObjects)  # the mesh that exists is kept
+    capsules = {g.name: g for g in geom.geometryObjects if isinstance(g.geometry, coal.Capsule)}
+    assert sorted(capsules) == ["link_capsule_1_0", "link_capsule_2_0"], names
+    # each capsule spans its link: l1 from j1 to j2 (0.3 m up), the leaf l2 to twice its centre of mass
+    q = np.array([0.4, -0.7])
+    data, gdata = robot.model.createData(), geom.createData()
+    pin.forwardKinematics(robot.model, data, q)
+    pin.updateGeometryPlacements(robot.model, data, geom, gdata)
+    for name, start, end in (("link_capsule_1_0", data.oMi[1].translation, data.oMi[2].translation),
+                             ("link_capsule_2_0", data.oMi[2].translation, data.oMi[2].act(np.array([0.2, 0, 0])))):
+        g = capsules[name]
+        placement = gdata.oMg[geom.getGeometryId(name)]
+        axis = placement.rotation[:, 2]
+        half = g.geometry.halfLength
+        np.testing.assert_allclose(placement.translation - half * axis, start, atol=1e-12)
+        np.testing.assert_allclose(placement.translation + half * axis, end, atol=1e-12)
+    # the replay warns too, and its scene holds the existing mesh and the capsules, drawn
+    from fake_logs import big_result
+
+    with pytest.warns(UserWarning, match=r"mesh file\(s\) not found"):
+        page = visualize.export_html(big_result(200, 0, "x"), robot, tmp_path / "m.html").read_text()
+    paths = {c["path"] for c in scene_commands(page) if c["type"] == "set_object"}
+    assert {"/meshcat/robot/visuals/link_capsule_1_0", "/meshcat/robot/visuals/link_capsule_2_0",
+            "/meshcat/robot/visuals/base_0"} <= paths
