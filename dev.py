@@ -5,6 +5,8 @@
     python3 dev.py test    # build .venv, install adaptive_rb (a regular install), run the test suite
     python3 dev.py bench   # the benchmark command (benchmarks/run.py)
     python3 dev.py study   # the README's funnel and compensation figures (benchmarks/funnel_study.py)
+    python3 dev.py docs    # the documentation site (mkdocs, API reference from the docstrings) into site/,
+                           # warnings as errors; `docs serve` serves it on localhost
 
 The first call creates ``.venv`` beside this file and installs the package with
 its test and plot extras from PyPI; later calls reinstall only the package.
@@ -42,10 +44,15 @@ def ensure_env() -> None:
 
 def main(argv: list[str]) -> int:
     task = argv[0] if argv else "help"
-    if task not in ("demo", "test", "bench", "study"):
+    if task not in ("demo", "test", "bench", "study", "docs"):
         print(__doc__)
         return 0 if task == "help" else 2
     ensure_env()
+    if task == "docs":
+        docs_stamp = VENV / ".installed-docs"
+        if not docs_stamp.exists() or docs_stamp.stat().st_mtime < (ROOT / "pyproject.toml").stat().st_mtime:
+            sh(PY, "-m", "pip", "install", "-q", f"{ROOT}[docs]")
+            docs_stamp.touch()
     try:
         if task == "demo":
             sh(BIN / "adaptive-rb", "compare", "xy_table", *argv[1:])
@@ -54,6 +61,10 @@ def main(argv: list[str]) -> int:
             sh(PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", *argv[1:], cwd=ROOT / "tests")
         elif task == "bench":
             sh(PY, ROOT / "benchmarks" / "run.py", *argv[1:])
+        elif task == "docs":
+            mode = argv[1:2] == ["serve"]
+            sh(BIN / "mkdocs", "serve" if mode else "build", "--strict", *argv[1 + mode:], cwd=ROOT,
+               env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
         else:
             sh(PY, ROOT / "benchmarks" / "funnel_study.py", *argv[1:])
     except subprocess.CalledProcessError as exc:
