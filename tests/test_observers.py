@@ -8,6 +8,7 @@ error returns to zero; without the observer the same step leaves e = −F/K_p.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -308,3 +309,19 @@ def test_registry_scales_the_nominal_inertia_to_the_largest_m_ii_along_the_refer
         make_controller("dob", 2, T, scaling="model")
     with pytest.raises(ValueError, match="controller 'adrc' has no gain 'damping'"):
         make_controller("adrc", 2, T, nominal_inertia=1.0, damping=1.0)
+
+
+def test_registry_warns_when_m_ii_varies_past_the_checked_ratio(two_link_arm, monkeypatch):
+    from adaptive_rb.controllers import _baselines, make_controller
+
+    ref = ar.Sinusoid([0.8, 1.2], [0.5, 0.7], offset=[0.0, 0.3])
+    fine = ref.sample(np.linspace(0.0, 20.0, 4001)).q
+    m11 = np.array([two_link_arm.mass_matrix(q)[0, 0] for q in fine])
+    ratio = m11.max() / m11.min()
+    assert 1.2 < ratio < _baselines.SAFE_INERTIA_RATIO  # no warning at the shipped threshold...
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        make_controller("adrc", 2, T, robot=two_link_arm, reference=ref)
+    monkeypatch.setattr(_baselines, "SAFE_INERTIA_RATIO", 0.9 * ratio)  # ...and one just under this arm's
+    with pytest.warns(RuntimeWarning, match=r"adrc: M_ii\(q\) of joint 0 \('\w+'\) varies by"):
+        make_controller("adrc", 2, T, robot=two_link_arm, reference=ref)

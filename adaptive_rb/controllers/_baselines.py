@@ -10,6 +10,8 @@ from __future__ import annotations
 import warnings
 from typing import Any
 
+import numpy as np
+
 from ..scaling import knob_keys
 from .adrc import ADRCController
 from .dob import DisturbanceObserverController
@@ -52,6 +54,33 @@ def _model(robot, plant_truth):
     return getattr(plant_truth, "robot", None)
 
 
+#: Largest J_n/J at which the sampled loops were checked stable for every bandwidth they accept
+#: (ω_c T = 0.05; DOB ω_Q T ≤ 1: 2.86, ADRC ω_o T in [0.1, 1]: 3).
+SAFE_INERTIA_RATIO = 2.8
+
+
+def _max_inertia(name: str, model, dt: float, reference) -> np.ndarray:
+    """M̄_i = max M_ii(q) over model_scale's postures; warns when M_ii(q) varies past the checked J_n/J."""
+    from ..scaling import model_scale
+
+    scale = model_scale(model, dt, reference=reference)
+    if reference is not None:  # model_scale's postures: the reference over its first 20 s, 400 points
+        postures = list(reference.sample(np.linspace(0.0, 20.0, 400)).q)
+    else:  # or 64 seeded random postures plus neutral
+        rng = np.random.default_rng(0)
+        postures = [model.random_state(rng)[0] for _ in range(64)] + [model.neutral()]
+    low = np.min([np.diag(model.mass_matrix(q)) for q in postures], axis=0)
+    ratio = scale.max_inertia / low
+    if np.any(ratio > SAFE_INERTIA_RATIO):
+        i = int(np.argmax(ratio))
+        warnings.warn(f"{name}: M_ii(q) of joint {i} ({model.joint_names[i]!r}) varies by {ratio[i]:.3g}x over the "
+                      f"{'reference' if reference is not None else 'sampled postures'}, so J_n = max M_ii = "
+                      f"{scale.max_inertia[i]:.4g} is {ratio[i]:.3g}x the inertia at some posture; the sampled loop "
+                      f"was checked stable only to J_n/J = {SAFE_INERTIA_RATIO}: give nominal_inertia (a smaller "
+                      f"J_n is the safe side)", RuntimeWarning, stacklevel=4)
+    return scale.max_inertia
+
+
 def build_baseline(name: str, n: int, dt: float, robot, plant_truth, reference, sensor, gains: dict[str, Any]):
     """Build ``dob``, ``adrc`` or ``adaptive_gain_matched`` from validated gain keys (see ``make_controller``)."""
     from . import _resolve_gains, make_controller  # the registry's resolution of robust_adaptive's gains
@@ -82,8 +111,7 @@ def build_baseline(name: str, n: int, dt: float, robot, plant_truth, reference, 
             raise ValueError(f"{name}: robot {getattr(model, 'name', model)!r} has nv = {getattr(model, 'nv', None)}, "
                              f"but n_joints = {n}")
         if "nominal_inertia" not in gains:
-            from ..scaling import model_scale
-            g["nominal_inertia"] = model_scale(model, dt, reference=reference).max_inertia
+            g["nominal_inertia"] = _max_inertia(name, model, dt, reference)
     elif model is not None and "nominal_inertia" not in gains:
         warnings.warn(f"{name}: robot= is given with scaling='none', so nominal_inertia takes the fixed default "
                       f"{BASELINE_DEFAULTS[name]['nominal_inertia']}, not the model's M̄; pass scaling='model' to "

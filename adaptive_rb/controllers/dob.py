@@ -67,8 +67,10 @@ class DisturbanceObserverController:
     d over [t_(k−1), t_k), so d̂ is the exact sampled first-order low-pass of d: after a step F
     at a control instant t_0, d̂(t_0 + mT) = (1 − e^(−ω_Q m T)) F (63 % at t_0 + 1/ω_Q). On a
     joint of true inertia J the d̂ loop has the pole 1 − (1 − α) J_n/J: stable while
-    J_n/J < 2/(1 − α) (11 at ω_Q T = 0.2, 3.2 at ω_Q T = 1; the whole sampled loop at
-    ω_c T = 0.05 was checked stable for J_n/J from 0.2 to these limits). The refusal
+    J_n/J < 2/(1 − α) (11 at ω_Q T = 0.2, 3.2 at ω_Q T = 1), necessary but not sufficient:
+    the whole sampled loop at ω_c T = 0.05 was measured stable for J_n/J from 0.2 up to
+    10.5, 7.3, 4.2 and 2.9 at ω_Q T = 0.1, 0.2, 0.5 and 1 (a J_n below the true inertia is
+    the safe side). The refusal
     ω_Q T ≤ 1 keeps the filter's bandwidth well below the Nyquist rate π/T.
 
     *Outer loop*: u_fb = J_n (q̈_d − 2ζω_c ė − ω_c² e), i.e. K_p = J_n ω_c², K_d = 2ζ J_n ω_c.
