@@ -113,7 +113,7 @@ def _prepare(args):
 def _progress(name, outcome) -> None:
     m = outcome.metrics
     rms = "—" if m is None else ", ".join(f"{x:.3e}" for x in m["rms_error"])
-    _err(f"  {name:<18} {outcome.status:<9} {outcome.result.n_steps} steps in {outcome.wall_time:.1f} s; "
+    _err(f"  {name:<22} {outcome.status:<9} {outcome.result.n_steps} steps in {outcome.wall_time:.1f} s; "
          f"RMS [{rms}]")
 
 

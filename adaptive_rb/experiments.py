@@ -25,7 +25,7 @@ from .controllers import CONTROLLER_NAMES
 from .log import SimResult
 from .metrics import degradations, summarize
 from .defaults import preset_for_robot
-from .presets import Preset, is_preset, load_preset
+from .presets import GAINS_FROM, Preset, is_preset, load_preset
 from .simulate import SimulationDiverged
 
 __all__ = ["PAPER_RESULTS", "RunOutcome", "Comparison", "prepare", "default_controllers", "parse_controllers",
@@ -249,8 +249,10 @@ def prepare(preset: str | Path | Preset, overrides: Sequence[str] = (), duration
 
 
 def default_controllers(preset: Preset) -> list[str]:
-    """The controllers with a ``[controllers.NAME]`` section, in :data:`CONTROLLER_NAMES` order."""
-    names = [c for c in CONTROLLER_NAMES if c in preset.controller_names]
+    """The controllers with a ``[controllers.NAME]`` section, in :data:`CONTROLLER_NAMES` order, and
+    ``adaptive_gain_matched`` (the control of the funnel's claim) where ``robust_adaptive`` has one."""
+    have = set(preset.controller_names) | {c for c, src in GAINS_FROM.items() if src in preset.controller_names}
+    names = [c for c in CONTROLLER_NAMES if c in have]
     if not names:
         raise ValueError(f"preset {preset.name!r} has no [controllers.NAME] section; "
                          f"pass the controllers explicitly (any of {', '.join(CONTROLLER_NAMES)})")

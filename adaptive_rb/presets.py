@@ -97,6 +97,10 @@ SCHEMA: dict[str, Any] = {
 }
 
 
+#: Controllers whose gains, when a preset has no table for them, come from another controller's table.
+GAINS_FROM = {"adaptive_gain_matched": "robust_adaptive"}
+
+
 def preset_names() -> list[str]:
     """Names of the presets shipped in ``robots/``."""
     return sorted(p.stem for p in data_dir("robots").glob("*.toml"))
@@ -311,7 +315,15 @@ class Preset:
         return ref
 
     def gains(self, controller: str) -> dict:
-        return dict(self.section("controllers", controller))
+        """The ``[controllers.NAME]`` table of ``controller``.
+
+        A controller of :data:`GAINS_FROM` without a table of its own takes the table it is
+        matched to (``adaptive_gain_matched`` takes ``robust_adaptive``'s and maps it).
+        """
+        table = self.section("controllers", controller)
+        if controller not in self.section("controllers") and controller in GAINS_FROM:
+            table = self.section("controllers", GAINS_FROM[controller])
+        return dict(table)
 
     def build_controller(self, name: str, robot: Robot | None = None, plant=None, **overrides):
         """Controller ``name`` with this preset's gains (``overrides`` win)."""
