@@ -7,6 +7,8 @@ Every dynamic quantity comes from Pinocchio's algorithms (``crba``, ``rnea``,
 from __future__ import annotations
 
 import os
+import re
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +20,56 @@ from numpy.typing import ArrayLike
 
 from ._validate import per_joint, state_vector, unknown_name
 
-__all__ = ["Robot", "load_robot", "load_example_robot", "data_dir", "example_robot_names", "chain_urdf"]
+__all__ = ["Robot", "load_robot", "load_example_robot", "data_dir", "example_robot_names", "chain_urdf",
+           "ModelError", "ModelWarning", "body_inertia_problems", "mass_matrix_problem", "data_bytes"]
+
+
+class ModelError(ValueError):
+    """A URDF or model whose numbers are physically invalid: the message names the link or
+    joint, the rule and the value (negative or non-finite mass, an inertia that is not
+    positive semidefinite, a zero joint axis, lower > upper, a singular M(q), ...)."""
+
+
+class ModelWarning(UserWarning):
+    """A physically doubtful but usable inertial (the triangle inequality of the principal
+    moments violated, as in several datasheet URDFs)."""
+
+
+#: Relative slack of the inertia checks: a principal moment may be negative, or exceed the
+#: sum of the other two, by this fraction of the body's trace (URDFs print 4-9 digits) ...
+INERTIA_RELATIVE_SLACK = 1e-6
+#: ... plus this fraction of the robot's largest body trace (junk 1e-18 entries on a
+#: point-mass link are physically nil next to a 0.1 kg·m² body).
+INERTIA_ROBOT_SLACK = 1e-9
+#: M(q) is refused as singular when its Jacobi-scaled form D^-1/2 M D^-1/2 (D = diag M,
+#: so revolute and prismatic units compare) has an eigenvalue at or below this, or a
+#: diagonal entry is at or below MASS_MATRIX_DIAGONAL_FLOOR x the largest one. Every
+#: example-robot-data robot with a regular M stays above 1e-5 and 1e-7 at random q; a
+#: joint that moves no mass gives exactly 0, a structural rank loss ~1e-16.
+MASS_MATRIX_EIGEN_FLOOR = 1e-9
+MASS_MATRIX_DIAGONAL_FLOOR = 1e-12
+
+
+def data_bytes(nv: int) -> int:
+    """Estimated size of one ``pinocchio.Data`` for ``nv`` joints, bytes.
+
+    Pinocchio allocates four nv x nv x nv second-order RNEA-derivative tensors in every
+    Data, 32 nv³ bytes, whether or not they are used; the O(nv²) rest is ~280 nv².
+    Measured by RSS on ``chain_urdf(nv)``: 37 MB at nv = 100, 267 MB at 200, 900 MB at 300.
+    """
+    return 32 * nv ** 3 + 280 * nv ** 2
+
+
+def _memory_bytes() -> int:
+    """Physical memory of this machine (or the cgroup limit when lower), bytes."""
+    total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    try:
+        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        if limit.isdigit():
+            total = min(total, int(limit))
+    except OSError:
+        pass
+    return int(total)
 
 
 def data_dir(kind: str) -> Path:
@@ -76,7 +127,6 @@ class Robot:
     def __init__(self, model: pin.Model, name: str, visual_model: pin.GeometryModel | None = None,
                  source: str = "", continuous: Sequence[str] = ()):
         self.model = model
-        self.data = model.createData()
         self.name = name
         self.visual_model = visual_model
         self.source = source
@@ -98,12 +148,21 @@ class Robot:
         eff = np.array(model.effortLimit, dtype=float)
         vel[(vel <= 0) | (vel >= 1e300)] = np.inf
         eff[(eff <= 0) | (eff >= 1e300)] = np.inf
+        for k, jname in enumerate(self.joint_names):
+            if not (lower[k] <= upper[k]):
+                raise ModelError(f"joint {jname!r} of {name!r}: the lower position limit must be <= the upper one; "
+                                 f"got lower = {lower[k]!r}, upper = {upper[k]!r}")
         self.limits = JointLimits(lower, upper, vel, eff)
         for arr in (lower, upper, vel, eff):
             arr.setflags(write=False)
-        self._model_no_gravity = model.copy()
-        self._model_no_gravity.gravity.setZero()
-        self._data_no_gravity = self._model_no_gravity.createData()
+        self._check_memory()
+        self.data = model.createData()
+        self._check_inertias()
+        self._check_mass_matrix()
+        # the zero-gravity copy used by mass_matrix_derivative is built on first use: a Data
+        # holds 32 nv³ bytes (see data_bytes), 1.2 GB at nv = 300 for the pair built eagerly
+        self._model_no_gravity: pin.Model | None = None
+        self._data_no_gravity = None
 
     # ------------------------------------------------------------------ sizes
     @property
@@ -130,12 +189,45 @@ class Robot:
             j = m.joints[i]
             if j.nq != 1 or j.nv != 1:
                 kind = j.shortname()
-                what = "a floating base" if kind in ("JointModelFreeFlyer", "JointModelPlanar") else \
-                    f"a joint with {j.nv} degrees of freedom"
+                what = {"JointModelFreeFlyer": "a floating base", "JointModelPlanar": "a planar joint",
+                        "JointModelSpherical": "a spherical joint"}.get(kind, f"a joint with {j.nv} degrees of freedom")
                 raise ValueError(
                     f"joint {m.names[i]!r} of {self.name!r} is {what} ({kind}, nq={j.nq}, nv={j.nv}); "
                     f"adaptive_rb controls fixed-base robots of 1-dof joints: pass "
                     f"lock_joints=[{m.names[i]!r}] or use a fixed-base URDF")
+
+    def _check_memory(self) -> None:
+        need, have = data_bytes(self.nv), _memory_bytes()
+        if 2 * need > have:
+            fits = int((have / 64) ** (1 / 3))
+            while fits > 1 and 2 * data_bytes(fits) > have:
+                fits -= 1
+            raise ValueError(
+                f"robot {self.name!r} has nv = {self.nv} joints: one pinocchio.Data takes about "
+                f"{need / 1e9:.3g} GB (Pinocchio allocates four nv×nv×nv derivative tensors, 32·nv³ bytes) and a "
+                f"Robot needs up to two (mass_matrix_derivative uses a second), more than the "
+                f"{have / 1e9:.3g} GB of memory here; at most nv ≈ {fits} fits. Lock joints (lock_joints=[...]) "
+                f"or use a smaller model")
+
+    def _check_inertias(self) -> None:
+        errors, doubtful = body_inertia_problems(self.model)
+        if errors:
+            raise ModelError(f"robot {self.name!r}: " + "; ".join(errors))
+        for msg in doubtful:
+            warnings.warn(f"robot {self.name!r}: {msg}", ModelWarning, stacklevel=4)
+
+    def _check_mass_matrix(self, samples: int = 4, seed: int = 0) -> None:
+        """M(q) positive definite at a few seeded random configurations inside the limits.
+
+        Random (not neutral) configurations: a massless link between two joints whose axes
+        align at q = 0 (icub's neck) makes M singular there only, a measure-zero set.
+        """
+        rng = np.random.default_rng(seed)
+        for _ in range(samples):
+            q, _v = self.random_state(rng)
+            _eig, problem = mass_matrix_problem(self.mass_matrix(q), self.joint_names, q)
+            if problem is not None:
+                raise ModelError(f"robot {self.name!r}: {problem}")
 
     # ----------------------------------------------------------------- inputs
     def _q(self, q: ArrayLike, name: str = "q") -> np.ndarray:
@@ -184,6 +276,11 @@ class Robot:
         differentiated). Exact up to round-off; it never uses C.
         """
         q, v = self._q(q), self._q(v, "v")
+        if self._model_no_gravity is None:
+            model = self.model.copy()
+            model.gravity.setZero()
+            self._data_no_gravity = model.createData()
+            self._model_no_gravity = model
         n = self.nv
         zero = np.zeros(n)
         out = np.empty((n, n))
@@ -197,10 +294,13 @@ class Robot:
         return out
 
     def energy(self, q: ArrayLike, v: ArrayLike) -> float:
-        """Kinetic plus potential energy, J (Pinocchio's kinetic/potential energy)."""
+        """Kinetic plus potential energy, J: ½ q̇ᵀ M(q) q̇ + Pinocchio's potential energy.
+
+        M comes from ``crba`` and includes the armature (rotor energy ½ I_a q̇²), which
+        ``computeKineticEnergy`` counts only on joints whose axis is a positive coordinate axis.
+        """
         q, v = self._q(q), self._q(v, "v")
-        return float(pin.computeKineticEnergy(self.model, self.data, q, v)
-                     + pin.computePotentialEnergy(self.model, self.data, q))
+        return float(0.5 * v @ self.mass_matrix(q) @ v + pin.computePotentialEnergy(self.model, self.data, q))
 
     def neutral(self) -> np.ndarray:
         """Pinocchio's neutral configuration, shape ``(nv,)``."""
@@ -217,7 +317,199 @@ class Robot:
         return rng.uniform(lo, hi), rng.uniform(-vmax, vmax)
 
 
+# ------------------------------------------------------------ physical checks
+def _body_links(model: pin.Model) -> dict[int, list[str]]:
+    """The URDF links merged into each body (its joint's child link first, then links fixed to it)."""
+    out: dict[int, list[str]] = {i: [] for i in range(model.njoints)}
+    for f in model.frames:
+        if f.type == pin.FrameType.BODY:
+            out[int(f.parentJoint)].append(f.name)
+    return out
+
+
+def _link_label(model: pin.Model, links: dict[int, list[str]], i: int) -> str:
+    names = links.get(i) or []
+    label = f"link {names[0]!r}" if names else "the body"
+    if len(names) > 1:
+        label += " (with " + ", ".join(repr(n) for n in names[1:]) + " fixed to it)"
+    return f"{label} moved by joint {model.names[i]!r}"
+
+
+def body_inertia_problems(model: pin.Model) -> tuple[list[str], list[str]]:
+    """Check the inertia of every moving body of ``model`` (``model.inertias[1:]``).
+
+    Pinocchio has merged links joined by fixed joints into one body, and links fixed to
+    the world into the (static) universe body, which is not checked: its inertia never
+    enters the dynamics.
+
+    Returns
+    -------
+    errors : list of str
+        Non-finite or negative mass, non-finite lever or inertia, an inertia about the
+        centre of mass that is not positive semidefinite (a principal moment below
+        −slack).
+    doubtful : list of str
+        Principal moments violating the triangle inequality λ₃ ≤ λ₁ + λ₂ + slack
+        (several datasheet URDFs do: Allegro fingertips by 11 % of the trace, PR2 sensor
+        mounts by 67 %).
+
+    Notes
+    -----
+    slack = ``INERTIA_RELATIVE_SLACK`` · tr(I) + ``INERTIA_ROBOT_SLACK`` · max over bodies of tr(I).
+    A massless body with rotational inertia (a rotor-like link) is accepted: whether a
+    joint moves nothing at all is decided on M(q) (:func:`mass_matrix_problem`).
+    """
+    links = _body_links(model)
+    errors: list[str] = []
+    doubtful: list[str] = []
+    moments: dict[int, np.ndarray] = {}
+    for i in range(1, model.njoints):
+        inertia = model.inertias[i]
+        mass, lever, rot = float(inertia.mass), np.array(inertia.lever), np.array(inertia.inertia)
+        label = _link_label(model, links, i)
+        if not np.isfinite(mass) or mass < 0:
+            errors.append(f"{label} has mass {mass!r}; a mass must be finite and >= 0 kg")
+            continue
+        if not (np.all(np.isfinite(lever)) and np.all(np.isfinite(rot))):
+            errors.append(f"{label} has a non-finite centre of mass {lever.tolist()} or inertia {rot.tolist()}")
+            continue
+        moments[i] = np.linalg.eigvalsh(0.5 * (rot + rot.T))
+    scale = max((float(np.sum(ev)) for ev in moments.values()), default=0.0)
+    for i, ev in moments.items():
+        trace = float(np.sum(np.abs(ev)))
+        slack = INERTIA_RELATIVE_SLACK * trace + INERTIA_ROBOT_SLACK * scale
+        label = _link_label(model, links, i)
+        shown = ", ".join(f"{x:.6g}" for x in ev)
+        if ev[0] < -slack:
+            errors.append(f"{label}: the inertia about the centre of mass must be positive semidefinite; its "
+                          f"principal moments are [{shown}] kg·m² (mass {float(model.inertias[i].mass):.6g} kg)")
+        elif ev[2] > ev[0] + ev[1] + slack:
+            doubtful.append(f"{label}: the principal moments of inertia [{shown}] kg·m² violate the triangle "
+                            f"inequality (largest <= sum of the other two) by {ev[2] - ev[0] - ev[1]:.3g} kg·m² "
+                            f"({(ev[2] - ev[0] - ev[1]) / trace:.1%} of the trace): no rigid body has them")
+    return errors, doubtful
+
+
+def mass_matrix_problem(M: np.ndarray, joint_names: Sequence[str],
+                        q: np.ndarray | None = None) -> tuple[float, str | None]:
+    """Whether M is positive definite, and a message naming the joints when it is not.
+
+    Returns
+    -------
+    eig : float
+        Smallest eigenvalue of D^-1/2 M D^-1/2 (D = diag M; dimensionless, 1 for a
+        diagonal M), 0 when a diagonal entry is at or below the floor.
+    problem : str or None
+        Names the joints whose M[i, i] is at most ``MASS_MATRIX_DIAGONAL_FLOOR`` × max
+        diag (their motion moves no mass or inertia), or the joints spanning the
+        eigenvector of the smallest scaled eigenvalue when it is at most
+        ``MASS_MATRIX_EIGEN_FLOOR``.
+    """
+    M = np.asarray(M, dtype=float)
+    where = "" if q is None else f" at q = {np.array2string(np.asarray(q), precision=4, separator=', ', threshold=12)}"
+    fix = ("give the link(s) it moves an <inertial>, add armature (rotor inertia) for it, or lock it with "
+           "lock_joints=[...]")
+    if not np.all(np.isfinite(M)):
+        bad = sorted({joint_names[k] for k in np.argwhere(~np.isfinite(M))[:, 0]})
+        return float("nan"), f"M(q) is not finite{where} in the rows of joint(s) {bad}"
+    d = np.diag(M)
+    top = float(np.max(d)) if d.size else 0.0
+    zero = np.flatnonzero(d <= MASS_MATRIX_DIAGONAL_FLOOR * max(top, 0.0))
+    if top <= 0 or zero.size:
+        which = zero if zero.size else np.arange(d.size)
+        named = ", ".join(f"{joint_names[k]!r} (M[{k},{k}] = {d[k]:.3g})" for k in which)
+        return 0.0, (f"M(q) is singular{where}: the motion of joint(s) {named} moves no mass or inertia "
+                     f"(M[i,i] <= {MASS_MATRIX_DIAGONAL_FLOOR:g} x max diag {top:.3g}); {fix}")
+    s = 1.0 / np.sqrt(d)
+    w, V = np.linalg.eigh(M * s[:, None] * s[None, :])
+    eig = float(w[0])
+    if eig <= MASS_MATRIX_EIGEN_FLOOR:
+        vec = V[:, 0]
+        order = [k for k in np.argsort(-np.abs(vec)) if abs(vec[k]) >= 0.1]
+        named = ", ".join(f"{joint_names[k]!r} ({vec[k]:+.2f})" for k in order)
+        return eig, (f"M(q) is singular{where}: the smallest eigenvalue of D^-1/2 M D^-1/2 (D = diag M) is "
+                     f"{eig:.3g} <= {MASS_MATRIX_EIGEN_FLOOR:g}, along joints {named}: together they move no "
+                     f"mass or inertia; {fix}")
+    return eig, None
+
+
 # ---------------------------------------------------------------------- loading
+_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+_INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+
+
+def _numbers(el: ET.Element | None, attr: str, count: int, what: str, origin: str) -> np.ndarray | None:
+    """``count`` finite numbers from ``el.get(attr)`` (None when absent), else a ModelError naming ``what``."""
+    if el is None or el.get(attr) is None:
+        return None
+    raw = el.get(attr)
+    try:
+        vals = np.array([float(x) for x in raw.split()], dtype=float)
+    except ValueError:
+        vals = np.array([])
+    if vals.shape != (count,) or not np.all(np.isfinite(vals)):
+        n = "a finite number" if count == 1 else f"{count} finite numbers"
+        raise ModelError(f"URDF {origin}: {what} {attr}= must be {n}; got {raw!r}")
+    return vals
+
+
+def _check_urdf_numbers(root: ET.Element, origin: str) -> None:
+    """Per-link and per-joint values of the URDF XML, before urdfdom reads them.
+
+    urdfdom reads ``mass value="nan"`` as a massless link (printing an error and going
+    on) and refuses a NaN axis or an inf origin with a generic message; here each is
+    named with its link or joint and attribute.
+    """
+    for link in root.findall("link"):
+        lname = link.get("name")
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+        where = f"link {lname!r} <inertial>"
+        for attr in ("xyz", "rpy"):
+            _numbers(inertial.find("origin"), attr, 3, f"{where} <origin>", origin)
+        mass_el = inertial.find("mass")
+        mass = _numbers(mass_el, "value", 1, f"{where} <mass>", origin)
+        if mass is not None and mass[0] < 0:
+            raise ModelError(f"URDF {origin}: {where} <mass> value= must be >= 0 kg; got {mass_el.get('value')!r}")
+        inertia = inertial.find("inertia")
+        for key in _INERTIA_KEYS:
+            _numbers(inertia, key, 1, f"{where} <inertia>", origin)
+    for joint in root.findall("joint"):
+        jname, jtype = joint.get("name"), joint.get("type")
+        if jtype not in _JOINT_TYPES:
+            raise ValueError(f"URDF {origin}: joint {jname!r} has type {jtype!r}; URDF joint types are "
+                             f"{', '.join(_JOINT_TYPES)} (adaptive_rb controls revolute, continuous and prismatic "
+                             f"ones; a ball joint is three revolute joints)")
+        where = f"joint {jname!r}"
+        for attr in ("xyz", "rpy"):
+            _numbers(joint.find("origin"), attr, 3, f"{where} <origin>", origin)
+        if jtype in ("revolute", "continuous", "prismatic", "planar"):
+            axis = _numbers(joint.find("axis"), "xyz", 3, f"{where} <axis>", origin)
+            if axis is not None and not np.any(axis != 0):
+                raise ModelError(f"URDF {origin}: {where} <axis> xyz= must be a nonzero vector; "
+                                 f"got {joint.find('axis').get('xyz')!r}")
+        limit = joint.find("limit")
+        if limit is not None and jtype != "fixed":
+            vals = {k: _numbers(limit, k, 1, f"{where} <limit>", origin) for k in ("lower", "upper", "effort", "velocity")}
+            for k in ("effort", "velocity"):
+                if vals[k] is not None and vals[k][0] < 0:
+                    unit = "N or N·m" if k == "effort" else "m/s or rad/s"
+                    raise ModelError(f"URDF {origin}: {where} <limit> {k}= must be >= 0 ({unit}; 0 means no "
+                                     f"limit); got {limit.get(k)!r}")
+            if jtype in ("revolute", "prismatic"):
+                lo = 0.0 if vals["lower"] is None else vals["lower"][0]
+                hi = 0.0 if vals["upper"] is None else vals["upper"][0]
+                if lo > hi:
+                    raise ModelError(f"URDF {origin}: {where} <limit> lower= must be <= upper=; got lower = "
+                                     f"{limit.get('lower')!r}, upper = {limit.get('upper')!r}")
+        dyn = joint.find("dynamics")
+        for k in ("damping", "friction"):
+            val = _numbers(dyn, k, 1, f"{where} <dynamics>", origin)
+            if val is not None and val[0] < 0:
+                raise ModelError(f"URDF {origin}: {where} <dynamics> {k}= must be >= 0; got {dyn.get(k)!r}")
+
+
 def _read_urdf(text: str, origin: str) -> tuple[str, list[str]]:
     """Validate URDF text; rewrite ``continuous`` joints as unbounded ``revolute``.
 
@@ -231,6 +523,8 @@ def _read_urdf(text: str, origin: str) -> tuple[str, list[str]]:
     if root.tag != "robot":
         raise ValueError(f"malformed URDF {origin}: root element is <{root.tag}>, expected <robot>")
     links = {el.get("name") for el in root.findall("link")}
+    if not links:
+        raise ValueError(f"malformed URDF {origin}: no <link> element")
     continuous = []
     for joint in root.findall("joint"):
         jname, jtype = joint.get("name"), joint.get("type")
@@ -244,6 +538,9 @@ def _read_urdf(text: str, origin: str) -> tuple[str, list[str]]:
                                  f"which is not a <link> of the file")
         if jtype in ("revolute", "prismatic") and joint.find("limit") is None:
             raise ValueError(f"malformed URDF {origin}: {jtype} joint {jname!r} needs a <limit> element")
+    _check_urdf_numbers(root, origin)
+    for joint in root.findall("joint"):
+        jname, jtype = joint.get("name"), joint.get("type")
         if jtype == "continuous":
             continuous.append(jname)
             joint.set("type", "revolute")
@@ -318,15 +615,51 @@ def _lock(model: pin.Model, visual, lock_joints: Sequence[str], q_ref: np.ndarra
     return model, visual
 
 
-def load_robot(source: str | os.PathLike, lock_joints: Sequence[str] | None = None,
+_XML_START = re.compile(r"\A\ufeff?\s*(<\?xml\b.*?\?>\s*)?(<!--.*?-->\s*)*<robot[\s>/]", re.DOTALL)
+
+
+def _source_kind(source) -> tuple[str, str]:
+    """Classify ``load_robot``'s source as ``"text"`` (URDF XML), ``"path"`` or ``"name"``.
+
+    A ``os.PathLike`` is always a path; bytes are URDF text (UTF-8). A str is URDF text when
+    it starts, after whitespace, an optional ``<?xml ...?>`` prolog and comments, with
+    ``<robot`` (or with ``<`` and names no existing file: malformed XML is then reported as
+    such); a path when it has a suffix (``.urdf``, ``.xml``, ...), a path separator, or
+    exists; else a preset or example-robot-data name.
+    """
+    if isinstance(source, (bytes, bytearray)):
+        try:
+            return "text", bytes(source).decode("utf-8-sig")
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"load_robot.source: bytes are read as URDF text and must be UTF-8; {exc}") from None
+    if isinstance(source, os.PathLike):
+        path = os.fspath(source)
+        return "path", os.fsdecode(path)
+    if not isinstance(source, str):
+        raise TypeError(f"load_robot.source must be a str (preset name, URDF path or URDF text), bytes (URDF "
+                        f"text) or an os.PathLike (URDF path); got {type(source).__name__} {source!r:.60}")
+    if _XML_START.match(source):
+        return "text", source
+    stripped = source.lstrip("\ufeff \t\r\n")
+    if stripped.startswith("<") and not os.path.exists(source):
+        return "text", source
+    seps = {os.sep, "/"} | ({os.altsep} if os.altsep else set())
+    if any(c in source for c in seps) or Path(source).suffix or os.path.exists(source):
+        return "path", source
+    return "name", source
+
+
+def load_robot(source: str | bytes | os.PathLike, lock_joints: Sequence[str] | None = None,
                armature: ArrayLike | None = None) -> Robot:
     """Load a robot into Pinocchio.
 
     Parameters
     ----------
-    source : str or path
+    source : str, bytes or path
         A preset name in ``robots/`` (``"xy_table"``, ``"two_link_arm"``, ...), a URDF
-        file path, a URDF string, or an example-robot-data name (``"ur5"``, ``"panda"``).
+        file path (any ``os.PathLike``, or a str with a suffix or a path separator), URDF
+        text (a str starting with ``<robot``, after an optional ``<?xml ...?>`` prolog and
+        comments; or UTF-8 bytes), or an example-robot-data name (``"ur5"``, ``"panda"``).
     lock_joints : sequence of str, optional
         Joints fixed at their reference posture (example-robot-data's, else neutral).
         A preset's own ``lock_joints`` are used when this is None.
@@ -342,20 +675,36 @@ def load_robot(source: str | os.PathLike, lock_joints: Sequence[str] | None = No
     ------
     ValueError
         Unknown name (with the closest valid one), malformed URDF (with line), a
-        floating base or multi-dof joint, an unknown joint in ``lock_joints``.
+        floating base or multi-dof joint, an unknown joint in ``lock_joints``, a model
+        too large for the memory (see :func:`data_bytes`).
+    ModelError
+        (a ValueError) Physically invalid numbers, naming the link or joint and the
+        value: non-finite values, negative mass, an inertia that is not positive
+        semidefinite, a zero axis, lower > upper, negative effort or velocity limits or
+        dynamics, or an M(q) that is singular at random configurations (a joint that
+        moves no mass).
     FileNotFoundError
         A path that does not exist.
+    TypeError
+        A source that is none of the above types.
+
+    Warns
+    -----
+    ModelWarning
+        A body whose principal moments violate the triangle inequality.
     """
-    src = os.fspath(source)
-    if "<robot" in src:
+    kind, src = _source_kind(source)
+    if kind == "text":
         text, continuous = _read_urdf(src, "<string>")
         model, visual = _build(text, "<string>", [], False)
         name = ET.fromstring(text).get("name", "urdf")
         q_ref = None
-    elif src.endswith(".urdf") or os.sep in src or os.path.exists(src):
+    elif kind == "path":
         path = Path(src)
         if not path.is_file():
-            raise FileNotFoundError(f"URDF file {str(path)!r} does not exist")
+            what = "is a directory, not a file" if path.is_dir() else "does not exist"
+            here = "" if path.is_absolute() else f" (relative to the working directory {os.getcwd()})"
+            raise FileNotFoundError(f"URDF file {str(path)!r} {what}{here}")
         text, continuous = _read_urdf(path.read_text(), f"{str(path)!r}")
         model, visual = _build(text, str(path), [str(path.parent)], False)
         name = path.stem
