@@ -4,8 +4,9 @@
 ``python benchmarks/batched.py`` prints them too.
 
 Targets (2 cores): ≥ 500,000 closed-loop instance-steps/s for the 7-dof Panda at B = 1000
-with semi-implicit Euler and the robust adaptive controller; a 1000-run XY-table study of
-20 s each in under a minute.
+with semi-implicit Euler and the robust adaptive controller, and at least 0.8× the batched
+limit, ``pin.abaInParallel`` alone on the same B (:func:`aba_limit`, 1 and 2 threads, timed in
+the same process); a 1000-run XY-table study of 20 s each in under a minute.
 """
 from __future__ import annotations
 
@@ -69,15 +70,63 @@ def panda_throughput_dask(batch: int = 1000, duration: float = 0.5, workers: int
             "target": PANDA_TARGET, "met": rate >= PANDA_TARGET, "diverged": sum(d for _, d, _ in out)}
 
 
+def aba_limit(batch: int = 1000, steps: int = 200, num_threads: int = 2, repeat: int = 3, seed: int = 0) -> dict:
+    """``pin.abaInParallel`` alone on the Panda (the preset's model, armature included): the batched limit.
+
+    ``steps`` calls on one ``pin.ModelPool`` with ``batch`` states (seeded, inside the joint limits) laid out
+    as the batch lays them out ((B, n) C-ordered arrays passed transposed); no integrator, controller or
+    plant model around it. Returns the median over ``repeat`` timings of the instance-steps (ABA evaluations)
+    per second.
+    """
+    import numpy as np
+    import pinocchio as pin
+
+    from adaptive_rb.presets import load_preset
+
+    robot = load_preset("panda").build_robot()
+    rng = np.random.default_rng(seed)
+    states = [robot.random_state(rng) for _ in range(batch)]
+    q = np.array([s[0] for s in states])
+    v = np.array([s[1] for s in states])
+    tau = rng.normal(scale=10.0, size=q.shape)
+    a = np.empty_like(q)
+    pool = pin.ModelPool(robot.model, num_threads)
+    pin.abaInParallel(num_threads, pool, q.T, v.T, tau.T, a.T)  # warm-up (thread start, pages)
+    walls = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            pin.abaInParallel(num_threads, pool, q.T, v.T, tau.T, a.T)
+        walls.append(time.perf_counter() - t0)
+    if not np.all(np.isfinite(a)):
+        raise RuntimeError("aba_limit: abaInParallel returned non-finite accelerations")
+    wall = float(np.median(walls))
+    return {"robot": "panda", "batch": batch, "steps": steps, "threads": num_threads, "wall_s": wall,
+            "instance_steps_per_s": batch * steps / wall}
+
+
+#: The issue's batched target: the closed-loop batch at least this fraction of the abaInParallel limit.
+LIMIT_FRACTION = 0.8
+
+
 def panda_throughput(batch: int = 1000, duration: float = 0.5, controller: str = "robust_adaptive",
-                     integrator: str = "euler", num_threads: int | None = None) -> dict:
-    """Closed-loop instance-steps per second of ``batch`` perturbed Pandas in lockstep, in this process."""
+                     integrator: str = "euler", num_threads: int | None = None, limit_threads=(1, 2)) -> dict:
+    """Closed-loop instance-steps per second of ``batch`` perturbed Pandas in lockstep, in this process,
+    and the abaInParallel limit (:func:`aba_limit`, same B, ``limit_threads``) timed right after it.
+
+    ``ratio_to_limit`` is the batch's rate over the best limit; ``limit_met`` whether it is at least
+    ``LIMIT_FRACTION``.
+    """
     wall, diverged, threads = _panda_chunk(batch, duration, controller, integrator, num_threads)
     steps = int(round(duration / _panda_dt()))
     rate = batch * steps / wall
+    limits = {t: aba_limit(batch=batch, steps=min(steps, 200), num_threads=t) for t in limit_threads}
+    best = max(r["instance_steps_per_s"] for r in limits.values())
     return {"robot": "panda", "batch": batch, "steps": steps, "integrator": integrator, "controller": controller,
             "wall_s": wall, "instance_steps_per_s": rate, "target": PANDA_TARGET, "met": rate >= PANDA_TARGET,
-            "diverged": diverged, "threads": threads}
+            "diverged": diverged, "threads": threads,
+            "aba_limit": {str(t): r for t, r in limits.items()}, "ratio_to_limit": rate / best,
+            "limit_fraction": LIMIT_FRACTION, "limit_met": rate / best >= LIMIT_FRACTION}
 
 
 def xy_table_study(runs: int = 1000, duration: float = 20.0, controllers=("robust_adaptive",),
@@ -125,6 +174,12 @@ if __name__ == "__main__":
             print(f"{key}: B={p['batch']} {p['integrator']} {p['controller']}, {how}: "
                   f"{p['instance_steps_per_s']:,.0f} instance-steps/s "
                   f"(target {p['target']:,.0f}: {'met' if p['met'] else 'missed'})")
+            for t, lim in p.get("aba_limit", {}).items():
+                print(f"  abaInParallel alone, B={lim['batch']}, {t} thread(s): {lim['instance_steps_per_s']:,.0f} "
+                      f"instance-steps/s")
+            if "ratio_to_limit" in p:
+                print(f"  batch / best limit: {p['ratio_to_limit']:.2f} (target >= {p['limit_fraction']}: "
+                      f"{'met' if p['limit_met'] else 'missed'})")
     for key in ("xy_table_study", "xy_table_study_euler"):
         s = out[key]
         print(f"{key}: {s['runs']} runs x {s['duration']:g} s ({s['integrator']}, {', '.join(s['controllers'])}): "

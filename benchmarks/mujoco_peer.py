@@ -276,9 +276,10 @@ def mujoco_loop(peer: Peer, q_ref: np.ndarray, v_ref: np.ndarray, kp, kd) -> flo
     d.qpos[:] = qr[0]
     qpos, qvel, qfrc = d.qpos, d.qvel, d.qfrc_applied  # views into MjData: mj_step updates them in place
     step = mujoco.mj_step
+    rows = list(zip(qr, vr))
     t0 = time.perf_counter()
-    for k in range(len(qr)):
-        qfrc[:] = kp_mj * (qr[k] - qpos) + kd_mj * (vr[k] - qvel)
+    for qk, vk in rows:
+        qfrc[:] = kp_mj * (qk - qpos) + kd_mj * (vk - qvel)
         step(m, d)
     elapsed = time.perf_counter() - t0
     if not np.all(np.isfinite(d.qpos)):

@@ -110,8 +110,67 @@ def robust_adaptive(n: int, dt: float = 1e-3, **gains):
                                                         "funnel_final": 0.05, **gains})
 
 
+def interleaved(measures: dict[str, Callable[[], float]], repeat: int) -> dict[str, list[float]]:
+    """Call every measurement once per round, ``repeat`` rounds, so that all see the same load.
+
+    Each measure returns seconds per step; returns ``{name: [seconds per step, ...]}``.
+    """
+    out: dict[str, list[float]] = {k: [] for k in measures}
+    for _ in range(repeat):
+        for k, fn in measures.items():
+            out[k].append(fn())
+    return out
+
+
+def reference_arrays(reference, steps: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``reference`` sampled at t = k dt, k < steps: q and v, each shape (steps, n) (evaluated once, untimed)."""
+    rs = [reference(k * dt) for k in range(steps)]
+    return np.array([r.q for r in rs]), np.array([r.v for r in rs])
+
+
+def lean_loop(robot, q_ref: np.ndarray, v_ref: np.ndarray, dt: float, integrator: str, kp, kd) -> float:
+    """Seconds for ``len(q_ref)`` steps of ``pin.aba`` + ``integrator`` + an inline PD law on a precomputed
+    reference (rows of ``q_ref``, ``v_ref``, shape (steps, n)): the honest baseline, nothing else per step.
+
+    Semi-implicit Euler (v⁺ = v + h a, q⁺ = q + h v⁺) or classical RK4 with τ held over the step.
+    """
+    import pinocchio as pin
+
+    model, data = robot.model, robot.data
+    q, v = q_ref[0].copy(), np.zeros(robot.nv)
+    h, h2, h6 = dt, 0.5 * dt, dt / 6.0
+    aba = pin.aba
+    rows = list(zip(q_ref, v_ref))
+    t0 = time.perf_counter()
+    if integrator == "euler":
+        for qr, vr in rows:
+            tau = kp * (qr - q) + kd * (vr - v)
+            v = v + h * aba(model, data, q, v, tau)
+            q = q + h * v
+    else:
+        for qr, vr in rows:
+            tau = kp * (qr - q) + kd * (vr - v)
+            a1 = aba(model, data, q, v, tau)
+            v2 = v + h2 * a1
+            a2 = aba(model, data, q + h2 * v, v2, tau)
+            v3 = v + h2 * a2
+            a3 = aba(model, data, q + h2 * v2, v3, tau)
+            v4 = v + h * a3
+            a4 = aba(model, data, q + h * v3, v4, tau)
+            q = q + h6 * (v + 2.0 * v2 + 2.0 * v3 + v4)
+            v = v + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+    elapsed = time.perf_counter() - t0
+    if not np.all(np.isfinite(q)):
+        raise RuntimeError("lean bare loop diverged; its cost per step is not a figure")
+    return elapsed
+
+
 def bare_loop(robot, reference, steps: int, dt: float, integrator: str, kp, kd) -> float:
-    """Seconds for ``steps`` of aba + ``integrator`` + an inline PD law on ``reference`` (no logging)."""
+    """Seconds for ``steps`` of aba + ``integrator`` + an inline PD law on ``reference`` (no logging).
+
+    The earlier baseline: it evaluates the Python ``reference(t)`` object every step (about half its
+    cost with Euler), which flatters the closed loop; :func:`lean_loop` is the honest one.
+    """
     import pinocchio as pin
 
     model, data = robot.model, robot.data
@@ -216,43 +275,115 @@ def controller_update(cfg: dict) -> dict:
                         "robust_adaptive n=100 <= 30 us": rows[3][2] <= 30.0}}
 
 
+#: The issue's single-run targets: simulate (robust adaptive on the preset's plant, logging on) at least
+#: this fraction of the lean bare loop's steps/s, per integrator.
+LEAN_TARGETS = {"euler": 0.6, "rk4": 0.8}
+#: The earlier targets, against the bare loop that evaluates a Python Sinusoid every step (kept, never loosened).
+LEGACY_TARGETS = {"euler": 0.4, "rk4": 0.6}
+
+
+def pd_gains(preset, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The preset's PD gains (kp, kd), shape (n,) each; 100 and 20 where it has none."""
+    g = preset.gains("pd")
+    return (np.asarray(g.get("kp", 100.0), dtype=float) * np.ones(n),
+            np.asarray(g.get("kd", 20.0), dtype=float) * np.ones(n))
+
+
+def mujoco_peers(preset, robot, dt: float) -> tuple[dict, dict]:
+    """``({integrator: Peer}, same-system figures)``, or ``({}, {"note": why})`` when MuJoCo is unavailable."""
+    import mujoco_peer
+
+    if not mujoco_peer.available():
+        return {}, {"note": mujoco_peer.MISSING}
+    peers = {i: mujoco_peer.build_peer(preset, robot, dt, integrator=i) for i in ("euler", "rk4")}
+    p = peers["euler"]
+    return peers, {"mass_matrix_max_rel_diff": p.mass_matrix_rel, "bias_max_rel_diff": p.bias_rel}
+
+
 @section("closed_loop")
 def closed_loop_section(cfg: dict) -> dict:
-    """Closed-loop steps/s of simulate() with robust adaptive (logging on) beside a bare Pinocchio loop."""
+    """Closed-loop steps/s of simulate() beside the lean bare Pinocchio loop and MuJoCo's, in one process.
+
+    Per preset and integrator, interleaved over ``loop_repeat`` rounds: simulate with the preset's robust
+    adaptive controller on its plant (logging on); simulate with its PD controller on the friction-free
+    plant (the rigid body alone); the lean bare loop (``pin.aba`` + integrator + inline PD on a precomputed
+    reference); MuJoCo's ``mj_step`` loop with the same PD (:mod:`mujoco_peer`); the earlier bare loop that
+    evaluates the Python reference each step. Ratios are medians of per-round ratios to the lean loop.
+    """
+    from adaptive_rb.plant import Plant
     from adaptive_rb.presets import load_preset
 
     steps, repeat = cfg["loop_steps"], cfg["loop_repeat"]
-    rows, targets = [], {}
+    rows, targets, same_system = [], {}, {}
     for name in ("xy_table", "two_link_arm", "ur5", "panda"):
         preset = load_preset(name)
         plant = preset.build_plant()
+        robot = plant.robot
         ref = preset_reference(preset)
         dt = preset.simulation["control_dt"]
         ctrl = preset.build_controller("robust_adaptive", plant=plant)
+        ideal = Plant(robot)
+        pd = preset.build_controller("pd", plant=ideal)
         n = plant.n_joints
-        kp = np.asarray(preset.gains("pd").get("kp", 100.0), dtype=float) * np.ones(n)
-        kd = np.asarray(preset.gains("pd").get("kd", 20.0), dtype=float) * np.ones(n)
-        for integrator, goal in (("euler", 0.4), ("rk4", 0.6)):
-            sim, bare, python, diverged = [], [], [], False
+        kp, kd = pd_gains(preset, n)
+        q_ref, v_ref = reference_arrays(ref, steps, dt)
+        peers, same_system[name] = mujoco_peers(preset, robot, dt)
+        for integrator in ("euler", "rk4"):
+            def simulated(p=plant, c=ctrl, integrator=integrator):
+                per_step, diverged = closed_loop(p, c, ref, steps, dt, integrator)
+                if diverged:
+                    raise RuntimeError(f"closed_loop: {name} ({type(c).__name__}) diverged with {integrator}; "
+                                       f"its cost per step is not a figure")
+                return per_step
+
+            measures = {
+                "simulate": simulated,
+                "pd_ideal": lambda integrator=integrator: simulated(ideal, pd, integrator),
+                "lean": lambda integrator=integrator: lean_loop(robot, q_ref, v_ref, dt, integrator, kp, kd) / steps,
+                "legacy": lambda integrator=integrator: bare_loop(robot, ref, steps, dt, integrator, kp, kd) / steps,
+            }
+            if peers:
+                import mujoco_peer
+
+                peer = peers[integrator]
+                measures["mujoco"] = lambda peer=peer: mujoco_peer.mujoco_loop(peer, q_ref, v_ref, kp, kd) / steps
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)
-                closed_loop(plant, ctrl, ref, 50, dt, integrator)  # warm-up
-                for _ in range(repeat):  # interleaved, so all see the same load
-                    per_step, div = closed_loop(plant, ctrl, ref, steps, dt, integrator)
-                    sim.append(per_step)
-                    diverged |= div
-                    bare.append(bare_loop(plant.robot, ref, steps, dt, integrator, kp, kd) / steps)
-                python.append(closed_loop(plant, ctrl, ref, steps, dt, integrator, compiled=False)[0])
-            if diverged:
-                raise RuntimeError(f"closed_loop: {name} diverged with {integrator}; its cost per step is not a figure")
-            sim_rate, bare_rate = 1.0 / median(sim), 1.0 / median(bare)
-            ratio = median([b / s for s, b in zip(sim, bare)])
-            rows.append([name, n, integrator, sim_rate, bare_rate, ratio, goal, 1.0 / median(python)])
-            targets[f"{name} {integrator} >= {goal}x bare"] = bool(ratio >= goal)
-    return {"title": "Closed loop (robust adaptive, logging on) vs bare Pinocchio loop (aba + integrator + PD)",
-            "columns": ["preset", "n", "integrator", "steps/s", "bare steps/s", "ratio", "target",
-                        "Python-loop steps/s"],
-            "rows": rows, "targets": targets}
+                closed_loop(plant, ctrl, ref, 50, dt, integrator)  # warm-up (numba, caches)
+                closed_loop(ideal, pd, ref, 50, dt, integrator)
+                t = interleaved(measures, repeat)
+                python = closed_loop(plant, ctrl, ref, steps, dt, integrator, compiled=False)[0]
+
+            def rate(key):  # None: not measured (MuJoCo missing)
+                return 1.0 / median(t[key]) if key in t else None
+
+            def vs(key, base="lean"):  # per-round ratio of steps/s, key : base
+                return median([b / x for x, b in zip(t[key], t[base])]) if key in t else None
+
+            ratio, legacy = vs("simulate"), vs("simulate", "legacy")
+            goal, old_goal = LEAN_TARGETS[integrator], LEGACY_TARGETS[integrator]
+            rows.append([name, n, integrator, rate("simulate"), rate("lean"), ratio, goal,
+                         rate("pd_ideal"), vs("pd_ideal"), rate("mujoco"), vs("mujoco"),
+                         rate("legacy"), legacy, 1.0 / python])
+            targets[f"{name} {integrator}: simulate >= {goal}x the lean bare loop"] = bool(ratio >= goal)
+            targets[f"{name} {integrator}: simulate >= {old_goal}x the bare+Sinusoid loop (earlier target)"] = \
+                bool(legacy >= old_goal)
+    if any("note" in ss for ss in same_system.values()):
+        peer_line = next(ss["note"] for ss in same_system.values() if "note" in ss)
+    else:
+        peer_line = "MuJoCo peer vs Pinocchio, max relative difference at 5 random states: " + "; ".join(
+            f"{k} M(q) {ss['mass_matrix_max_rel_diff']:.1e}, bias {ss['bias_max_rel_diff']:.1e}"
+            for k, ss in same_system.items())
+    footer = ("x/lean: steps/s over those of the lean bare loop (pin.aba + integrator + inline PD on a precomputed "
+              "reference), median of per-round ratios; PD ideal = simulate with the PD controller on the "
+              "friction-free plant; bare+Sin = the earlier bare loop, which evaluates the Python Sinusoid every "
+              "step (sim/bare+Sin is the earlier ratio)\n" + peer_line)
+    return {"title": "Closed loop (robust adaptive on the preset's plant, logging on) vs the lean bare loop "
+                     "(aba + integrator + PD) and MuJoCo's mj_step loop",
+            "columns": ["preset", "n", "integrator", "steps/s", "lean steps/s", "sim/lean", "target",
+                        "PD ideal steps/s", "PD/lean", "MuJoCo steps/s", "MuJoCo/lean", "bare+Sin steps/s",
+                        "sim/bare+Sin", "Python-loop steps/s"],
+            "rows": rows, "targets": targets, "same_system": same_system, "footer": footer}
 
 
 @section("scaling")
@@ -306,6 +437,13 @@ def batched_section(cfg: dict) -> dict:
             how = f"{r['workers']} Dask workers" if "workers" in r else f"{r['threads']} ABA thread(s)"
             rows.append([f"panda B={r['batch']} {r['integrator']} ({how})", r["instance_steps_per_s"], "instance-steps/s"])
             targets[f"{key}: >= {r['target']:,.0f} instance-steps/s"] = bool(r["met"])
+            for t, lim in r.get("aba_limit", {}).items():
+                rows.append([f"  abaInParallel alone, B={lim['batch']}, {t} thread(s) (the limit)",
+                             lim["instance_steps_per_s"], "instance-steps/s"])
+            if "ratio_to_limit" in r:
+                rows.append([f"  {key} / best abaInParallel limit (same process)", r["ratio_to_limit"], "ratio"])
+                targets[f"{key}: >= {r['limit_fraction']}x abaInParallel alone at B={r['batch']}"] = \
+                    bool(r["limit_met"])
     for key in ("xy_table_study", "xy_table_study_euler"):
         s = out[key]
         fails = sum(s["failures"].values())
@@ -326,6 +464,8 @@ CONFIGS = {
 
 
 def fmt(x) -> str:
+    if x is None:
+        return "-"
     if isinstance(x, float):
         if abs(x) >= 1000:
             return f"{x:,.0f}"
