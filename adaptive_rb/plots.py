@@ -9,6 +9,7 @@ stays whole until the new one is complete). Nothing is shown on screen.
   controller, and the RMS of each controller beside the paper's (Fig. 5).
 - :func:`plot_run`: one run of an adaptive controller: e, |s| against ±F(t), K̂,
   θ̂_f and d̂ with the plant's true values dashed, ρ̂, and u (Fig. 7).
+- :func:`plot_tradeoff`: RMS error against chattering per joint, one marker per controller.
 - :func:`replay_png`: the compact e and |s|/F(t) panel embedded in an HTML replay.
 """
 from __future__ import annotations
@@ -25,7 +26,7 @@ from .log import SimResult
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["plot_comparison", "plot_run", "replay_png", "save_figure", "FIGURE_SUFFIXES", "CONTROLLER_COLORS"]
+__all__ = ["plot_comparison", "plot_run", "plot_tradeoff", "replay_png", "save_figure", "FIGURE_SUFFIXES", "CONTROLLER_COLORS"]
 
 #: A fixed colour per controller, the same in every figure.
 CONTROLLER_COLORS = {
@@ -148,20 +149,35 @@ def plot_comparison(results: Mapping[str, SimResult], path: str | Path | None = 
         label, scale = _MILLI[units[j]]
         ax_e = fig.add_subplot(grid[j, 0])
         ax_u = fig.add_subplot(grid[j, 1], sharex=ax_e)
+        lo, hi, clipped, wide = _command_limits(results, j, transient)
         for cname, res in results.items():
             color = CONTROLLER_COLORS.get(cname)
             k = _stride(res.n_steps)
-            ax_e.plot(res.t[::k], scale * res.error[::k, j], color=color, lw=0.9, label=cname)
-            ax_u.plot(res.t[::k], res.u[::k, j], color=color, lw=0.7, label=cname)
+            e = np.abs(scale * res.error[::k, j])
+            floor = _log_floor(results, j, scale)
+            ax_e.semilogy(res.t[::k], np.maximum(e, floor), color=color, lw=0.9, label=cname)
+            label_u = cname
+            if cname in clipped:
+                label_u = f"{cname} (clipped: {clipped[cname][0]:.3g} … {clipped[cname][1]:.3g} {_EFFORT[units[j]]})"
+            if cname in wide:  # its chattering would hide the rest: its 50 ms mean is drawn
+                t_m, u_m = _moving_mean(res, j, 0.05)
+                ax_u.plot(t_m, u_m, color=color, lw=1.0, ls="--", zorder=1, label=label_u + ", 50 ms mean")
+            else:
+                ax_u.plot(res.t[::k], res.u[::k, j], color=color, lw=0.7, zorder=2, label=label_u)
+        if hi > lo:
+            ax_u.set_ylim(lo, hi)
         for ax in (ax_e, ax_u):
             _shade(ax, transient)
-            ax.grid(alpha=0.3)
-        ax_e.axhline(0.0, color="k", lw=0.5)
-        ax_e.set_ylabel(f"{names[j]}\ne = q − q_d [{label}]")
+            ax.grid(alpha=0.3, which="both" if ax is ax_e else "major")
+        ax_e.set_ylabel(f"|e| [{label}]")
+        ax_e.text(0.01, 0.96, names[j], transform=ax_e.transAxes, va="top", ha="left", fontsize=9, weight="bold",
+                  bbox={"fc": "white", "ec": "none", "alpha": 0.8, "pad": 1.5})
         ax_u.set_ylabel(f"u [{_EFFORT[units[j]]}]")
+        if clipped:
+            ax_u.legend(fontsize=7, loc="upper right", handlelength=1.2)
         if j == 0:
-            ax_e.set_title("tracking error (shaded: transient)")
-            ax_u.set_title("command u")
+            ax_e.set_title("tracking error |e| = |q − q_d|, log scale (shaded: transient)")
+            ax_u.set_title("command u (scale: each controller's 1–99 % after the transient)")
         if j == n - 1:
             ax_e.set_xlabel("t [s]")
             ax_u.set_xlabel("t [s]")
@@ -171,6 +187,56 @@ def plot_comparison(results: Mapping[str, SimResult], path: str | Path | None = 
     if path is not None:
         save_figure(fig, path, dpi=dpi, what="plot_comparison.path")
     return fig
+
+
+def _log_floor(results, j: int, scale: float) -> float:
+    """The lower end of a log |e| axis: 1e-3 of the smallest controller's RMS (zeros and noise drawn there)."""
+    from .metrics import rms_error
+
+    rms = [scale * rms_error(r)[j] for r in results.values() if r.n_steps]
+    rms = [x for x in rms if np.isfinite(x) and x > 0]
+    return 1e-3 * min(rms) if rms else 1e-12
+
+
+def _command_limits(results, j: int, transient: float) -> tuple[float, float, dict[str, tuple[float, float]]]:
+    """y limits of a command panel that no single controller can flatten, and the controllers it clips.
+
+    Each controller's 1–99 % range of u after the transient is taken; a controller whose range is
+    more than 4× the median of the others' (sign sliding mode's chattering) is left out of the limits
+    ("wide"). Returns (lo, hi, {name: (min u, max u) after the transient} of every controller with
+    more than 0.5 % of its samples after the transient outside the limits, the wide set).
+    """
+    ranges, after = {}, {}
+    for cname, res in results.items():
+        if not res.n_steps:
+            continue
+        u = res.u[:, j][(res.t >= (transient if res.t[-1] >= transient else 0.0))]
+        u = u[np.isfinite(u)]
+        if u.size:
+            ranges[cname] = tuple(np.percentile(u, [1, 99]))
+            after[cname] = u
+    if not ranges:
+        return 0.0, 0.0, {}, set()
+    spans = {c: r[1] - r[0] for c, r in ranges.items()}
+    wide = {c for c in spans if len(spans) > 1
+            and spans[c] > 4 * max(float(np.median([v for o, v in spans.items() if o != c])), 1e-300)}
+    kept = [c for c in ranges if c not in wide] or list(ranges)
+    lo, hi = min(ranges[c][0] for c in kept), max(ranges[c][1] for c in kept)
+    pad = 0.15 * max(hi - lo, 1e-12)
+    lo, hi = lo - pad, hi + pad
+    clipped = {c: (float(u.min()), float(u.max())) for c, u in after.items()
+               if c in wide or np.mean((u < lo) | (u > hi)) > 0.005}
+    return lo, hi, clipped, wide
+
+
+def _moving_mean(res: SimResult, j: int, window: float) -> tuple[np.ndarray, np.ndarray]:
+    """u of joint ``j`` averaged over consecutive ``window`` s blocks: (block centres, means)."""
+    dt = res.meta.get("control_dt") or (float(np.mean(np.diff(res.t))) if res.n_steps > 1 else window)
+    m = max(1, int(round(window / dt)))
+    k = (res.n_steps // m) * m
+    if k == 0:
+        return res.t, res.u[:, j]
+    return res.t[:k].reshape(-1, m).mean(axis=1), res.u[:k, j].reshape(-1, m).mean(axis=1)
 
 
 def _rms_bars(ax, results, transient, units, names, paper) -> None:
@@ -187,15 +253,122 @@ def _rms_bars(ax, results, transient, units, names, paper) -> None:
         if paper and cname in paper:
             ax.plot(x, [_MILLI[units[j]][1] * paper[cname][j] for j in range(n)], "k_", ms=14, mew=2.5)
     ax.set_yscale("log")
-    ax.set_xticks(np.arange(n), [f"{names[j]} [{_MILLI[units[j]][0]}]" for j in range(n)])
+    ax.set_xticks(np.arange(n), [f"{names[j]} [{_MILLI[units[j]][0]}]" for j in range(n)],
+                  rotation=0 if n <= 4 else 30 if n <= 6 else 90, ha="right" if 4 < n <= 6 else "center",
+                  fontsize=8 if n > 6 else None)
     ax.set_ylabel(f"RMS error, t ≥ {transient:g} s\n[mm or mrad]")
     ax.grid(axis="y", alpha=0.3, which="both")
     extra = " (black ticks: the paper)" if paper else ""
     ax.set_title(f"RMS tracking error per joint, log scale{extra}")
-    ax.legend(fontsize=8, ncol=min(len(results), 7), loc="upper center", bbox_to_anchor=(0.5, -0.18))
+    ax.legend(fontsize=8, ncol=min(len(results), 7), loc="upper center",
+              bbox_to_anchor=(0.5, -0.18 if n <= 4 else -0.42 if n <= 6 else -0.75))
+
+
+# ------------------------------------------------------------------- tradeoff
+def _as_results(comparison_or_results):
+    """(name -> SimResult, transient or None, units or None) from a Comparison or a mapping."""
+    outcomes = getattr(comparison_or_results, "outcomes", None)
+    if outcomes is not None:  # experiments.Comparison
+        results = {name: o.result for name, o in outcomes.items()}
+        preset = getattr(comparison_or_results, "preset", None)
+        sim = getattr(preset, "simulation", None) or {}
+        transient = float(sim["transient"]) if "transient" in sim else None
+        return results, transient
+    if not hasattr(comparison_or_results, "items"):
+        raise TypeError("plot_tradeoff.comparison_or_results must be an experiments.Comparison or a mapping of "
+                        f"controller name to SimResult; got {type(comparison_or_results).__name__}")
+    results = {name: getattr(r, "result", r) for name, r in comparison_or_results.items()}
+    return results, None
+
+
+def plot_tradeoff(comparison_or_results, path: str | Path | None = None, *, transient: float | None = None,
+                  units: Sequence[str] | None = None, title: str | None = None, dpi: int = 110) -> "Figure":
+    """Error against chattering, per joint: one marker per controller, log axes.
+
+    Parameters
+    ----------
+    comparison_or_results : experiments.Comparison or mapping of str to SimResult
+        The runs of one preset (a mapping's values may also be ``RunOutcome`` objects).
+    path : str or Path, optional
+        Also write the figure there, atomically; checked before anything is drawn.
+    transient : float, optional
+        s excluded from both figures. Default: the comparison's preset's, else 0.
+    units : sequence of {"m", "rad"}, optional
+        Per joint; the error is drawn in mm or mrad. Default: ``meta["units"]`` or rad.
+    title : str, optional
+    dpi : int
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+
+    Notes
+    -----
+    x: :func:`adaptive_rb.metrics.chattering` (total variation of u per second, N/s or N·m/s);
+    y: :func:`adaptive_rb.metrics.rms_error` after the transient (mm or mrad). Down and to the
+    left is better on both. A run that ended inside the transient is measured over all its
+    steps (as the terminal's table does) and marked hollow; a run with no step, or a value
+    that is zero or not finite (no log position), is listed under the axes instead.
+    """
+    from .metrics import chattering, rms_error
+
+    path = _check_path(path, "plot_tradeoff.path")
+    results, default_transient = _as_results(comparison_or_results)
+    results = {k: v for k, v in results.items()}
+    if not results:
+        raise ValueError("plot_tradeoff.comparison_or_results must hold at least one run; got none")
+    if transient is None:
+        transient = default_transient if default_transient is not None else 0.0
+    if not (np.isfinite(transient) and transient >= 0):
+        raise ValueError(f"plot_tradeoff.transient must be a finite number of seconds >= 0; got {transient!r}")
+    first = next(iter(results.values()))
+    n = first.n_joints
+    units = _units(first, units)
+    names = _joint_names(first)
+    cols = min(n, 4)
+    rows = int(np.ceil(n / cols))
+    fig = _figure(figsize=(3.6 * cols + 1.6, 3.2 * rows + 0.8), layout="constrained")
+    axes = fig.subplots(rows, cols, squeeze=False)
+    left_out: dict[str, str] = {}
+    points = {}
+    for cname, res in results.items():
+        if not res.n_steps:
+            left_out[cname] = "no logged step"
+            continue
+        whole = res.t[-1] < transient
+        t0 = 0.0 if whole else transient
+        points[cname] = (chattering(res, t0), rms_error(res, t0), whole)
+    for j in range(rows * cols):
+        ax = axes[j // cols, j % cols]
+        if j >= n:
+            ax.set_visible(False)
+            continue
+        label, scale = _MILLI[units[j]]
+        for cname, (chat, rms, whole) in points.items():
+            x, y = chat[j], scale * rms[j]
+            if not (np.isfinite(x) and np.isfinite(y) and x > 0 and y > 0):
+                left_out[cname] = f"no log position (chattering {x:.3g}, RMS {y:.3g})"
+                continue
+            color = CONTROLLER_COLORS.get(cname, "k")
+            ax.plot([x], [y], "o", ms=7, color=color, mfc="none" if whole else color, label=cname)
+            ax.annotate(cname, (x, y), xytext=(4, 3), textcoords="offset points", fontsize=7, color=color)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.margins(0.25)
+        ax.grid(alpha=0.3, which="both")
+        ax.set_title(names[j], fontsize=9)
+        ax.set_xlabel(f"chattering: total variation of u [{_EFFORT[units[j]]}/s]", fontsize=8)
+        ax.set_ylabel(f"RMS error, t ≥ {transient:g} s [{label}]", fontsize=8)
+    note = "; ".join(f"{c}: {why}" for c, why in left_out.items())
+    fig.suptitle((title or "error against chattering (down and left is better)") + (f"\nnot drawn: {note}" if note
+                                                                                      else ""), fontsize=10)
+    if path is not None:
+        save_figure(fig, path, dpi=dpi, what="plot_tradeoff.path")
+    return fig
 
 
 # ------------------------------------------------------------------------ run
+_RUN_COLUMNS = 6  # joints side by side in plot_run; more wrap into another block of rows
 _RUN_ROWS = ("error", "sliding", "bound_estimate", "friction_estimate", "deadzone", "funnel_gain", "u")
 
 
@@ -239,8 +412,8 @@ def _draw_row(ax, row: str, res: SimResult, j: int, unit: str, plant, truth) -> 
             return False
         K = d["bound_estimate"][::k, j]
         for c in range(K.shape[-1]):
-            ax.plot(t, K[:, c], lw=0.9, label=f"K̂{c}")
-        ax.set_ylabel("K̂")
+            ax.plot(t, K[:, c], lw=0.9, label=f"K̂{c} [{_bound_unit(c, unit)}]")
+        ax.set_ylabel(f"K̂ (K̂·φ in {eff})")
         ax.legend(fontsize=7, ncol=K.shape[-1], loc="upper left")
     elif row == "friction_estimate":
         if "friction_estimate" not in d or not np.any(d["friction_estimate"][:, j]):
@@ -266,7 +439,7 @@ def _draw_row(ax, row: str, res: SimResult, j: int, unit: str, plant, truth) -> 
         if "funnel_gain" not in d or not np.any(d["funnel_boundary"][:, j] if "funnel_boundary" in d else 0):
             return False
         ax.plot(t, d["funnel_gain"][::k, j], color="C3", lw=0.9)
-        ax.set_ylabel("ρ̂")
+        ax.set_ylabel(f"ρ̂ [{eff}]")
     elif row == "u":
         ax.plot(t, res.u[::k, j], color="C0", lw=0.7, label="u (command)")
         ax.plot(t, res.tau[::k, j], color="C1", lw=0.7, alpha=0.8, label="τ (after deadzone)")
@@ -276,6 +449,12 @@ def _draw_row(ax, row: str, res: SimResult, j: int, unit: str, plant, truth) -> 
     else:  # pragma: no cover - rows are fixed above
         raise ValueError(f"unknown panel {row!r}")
     return True
+
+
+def _bound_unit(c: int, unit: str) -> str:
+    """Unit of K̂_c for φ = [‖q̈_r‖, ‖q̇_r‖, 1, 1] (:class:`adaptive_rb.terms.bounds.BoundAdaptation`)."""
+    eff = _EFFORT[unit]
+    return (f"{eff}·s²/{unit}", f"{eff}·s/{unit}", eff, eff)[c] if c < 4 else f"{eff} per φ_{c}"
 
 
 def _clip_spikes(ax, u: np.ndarray) -> None:
@@ -314,18 +493,25 @@ def _run_figure(res: SimResult, rows: Sequence[str], plant, transient: float, un
     names = _joint_names(res)
     truth = _truth(plant, n)
     present = [row for row in rows if _has(res, row)]
-    fig = _figure(figsize=(width, row_height * len(present) + 0.6), layout="constrained")
-    axes = fig.subplots(len(present), n, sharex=True, squeeze=False)
-    for j in range(n):
+    cols = min(n, _RUN_COLUMNS)  # more joints wrap into blocks of columns, so no column is a sliver
+    blocks = int(np.ceil(n / cols))
+    fig = _figure(figsize=(width, row_height * len(present) * blocks + 0.6), layout="constrained")
+    axes = fig.subplots(len(present) * blocks, cols, sharex=True, squeeze=False)
+    for j in range(blocks * cols):
+        b, c = divmod(j, cols)
         for i, row in enumerate(present):
-            ax = axes[i, j]
+            ax = axes[b * len(present) + i, c]
+            if j >= n:
+                ax.set_visible(False)
+                continue
             if not _draw_row(ax, row, res, j, units[j], plant, truth):
                 ax.text(0.5, 0.5, "—", ha="center", va="center", transform=ax.transAxes, color="0.5")
             _shade(ax, transient)
             ax.grid(alpha=0.3)
             if i == 0:
                 ax.set_title(names[j])
-        axes[-1, j].set_xlabel("t [s]")
+        if j < n:
+            axes[b * len(present) + len(present) - 1, c].set_xlabel("t [s]")
     status = "" if res.status == "ok" else f" — {res.status}"
     fig.suptitle((title or f"{res.meta.get('robot', '')}: {res.meta.get('controller', '')}") + status)
     return fig
@@ -360,7 +546,7 @@ def plot_run(res: SimResult, path: str | Path | None = None, *, plant=None, tran
     Rows a run has no data for (a PD run has no s, no estimates) are left out.
     """
     path = _check_path(path, "plot_run.path")
-    fig = _run_figure(res, _RUN_ROWS, plant, transient, units, width=min(5.0 * res.n_joints, 28.0),
+    fig = _run_figure(res, _RUN_ROWS, plant, transient, units, width=4.6 * min(res.n_joints, _RUN_COLUMNS) + 0.4,
                       row_height=1.9, title=title)
     if path is not None:
         save_figure(fig, path, dpi=dpi, what="plot_run.path")

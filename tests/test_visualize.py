@@ -341,3 +341,102 @@ def test_missing_meshes_warn_by_name_and_the_links_become_capsules(tmp_path):
     paths = {c["path"] for c in scene_commands(page) if c["type"] == "set_object"}
     assert {"/meshcat/robot/visuals/link_capsule_1_0", "/meshcat/robot/visuals/link_capsule_2_0",
             "/meshcat/robot/visuals/base_0"} <= paths
+
+
+# ----------------------------------------------- figures: scales, units, labels
+def fake_run(n: int, steps: int = 600, seed: int = 0, u_scale: float = 1.0):
+    from adaptive_rb.log import _ARRAYS, SimResult
+
+    rng = np.random.default_rng(seed)
+    arrays = {name: 1e-3 * rng.standard_normal((steps, n)) for name in _ARRAYS[1:]}
+    t = np.arange(steps) * 1e-3
+    arrays["u"] = np.sin(2 * np.pi * t)[:, None] * np.ones(n) + 0.01 * rng.standard_normal((steps, n))
+    arrays["u"] *= u_scale
+    d = {"s": 1e-2 * rng.standard_normal((steps, n)), "funnel_boundary": np.full((steps, n), 0.05),
+         "bound_estimate": np.abs(rng.standard_normal((steps, n, 4))),
+         "funnel_gain": np.abs(rng.standard_normal((steps, n)))}
+    return SimResult(t=t, **arrays, diagnostics=d, meta={"joint_names": [f"chain_joint_{i + 1}" for i in range(n)],
+                                                         "units": ["rad"] * n, "control_dt": 1e-3})
+
+
+def joint_label_overlaps(fig, marker="chain_joint") -> list[tuple[str, str]]:
+    """Pairs of drawn texts (ticks, axis labels, titles, in-axes texts) that overlap, one of them naming a joint."""
+    import itertools
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    texts = []
+    for k, ax in enumerate(fig.axes):
+        if not ax.get_visible():
+            continue
+        for kind, group in (("x", ax.get_xticklabels()), ("y", ax.get_yticklabels()),
+                            ("label", [ax.xaxis.label, ax.yaxis.label, ax.title, *ax.texts])):
+            texts += [(t.get_text(), t.get_window_extent(renderer), k, kind) for t in group
+                      if t.get_visible() and t.get_text().strip()]
+    bad = []
+    for (a, ba, ka, ta), (b, bb, kb, tb) in itertools.combinations(texts, 2):
+        w, h = min(ba.x1, bb.x1) - max(ba.x0, bb.x0), min(ba.y1, bb.y1) - max(ba.y0, bb.y0)
+        if w > 1 and h > 1 and (marker in a or marker in b):  # more than a pixel each way
+            bad.append((a, b))
+    return bad
+
+
+@pytest.mark.parametrize("n", [7, 12])
+def test_joint_labels_do_not_overlap_up_to_12_joints(n):
+    from adaptive_rb import plots
+
+    results = {c: fake_run(n, seed=i) for i, c in enumerate(["pd", "adaptive", "robust_adaptive", "sliding_mode"])}
+    for name, fig in (("plot_comparison", plots.plot_comparison(results, transient=0.1)),
+                      ("plot_run", plots.plot_run(results["robust_adaptive"])),
+                      ("plot_tradeoff", plots.plot_tradeoff(results))):
+        assert joint_label_overlaps(fig) == [], name
+
+
+def test_a_chattering_controller_neither_sets_the_command_scale_nor_flattens_the_error():
+    from adaptive_rb import plots
+
+    smooth = fake_run(1, steps=2000, seed=0)                 # |u| ≤ 1.05
+    chatter = fake_run(1, steps=2000, seed=1)
+    chatter.u[:, 0] = 100.0 * np.where(np.arange(2000) % 2, 1.0, -1.0)  # sign switching at ±100
+    chatter.q[:, 0] = chatter.q_d[:, 0] + 0.5                # and a poor, large error
+    fig = plots.plot_comparison({"adaptive": smooth, "sliding_mode": chatter}, transient=0.1)
+    ax_e, ax_u = fig.axes[1], fig.axes[2]
+    lo, hi = ax_u.get_ylim()
+    assert hi - lo < 3.0, (lo, hi)                            # the smooth command's scale, not ±100
+    labels = [t.get_text() for t in ax_u.get_legend().get_texts()]
+    assert any(t.startswith("sliding_mode (clipped: -100 … 100 N·m)") for t in labels), labels
+    assert "adaptive" in labels
+    assert ax_e.get_yscale() == "log"                         # |e| of 0.5 rad and of 1 mrad both readable
+    assert "[mrad]" in ax_e.get_ylabel()
+
+
+def test_estimate_panels_have_units():
+    from adaptive_rb import plots
+
+    fig = plots.plot_run(fake_run(1))
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    legends = [t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
+    assert "ρ̂ [N·m]" in labels and "K̂ (K̂·φ in N·m)" in labels
+    assert {"K̂0 [N·m·s²/rad]", "K̂1 [N·m·s/rad]", "K̂2 [N·m]", "K̂3 [N·m]"} <= set(legends)
+
+
+def test_tradeoff_places_each_controller_at_its_metrics(tmp_path):
+    from adaptive_rb import plots
+    from adaptive_rb.metrics import chattering, rms_error
+
+    results = {"adaptive": fake_run(2, seed=0), "sliding_mode": fake_run(2, seed=1, u_scale=30.0)}
+    fig = plots.plot_tradeoff(results, tmp_path / "t.png", transient=0.2)
+    assert (tmp_path / "t.png").read_bytes()[:4] == b"\x89PNG"
+    for j, ax in enumerate(fig.axes[:2]):
+        assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
+        assert ax.get_xlabel() == "chattering: total variation of u [N·m/s]"
+        assert ax.get_ylabel() == "RMS error, t ≥ 0.2 s [mrad]"
+        for line in ax.get_lines():
+            res = results[line.get_label()]
+            np.testing.assert_allclose(line.get_xdata()[0], chattering(res, 0.2)[j], rtol=1e-12)
+            np.testing.assert_allclose(line.get_ydata()[0], 1e3 * rms_error(res, 0.2)[j], rtol=1e-12)
+    with pytest.raises(TypeError, match="plot_tradeoff.comparison_or_results must be"):
+        plots.plot_tradeoff([1, 2])
