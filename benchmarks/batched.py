@@ -147,13 +147,14 @@ def xy_table_study(runs: int = 1000, duration: float = 20.0, controllers=("robus
 
 
 def benchmark_batched(quick: bool = False, dask: bool = True) -> dict:
-    """Both figures; ``quick`` shrinks them (B = 200, 100 runs of 2 s) for a smoke run.
+    """Both figures; ``quick`` shrinks them (B = 200, 100 runs of 3 s: the XY table's metrics skip a 2 s
+    transient) for a smoke run.
 
     Keys: ``panda`` (in-process, default threads), ``panda_dask`` (two single-thread worker
     processes, when ``dask``), ``xy_table_study`` (in-process, the preset's RK4) and
     ``xy_table_study_euler``.
     """
-    batch, dur, runs, length = (200, 0.2, 100, 2.0) if quick else (1000, 1.0, 1000, 20.0)
+    batch, dur, runs, length = (200, 0.2, 100, 3.0) if quick else (1000, 1.0, 1000, 20.0)
     out = {"panda": panda_throughput(batch=batch, duration=dur)}
     if dask:
         out["panda_dask"] = panda_throughput_dask(batch=batch, duration=dur)

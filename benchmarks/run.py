@@ -430,26 +430,28 @@ def batched_section(cfg: dict) -> dict:
     from batched import benchmark_batched
 
     out = benchmark_batched(quick=cfg["batched_quick"], dask=True)
+    quick = " (quick sizes: not the issue's target)" if cfg["batched_quick"] else ""
     rows, targets = [], {}
     for key in ("panda", "panda_dask"):
         if key in out:
             r = out[key]
             how = f"{r['workers']} Dask workers" if "workers" in r else f"{r['threads']} ABA thread(s)"
             rows.append([f"panda B={r['batch']} {r['integrator']} ({how})", r["instance_steps_per_s"], "instance-steps/s"])
-            targets[f"{key}: >= {r['target']:,.0f} instance-steps/s"] = bool(r["met"])
+            targets[f"{key}: >= {r['target']:,.0f} instance-steps/s at B={r['batch']}{quick}"] = bool(r["met"])
             for t, lim in r.get("aba_limit", {}).items():
                 rows.append([f"  abaInParallel alone, B={lim['batch']}, {t} thread(s) (the limit)",
                              lim["instance_steps_per_s"], "instance-steps/s"])
             if "ratio_to_limit" in r:
                 rows.append([f"  {key} / best abaInParallel limit (same process)", r["ratio_to_limit"], "ratio"])
-                targets[f"{key}: >= {r['limit_fraction']}x abaInParallel alone at B={r['batch']}"] = \
+                targets[f"{key}: >= {r['limit_fraction']}x abaInParallel alone at B={r['batch']}{quick}"] = \
                     bool(r["limit_met"])
     for key in ("xy_table_study", "xy_table_study_euler"):
         s = out[key]
         fails = sum(s["failures"].values())
         rows.append([f"xy_table {s['runs']} runs x {s['duration']:g} s, {s['integrator']} ({fails} runs failed)",
                      s["wall_s"], "s"])
-        targets[f"{key}: < {s['target_s']:g} s"] = bool(s["met"])
+        targets[f"{key} ({s['runs']} runs x {s['duration']:g} s, {s['integrator']}): < {s['target_s']:g} s{quick}"] = \
+            bool(s["met"])
     return {"title": "Batched Monte-Carlo throughput (robust adaptive throughout)",
             "columns": ["case", "value", "unit"], "rows": rows, "targets": targets, "raw": out}
 
