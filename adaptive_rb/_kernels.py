@@ -27,18 +27,19 @@ except ImportError:  # pragma: no cover
 
 AVAILABLE = numba is not None
 
-__all__ = ["AVAILABLE", "LOG_FIELDS", "DENSE_MAX_JOINTS", "tustin_sliding", "constrained_solve", "pack_plant",
-           "sense", "actuate", "begin_step", "resolve_sticking", "constrained_stage", "euler_end", "rk4_stage",
-           "rk4_end", "end_step"]
+__all__ = ["AVAILABLE", "LOG_FIELDS", "DENSE_MAX_JOINTS", "N_EVENT", "E_JOINT", "tustin_sliding",
+           "max_events", "crossing_start", "crossing_next", "constrained_solve", "pack_plant", "sense", "actuate",
+           "begin_step", "resolve_sticking", "constrained_stage", "euler_end", "rk4_stage", "rk4_end",
+           "commit_event", "end_step"]
 
 #: The per-step logs of a SimResult, in the order of the log block ``L``.
 LOG_FIELDS = ("q", "v", "q_meas", "v_meas", "q_d", "v_d", "a_d", "u", "tau", "friction", "disturbance")
 (L_Q, L_V, L_QM, L_VM, L_QD, L_VD, L_AD, L_U, L_TAU, L_FRICTION, L_DIST) = range(len(LOG_FIELDS))
 
-# workspace rows
+# workspace rows (QN, VN: the end state of the segment just integrated, before it is committed)
 (W_Q, W_V, W_STUCK, W_DIR, W_QPREV, W_VFILT, W_TAU, W_D, W_NET, W_F, W_ACC, W_QS, W_VS, W_V2, W_V3, W_V4,
- W_A1, W_A2, W_A3, W_A) = range(20)
-N_WORK = 20
+ W_A1, W_A2, W_A3, W_A, W_QN, W_VN) = range(22)
+N_WORK = 22
 
 # parameter rows
 (P_RES, P_PNOISE, P_VNOISE, P_SAT, P_DZR, P_DZL, P_MR, P_ML, P_FC, P_FS, P_FSPAN, P_FV, P_VS, P_LO, P_HI,
@@ -65,6 +66,151 @@ else:  # pragma: no cover
     def tustin_sliding(v, direction, coulomb, span, viscous, stribeck):
         x = v / stribeck
         return direction * (coulomb + span * np.exp(-x * x)) + viscous * v
+
+
+# ------------------------------------------------------------------ reversals inside a step
+# A sliding joint whose velocity crosses zero inside a step is stopped at the crossing: the
+# step is integrated again to trial lengths s chosen by Newton's method on g(s) = σ_j v_j(s)
+# (slope: the integrator's last acceleration), safeguarded by regula falsi (Illinois) in the
+# bracket, until the crossing time is known to CROSSING_RTOL of the segment, the joint
+# is set to v = 0 and stuck there, the stick resolution decides at that instant whether it
+# reverses, and the rest of the step is integrated in the new mode. One source for both loops:
+# Plant.step calls these on numpy arrays, the compiled loop's end kernels call them on its rows.
+
+#: The bracket of one zero-crossing search, a float vector of N_EVENT entries: the joint, the
+#: bracket [lo, hi] with g at both ends, the Illinois side flag, the trial count, the segment,
+#: and the previous trial (s, g) for the secant.
+(E_JOINT, E_LO, E_GLO, E_HI, E_GHI, E_SIDE, E_ITER, E_SPAN, E_SP, E_GP) = range(10)
+N_EVENT = 10
+#: The crossing is accepted when the next estimate moves it by less than this fraction of the
+#: segment; the velocity set to zero there is then below |q̈|·1e-10·h (far less in practice: the
+#: iteration converges superlinearly, and the test of the reversal's order sees none of it).
+CROSSING_RTOL = 1e-10
+#: Trial integrations per crossing at most (Euler needs 1, RK4 about 2–3).
+CROSSING_MAX_TRIALS = 60
+
+
+def max_events(n):
+    """Zero crossings resolved inside one step of an ``n``-joint plant; past them, the step-end rule."""
+    return 2 * n + 2
+
+
+def _earliest(v0, v1, direction, stuck, s):
+    """Among the sliding joints moving at the segment start (σ v0 > 0) and not at its end
+    (σ v1 ≤ 0, after length ``s``), the one whose linear estimate of the crossing time is the
+    earliest: ``(joint, estimate)``, or ``(−1, s)``."""
+    best, best_t = -1, s
+    for j in range(v0.shape[0]):
+        if stuck[j] != 0:
+            continue
+        g0, g1 = direction[j] * v0[j], direction[j] * v1[j]
+        if g0 > 0.0 and g1 <= 0.0:
+            t = s * (g0 / (g0 - g1))
+            if t > 0.0 and (best < 0 or t < best_t):
+                best, best_t = j, t
+    return best, best_t
+
+
+def _bracket(E, j, g0, s, g1):
+    E[E_JOINT], E[E_LO], E[E_GLO], E[E_HI], E[E_GHI], E[E_SIDE] = j, 0.0, g0, s, g1, 0.0
+    E[E_SP], E[E_GP] = -1.0, 0.0  # no trial yet
+
+
+def _estimate(E, s, g, slope):
+    """The next trial in the bracket ``E`` after g(s) = ``g``: a Newton step with the secant slope
+    through the previous trial (``slope`` ≈ g'(s), the integrator's, on the first), when it lands inside the bracket,
+    else the Illinois (regula falsi) estimate. Records (s, g) as the previous trial."""
+    lo, hi = E[E_LO], E[E_HI]
+    sp, gp = E[E_SP], E[E_GP]
+    E[E_SP], E[E_GP] = s, g
+    if sp >= 0.0 and sp != s:
+        slope = (g - gp) / (s - sp)
+    if slope < 0.0:
+        t = s - g / slope
+        if lo < t < hi:
+            return t
+    return lo + (hi - lo) * (E[E_GLO] / (E[E_GLO] - E[E_GHI]))
+
+
+def _hermite_root(g0, m0, g1, m1, theta):
+    """Root in (0, 1) of the cubic Hermite interpolant with values g0, g1 and slopes m0, m1 (per unit
+    θ) at θ = 0, 1, by Newton's method from ``theta``; −1.0 if it leaves (0, 1) or stalls."""
+    for _ in range(8):
+        t2 = theta * theta
+        t3 = t2 * theta
+        p = (2.0 * t3 - 3.0 * t2 + 1.0) * g0 + (t3 - 2.0 * t2 + theta) * m0 + (3.0 * t2 - 2.0 * t3) * g1 \
+            + (t3 - t2) * m1
+        dp = (6.0 * t2 - 6.0 * theta) * (g0 - g1) + (3.0 * t2 - 4.0 * theta + 1.0) * m0 + (3.0 * t2 - 2.0 * theta) * m1
+        if not dp < 0.0:
+            return -1.0
+        step = p / dp
+        theta = theta - step
+        if not (0.0 < theta < 1.0):
+            return -1.0
+        if abs(step) <= 1e-15:
+            break
+    return theta
+
+
+def crossing_start(v0, v1, a0, a1, direction, stuck, s, E):
+    """After a segment of length ``s`` (s) from velocities ``v0`` to ``v1`` (shape (n,)) with the
+    directions σ and the stuck set held (``a0``, ``a1``: the integrator's first and last
+    accelerations, v̇ at the start and its estimate at the end): the first trial length of the
+    search for the earliest zero crossing of a sliding joint (the root of the cubic Hermite
+    interpolant of σ_j v_j), its bracket in ``E``; or −1.0 when no sliding joint crossed zero
+    before the segment's end (the step-end rule then is exact)."""
+    j, t = _earliest(v0, v1, direction, stuck, s)
+    if j < 0 or not t < s:
+        return -1.0
+    g0, g1 = direction[j] * v0[j], direction[j] * v1[j]
+    _bracket(E, j, g0, s, g1)
+    E[E_ITER], E[E_SPAN] = 0.0, s
+    theta = _hermite_root(g0, s * direction[j] * a0[j], g1, s * direction[j] * a1[j], t / s)
+    return theta * s if theta > 0.0 else t
+
+
+def crossing_next(v0, v, a, direction, stuck, s, E):
+    """After a trial of length ``s`` that ended at velocities ``v`` (``a``: the integrator's last
+    acceleration): the next trial length (> 0), or 0.0 when this trial's end is the crossing of
+    joint ``E[E_JOINT]`` (to CROSSING_RTOL, and no other sliding joint crossed before it)."""
+    n = v0.shape[0]
+    j = int(E[E_JOINT])
+    it = E[E_ITER] + 1.0
+    E[E_ITER] = it
+    for k in range(n):
+        if k != j and stuck[k] == 0 and direction[k] * v0[k] > 0.0 and direction[k] * v[k] <= 0.0:
+            # another joint crossed before s: the earliest of them all, searched on [0, s]
+            b, t = _earliest(v0, v, direction, stuck, s)
+            if b < 0:
+                return 0.0
+            _bracket(E, b, direction[b] * v0[b], s, direction[b] * v[b])
+            return t if t < s and it < CROSSING_MAX_TRIALS else 0.0
+    g = direction[j] * v[j]
+    if g == 0.0 or it >= CROSSING_MAX_TRIALS:
+        return 0.0
+    if g < 0.0:
+        E[E_HI], E[E_GHI] = s, g
+        if E[E_SIDE] < 0.0:
+            E[E_GLO] *= 0.5
+        E[E_SIDE] = -1.0
+    else:
+        E[E_LO], E[E_GLO] = s, g
+        if E[E_SIDE] > 0.0:
+            E[E_GHI] *= 0.5
+        E[E_SIDE] = 1.0
+    t = _estimate(E, s, g, direction[j] * a[j])
+    if not (E[E_LO] < t < E[E_HI]) or abs(t - s) <= CROSSING_RTOL * E[E_SPAN]:
+        return 0.0
+    return t
+
+
+if AVAILABLE:
+    _earliest = numba.njit(cache=True)(_earliest)
+    _bracket = numba.njit(cache=True, inline="always")(_bracket)
+    _estimate = numba.njit(cache=True)(_estimate)
+    _hermite_root = numba.njit(cache=True)(_hermite_root)
+    crossing_start = numba.njit(cache=True)(crossing_start)
+    crossing_next = numba.njit(cache=True)(crossing_next)
 
 
 #: Up to this many joints, held-joint steps solve M_FF by Cholesky (from ``crba``); above, they use
@@ -362,12 +508,51 @@ def _finish(j, q_new, v_new, W, tustin):
     W[W_Q, j], W[W_V, j] = q_new, v_new
 
 
-def euler_end(a, h, W, flags):
-    """Semi-implicit Euler with ``a`` = aba(q, v, net − f): v⁺ = v + h a, q⁺ = q + h v⁺."""
+def _segment_end(h, W, flags, E, phase, a_last):
+    """The segment just integrated (end state in rows QN, VN), by ``phase``:
+
+    0, a whole segment: −1.0 once committed with the step-end rule, or the first trial length
+    of a zero crossing (:func:`crossing_start`; nothing committed); 1, a whole segment with no
+    crossing search (the plant's event budget is spent, or there is no Tustin friction): −1.0,
+    committed; 2, a trial: the next trial length, or 0.0 once the crossing is committed
+    (:func:`commit_event`). ``a_last``: the integrator's last acceleration (v̇ at the end)."""
     tustin = flags[F_TUSTIN]
+    if phase == 2:
+        t = crossing_next(W[W_V], W[W_VN], a_last, W[W_DIR], W[W_STUCK], h, E)
+        if t == 0.0:
+            commit_event(W, E)
+        return t
+    if phase == 0 and tustin:
+        t = crossing_start(W[W_V], W[W_VN], W[W_A1], a_last, W[W_DIR], W[W_STUCK], h, E)
+        if t > 0.0:
+            return t
     for j in range(W.shape[1]):
-        v_new = W[W_V, j] + h * a[j]
-        _finish(j, W[W_Q, j] + h * v_new, v_new, W, tustin)
+        _finish(j, W[W_QN, j], W[W_VN, j], W, tustin)
+    return -1.0
+
+
+def commit_event(W, E):
+    """The state at a crossing: rows QN, VN become the state, joint ``E[E_JOINT]`` and any other
+    sliding joint with σ v ≤ 0 there get v = 0 and stick (the stick resolution decides next)."""
+    ej = int(E[E_JOINT])
+    for j in range(W.shape[1]):
+        v = W[W_VN, j]
+        if W[W_STUCK, j] == 0.0 and (j == ej or W[W_DIR, j] * v <= 0.0):
+            v = 0.0
+            W[W_STUCK, j] = 1.0
+            W[W_DIR, j] = 0.0
+        W[W_Q, j], W[W_V, j] = W[W_QN, j], v
+
+
+def euler_end(a, h, W, flags, E, phase):
+    """Semi-implicit Euler with ``a`` = aba(q, v, net − f): v⁺ = v + h a, q⁺ = q + h v⁺ into rows
+    QN, VN (``a`` kept in row A1 for the trials), then :func:`_segment_end`."""
+    for j in range(W.shape[1]):
+        aj = a[j]
+        W[W_A1, j] = aj
+        v_new = W[W_V, j] + h * aj
+        W[W_QN, j], W[W_VN, j] = W[W_Q, j] + h * v_new, v_new
+    return _segment_end(h, W, flags, E, phase, a)
 
 
 def rk4_stage(stage, a, h, W, P, flags):
@@ -383,8 +568,9 @@ def rk4_stage(stage, a, h, W, P, flags):
     else:
         ra, rv, rqv, step = W_A3, W_V4, W_V3, h
     for j in range(W.shape[1]):
-        W[ra, j] = a[j]
-        v = W[W_V, j] + step * a[j]
+        aj = a[j]
+        W[ra, j] = aj
+        v = W[W_V, j] + step * aj
         W[rv, j] = v
         W[W_QS, j] = W[W_Q, j] + step * W[rqv, j]
         if tustin:
@@ -395,15 +581,15 @@ def rk4_stage(stage, a, h, W, P, flags):
             W[W_ACC, j] = W[W_NET, j]
 
 
-def rk4_end(a4, h, W, flags):
-    """The RK4 combination of the four stages (``a4`` is the last stage's acceleration)."""
+def rk4_end(a4, h, W, flags, E, phase):
+    """The RK4 combination of the four stages (``a4`` is the last stage's acceleration) into rows
+    QN, VN, then :func:`_segment_end`."""
     h6 = h / 6.0
-    tustin = flags[F_TUSTIN]
     for j in range(W.shape[1]):
         v = W[W_V, j]
-        q_new = W[W_Q, j] + h6 * (v + 2.0 * W[W_V2, j] + 2.0 * W[W_V3, j] + W[W_V4, j])
-        v_new = v + h6 * (W[W_A1, j] + 2.0 * W[W_A2, j] + 2.0 * W[W_A3, j] + a4[j])
-        _finish(j, q_new, v_new, W, tustin)
+        W[W_QN, j] = W[W_Q, j] + h6 * (v + 2.0 * W[W_V2, j] + 2.0 * W[W_V3, j] + W[W_V4, j])
+        W[W_VN, j] = v + h6 * (W[W_A1, j] + 2.0 * W[W_A2, j] + 2.0 * W[W_A3, j] + a4[j])
+    return _segment_end(h, W, flags, E, phase, a4)
 
 
 def end_step(k, N, W, P, flags, alpha, dt, noise, row, L):
@@ -425,6 +611,8 @@ if AVAILABLE:
     actuate = _jit(actuate)
     begin_step = _jit(begin_step)
     _finish = numba.njit(cache=True, inline="always")(_finish)
+    commit_event = _jit(commit_event)
+    _segment_end = _jit(_segment_end)
     _sym = numba.njit(cache=True, inline="always")(_sym)
     _cholesky_solve = _jit(_cholesky_solve)
     constrained_solve = _jit(constrained_solve)

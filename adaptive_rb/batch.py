@@ -39,7 +39,7 @@ from typing import Any, Sequence
 import numpy as np
 import pinocchio as pin
 
-from ._kernels import tustin_sliding
+from ._kernels import E_JOINT, N_EVENT, crossing_next, crossing_start, max_events, tustin_sliding
 from ._validate import positive_scalar
 from .integrators import INTEGRATORS
 from .model import Robot
@@ -507,21 +507,27 @@ class _Dynamics:
         stuck[rows], direction[rows] = stR, dirR
         return cols
 
+    def resolve(self, rows, q, v, stuck, direction, tau):
+        """Plant._resolve_sticking on the runs ``rows`` (stuck/direction updated in place); returns the
+        M⁻¹ columns of their initially stuck joints on the batched path, else None."""
+        if not rows.size:
+            return None
+        if self.pool is not None and self.p.stick_solver == "batched":
+            return self.resolve_rows(rows, q, v, stuck, direction, tau)
+        for r in rows:
+            self.resolve_row(r, q[r], v[r], stuck[r], direction[r], tau[r])
+        return None
+
     def step(self, q, v, z, stuck, direction, tau, h, integrator, active):
         """One plant step of every active run; returns (q, v, z, stuck, direction)."""
         p = self.p
         step_fn = INTEGRATORS[integrator]
         B, n = q.shape
         stuck, direction = stuck.copy(), direction.copy()
-        fast = self.pool is not None and p.stick_solver == "batched"
-        cols0 = None
+        cols0 = rows_stuck = None
         if p.friction == "tustin":
             rows_stuck = np.flatnonzero(stuck.any(axis=1) & active)
-            if fast and rows_stuck.size:
-                cols0 = self.resolve_rows(rows_stuck, q, v, stuck, direction, tau)
-            else:
-                for r in rows_stuck:
-                    self.resolve_row(r, q[r], v[r], stuck[r], direction[r], tau[r])
+            cols0 = self.resolve(rows_stuck, q, v, stuck, direction, tau)
             moving_rows = ~stuck.all(axis=1) & active
         else:
             moving_rows = active
@@ -530,6 +536,110 @@ class _Dynamics:
             return q, v, z, stuck, direction
         all_rows = rows.size == B
         sel = slice(None) if all_rows else rows
+        qn, vn, zn, a0, an = self.integrate(rows, sel, q, v, z, stuck, direction, tau, h, step_fn, cols0, rows_stuck)
+        if p.friction == "tustin":
+            stR, dirR = stuck[sel], direction[sel]
+            if stR.any():
+                vn = np.where(stR, 0.0, vn)
+            crossed = ~stR & (dirR * vn <= 0.0)
+            if crossed.any():
+                inside = (crossed & (dirR * v[sel] > 0.0)).any(axis=1)  # runs whose crossing may be inside
+                q1, v1 = qn, vn
+                vn = np.where(crossed, 0.0, vn)
+                stR = stR | crossed
+                dirR = np.where(crossed, 0.0, dirR)
+                if inside.any():
+                    c = np.flatnonzero(inside)
+                    qn, out = qn.copy(), self.segments(rows[c], q, v, stuck, direction, tau, h, step_fn, q1[c], v1[c],
+                                                       a0[c], an[c])
+                    qn[c], vn[c], stR[c], dirR[c] = out
+        if all_rows:
+            q, v, z = qn, vn, zn
+            if p.friction == "tustin":
+                stuck, direction = stR, dirR
+        else:
+            q, v = q.copy(), v.copy()
+            q[rows], v[rows] = qn, vn
+            if z is not None:
+                z = z.copy()
+                z[rows] = zn
+            if p.friction == "tustin":
+                stuck[rows], direction[rows] = stR, dirR
+        return q, v, z, stuck, direction
+
+    def segments(self, R, q, v, stuck, direction, tau, h, step_fn, q1, v1, a0, a1):
+        """Plant._tustin_step for the runs ``R`` whose first segment (from q, v, stuck, direction at
+        rows R, resolved, to q1, v1; a0, a1 the integrator's first and last accelerations) has a sliding joint crossing zero: the crossings located by the
+        shared kernels, all runs in lockstep with their own trial lengths. Returns the end
+        (q, v, stuck, direction) of those runs, each (len(R), n)."""
+        m, budget = R.size, max_events(self.n)
+        qS, vS, stS, dirS = q.copy(), v.copy(), stuck.copy(), direction.copy()  # segment starts at rows R
+        E = np.zeros((m, N_EVENT))
+        rem, t, events = np.full(m, float(h)), np.empty(m), np.zeros(m, np.int64)
+        out = [np.empty((m, self.n)) for _ in range(2)] + [np.empty((m, self.n), bool), np.empty((m, self.n))]
+
+        def finish(i, qe, ve):  # the step-end rule on the segment end of run R[i]
+            r = R[i]
+            crossed = ~stS[r] & (dirS[r] * ve <= 0.0)
+            out[0][i], out[1][i] = qe, np.where(crossed, 0.0, ve)
+            out[2][i], out[3][i] = stS[r] | crossed, np.where(crossed, 0.0, dirS[r])
+
+        def start(ii, qe, ve, a0e, ae):  # a whole segment of runs R[ii] ended at qe, ve: a search, or the end
+            for k, i in enumerate(ii):
+                r = R[i]
+                t[i] = crossing_start(vS[r], ve[k], a0e[k], ae[k], dirS[r], stS[r], rem[i], E[i]) \
+                    if events[i] < budget else -1.0
+                if t[i] < 0.0:
+                    finish(i, qe[k], ve[k])
+
+        start(np.arange(m), q1, v1, a0, a1)
+        while True:
+            i = np.flatnonzero(t > 0.0)
+            if i.size == 0:
+                break
+            rr = R[i]
+            s = t[i].copy()
+            qx, vx, _, _, ax = self.integrate(rr, rr, qS, vS, None, stS, dirS, tau, s[:, None], step_fn)
+            vx = np.where(stS[rr], 0.0, vx)
+            hit = []
+            for k, (ii, r) in enumerate(zip(i, rr)):
+                t[ii] = crossing_next(vS[r], vx[k], ax[k], dirS[r], stS[r], s[k], E[ii])
+                if t[ii] == 0.0:  # the crossing: as Plant (kernels' commit_event)
+                    crossed = ~stS[r] & (dirS[r] * vx[k] <= 0.0)
+                    crossed[int(E[ii, E_JOINT])] = True
+                    qS[r], vS[r] = qx[k], np.where(crossed, 0.0, vx[k])
+                    stS[r] |= crossed
+                    dirS[r] = np.where(crossed, 0.0, dirS[r])
+                    rem[ii] -= s[k]
+                    events[ii] += 1
+                    t[ii] = -1.0
+                    hit.append(ii)
+            if not hit:
+                continue
+            hit = np.array(hit)
+            rr = R[hit]
+            cols = self.resolve(rr, qS, vS, stS, dirS, tau)  # at the crossing: reverse or stay
+            held = stS[rr].all(axis=1)
+            for ii in hit[held]:
+                r = R[ii]
+                out[0][ii], out[1][ii], out[2][ii], out[3][ii] = qS[r], vS[r], stS[r], dirS[r]
+            go = hit[~held]
+            if go.size:
+                rg = R[go]
+                if cols is not None:
+                    cols = cols[~held]
+                qe, ve, _, a0e, ae = self.integrate(rg, rg, qS, vS, None, stS, dirS, tau, rem[go][:, None], step_fn,
+                                               cols, rg)
+                start(go, qe, np.where(stS[rg], 0.0, ve), a0e, ae)
+        return out
+
+    def integrate(self, rows, sel, q, v, z, stuck, direction, tau, h, step_fn, cols0=None, cols_rows=None):
+        """One integrator step of length ``h`` (s, scalar or (R, 1)) of the runs ``rows`` (``sel``: the
+        same as an index, or slice(None) for all) with their modes held; ``cols0``: M⁻¹ columns at q of
+        the stuck joints of the runs ``cols_rows`` (from the resolution). Returns (q, v, z, a0, a1), (R, n),
+        with a0, a1 the integrator's first and last accelerations (for the crossing search)."""
+        p = self.p
+        fast = self.pool is not None and p.stick_solver == "batched"
         qR, vR, tauR = q[sel], v[sel], tau[sel]
         alphaR = None if self.unit_alpha else self.alpha[sel][:, None]
         zR = None if z is None else z[sel]
@@ -541,9 +651,9 @@ class _Dynamics:
             if fast:
                 st_mask = stR[stuck_local]
                 first = {"q": qR, "cols": None}
-                if stuck_local.size:
+                if stuck_local.size and cols0 is not None:
                     # stage 1 is at the step start: reuse the resolve's columns (the stuck set only shrank)
-                    pos = np.searchsorted(rows_stuck, st_rows)
+                    pos = np.searchsorted(cols_rows, st_rows)
                     first["cols"] = cols0[pos] * st_mask[:, None, :]
             else:
                 st_info = [(np.flatnonzero(stR[i]), np.flatnonzero(~stR[i])) for i in stuck_local]
@@ -557,7 +667,8 @@ class _Dynamics:
                     return a, None
                 if fast:
                     qs = qq[stuck_local]
-                    cols = first["cols"] if qq is first["q"] else self.minv_columns(qs, st_mask)
+                    cols = first["cols"] if qq is first["q"] and first["cols"] is not None \
+                        else self.minv_columns(qs, st_mask)
                     a0 = a[stuck_local]
                     hold = self.holding(cols, st_mask, a0)
                     a_s = a0 - np.einsum("rij,rj->ri", cols, hold)
@@ -576,28 +687,15 @@ class _Dynamics:
         else:
             def deriv(qq, vv, zz):
                 return self.aba(rows, qq, vv, tauR if alphaR is None else tauR / alphaR), None
-        qn, vn, zn = step_fn(qR, vR, zR, h, deriv)
-        if p.friction == "tustin":
-            if stR.any():
-                vn = np.where(stR, 0.0, vn)
-            crossed = ~stR & (dirR * vn <= 0.0)
-            if crossed.any():
-                vn = np.where(crossed, 0.0, vn)
-                stR = stR | crossed
-                dirR = np.where(crossed, 0.0, dirR)
-        if all_rows:
-            q, v, z = qn, vn, zn
-            if p.friction == "tustin":
-                stuck, direction = stR, dirR
-        else:
-            q, v = q.copy(), v.copy()
-            q[rows], v[rows] = qn, vn
-            if z is not None:
-                z = z.copy()
-                z[rows] = zn
-            if p.friction == "tustin":
-                stuck[rows], direction[rows] = stR, dirR
-        return q, v, z, stuck, direction
+        last = [None, None]
+
+        def recorded(qq, vv, zz):
+            a, zd = deriv(qq, vv, zz)
+            if last[0] is None:
+                last[0] = a
+            last[1] = a
+            return a, zd
+        return (*step_fn(qR, vR, zR, h, recorded), *last)
 
     def _z_dot(self, sel, z, v):
         p = self.p

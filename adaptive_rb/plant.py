@@ -14,10 +14,15 @@ joints free:
 
 (h = C q̇ + G). The stuck joint with the largest |f_i| / F_s,i above 1 breaks
 away in the direction of f_i; the rest are solved again, until every remaining
-stuck joint holds. A sliding joint whose velocity reaches or crosses zero
-during a step is set to v = 0 and stuck; the next step decides whether it
-breaks away again (a reversal) or stays. Stuck joints have exactly zero
-velocity, so there is no chatter around v = 0 at any step size.
+stuck joint holds. A sliding joint whose velocity crosses zero inside a step
+is stopped at the crossing: the step is integrated again to trial lengths
+(secant–Newton on σ_j v_j in a bracket, to 1e-10 of the step) until its time is
+found, the joint is set to v = 0 and stuck there, the holding forces are
+solved at that instant (it reverses if its force exceeds static friction the
+other way, otherwise it stays), and the rest of the step is integrated in the
+new mode. Reversals thus converge at the integrator's order instead of losing
+up to a step. Stuck joints have exactly zero velocity, so there is no chatter
+around v = 0 at any step size.
 """
 from __future__ import annotations
 
@@ -26,7 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ._kernels import DENSE_MAX_JOINTS, constrained_solve, tustin_sliding
+from ._kernels import (DENSE_MAX_JOINTS, E_JOINT, N_EVENT, constrained_solve, crossing_next, crossing_start,
+                       max_events, tustin_sliding)
 from .integrators import INTEGRATORS
 from .model import Robot
 from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
@@ -228,6 +234,11 @@ class Plant:
     def step(self, state: PlantState, tau: np.ndarray, h: float, integrator: str = "rk4"):
         """Advance ``state`` by ``h`` seconds under the net external force ``tau`` = D(u) − F_d.
 
+        With Tustin friction, a sliding joint whose velocity crosses zero inside the step is
+        stopped at the crossing (located by re-integrating to trial lengths, see
+        :func:`~adaptive_rb._kernels.crossing_next`), the stick resolution decides there
+        whether it reverses or stays, and the rest of the step is integrated in the new mode.
+
         Returns
         -------
         state : PlantState
@@ -238,22 +249,70 @@ class Plant:
         step_fn = INTEGRATORS[integrator]
         state = PlantState(state.q, state.v, state.z, state.stuck.copy(), state.direction.copy())
         if self._tustin:
-            friction = self._resolve_sticking(state, tau)
-            if state.stuck.all():
-                return state, friction  # every joint held: nothing moves
-        elif self._lugre:
+            return self._tustin_step(state, tau, h, step_fn)
+        if self._lugre:
             friction = self.friction.force(state.z, state.v)
         else:
             friction = np.zeros(self.n_joints)
-        deriv = self.derivative_factory(state, tau, friction if self._tustin else None)
-        q, v, z = step_fn(state.q, state.v, state.z, h, deriv)
-        if self._tustin:
-            if state.stuck.any():
-                v = np.where(state.stuck, 0.0, v)
-            crossed = ~state.stuck & (state.direction * v <= 0.0)
-            if crossed.any():
-                v = np.where(crossed, 0.0, v)
-                state.stuck = state.stuck | crossed
-                state.direction = np.where(crossed, 0.0, state.direction)
-        state.q, state.v, state.z = q, v, z
+        deriv = self.derivative_factory(state, tau, None)
+        state.q, state.v, state.z = step_fn(state.q, state.v, state.z, h, deriv)
         return state, friction
+
+    @staticmethod
+    def _recording(deriv):
+        """``deriv`` that keeps its first and last accelerations in ``last`` (v̇ at the step's start and,
+        RK4's stage 4, the estimate at its end, for the crossing search; Euler has one)."""
+        last = [None, None]
+
+        def recorded(q, v, z):
+            a, zd = deriv(q, v, z)
+            if last[0] is None:
+                last[0] = a
+            last[1] = a
+            return a, zd
+        return recorded, last
+
+    def _tustin_step(self, state: PlantState, tau: np.ndarray, h: float, step_fn):
+        """:meth:`step` with stick–slip: segments between the zero crossings inside the step."""
+        friction = None
+        budget = max_events(self.n_joints)
+        E = np.empty(N_EVENT)
+        remaining = h
+        for event in range(budget + 1):
+            f = self._resolve_sticking(state, tau)
+            if friction is None:
+                friction = f
+            stuck = state.stuck
+            if stuck.all():
+                return state, friction  # every joint held: nothing moves
+            held = stuck.any()
+            deriv, last = self._recording(self.derivative_factory(state, tau, f))
+            q, v, _ = step_fn(state.q, state.v, None, remaining, deriv)
+            if held:
+                v = np.where(stuck, 0.0, v)
+            crossed = ~stuck & (state.direction * v <= 0.0)
+            t = -1.0
+            if crossed.any() and event < budget:
+                t = crossing_start(state.v, v, last[0], last[1], state.direction, stuck, remaining, E)
+            if t < 0.0:  # no crossing before the end: the step-end rule
+                if crossed.any():
+                    v = np.where(crossed, 0.0, v)
+                    state.stuck = stuck | crossed
+                    state.direction = np.where(crossed, 0.0, state.direction)
+                state.q, state.v = q, v
+                return state, friction
+            while t > 0.0:  # trials from the segment start until the crossing is located
+                s = t
+                q, v, _ = step_fn(state.q, state.v, None, s, deriv)
+                if held:
+                    v = np.where(stuck, 0.0, v)
+                t = crossing_next(state.v, v, last[1], state.direction, stuck, s, E)
+            # the state at the crossing (kernels' commit_event): the joint, and any other that
+            # reached zero there, stops; the next segment's stick resolution decides
+            crossed = ~stuck & (state.direction * v <= 0.0)
+            crossed[int(E[E_JOINT])] = True
+            state.q, state.v = q, np.where(crossed, 0.0, v)
+            state.stuck = stuck | crossed
+            state.direction = np.where(crossed, 0.0, state.direction)
+            remaining = remaining - s
+        raise AssertionError("unreachable: the last segment takes the step-end rule")  # pragma: no cover

@@ -386,9 +386,11 @@ class _Run:
         P, flags = K.pack_plant(plant, *self.bounds)
         W = np.zeros((K.N_WORK, n))
         W[K.W_Q], W[K.W_V], W[K.W_STUCK], W[K.W_DIR] = state.q, state.v, state.stuck, state.direction
-        Wq, Wv, Wtau, Wd, Wnet, Wf, Wacc, Wqs, Wvs, Wv2, Wv3, Wv4, Wa = (
+        Wq, Wv, Wtau, Wd, Wnet, Wf, Wacc, Wqs, Wvs, Wv2, Wv3, Wv4, Wa, Wa1 = (
             W[r] for r in (K.W_Q, K.W_V, K.W_TAU, K.W_D, K.W_NET, K.W_F, K.W_ACC, K.W_QS, K.W_VS, K.W_V2, K.W_V3,
-                           K.W_V4, K.W_A))
+                           K.W_V4, K.W_A, K.W_A1))
+        E = np.zeros(K.N_EVENT)  # the bracket of a zero-crossing search
+        budget = K.max_events(n) if flags[K.F_TUSTIN] else 0
         L = self.L
         log_qm, log_vm, log_qd, log_vd, log_ad, log_friction = (
             L[r] for r in (K.L_QM, K.L_VM, K.L_QD, K.L_VD, K.L_AD, K.L_FRICTION))
@@ -435,31 +437,46 @@ class _Run:
             for i in range(substeps):
                 if i and not no_disturbance:
                     np.subtract(Wtau, disturb(t + i * h), out=Wnet)
-                mode = 0
-                if begin_step(W, P, flags):  # a joint is stuck: solve the holding forces
-                    mode = resolve_sticking(W, P, mass(model, data, Wq), nle(model, data, Wq, Wv), inverse)
-                    if mode < 0:
-                        self.not_positive_definite(k, Wq)
-                if mode == 0:  # every joint slides
-                    if euler:
-                        euler_end(aba(model, data, Wq, Wv, Wacc), h, W, flags)
-                    else:
-                        rk4_stage(1, aba(model, data, Wq, Wv, Wacc), h, W, P, flags)
-                        rk4_stage(2, aba(model, data, Wqs, Wv2, Wacc), h, W, P, flags)
-                        rk4_stage(3, aba(model, data, Wqs, Wv3, Wacc), h, W, P, flags)
-                        rk4_end(aba(model, data, Wqs, Wv4, Wacc), h, W, flags)
-                elif mode == 2:  # some joints held: q̈_S = 0, the rest from M_FF⁻¹ (row A)
-                    if euler:
-                        euler_end(Wa, h, W, flags)
-                    else:
-                        for stage in (1, 2, 3):
-                            rk4_stage(stage, Wa, h, W, P, flags)
-                            ok = constrained_stage(W, mass(model, data, Wqs), nle(model, data, Wqs, Wvs), inverse)
-                            if not ok:
+                # segments between the zero crossings inside the step (Plant._tustin_step)
+                remaining = h
+                for event in range(budget + 1):
+                    mode = 0
+                    if begin_step(W, P, flags):  # a joint is stuck: solve the holding forces
+                        mode = resolve_sticking(W, P, mass(model, data, Wq), nle(model, data, Wq, Wv), inverse)
+                        if mode < 0:
+                            self.not_positive_definite(k, Wq)
+                    if i == 0 and event == 0:
+                        log_friction[k] = Wf
+                    if mode == 1:  # every joint held: nothing moves
+                        break
+                    phase = 0 if event < budget else 1
+                    # the whole segment, then trials from its start (stage 1 reused from row A1)
+                    s, a1 = remaining, (aba(model, data, Wq, Wv, Wacc) if mode == 0 else Wa)
+                    while True:
+                        if euler:
+                            t_next = euler_end(a1, s, W, flags, E, phase)
+                        elif mode == 0:  # every joint slides
+                            rk4_stage(1, a1, s, W, P, flags)
+                            rk4_stage(2, aba(model, data, Wqs, Wv2, Wacc), s, W, P, flags)
+                            rk4_stage(3, aba(model, data, Wqs, Wv3, Wacc), s, W, P, flags)
+                            t_next = rk4_end(aba(model, data, Wqs, Wv4, Wacc), s, W, flags, E, phase)
+                        else:  # some joints held: q̈_S = 0, the rest from M_FF⁻¹ (row A)
+                            rk4_stage(1, a1, s, W, P, flags)
+                            for stage in (2, 3):
+                                if not constrained_stage(W, mass(model, data, Wqs), nle(model, data, Wqs, Wvs),
+                                                         inverse):
+                                    self.not_positive_definite(k, Wqs)
+                                rk4_stage(stage, Wa, s, W, P, flags)
+                            if not constrained_stage(W, mass(model, data, Wqs), nle(model, data, Wqs, Wvs),
+                                                     inverse):
                                 self.not_positive_definite(k, Wqs)
-                        rk4_end(Wa, h, W, flags)
-                if i == 0:
-                    log_friction[k] = Wf
+                            t_next = rk4_end(Wa, s, W, flags, E, phase)
+                        if t_next <= 0.0:
+                            break
+                        s, a1, phase = t_next, Wa1, 2
+                    if t_next < 0.0:  # committed with the step-end rule
+                        break
+                    remaining = remaining - s  # a crossing at s: the next segment starts there
             if width and (k + 1) % chunk == 0:
                 noise = rng.standard_normal((chunk, width))
             if end_step(k, N, W, P, flags, alpha, control_dt, noise, (k + 1) % chunk if width else 0, L) >= 0:

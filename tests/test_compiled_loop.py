@@ -253,3 +253,22 @@ def test_constrained_solve_reports_a_singular_mass_matrix():
     a, hold = np.empty(2), np.empty(0)
     none = np.array([], dtype=np.int64)
     assert not _kernels.constrained_solve(M, np.ones(2), np.array([0, 1]), none, a, hold, False)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rk4"])
+def test_reversals_inside_a_step_are_bit_identical(integrator):
+    """A block reversing under a 120 N sinusoid (F_s = 6 N), 3 substeps of a 4 ms period: every
+    reversal is located inside a step by trial integrations, in the kernels and in Plant.step."""
+    block = """<robot name="block"><link name="ground"/>
+      <link name="block"><inertial><mass value="10"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0"
+        iyz="0"/></inertial></link>
+      <joint name="x" type="prismatic"><parent link="ground"/><child link="block"/><axis xyz="1 0 0"/>
+        <limit lower="-10" upper="10" effort="1000" velocity="10"/></joint></robot>"""
+    plant = Plant(ar.load_robot(block), friction=ar.TustinFriction(4.0, 6.0, 1.0, 0.1, n_joints=1))
+    law = Law(lambda t, q, v: np.array([120.0 * np.sin(4 * np.pi * t)]))
+    law.n_joints, law.dt = 1, 4e-3
+    out = [ar.simulate(plant, law, Hold([0.0]), 1.0, substeps=3, integrator=integrator, v0=[-0.95],
+                       compiled=compiled) for compiled in (False, True)]
+    v = out[0].v[:, 0]
+    assert np.count_nonzero(np.diff(np.sign(v[v != 0.0]))) == 4
+    assert_same_log(*out)

@@ -138,6 +138,66 @@ def test_reversal_needs_breakaway_no_chatter():
     assert np.count_nonzero(held) > 0
 
 
+def event_driven_block(m, fc, fs, fv, vs, force, T, N, q0, v0):
+    """q at t = kT, k = 0..N−1, of the block under the force held over each period T (what
+    simulate applies): the exact motion between the events, from scipy's DOP853 at rtol 1e-13
+    with an event at v = 0. Sliding with σ: m v̇ = F − σ (F_c + (F_s − F_c) e^{−(v/v_s)²}) − F_v v;
+    at v = 0 the block reverses (σ = sgn F) if |F| > F_s, else it is held for the rest of the
+    period; a held block breaks away at the start of a period with |F| > F_s."""
+    from scipy.integrate import solve_ivp
+
+    q, v, sig = q0, v0, float(np.sign(v0))
+    out = []
+    for k in range(N):
+        out.append(q)
+        F, t = force(k * T), 0.0
+        while True:
+            if sig == 0.0:
+                if abs(F) <= fs:
+                    break  # held until the next period
+                sig = float(np.sign(F))
+
+            def rhs(_, y, sig=sig):
+                return [y[1], (F - sig * (fc + (fs - fc) * np.exp(-(y[1] / vs) ** 2)) - fv * y[1]) / m]
+
+            def stop(_, y):
+                return y[1]
+
+            stop.terminal, stop.direction = True, -sig  # v reaching 0 from the side it moves on
+            sol = solve_ivp(rhs, (t, T), [q, v], method="DOP853", rtol=1e-13, atol=1e-15, events=stop)
+            if sol.status != 1:
+                q, v = sol.y[0, -1], sol.y[1, -1]
+                break
+            t, q, v, sig = sol.t_events[0][0], sol.y_events[0][0][0], 0.0, 0.0
+    return np.array(out)
+
+
+@pytest.mark.parametrize("integrator, low, high", [("rk4", 2**3.5, np.inf), ("euler", 1.8, 2.2)])
+def test_reversals_converge_at_the_integrators_order(integrator, low, high):
+    """A 10 kg block with Tustin friction under a 120 N, 2 Hz sinusoid held over 4 ms periods,
+    sliding from v0 = −A/(mω): it reverses four times in 1 s, each time with |F| ≈ 114 N ≫ F_s,
+    inside a step. Against the event-driven reference, halving h (4, 2, 1, 0.5 ms: 1–8 substeps)
+    must cut the largest error in q by the integrator's factor: RK4 more than 2^3.5 (measured
+    2^5.2, 2^4.5, 2^5.5, from 3.1e-8 m to 8.7e-13 m), semi-implicit Euler 2 ± 0.2 (measured 1.98,
+    2.00, 2.00). Holding the joint until the next step instead loses up to a step per reversal:
+    1e-2 m errors and orders 0–1.5 for both. v_s = 0.1 m/s keeps the Stribeck transient
+    (v_s/q̈ ≈ 9 ms) resolved at these steps."""
+    m, fc, fs, fv, vs, A, w, T, N = 10.0, 4.0, 6.0, 1.0, 0.1, 120.0, 4 * np.pi, 4e-3, 250
+    v0 = -A / (m * w)
+    force = lambda t: A * np.sin(w * t)  # noqa: E731
+    ref = event_driven_block(m, fc, fs, fv, vs, force, T, N, 0.0, v0)
+    plant = block_plant(m=m, fc=fc, fs=fs, fv=fv, vs=vs)
+    errs = []
+    for substeps in (1, 2, 4, 8):
+        res = ar.simulate(plant, Constant(lambda t: [force(t)], 1, T), Hold([0.0]), N * T, substeps=substeps,
+                          integrator=integrator, q0=[0.0], v0=[v0])
+        v = res.v[:, 0]
+        assert np.count_nonzero(np.diff(np.sign(v[v != 0.0]))) == 4  # the reversals happen
+        errs.append(np.max(np.abs(res.q[:, 0] - ref)))
+    ratios = np.array(errs[:-1]) / np.array(errs[1:])
+    assert np.all((low < ratios) & (ratios < high)), (errs, np.log2(ratios))
+
+
 def test_coupled_sticking_resolved_with_the_other_joints_free(two_link_arm):
     """Shoulder held by stiction while the elbow falls: its holding torque is the constraint force."""
     fr = ar.TustinFriction([5.0, 0.05], [8.0, 0.1], 0.0, 0.01, n_joints=2)
