@@ -1,0 +1,552 @@
+"""Slotine–Li passivity-based adaptive control on Pinocchio's regressor, with physically consistent
+(log-det Bregman) natural adaptation of the inertial parameters.
+
+    u_d = Y(q, q̇, q̇_r, q̈_r) θ̂ + diag(armature) q̈_r − K_D s [+ F̂_f − u_u],   u = D̂⁻¹(u_d)
+
+with the framework's s = ė + Λ e, e = q − q_d, q̇_r = q̇_d − Λ e, q̈_r = q̈_d − Λ ė.
+``passivity_adaptive`` is the law alone; ``passivity_robust_adaptive`` adds the paper's per-joint
+friction compensator, deadzone inverse and funnel term (:mod:`adaptive_rb.terms`).
+
+Notes
+-----
+*Why it works.* With the plant M q̈ + C(q, q̇) q̇ + G = u (friction compensated exactly) and
+Y θ = M q̈_r + C q̇_r + G (:func:`adaptive_rb.regressor.reference_regressor`),
+M ṡ = Y θ̃ − K_D s − C s with θ̃ = θ̂ − θ. Take
+
+    V = ½ sᵀ M s + Σ_b D_ψ(π_b ‖ π̂_b) / γ_b,   ψ(π) = −log det J(π)
+
+(J the 4 × 4 pseudo-inertia, D_ψ its Bregman divergence,
+:func:`adaptive_rb.regressor.log_det_divergence`). The natural adaptation
+π̂̇_b = −γ_b (∇²ψ(π̂_b))⁻¹ Y_bᵀ s (Lee, Wensing & Park 2018) gives
+d/dt D_ψ(π_b ‖ π̂_b) / γ_b = −θ̃_bᵀ Y_bᵀ s, which cancels sᵀ Y θ̃, so that V̇ = −sᵀ K_D s + ½ sᵀ (Ṁ − 2C) s = −sᵀ K_D s: the skew
+symmetry of Ṁ − 2C is what cancels the Coriolis term (``tests/test_passivity.py`` checks V(t)
+along a run, and that it fails with Cᵀ in the plant).
+
+*Choice of adaptation.* In the pseudo-inertia the law reads d/dt Ĵ⁻¹ = γ X(Y_bᵀ s)
+(X: ⟨X, J(π)⟩ = gᵀπ), so the estimate is a Riemannian gradient flow on the cone J ≻ 0: it never
+leaves the physically consistent set (m > 0, triangle inequalities of the principal moments),
+with no projection, and V keeps its form. A Euclidean gradient with projection onto the
+consistent set would also keep the estimate consistent, but the projection (in the P⁻¹
+metric, onto a spectrahedron) is itself a semidefinite programme per step and the standard
+argument that it does not increase V needs P and the set to match. The discrete step is
+the mirror-descent step of the same ψ, Ĵ⁻¹_(k+1) = Ĵ⁻¹_k + γ T X(Y_bᵀ s_k), which is the
+natural law to first order in T; it is halved (up to 30 times) whenever Ĵ⁻¹_(k+1) would not be
+positive definite (``adaptation_halvings`` counts those), so every estimate is consistent.
+
+*Base parameters.* The gradient Yᵀ s has no component along directions that change no torque
+(:func:`adaptive_rb.regressor.base_parameters`), but the natural metric can rotate it into
+them; ``adapted_bodies`` restricts adaptation to the bodies whose parameters are uncertain (e.g.
+the last link carrying an unknown payload, whose 10 parameters are all identifiable when
+the rest of the arm is known), the others keep the model's values.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from typing import Any, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._validate import positive_scalar
+from ..reference import Reference
+from ..regressor import (N_PARAMS, PSEUDO_INERTIA_DUAL, inertial_parameters, is_physically_consistent,
+                         pseudo_inertia, reference_regressor)
+from ..terms import DeadzoneInverse, Feedback, FrictionCompensator, FunnelCompensator, SlidingSurface
+from ._inputs import batch_of, check_batch, frozen, read_inputs
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover
+    njit = None
+
+__all__ = ["PassivityAdaptiveController", "PassivityRobustAdaptiveController", "natural_step",
+           "PASSIVITY_NAMES", "PASSIVITY_DEFAULTS", "PASSIVITY_INFO", "passivity_knob_keys", "build_passivity"]
+
+_MAX_HALVINGS = 30
+
+
+def _natural_step(theta, Jinv, g, rate_dt, S, theta_new, Jinv_new):
+    """One mirror step per body: Ĵ⁻¹ += c X(g_b), c = γ_b T, halved until Ĵ⁻¹ stays positive definite.
+
+    theta (nb, 10), Jinv (nb, 4, 4), g (nb, 10) = Y_bᵀ s, rate_dt (nb,), S (16, 10); writes
+    theta_new, Jinv_new; returns the number of halvings.
+    """
+    nb = theta.shape[0]
+    halvings = 0
+    X = np.empty(16)
+    A = np.empty((4, 4))
+    L = np.empty((4, 4))
+    Li = np.empty((4, 4))
+    for b in range(nb):
+        c = rate_dt[b]
+        if c == 0.0:
+            theta_new[b, :] = theta[b, :]
+            Jinv_new[b, :, :] = Jinv[b, :, :]
+            continue
+        for k in range(16):
+            acc = 0.0
+            for j in range(10):
+                acc += S[k, j] * g[b, j]
+            X[k] = acc
+        ok = False
+        for _ in range(_MAX_HALVINGS + 1):
+            for i in range(4):
+                for j in range(4):
+                    A[i, j] = Jinv[b, i, j] + c * X[4 * i + j]
+            ok = True
+            for j in range(4):  # Cholesky A = L Lᵀ
+                d = A[j, j]
+                for k in range(j):
+                    d -= L[j, k] * L[j, k]
+                if not d > 1e-300:
+                    ok = False
+                    break
+                L[j, j] = math.sqrt(d)
+                for i in range(j + 1, 4):
+                    x = A[i, j]
+                    for k in range(j):
+                        x -= L[i, k] * L[j, k]
+                    L[i, j] = x / L[j, j]
+            if ok:
+                break
+            c *= 0.5
+            halvings += 1
+        if not ok:  # no step keeps it consistent: keep the estimate
+            theta_new[b, :] = theta[b, :]
+            Jinv_new[b, :, :] = Jinv[b, :, :]
+            continue
+        for i in range(4):  # L⁻¹ (lower triangular)
+            for j in range(4):
+                Li[i, j] = 0.0
+        for i in range(4):
+            Li[i, i] = 1.0 / L[i, i]
+            for j in range(i):
+                x = 0.0
+                for k in range(j, i):
+                    x -= L[i, k] * Li[k, j]
+                Li[i, j] = x / L[i, i]
+        for i in range(4):
+            for j in range(4):
+                Jinv_new[b, i, j] = 0.5 * (A[i, j] + A[j, i])
+        # J = A⁻¹ = L⁻ᵀ L⁻¹
+        for i in range(4):
+            for j in range(i, 4):
+                x = 0.0
+                for k in range(j, 4):
+                    x += Li[k, i] * Li[k, j]
+                A[i, j] = x
+                A[j, i] = x
+        tr = A[0, 0] + A[1, 1] + A[2, 2]
+        theta_new[b, 0] = A[3, 3]
+        theta_new[b, 1] = A[0, 3]
+        theta_new[b, 2] = A[1, 3]
+        theta_new[b, 3] = A[2, 3]
+        theta_new[b, 4] = tr - A[0, 0]
+        theta_new[b, 5] = -A[0, 1]
+        theta_new[b, 6] = tr - A[1, 1]
+        theta_new[b, 7] = -A[0, 2]
+        theta_new[b, 8] = -A[1, 2]
+        theta_new[b, 9] = tr - A[2, 2]
+    return halvings
+
+
+natural_step = njit(cache=True, nogil=True)(_natural_step) if njit is not None else _natural_step
+natural_step.__doc__ = _natural_step.__doc__
+
+
+def _body_rates(owner: str, robot, rate: ArrayLike, adapted_bodies) -> np.ndarray:
+    nb = robot.model.njoints - 1
+    names = [robot.model.names[i] for i in range(1, robot.model.njoints)]
+    gamma = np.array(rate, dtype=float)
+    if gamma.ndim == 0:
+        gamma = np.full(nb, float(gamma))
+    if gamma.shape != (nb,) or not np.all(np.isfinite(gamma)) or np.any(gamma < 0):
+        raise ValueError(f"{owner}.adaptation_rate must be a scalar or one value per body ({nb}) that is finite and "
+                         f">= 0; got {np.array2string(np.asarray(rate, dtype=float), separator=', ')}")
+    if adapted_bodies is None or (isinstance(adapted_bodies, str) and adapted_bodies == "all"):
+        mask = np.ones(nb, dtype=bool)
+    elif isinstance(adapted_bodies, str) and adapted_bodies == "last":
+        mask = np.arange(nb) == nb - 1
+    else:
+        items = [adapted_bodies] if isinstance(adapted_bodies, str) else list(adapted_bodies)
+        mask = np.zeros(nb, dtype=bool)
+        for item in items:
+            if item not in names:
+                from .._validate import unknown_name
+                raise unknown_name(f"{owner}.adapted_bodies: joint", item, names)
+            mask[names.index(item)] = True
+    return np.where(mask, gamma, 0.0)
+
+
+class PassivityAdaptiveController:
+    """Slotine–Li adaptive control: u_d = Y(q, q̇, q̇_r, q̈_r) θ̂ + armature ⊙ q̈_r − K_D s, u = D̂⁻¹(u_d).
+
+    Parameters
+    ----------
+    n_joints : int
+    dt : float
+        Control period T, s (zero-order hold on u; one mirror step of θ̂ per period).
+    robot : Robot
+        The controller's model: its kinematics, armature, and θ̂(0) (unless ``initial_parameters``).
+    slope : float or ndarray, shape (n,)
+        Λ > 0, 1/s.
+    feedback_gain : float or ndarray, shape (n,)
+        K_D > 0 (diagonal), N·m·s/rad or N·s/m.
+    adaptation_rate : float or ndarray, shape (nb,)
+        γ_b ≥ 0 of the natural adaptation per body (module Notes): Ĵ⁻¹ changes by γ T X(Y_bᵀ s)
+        per step, units 1/(N·m·s/rad · kg·m²)-like; 0 freezes a body.
+    adapted_bodies : "all", "last", or sequence of str
+        Bodies (named by their joint) whose parameters adapt; the others keep θ̂(0).
+    initial_parameters : ndarray, shape (10 nb,), optional
+        θ̂(0) (default: the model's :func:`~adaptive_rb.regressor.inertial_parameters`); every body
+        must be physically consistent (J(π̂_b) ≻ 0).
+    friction : FrictionCompensator, optional
+    deadzone : DeadzoneInverse, optional
+    funnel : FunnelCompensator, optional
+
+    Notes
+    -----
+    ``update`` accepts ``q, v`` of shape ``(n,)`` or ``(B, n)`` (a lockstep batch: the regressor is
+    evaluated plant by plant). Diagnostics: ``e, e_dot, s, u_model, u_feedback, u_friction,
+    u_funnel, u_d, u, funnel_boundary, outside_funnel, outside_count, friction_estimate (…, n, 3),
+    deadzone_right, deadzone_left, funnel_gain, parameter_estimate (…, nb, 10), mass_estimate
+    (…, nb), adaptation_halvings`` (estimates are those used for the step's u).
+    """
+
+    _owner = "PassivityAdaptiveController"
+
+    def __init__(self, n_joints: int, dt: float, robot, slope: ArrayLike = 10.0, feedback_gain: ArrayLike = 10.0,
+                 adaptation_rate: ArrayLike = 0.0, *, adapted_bodies: str | Sequence[str] = "all",
+                 initial_parameters: ArrayLike | None = None, friction: FrictionCompensator | None = None,
+                 deadzone: DeadzoneInverse | None = None, funnel: FunnelCompensator | None = None):
+        owner = self._owner
+        self.surface = SlidingSurface(n_joints, slope)
+        n = self.n_joints = self.surface.n_joints
+        self.dt = positive_scalar(f"{owner}.dt", dt)
+        self.feedback = Feedback(n, feedback_gain)
+        if robot is None or not hasattr(robot, "model") or not hasattr(robot, "armature"):
+            raise ValueError(f"{owner}.robot must be an adaptive_rb Robot (the controller's model); got {robot!r}")
+        if robot.nv != n:
+            raise ValueError(f"{owner}.robot must have nv = {n}; got {robot.nv} for {robot.name!r}")
+        if robot.model.njoints - 1 != n:
+            raise ValueError(f"{owner}.robot must be a chain of 1-dof joints (one body per joint); {robot.name!r} "
+                             f"has {robot.model.njoints - 1} bodies for nv = {n}")
+        self.robot = robot
+        nb = self.n_bodies = n
+        self.body_names = [robot.model.names[i] for i in range(1, robot.model.njoints)]
+        theta0 = inertial_parameters(robot) if initial_parameters is None else \
+            np.array(initial_parameters, dtype=float)
+        if theta0.shape != (N_PARAMS * nb,) or not np.all(np.isfinite(theta0)):
+            raise ValueError(f"{owner}.initial_parameters must be finite with shape ({N_PARAMS * nb},); got shape "
+                             f"{theta0.shape}")
+        ok = is_physically_consistent(theta0)
+        if not np.all(ok):
+            b = int(np.nonzero(~ok)[0][0])
+            lam = float(np.linalg.eigvalsh(pseudo_inertia(theta0))[b, 0])
+            raise ValueError(f"{owner}.initial_parameters of body {self.body_names[b]!r} are not physically "
+                             f"consistent: the pseudo-inertia must be positive definite; got λ_min = {lam:.3g}")
+        self.initial_parameters = frozen(theta0.reshape(nb, N_PARAMS))
+        self._Jinv0 = frozen(np.linalg.inv(pseudo_inertia(theta0)))
+        self.adaptation_rate = frozen(_body_rates(owner, robot, adaptation_rate, adapted_bodies))
+        self._rate_dt = frozen(self.adaptation_rate * self.dt)
+        self._armature = frozen(robot.armature)
+        for name, term, cls in (("friction", friction, FrictionCompensator), ("deadzone", deadzone, DeadzoneInverse),
+                                ("funnel", funnel, FunnelCompensator)):
+            if term is not None:
+                if not isinstance(term, cls):
+                    raise ValueError(f"{owner}.{name} must be a {cls.__name__} or None; got {term!r}")
+                if term.n_joints != n:
+                    raise ValueError(f"{owner}.{name} must have n_joints = {n}; got {term.n_joints}")
+        self.friction, self.deadzone, self.funnel = friction, deadzone, funnel
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self, batch: int | None = None) -> None:
+        """Back to θ̂(0) and the terms' initial estimates; ``batch=B`` fixes the batch size."""
+        b = check_batch(self._owner, batch)
+        self._shape = None if b is None else b + (self.n_joints,)
+        self._funnel = self.funnel
+        self._first = True
+        self._diag: dict[str, np.ndarray] = {}
+        self._halvings = 0
+        if self._shape is not None:
+            self._init_state(self._shape)
+        else:
+            self._theta = self._Jinv = None
+
+    def _init_state(self, shape: tuple[int, ...]) -> None:
+        batch = batch_of(shape)
+        self._shape = shape
+        self._theta = np.broadcast_to(self.initial_parameters, batch + self.initial_parameters.shape).copy()
+        self._Jinv = np.broadcast_to(self._Jinv0, batch + self._Jinv0.shape).copy()
+        z = np.zeros(shape)
+        self._zeros = z
+        self._f_est = self.friction.initial(batch) if self.friction else np.zeros(shape + (3,))
+        self._dz = self.deadzone.initial(batch) if self.deadzone else np.zeros(shape + (2,))
+        self._rho = self.funnel.initial(batch) if self.funnel else z.copy()
+        self._count = np.zeros(shape, dtype=np.int64)
+
+    @property
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        """Arrays of the last update (class Notes)."""
+        return self._diag
+
+    @property
+    def parameter_estimate(self) -> np.ndarray:
+        """θ̂ per body, shape (…, nb, 10) (a read-only copy; θ̂(0) before the first update)."""
+        return frozen(self._theta if self._theta is not None else self.initial_parameters)
+
+    def _start(self, sig) -> None:
+        self._first = False
+        if self.funnel is None:
+            return
+        if not self.funnel.boundary.resolved:
+            self._funnel = self.funnel.resolve(sig.s)
+        elif np.any(np.abs(sig.s) >= self.funnel.boundary(sig.t)):
+            joints = sorted(set(np.nonzero(np.abs(sig.s) >= self.funnel.boundary(sig.t))[-1].tolist()))
+            warnings.warn(f"{self._owner}: |s(0)| >= F(0) at joint(s) {joints} (t = {sig.t:.6g} s): those joints "
+                          f"start outside the funnel and their funnel term stays off until s enters",
+                          RuntimeWarning, stacklevel=3)
+
+    # ----------------------------------------------------------------- update
+    def update(self, t: float, q: np.ndarray, v: np.ndarray, ref: Reference) -> np.ndarray:
+        """The command u (N or N·m), shape like ``q``, for measured ``q``, ``v`` and reference ``ref``.
+
+        Raises
+        ------
+        ValueError
+            Wrong shape, or NaN/inf in an input (naming the input, joint and t).
+        """
+        q, v, q_d, v_d, a_d = read_inputs(self._owner, self.n_joints, self._shape, t, q, v, ref)
+        if self._shape is None:
+            self._init_state(q.shape)
+        sig = self.surface(t, q, v, q_d, v_d, a_d)
+        if self._first:
+            self._start(sig)
+        robot, theta, Jinv = self.robot, self._theta, self._Jinv
+        s = sig.s
+        theta_new = np.empty_like(theta)
+        Jinv_new = np.empty_like(Jinv)
+        if q.ndim == 1:
+            Y = reference_regressor(robot, q, v, sig.v_r, sig.a_r, check=False)
+            u_m = Y @ theta.reshape(-1)
+            g = (s @ Y).reshape(self.n_bodies, N_PARAMS)
+            h = natural_step(theta, Jinv, g, self._rate_dt, PSEUDO_INERTIA_DUAL, theta_new, Jinv_new)
+        else:
+            u_m = np.empty(q.shape)
+            h = 0
+            v_r, a_r = np.broadcast_to(sig.v_r, q.shape), np.broadcast_to(sig.a_r, q.shape)
+            for r in range(q.shape[0]):
+                Y = reference_regressor(robot, q[r], v[r], v_r[r], a_r[r], check=False)
+                u_m[r] = Y @ theta[r].reshape(-1)
+                g = (s[r] @ Y).reshape(self.n_bodies, N_PARAMS)
+                h += natural_step(theta[r], Jinv[r], g, self._rate_dt, PSEUDO_INERTIA_DUAL, theta_new[r],
+                                  Jinv_new[r])
+        u_m = u_m + self._armature * sig.a_r
+        u_fb = self.feedback.torque(sig)
+        u_d = u_m + u_fb
+        zeros = self._zeros
+        dt = self.dt
+        friction, funnel, deadzone = self.friction, self._funnel, self.deadzone
+        if friction is not None:
+            phi_f = friction.regressor_of(sig)
+            u_f = friction.torque(self._f_est, sig, phi_f)
+            u_d = u_d + u_f
+            f_new = friction.project(self._f_est + dt * friction.derivative(self._f_est, sig, phi_f))
+        else:
+            u_f, f_new = zeros, self._f_est
+        if funnel is not None:
+            gap = funnel.gap(sig)
+            outside = gap[1]
+            u_u = funnel.torque(self._rho, sig, gap)
+            u_d = u_d + u_u
+            F = np.broadcast_to(funnel.boundary(t), s.shape)
+            count = self._count + outside
+            rho_new = funnel.project(self._rho + dt * funnel.derivative(self._rho, sig, gap))
+        else:
+            u_u, F, outside, count, rho_new = zeros, zeros, zeros, self._count, self._rho
+        if deadzone is not None:
+            u = deadzone.command(self._dz, u_d)
+            dz_new = deadzone.project(self._dz + dt * deadzone.derivative(self._dz, sig, u_d))
+        else:
+            u, dz_new = u_d, self._dz
+        self._halvings += int(h)
+        self._diag = {"e": sig.e, "e_dot": sig.e_dot, "s": s, "u_model": u_m, "u_feedback": u_fb,
+                      "u_friction": u_f, "u_funnel": u_u, "u_d": u_d, "u": u, "funnel_boundary": F,
+                      "outside_funnel": np.asarray(outside, dtype=float), "outside_count": count,
+                      "friction_estimate": self._f_est, "deadzone_right": self._dz[..., 0],
+                      "deadzone_left": self._dz[..., 1], "funnel_gain": self._rho, "parameter_estimate": theta,
+                      "mass_estimate": theta[..., 0], "adaptation_halvings": np.array(float(self._halvings))}
+        self._theta, self._Jinv = theta_new, Jinv_new
+        self._f_est, self._rho, self._dz, self._count = f_new, rho_new, dz_new, count
+        return u
+
+
+class PassivityRobustAdaptiveController(PassivityAdaptiveController):
+    """Slotine–Li adaptive control with the paper's friction compensator, deadzone inverse and funnel term.
+
+    u_d = Y θ̂ + armature ⊙ q̈_r − K_D s + F̂_f − u_u,  u = D̂⁻¹(u_d)
+
+    Parameters are those of :class:`PassivityAdaptiveController`; ``funnel`` is required.
+    """
+
+    _owner = "PassivityRobustAdaptiveController"
+
+    def __init__(self, n_joints: int, dt: float, robot, slope: ArrayLike = 10.0, feedback_gain: ArrayLike = 10.0,
+                 adaptation_rate: ArrayLike = 0.0, *, funnel: FunnelCompensator,
+                 adapted_bodies: str | Sequence[str] = "all", initial_parameters: ArrayLike | None = None,
+                 friction: FrictionCompensator | None = None, deadzone: DeadzoneInverse | None = None):
+        if funnel is None:
+            raise ValueError("PassivityRobustAdaptiveController.funnel must be a FunnelCompensator; got None "
+                             "(without it, use PassivityAdaptiveController)")
+        super().__init__(n_joints, dt, robot, slope, feedback_gain, adaptation_rate, adapted_bodies=adapted_bodies,
+                         initial_parameters=initial_parameters, friction=friction, deadzone=deadzone, funnel=funnel)
+
+
+# ----------------------------------------------------------------- registry
+PASSIVITY_NAMES = ("passivity_adaptive", "passivity_robust_adaptive")
+
+_CORE = {"slope": 10.0, "feedback_gain": 10.0, "parameter_adaptation_rate": 0.0, "adapted_bodies": "all"}
+_COMP = {"compensation": ("friction", "deadzone"),
+         "friction_adaptation_rate": 1.0, "friction_leakage": 0.01, "friction_initial": 0.0,
+         "stribeck_velocity": 0.01, "friction_velocity": "measured",
+         "deadzone_adaptation_rate": 1.0, "deadzone_leakage": 0.01,
+         "deadzone_initial_right": 0.0, "deadzone_initial_left": 0.0}
+_FUNNEL = {"funnel_initial": None, "funnel_final": 0.01, "funnel_decay_rate": 1.0,
+           "funnel_adaptation_rate": 1.0, "funnel_leakage": 0.01, "funnel_initial_gain": 0.0,
+           "funnel_gap_floor": None}
+
+#: key -> fixed default (``scaling="none"``), per controller.
+PASSIVITY_DEFAULTS: dict[str, dict[str, Any]] = {
+    "passivity_adaptive": dict(_CORE),
+    "passivity_robust_adaptive": {**_CORE, **_COMP, **_FUNNEL},
+}
+#: key -> (unit, meaning) of the keys the registry does not already describe.
+PASSIVITY_INFO: dict[str, tuple[str, str]] = {
+    "parameter_adaptation_rate": ("1 (per body)", "γ of the natural (log-det) adaptation of θ̂, scalar or one per "
+                                                  "body; model-scaled from adaptation_ratio"),
+    "adapted_bodies": ("-", "'all', 'last' or a list of joint names whose body parameters adapt"),
+}
+_KNOBS = {"passivity_adaptive": ("bandwidth", "feedback_ratio", "adaptation_ratio", "noise_margin"),
+          "passivity_robust_adaptive": ("bandwidth", "feedback_ratio", "adaptation_ratio", "noise_margin",
+                                        "funnel_gain_ratio", "funnel_cap_ratio")}
+#: SI keys computed from the model (given ones override one by one).
+PASSIVITY_SCALED_KEYS = {
+    "passivity_adaptive": ("slope", "feedback_gain", "parameter_adaptation_rate"),
+    "passivity_robust_adaptive": ("slope", "feedback_gain", "parameter_adaptation_rate", "friction_adaptation_rate",
+                                  "friction_leakage", "deadzone_adaptation_rate", "deadzone_leakage", "funnel_final",
+                                  "funnel_decay_rate", "funnel_adaptation_rate", "funnel_leakage",
+                                  "funnel_initial_gain", "funnel_gap_floor"),
+}
+#: Share of the adaptation budget η the inertial parameters take in the robust law: what the
+#: bound estimate K̂ (4 of robust_adaptive's 9 estimates) has there, so both laws spend one budget.
+INERTIAL_SHARE_ROBUST = 4.0 / 9.0
+_SCALE_SAMPLES = 24
+
+
+def passivity_knob_keys(name: str) -> tuple[str, ...]:
+    """The dimensionless keys of ``passivity_adaptive`` / ``passivity_robust_adaptive``."""
+    return _KNOBS[name]
+
+
+def parameter_rate_scale(robot, dt: float, rates: np.ndarray, reference=None, *, samples: int = _SCALE_SAMPLES,
+                         seed: int = 0) -> float:
+    """max over sampled states of λ_max(T² M⁻¹ Y P₀ Yᵀ) per unit γ (P₀ = (∇²ψ(θ₀))⁻¹ on the adapted bodies).
+
+    The explicit step's analogue of η = γ ψ̄² T²/m (:mod:`adaptive_rb.scaling`): with γ times this
+    below κ_Γ the sampled loop of s and θ̃ is stable. States: the reference over 20 s when given
+    (q̇_r = q̇_d, q̈_r = q̈_d), else seeded random states within the limits.
+    """
+    from ..regressor import log_det_hessian
+
+    theta0 = inertial_parameters(robot)
+    H = log_det_hessian(theta0)
+    mask = np.asarray(rates) > 0
+    P = np.zeros((H.shape[0] * N_PARAMS,) * 2)
+    for b in range(H.shape[0]):
+        if mask[b]:
+            P[b * N_PARAMS:(b + 1) * N_PARAMS, b * N_PARAMS:(b + 1) * N_PARAMS] = np.linalg.inv(H[b])
+    if reference is not None:
+        ref = reference.sample(np.linspace(0.0, 20.0, samples))
+        states = list(zip(ref.q, ref.v, ref.a))
+    else:
+        rng = np.random.default_rng(seed)
+        states = [(*robot.random_state(rng, max_velocity=1.0), rng.normal(size=robot.nv)) for _ in range(samples)]
+    worst = 0.0
+    for q, v, a in states:
+        Y = reference_regressor(robot, q, v, v, a)
+        Minv = np.linalg.inv(robot.mass_matrix(q))
+        worst = max(worst, float(np.max(np.linalg.eigvals(Minv @ Y @ P @ Y.T).real)))
+    return worst * dt ** 2
+
+
+def build_passivity(name: str, n: int, dt: float, robot, plant_truth, reference, sensor, gains: dict[str, Any]):
+    """Build ``passivity_adaptive`` / ``passivity_robust_adaptive`` from validated gain keys (see ``make_controller``).
+
+    Model-scaled defaults (``scaling`` "auto"/"model"; "none" takes the fixed defaults): Λ and K_D
+    as for the sliding laws (:func:`adaptive_rb.scaling.scaled_gains`); γ so that
+    γ · :func:`parameter_rate_scale` = η (``adaptation_ratio``; in the robust law
+    :data:`INERTIAL_SHARE_ROBUST` η, the friction, deadzone and funnel rates being robust_adaptive's
+    scaled ones, which spend the rest of η).
+    """
+    from ..scaling import check_rates, model_scale, scaled_gains
+    from . import _check_compensation, _truth
+
+    owner = name
+    model = robot if robot is not None else _truth(plant_truth, "robot")
+    if model is None or not hasattr(model, "model"):
+        raise ValueError(f"{owner}: this controller needs robot= (the model whose regressor it adapts); got {model!r}")
+    if model.nv != n:
+        raise ValueError(f"{owner}: robot {model.name!r} has nv = {model.nv}, but n_joints = {n}")
+    scaling = gains.pop("scaling", "auto")
+    if scaling not in ("auto", "model", "none"):
+        raise ValueError(f"{owner}.scaling must be one of ('auto', 'model', 'none'); got {scaling!r}")
+    knobs = {key: gains.pop(key) for key in list(gains) if key in _KNOBS[name]}
+    g = {**PASSIVITY_DEFAULTS[name], **gains}
+    if scaling == "none":
+        if knobs:
+            raise ValueError(f"{owner}.{sorted(knobs)[0]} is a model-scaled knob, but scaling='none'")
+    else:
+        if sensor is None:
+            sensor = _truth(plant_truth, "sensor")
+        scale = model_scale(model, dt, reference=reference, sensor=sensor)
+        robust = name == "passivity_robust_adaptive"
+        base_name = "robust_adaptive" if robust else "model_based"
+        base_knobs = {k: v for k, v in knobs.items() if k != "adaptation_ratio" or robust}
+        options = {}
+        if robust:
+            options["compensation"] = _check_compensation(name, g["compensation"])
+            options.update({k: gains[k] for k in ("funnel_final", "funnel_initial_gain") if k in gains})
+        scaled = scaled_gains(base_name, scale, base_knobs, options)
+        keep = [k for k in PASSIVITY_SCALED_KEYS[name] if k in scaled]
+        g = {**PASSIVITY_DEFAULTS[name], **{k: scaled[k] for k in keep}, **gains}
+        if "parameter_adaptation_rate" not in gains:
+            eta = float(knobs.get("adaptation_ratio", 2e-3))
+            if not (0 < eta < float(np.min(np.asarray(knobs.get("feedback_ratio", 0.3), dtype=float)))):
+                raise ValueError(f"{owner}.adaptation_ratio must be in (0, feedback_ratio) (the discrete-time limit); "
+                                 f"got {eta!r}")
+            share = INERTIAL_SHARE_ROBUST if robust else 1.0
+            unit = _body_rates(owner, model, 1.0, g["adapted_bodies"])
+            worst = parameter_rate_scale(model, dt, unit, reference)
+            g["parameter_adaptation_rate"] = share * eta / worst if worst > 0 else 0.0
+        if robust:
+            check_rates("robust_adaptive", scale, {**scaled, **g, "bound_adaptation_rate": 0.0})
+    common = dict(adapted_bodies=g["adapted_bodies"])
+    if name == "passivity_adaptive":
+        return PassivityAdaptiveController(n, dt, model, g["slope"], g["feedback_gain"],
+                                           g["parameter_adaptation_rate"], **common)
+    from ..terms import FunnelBoundary
+
+    compensation = _check_compensation(name, g["compensation"])
+    friction = FrictionCompensator(n, g["friction_adaptation_rate"], g["friction_leakage"], g["stribeck_velocity"],
+                                   g["friction_initial"], velocity=g["friction_velocity"]) \
+        if "friction" in compensation else None
+    deadzone = DeadzoneInverse(n, g["deadzone_adaptation_rate"], g["deadzone_leakage"], g["deadzone_initial_right"],
+                               g["deadzone_initial_left"]) if "deadzone" in compensation else None
+    boundary = FunnelBoundary(n, g["funnel_final"], g["funnel_decay_rate"], g["funnel_initial"])
+    funnel = FunnelCompensator(n, boundary, g["funnel_adaptation_rate"], g["funnel_leakage"],
+                               g["funnel_initial_gain"], gap_floor=g["funnel_gap_floor"])
+    return PassivityRobustAdaptiveController(n, dt, model, g["slope"], g["feedback_gain"],
+                                             g["parameter_adaptation_rate"], funnel=funnel,
+                                             friction=friction, deadzone=deadzone, **common)
