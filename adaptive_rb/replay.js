@@ -190,7 +190,7 @@
   function buildPlots(data) {
     var root = document.getElementById("plots");
     var d = {t: f32(data.t), t0: data.t0, t1: data.t1, transient: data.transient};
-    var axes = [];
+    axes = [];  // the module-level list: report() and tick() read it
     data.joints.forEach(function (joint, j) {
       var box = document.createElement("div");
       box.className = "joint"; box.dataset.joint = j;
