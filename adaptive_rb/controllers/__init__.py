@@ -132,7 +132,7 @@ def controller_parameters(name: str) -> dict[str, Parameter]:
     if name not in _DEFAULTS:
         raise unknown_name("controller", name, CONTROLLER_NAMES)
     out = {key: Parameter(default, *_INFO[key]) for key, default in _DEFAULTS[name].items()}
-    for key in baseline_knob_keys(name):
+    for key in (passivity_knob_keys(name) if name in PASSIVITY_NAMES else baseline_knob_keys(name)):
         default, unit, meaning = KNOBS[key]
         out[key] = Parameter(default, unit, meaning)
     out["scaling"] = Parameter("auto", *_INFO["scaling"])
@@ -313,6 +313,8 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
             raise ValueError(f"controller {name!r} has no gain {key!r}{hint} Valid keys: {', '.join(sorted(params))}")
     if name in BASELINE_NAMES:
         return build_baseline(name, n_joints, dt, robot, plant_truth, reference, sensor, dict(gains))
+    if name in PASSIVITY_NAMES:
+        return build_passivity(name, n_joints, dt, robot, plant_truth, reference, sensor, dict(gains))
     g = _resolve_gains(name, n_joints, dt, robot, plant_truth, reference, sensor, dict(gains))
     n = n_joints
     if name in ("pd", "pid"):
@@ -341,3 +343,13 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
     funnel = FunnelCompensator(n, boundary, g["funnel_adaptation_rate"], g["funnel_leakage"],
                                g["funnel_initial_gain"], gap_floor=g["funnel_gap_floor"])
     return RobustAdaptiveController(n, dt, g["slope"], g["feedback_gain"], funnel=funnel, **terms)
+
+
+# Slotine–Li passivity-based adaptive laws on Pinocchio's regressor (.passivity)
+from .passivity import (PASSIVITY_DEFAULTS, PASSIVITY_INFO, PASSIVITY_NAMES, PassivityAdaptiveController,  # noqa: E402
+                        PassivityRobustAdaptiveController, build_passivity, passivity_knob_keys)
+
+CONTROLLER_NAMES = CONTROLLER_NAMES + PASSIVITY_NAMES
+_DEFAULTS.update(PASSIVITY_DEFAULTS)
+_INFO.update(PASSIVITY_INFO)
+__all__ += ["PassivityAdaptiveController", "PassivityRobustAdaptiveController"]
