@@ -1,4 +1,5 @@
-"""User-facing dynamics checks: Ṁ − 2C skew-symmetry and C q̇ + G = RNEA(q, q̇, 0)."""
+"""User-facing dynamics checks: Ṁ − 2C skew-symmetry and C q̇ + G = RNEA(q, q̇, 0), and the
+physical consistency of the model (masses, inertias, M(q) positive definite)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -6,9 +7,10 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .model import Robot
+from .model import MASS_MATRIX_EIGEN_FLOOR, Robot, body_inertia_problems, mass_matrix_problem
 
-__all__ = ["skew_residual", "DynamicsCheck", "check_dynamics", "DEFAULT_TOLERANCE"]
+__all__ = ["skew_residual", "DynamicsCheck", "check_dynamics", "DEFAULT_TOLERANCE", "PhysicalCheck",
+           "check_physical"]
 
 #: Relative tolerance of every residual below. Ṁ comes from RNEA derivatives and C
 #: from Pinocchio's Christoffel-consistent algorithm, both exact up to round-off
@@ -74,3 +76,67 @@ def check_dynamics(robot: Robot, samples: int = 100, seed: int = 0,
         for key, val in (("skew", skew), ("power", power), ("rnea", rnea), ("symmetric", sym)):
             worst[key] = max(worst[key], val)
     return DynamicsCheck(robot.name, int(samples), tolerance=tolerance, **worst)
+
+
+@dataclass(frozen=True)
+class PhysicalCheck:
+    """Physical consistency of a robot's moving bodies and of M(q) at sampled states.
+
+    Attributes
+    ----------
+    bodies : int
+        Moving bodies checked (links fixed to one another count once, as Pinocchio merges them).
+    min_mass : float
+        Smallest body mass, kg.
+    massless : tuple of str
+        Links of the massless bodies (legitimate when M(q) stays positive definite, e.g. the
+        intermediate link of a two-joint gimbal); not a failure.
+    inertia : tuple of str
+        Failures: negative or non-finite mass, an inertia about the centre of mass that is not
+        positive semidefinite, principal moments violating the triangle inequality
+        (:func:`adaptive_rb.model.body_inertia_problems`; load_robot only warns on the last).
+    mass_matrix_eig : float
+        Smallest eigenvalue of D^-1/2 M D^-1/2 (D = diag M) over the samples, dimensionless.
+    mass_matrix : str or None
+        Why M(q) is not positive definite at some sample, naming the joints.
+    """
+
+    robot: str
+    samples: int
+    bodies: int
+    min_mass: float
+    massless: tuple[str, ...]
+    inertia: tuple[str, ...]
+    mass_matrix_eig: float
+    mass_matrix: str | None
+
+    @property
+    def ok(self) -> bool:
+        return not self.inertia and self.mass_matrix is None
+
+
+def check_physical(robot: Robot, samples: int = 100, seed: int = 0) -> PhysicalCheck:
+    """Masses >= 0, inertias positive semidefinite with the triangle inequality at every
+    moving body, and M(q) positive definite at ``samples`` random states inside the limits.
+    """
+    if int(samples) < 1:
+        raise ValueError(f"check_physical.samples must be >= 1; got {samples!r}")
+    model = robot.model
+    errors, doubtful = body_inertia_problems(model)
+    masses = [float(model.inertias[i].mass) for i in range(1, model.njoints)]
+    massless = []
+    for i, m in enumerate(masses, start=1):
+        if m == 0:
+            links = [f.name for f in model.frames if f.type == pin.FrameType.BODY and f.parentJoint == i]
+            massless.append(links[0] if links else model.names[i])
+    rng = np.random.default_rng(seed)
+    worst, problem = np.inf, None
+    for _ in range(int(samples)):
+        q, _v = robot.random_state(rng)
+        eig, why = mass_matrix_problem(robot.mass_matrix(q), robot.joint_names, q)
+        worst = min(worst, eig)
+        if why is not None and problem is None:
+            problem = why
+    return PhysicalCheck(robot.name, int(samples), bodies=len(masses), min_mass=min(masses),
+                         massless=tuple(massless), inertia=tuple(errors + doubtful),
+                         mass_matrix_eig=float(worst), mass_matrix=problem)

@@ -41,12 +41,15 @@ def _err(*args) -> None:
 
 # ----------------------------------------------------------------------- check
 def _cmd_check(args) -> int:
-    from .checks import check_dynamics
-    from .model import load_robot
+    from .checks import check_dynamics, check_physical
+    from .model import MASS_MATRIX_EIGEN_FLOOR, ModelError, load_robot
 
     try:
         robot = load_robot(args.robot)
-    except (ValueError, FileNotFoundError) as exc:
+    except ModelError as exc:  # physically invalid numbers: a failed check, not a usage error
+        print(f"{args.robot}: physical consistency FAILED at load: {exc}")
+        return 1
+    except (ValueError, FileNotFoundError, TypeError) as exc:
         raise UsageError(str(exc)) from None
     if args.samples < 1:
         raise UsageError(f"--samples must be >= 1; got {args.samples}")
@@ -60,9 +63,22 @@ def _cmd_check(args) -> int:
             ("symmetric", "|M − Mᵀ|", res.symmetric)]
     for key, what, val in rows:
         print(f"  {key:<10} {val:10.3e}   {what} (relative)")
-    verdict = "ok" if res.ok else "FAILED"
-    print(f"worst residual {res.worst:.3e}, tolerance {res.tolerance:.0e}: {verdict}")
-    return 0 if res.ok else 1
+    phys = check_physical(robot, samples=args.samples, seed=args.seed)
+    massless = f"; massless: {', '.join(phys.massless)}" if phys.massless else ""
+    print(f"  {'mass':<10} {phys.min_mass:10.3e}   smallest of {phys.bodies} moving bodies, kg (must be >= 0"
+          f"{massless})")
+    print(f"  {'inertia':<10} {'ok' if not phys.inertia else 'FAILED':>10}   positive semidefinite, triangle "
+          f"inequality, at every body")
+    for msg in phys.inertia:
+        print(f"    {msg}")
+    print(f"  {'M(q)':<10} {phys.mass_matrix_eig:10.3e}   smallest eigenvalue of D^-1/2 M D^-1/2 "
+          f"(must be > {MASS_MATRIX_EIGEN_FLOOR:.0e})")
+    if phys.mass_matrix:
+        print(f"    {phys.mass_matrix}")
+    ok = res.ok and phys.ok
+    print(f"worst residual {res.worst:.3e}, tolerance {res.tolerance:.0e}, physical consistency "
+          f"{'ok' if phys.ok else 'FAILED'}: {'ok' if ok else 'FAILED'}")
+    return 0 if ok else 1
 
 
 # ---------------------------------------------------------------------- robots
