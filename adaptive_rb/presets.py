@@ -54,6 +54,12 @@ SCHEMA: dict[str, Any] = {
             "slope_left": ("vec", "m_l > 0 (default 1)"),
         },
         "saturation": {"limit": ("vec", "|u| ≤ limit, N or N·m")},
+        "payload": {  # in the plant only: the controllers get the robot without it
+            "mass": ("float", "payload mass, kg"),
+            "com": ("vec3", "centre of mass in payload.frame, m"),
+            "inertia": ("vec6", "[Ixx, Ixy, Iyy, Ixz, Iyz, Izz] about the centre of mass, kg·m² (default: a point)"),
+            "frame": ("str", "frame it is attached to (default: the last joint's)"),
+        },
         "sensor": {
             "resolution": ("vec", "encoder count, m or rad"),
             "position_noise": ("vec", "σ of Gaussian position noise, m or rad"),
@@ -259,6 +265,11 @@ class Preset:
         from .plant import Plant
 
         robot = robot or self.build_robot()
+        payload = self.section("plant", "payload")
+        if payload:
+            from .payload import with_payload
+            with _owned_by(self.path, {k: f"plant.payload.{k}" for k in payload}):
+                robot = with_payload(robot, **payload)
         n = robot.nv
         fr = dict(self.section("plant", "friction"))
         model = fr.pop("model", "tustin" if fr else "none")
@@ -331,7 +342,8 @@ class Preset:
 
         plant = plant or self.build_plant(robot)
         gains = {**self.gains(name), **overrides}
-        return make_controller(name, self.n_joints, self.simulation["control_dt"], robot=plant.robot,
+        model = plant.robot if not self.section("plant", "payload") else (robot or self.build_robot())
+        return make_controller(name, self.n_joints, self.simulation["control_dt"], robot=model,
                                plant_truth=plant, **gains)
 
     def simulate(self, controller: str, *, duration: float | None = None, plant=None, progress: bool | None = None,
