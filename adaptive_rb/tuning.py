@@ -190,7 +190,7 @@ def search_space(preset: Preset, name: str) -> list[Dimension]:
     # no knobs: its SI gains, log-space around the preset's values (or the model defaults)
     plant = preset.build_plant()
     ctrl = _build(preset, name, _base_table(preset, name, {}), plant)
-    table = preset.gains(name)
+    table = _preset_table(preset, name)
     keys = list(_SI_KEYS.get(name, ()))
     keys += [k for k, v in table.items() if k not in keys and _positive_numeric(v)]
     for key in keys:
@@ -215,18 +215,31 @@ def _positive_numeric(value) -> bool:
     return arr.ndim <= 1 and arr.size > 0 and bool(np.all(np.isfinite(arr)) and np.all(arr > 0))
 
 
+def _preset_table(preset: Preset, name: str) -> dict:
+    """The preset's ``[controllers.NAME]``; for adaptive_gain_matched without one, robust_adaptive's (its definition)."""
+    if name == "adaptive_gain_matched" and name not in preset.controller_names:
+        return preset.gains("robust_adaptive")
+    return preset.gains(name)
+
+
+#: SI keys kept out of a knob trial's table besides the scaled ones: ε_0 is tied to the ε_∞ the knobs set
+#: (None: from s(0), at least a multiple of ε_∞).
+_DROPPED = ("funnel_initial",)
+
+
 def _base_table(preset: Preset, name: str, params: dict[str, float]) -> dict:
     """The controller table of a trial: the preset's table without the keys the scaling computes, plus the knobs."""
     from .scaling import SCALED_KEYS
 
-    table = preset.gains(name)
+    table = _preset_table(preset, name)
     if not _knobs_of(name):
         return {**table, **params}
     family = "robust_adaptive" if name == "adaptive_gain_matched" else name
     scaled = set(SCALED_KEYS.get(family, ()))
     from .scaling import KNOBS
 
-    kept = {k: v for k, v in table.items() if k not in scaled and k not in KNOBS and k != "scaling"}
+    kept = {k: v for k, v in table.items() if k not in scaled and k not in KNOBS and k not in _DROPPED
+            and k != "scaling"}
     return {**kept, **params}
 
 
@@ -641,7 +654,8 @@ def tune(preset: str | Path | Preset, controller: str, budget: Budget | str | No
             asked = [study.ask() for _ in range(k)]
             values = [{d.key: t.suggest_float(d.key, d.low, d.high, log=True) for d in dims} for t in asked]
             tables = [_table(dims, v, p, controller) for v in values]
-            extra = [p.gains(controller)] if done == 0 and controller in p.controller_names else []
+            own = _preset_table(p, controller)
+            extra = [own] if done == 0 and (own or controller in p.controller_names) else []
             metrics = _simulate(p, controller, tables + extra, draws, sim)
             if extra:
                 reference = _trial(-1, {}, extra[0], metrics[-1], X, kind, n)
@@ -752,8 +766,8 @@ def with_tuned(preset: Preset, tables: dict[str, dict]) -> Preset:
 def fair_compare(preset: str | Path | Preset, controllers: Sequence[str], budget: Budget | str | None, plants: int = 4,
                  perturb: float = 0.3, seed: int = 0, cache_dir: str | Path | None = DEFAULT_CACHE_DIR, *,
                  trials: int = 48, batch: int = 8, duration: float | None = None, transient: float | None = None,
-                 compare_duration: float | None = None, progress: bool | None = None,
-                 ) -> tuple[Comparison, dict[str, TuningResult]]:
+                 compare_duration: float | None = None, compare_transient: float | None = None,
+                 progress: bool | None = None) -> tuple[Comparison, dict[str, TuningResult]]:
     """Tune every controller by :func:`tune` to the same budget, then compare them on the nominal plant.
 
     Parameters
@@ -767,8 +781,9 @@ def fair_compare(preset: str | Path | Preset, controllers: Sequence[str], budget
     cache_dir : path, optional
         Tuning results are kept there under a hash of the preset data, the controller, the
         budget, the tuning settings and :func:`code_version`; None: no cache.
-    compare_duration : float, optional
-        s of the comparison runs on the nominal plant (default: the preset's duration).
+    compare_duration, compare_transient : float, optional
+        s of the comparison runs on the nominal plant and of their transient (default: the
+        preset's).
 
     Returns
     -------
@@ -793,8 +808,8 @@ def fair_compare(preset: str | Path | Preset, controllers: Sequence[str], budget
                                     trials=trials, batch=batch, plants=plants, perturb=perturb, seed=seed,
                                     duration=duration, transient=transient, progress=progress)
     tuned = with_tuned(p, {name: r.table for name, r in report.items()})
-    if compare_duration is not None:
-        tuned = prepare(tuned, duration=compare_duration)
+    if compare_duration is not None or compare_transient is not None:
+        tuned = prepare(tuned, duration=compare_duration, transient=compare_transient)
     return compare(tuned, names, bar=False), report
 
 

@@ -1,0 +1,86 @@
+"""The fair comparison of docs/fair_comparison.md: every controller tuned to the same chattering budget.
+
+Per preset (xy_table, two_link_arm): the budget is the chattering robust_adaptive has at the
+preset's own gains on the nominal plant over the tuning window (per joint); every controller is
+tuned by :func:`adaptive_rb.tuning.fair_compare` (the same trials, plants and seed) over the
+nominal plant plus ``--plants`` plants at ±``--perturb``, then run on the nominal plant for the
+preset's duration. Writes ``docs/fair_comparison.json`` and ``docs/fair_comparison_PRESET.png``.
+
+    python benchmarks/fair_comparison.py [--presets xy_table,two_link_arm] [--trials 32] [--plants 3]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+CONTROLLERS = ("robust_adaptive", "adaptive_gain_matched", "adaptive", "pid", "dob", "adrc")
+
+
+def preset_chattering(preset, controller: str, duration: float, transient: float) -> np.ndarray:
+    """Chattering per joint of ``controller`` at the preset's gains, nominal plant, the tuning window."""
+    from adaptive_rb.metrics import chattering
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = preset.simulate(controller, duration=duration, progress=False)
+    return chattering(res, transient)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--presets", default="xy_table,two_link_arm")
+    ap.add_argument("--controllers", default=",".join(CONTROLLERS))
+    ap.add_argument("--trials", type=int, default=32)
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--plants", type=int, default=3)
+    ap.add_argument("--perturb", type=float, default=0.3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--duration", type=float, default=10.0, help="s of each tuning run")
+    ap.add_argument("--transient", type=float, default=2.0)
+    ap.add_argument("--cache-dir", default=None)
+    ap.add_argument("--out", default=str(ROOT / "docs" / "fair_comparison.json"))
+    args = ap.parse_args(argv)
+
+    from adaptive_rb._atomic import write_json
+    from adaptive_rb.experiments import joint_units
+    from adaptive_rb.plots import save_figure
+    from adaptive_rb.presets import load_preset
+    from adaptive_rb.tuning import DEFAULT_CACHE_DIR, Budget, fair_compare, plot_pareto
+
+    out: dict = {"settings": vars(args), "presets": {}}
+    cache = Path(args.cache_dir) if args.cache_dir else DEFAULT_CACHE_DIR
+    for name in [s for s in args.presets.split(",") if s]:
+        p = load_preset(name)
+        chat = preset_chattering(p, "robust_adaptive", args.duration, args.transient)
+        budget = Budget("chattering", tuple(float(f"{x:.4g}") for x in chat))
+        print(f"{name}: budget {budget} (robust_adaptive at the preset's gains, nominal, {args.duration:g} s)",
+              file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        comp, report = fair_compare(p, args.controllers.split(","), budget, args.plants, args.perturb, args.seed,
+                                    cache, trials=args.trials, batch=args.batch, duration=args.duration,
+                                    transient=args.transient, progress=True)
+        wall = time.perf_counter() - t0
+        d = comp.to_dict()
+        entry = {"budget": list(budget.value), "wall_time_s": wall, "joint_names": d["joint_names"],
+                 "units": d["units"], "nominal": {}, "tuning": {}}
+        for c, r in report.items():
+            entry["tuning"][c] = r.summary()
+            entry["nominal"][c] = {k: d["controllers"][c][k] for k in ("status", "rms_error", "chattering",
+                                                                        "control_effort", "message")}
+        out["presets"][name] = entry
+        fig = plot_pareto(report, units=d["units"])
+        save_figure(fig, ROOT / "docs" / f"fair_comparison_{name}.png", dpi=110)
+        write_json(args.out, out, indent=1, allow_nan=False)
+        print(f"{name}: done in {wall:.0f} s", file=sys.stderr, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
