@@ -227,6 +227,8 @@ class BatchPlant:
         cut = {float(p.sensor.velocity_cutoff) for p in plants}
         if len(vel) > 1 or len(cut) > 1:
             raise ValueError("BatchPlant.from_plants: every plant needs the same sensor velocity mode and cutoff")
+        if any(p.joint_limits != "none" for p in plants):
+            raise ValueError("BatchPlant.from_plants: Plant.joint_limits='stop' is not supported in a batch")
         if any(p.disturbance.function is not None for p in plants):
             raise ValueError("BatchPlant.from_plants: Disturbance.function is not supported in a batch")
         kind = {TustinFriction: "tustin", LuGreFriction: "lugre", type(None): None}[kinds.pop()]

@@ -110,13 +110,38 @@ class Plant:
     saturation : Saturation, optional
     sensor : Sensor, optional
     disturbance : Disturbance, optional
+    joint_limits : {"none", "stop"}
+        "stop": hard stops at the URDF position limits (joints without finite limits, e.g.
+        continuous ones, are unaffected). A joint reaching its limit inside a step is stopped
+        there (the contact time located like a friction reversal) by an impulse that sets its
+        velocity to −e·v and changes the others' consistently, Δq̇ = M⁻¹ e_j λ (so the kinetic
+        energy falls by (1 − e²)/2 · v_j² / (M⁻¹)_jj, as a rigid contact with restitution e, the
+        way MuJoCo's limited joints act); a joint resting on its stop (v = 0) with the net force
+        pressing outward is held there (q̈_j = 0, like a stuck joint) and released when the force
+        turns inward. Needs ``friction=None`` for now; :func:`~adaptive_rb.simulate.simulate`
+        runs such a plant in its Python loop.
+    restitution : float
+        e ∈ [0, 1] for ``joint_limits="stop"`` (0: inelastic).
     """
 
     def __init__(self, robot: Robot, friction: TustinFriction | LuGreFriction | None = None,
                  deadzone: Deadzone | None = None, saturation: Saturation | None = None,
-                 sensor: Sensor | None = None, disturbance: Disturbance | None = None):
+                 sensor: Sensor | None = None, disturbance: Disturbance | None = None,
+                 joint_limits: str = "none", restitution: float = 0.0):
         self.robot = robot
         n = self.n_joints = robot.nv
+        if joint_limits not in ("none", "stop"):
+            raise ValueError(f"Plant.joint_limits must be 'none' or 'stop'; got {joint_limits!r}")
+        try:
+            e = float(restitution)
+        except (TypeError, ValueError):
+            raise ValueError(f"Plant.restitution must be a number in [0, 1]; got {restitution!r}") from None
+        if not 0.0 <= e <= 1.0:
+            raise ValueError(f"Plant.restitution must be in [0, 1]; got {restitution!r}")
+        if joint_limits == "stop" and friction is not None:
+            raise ValueError(f"Plant.joint_limits='stop' needs friction=None (stops with friction are not "
+                             f"implemented yet); got friction={type(friction).__name__}")
+        self.joint_limits, self.restitution = joint_limits, e
         for name, obj, kinds in (("friction", friction, (TustinFriction, LuGreFriction)),
                                  ("deadzone", deadzone, (Deadzone,)), ("saturation", saturation, (Saturation,)),
                                  ("sensor", sensor, (Sensor,)), ("disturbance", disturbance, (Disturbance,))):
@@ -138,6 +163,10 @@ class Plant:
         if self._tustin:  # constants of the friction law, computed once (same values as inline)
             self._f_span = friction.static - friction.coulomb
         self._sat_low = -saturation.limit if saturation is not None else None
+        lim = robot.limits
+        self._stop_lo = np.where(np.isfinite(lim.lower), lim.lower, -np.inf)
+        self._stop_hi = np.where(np.isfinite(lim.upper), lim.upper, np.inf)
+        self._stops = joint_limits == "stop" and bool(np.any(np.isfinite(lim.lower) | np.isfinite(lim.upper)))
 
     def __repr__(self) -> str:
         parts = [f"{k}={type(v).__name__}" for k, v in (("friction", self.friction), ("deadzone", self.deadzone),
@@ -250,6 +279,8 @@ class Plant:
         state = PlantState(state.q, state.v, state.z, state.stuck.copy(), state.direction.copy())
         if self._tustin:
             return self._tustin_step(state, tau, h, step_fn)
+        if self._stops:
+            return self._stop_step(state, tau, h, step_fn), np.zeros(self.n_joints)
         if self._lugre:
             friction = self.friction.force(state.z, state.v)
         else:
@@ -257,6 +288,103 @@ class Plant:
         deriv = self.derivative_factory(state, tau, None)
         state.q, state.v, state.z = step_fn(state.q, state.v, state.z, h, deriv)
         return state, friction
+
+    # ------------------------------------------------------------ joint stops
+    def _stop_step(self, state: PlantState, tau: np.ndarray, h: float, step_fn) -> PlantState:
+        """:meth:`step` with hard stops (no friction): segments between the contacts inside the step.
+
+        ``state.stuck`` marks the joints resting on a stop. A contact is located by the shared
+        crossing search on the distance to the stop (:func:`~adaptive_rb._kernels.crossing_start`
+        with x = q − bound, ẋ = v), then resolved by :meth:`_impact`.
+        """
+        model, data = self._model, self._data
+        lo, hi = self._stop_lo, self._stop_hi
+        budget = max_events(self.n_joints)
+        E = np.empty(N_EVENT)
+        remaining = h
+        for event in range(budget + 1):
+            held = state.stuck
+            # release a resting joint whose net force turns inward (the largest pull first)
+            while held.any():
+                free_idx, held_idx = np.flatnonzero(~held), np.flatnonzero(held)
+                _, hold = constrained_acceleration(model, data, state.q, state.v, tau, free_idx, held_idx)
+                outward = np.where(state.q[held_idx] >= hi[held_idx], 1.0, -1.0)
+                pull = -outward * hold  # > 0: the stop would have to pull
+                k = int(np.argmax(pull))
+                if pull[k] <= 0.0:
+                    break
+                held = held.copy()
+                held[held_idx[k]] = False
+            state.stuck = held
+            if held.all():
+                return state
+            deriv, last = self._recording(self._held_derivative(held, tau))
+            q, v, _ = step_fn(state.q, state.v, None, remaining, deriv)
+            v = np.where(held, 0.0, v)
+            # distance to the stop being approached: x = q − bound, σ = −sign of the approach
+            toward_hi = state.v > 0.0
+            bound = np.where(toward_hi, hi, lo)
+            direction = np.where(toward_hi, -1.0, 1.0)
+            moving = ~held & np.isfinite(bound) & (state.v != 0.0)
+            x0, x1 = state.q - np.where(moving, bound, 0.0), q - np.where(moving, bound, 0.0)
+            t = -1.0
+            if event < budget and np.any(moving & (direction * x1 <= 0.0)):
+                t = crossing_start(x0, x1, state.v, v, direction, ~moving, remaining, E)
+            s = remaining
+            contact = -1
+            if t > 0.0:
+                while t > 0.0:
+                    s = t
+                    q, v, _ = step_fn(state.q, state.v, None, s, deriv)
+                    v = np.where(held, 0.0, v)
+                    t = crossing_next(x0, q - np.where(moving, bound, 0.0), v, direction, ~moving, s, E)
+                contact = int(E[E_JOINT])
+            elif not np.any(moving & (direction * x1 <= 0.0)) and not np.any((q > hi) | (q < lo)):
+                state.q, state.v = q, v
+                return state
+            # contact(s) at s: every joint at or past its stop is put on it and hit
+            state.q, state.v = q, v
+            self._impact(state, contact, bool(toward_hi[contact]) if contact >= 0 else False)
+            remaining = remaining - s
+            if contact < 0 or remaining <= 0.0:
+                return state
+        return state  # pragma: no cover
+
+    def _held_derivative(self, held: np.ndarray, tau: np.ndarray):
+        model, data = self._model, self._data
+        if not held.any():
+            return lambda q, v, z: (pin.aba(model, data, q, v, tau), None)
+        free_idx, held_idx = np.flatnonzero(~held), np.flatnonzero(held)
+        moving = (~held).astype(float)
+
+        def deriv(q, v, z):
+            a, _ = constrained_acceleration(model, data, q, v * moving, tau, free_idx, held_idx)
+            return a, None
+        return deriv
+
+    def _impact(self, state: PlantState, contact: int = -1, upper: bool = False) -> None:
+        """Joints at or past a stop (and ``contact``, located on its ``upper`` or lower stop): q on
+        the stop, and moving outward, the impulse Δq̇ = M⁻¹ e_j λ that leaves q̇_j = −e·q̇_j (one
+        joint at a time); a joint left at rest there is held."""
+        lo, hi, e = self._stop_lo, self._stop_hi, self.restitution
+        q, v = state.q.copy(), state.v.copy()
+        over, under = q >= hi, q <= lo
+        if contact >= 0:
+            over[contact], under[contact] = upper, not upper
+        q = np.where(over, hi, np.where(under, lo, q))
+        hit = (over & (v > 0.0)) | (under & (v < 0.0))
+        if hit.any():
+            minv = pin.computeMinverse(self._model, self._data, q)
+            minv = np.triu(minv) + np.triu(minv, 1).T
+            for j in np.flatnonzero(hit):
+                vj = v[j]
+                if (over[j] and vj > 0.0) or (under[j] and vj < 0.0):
+                    v = v - (1.0 + e) * vj / minv[j, j] * minv[:, j]
+                    v[j] = -e * vj
+        rest = (over | under) & ((over & (v >= 0.0)) | (under & (v <= 0.0)))
+        v = np.where(rest, 0.0, v)
+        state.q, state.v = q, v
+        state.stuck = state.stuck | rest
 
     @staticmethod
     def _recording(deriv):

@@ -124,7 +124,8 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
     if compiled is None:
         compiled = supported
     elif compiled and not supported:
-        raise ValueError(f"simulate.compiled=True needs numba and a Plant with Tustin friction or none; got "
+        raise ValueError(f"simulate.compiled=True needs numba and a Plant with Tustin friction or none and "
+                         f"joint_limits='none'; got "
                          f"{plant!r}" + ("" if _kernels.AVAILABLE else " (numba is not importable)"))
 
     ref0 = reference(0.0)
@@ -145,8 +146,10 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
 
 
 def compiled_loop_applies(plant) -> bool:
-    """Whether :func:`simulate` can run ``plant`` in its compiled loop (numba, a Plant, Tustin or no friction)."""
-    return _kernels.AVAILABLE and type(plant) is Plant and not isinstance(plant.friction, LuGreFriction)
+    """Whether :func:`simulate` can run ``plant`` in its compiled loop (numba, a Plant, Tustin or no friction,
+    no joint stops)."""
+    return _kernels.AVAILABLE and type(plant) is Plant and not isinstance(plant.friction, LuGreFriction) \
+        and plant.joint_limits == "none"
 
 
 class _Run:

@@ -371,3 +371,33 @@ def test_sixty_second_xy_table_run_completes():
     plant = p.build_plant()
     res = ar.simulate(plant, p.build_controller("pd", plant=plant), p.build_reference(), 60.0, progress=False)
     assert res.n_steps == 60_000 and res.status == "ok"
+
+
+# ------------------------------------------------------------ joint stops
+def test_free_double_pendulum_swings_into_its_stops(two_link_arm):
+    """The unactuated arm released at q = (1.0, −1.0) rad swings past its ±π/2, ±2.5 rad limits:
+    without stops the run is reported diverged (the elbow spins to −7.5 rad by 1.25 s). With
+    ``joint_limits="stop"`` it is physics: q stays in [lower, upper] at every step, e = 0.5 loses
+    energy at each impact and never gains more than RK4's drift between impacts (measured ≤ 1.7e-8 J
+    a step at 1 ms, bound 1e-7 J), and e = 1 keeps it (|ΔE| measured 2.1e-6 J over 3 s, bound 2e-5)."""
+    lim = two_link_arm.limits
+    zero = Constant(lambda t: [0.0, 0.0], 2)
+    with pytest.raises(ar.SimulationDiverged, match="far outside its limits"):
+        ar.simulate(Plant(two_link_arm), zero, Hold([0.0, 0.0]), 3.0, q0=[1.0, -1.0])
+    with pytest.raises(ValueError, match=r"Plant.restitution must be in \[0, 1\]; got 1.5"):
+        Plant(two_link_arm, joint_limits="stop", restitution=1.5)
+    with pytest.raises(ValueError, match="Plant.joint_limits must be 'none' or 'stop'; got 'hard'"):
+        Plant(two_link_arm, joint_limits="hard")
+    energies = {}
+    for e in (0.5, 1.0):
+        plant = Plant(two_link_arm, joint_limits="stop", restitution=e)
+        res = ar.simulate(plant, zero, Hold([0.0, 0.0]), 3.0, q0=[1.0, -1.0])
+        assert res.status == "ok" and res.meta["integrator"] == "rk4"
+        assert np.all((res.q >= lim.lower) & (res.q <= lim.upper))
+        assert np.any((res.q - lim.lower < 0.01) | (lim.upper - res.q < 0.01))  # it reached a stop
+        energies[e] = np.array([two_link_arm.energy(q, v) for q, v in zip(res.q, res.v)])
+    dE = np.diff(energies[0.5])
+    assert dE.max() < 1e-7, dE.max()
+    assert np.count_nonzero(dE < -1e-3) >= 3                  # impacts, each losing energy
+    assert energies[0.5][-1] < energies[0.5][0] - 5.0          # measured 3.96 J → −5.48 J
+    assert np.ptp(energies[1.0]) < 2e-5, np.ptp(energies[1.0])
