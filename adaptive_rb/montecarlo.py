@@ -38,6 +38,8 @@ import numpy as np
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # the heavy imports (Pinocchio) wait until a study runs, so the CLI starts fast
+    from matplotlib.figure import Figure
+
     from .batch import BatchPlant
     from .presets import Preset
 
@@ -395,6 +397,8 @@ class StudyResult:
     settings: dict
     per_run: dict
     stats: dict
+    #: "m" or "rad" per joint (the unit of the RMS errors).
+    units: list = field(default_factory=list)
 
     def summary(self) -> dict:
         """One JSON-ready dict: settings, perturbation spec and the per-controller statistics."""
@@ -468,7 +472,9 @@ def run_study(preset: str | Preset, controllers: Sequence[str] = DEFAULT_CONTROL
     done = int(merged[0]["diverged"].shape[0]) if merged else 0
     settings = {"runs": int(runs), "runs_completed": done, "interrupted": interrupted, "seed": int(seed),
                 **{k: v for k, v in sim.items() if k not in ("q0", "v0")}}
-    return StudyResult(preset.name, names, draws, settings, per_run, stats)
+    from .experiments import joint_units
+
+    return StudyResult(preset.name, names, draws, settings, per_run, stats, joint_units(preset.build_robot()))
 
 
 # ------------------------------------------------------------------- sweeps
@@ -584,40 +590,38 @@ def sweep(preset: str | Preset, controller: str, sets: Sequence[dict] | None = N
 
 
 # ---------------------------------------------------------------------- plot
-def plot_study(study: StudyResult, path: str | Path) -> Path:
-    """Box plots of the per-run RMS error, one panel per joint, one box per controller (PNG via Agg)."""
-    import matplotlib
+def plot_study(study: StudyResult, path: str | Path | None = None) -> "Figure":
+    """Box plots of the per-run RMS error, one panel per joint, one box per controller.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Returns the :class:`matplotlib.figure.Figure`; with ``path`` it is also written there
+    (atomically, :func:`adaptive_rb.plots.save_figure`).
+    """
+    from .experiments import _MILLI
+    from .plots import _figure, save_figure
 
     names = list(study.per_run)
     n = len(study.joint_names)
-    fig, axes = plt.subplots(1, n, figsize=(3.2 * n + 1, 3.6), squeeze=False)
-    for j, ax in enumerate(axes[0]):
-        data = []
-        for name in names:
-            r = study.per_run[name]
-            data.append(r["rms_error"][~r["diverged"], j])
+    fig = _figure(figsize=(3.2 * n + 1, 3.8), layout="constrained")
+    axes = fig.subplots(1, n, squeeze=False)[0]
+    for j, ax in enumerate(axes):
+        unit = study.units[j] if study.units else "m"
+        data = [1e3 * study.per_run[name]["rms_error"][~study.per_run[name]["diverged"], j] for name in names]
         ax.boxplot(data, showfliers=True)
-        ax.set_xticks(range(1, len(names) + 1), names, rotation=20)
+        ax.set_xticks(range(1, len(names) + 1), names, rotation=20, fontsize=8)
         ax.set_yscale("log")
         ax.set_title(study.joint_names[j], fontsize=9)
-        ax.set_ylabel("RMS error" if j == 0 else "")
+        ax.set_ylabel(f"RMS error after the transient [{_MILLI[unit]}]")
         for i, name in enumerate(names):
             fails = study.stats[name]["failures"]["total"]
             if fails:
                 ax.annotate(f"{fails} failed", (i + 1, 1.0), xycoords=("data", "axes fraction"), ha="center",
                             va="top", fontsize=7, color="C3")
-    fig.suptitle(f"{study.preset}: {study.settings['runs']} plants, perturb {study.draws.perturb:g}", fontsize=10)
-    fig.tight_layout()
-    from .plots import save_figure
-
-    try:
-        path = save_figure(fig, path, dpi=110, bbox_inches=None, what="plot_study.path")  # atomic
-    finally:
-        plt.close(fig)
-    return path
+    s = study.settings
+    fig.suptitle(f"{study.preset}: {s.get('runs_completed', s['runs'])} plants, perturb {study.draws.perturb:g}",
+                 fontsize=10)
+    if path is not None:
+        save_figure(fig, path, dpi=110, bbox_inches=None, what="plot_study.path")
+    return fig
 
 
 # ----------------------------------------------------------------------- CLI

@@ -10,11 +10,9 @@ stays whole until the new one is complete). Nothing is shown on screen.
 - :func:`plot_run`: one run of an adaptive controller: e, |s| against ±F(t), K̂,
   θ̂_f and d̂ with the plant's true values dashed, ρ̂, and u (Fig. 7).
 - :func:`plot_tradeoff`: RMS error against chattering per joint, one marker per controller.
-- :func:`replay_png`: the compact e and |s|/F(t) panel embedded in an HTML replay.
 """
 from __future__ import annotations
 
-import io
 from pathlib import Path
 from typing import TYPE_CHECKING, Mapping, Sequence
 
@@ -26,7 +24,7 @@ from .log import SimResult
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["plot_comparison", "plot_run", "plot_tradeoff", "replay_png", "save_figure", "FIGURE_SUFFIXES", "CONTROLLER_COLORS"]
+__all__ = ["plot_comparison", "plot_run", "plot_tradeoff", "save_figure", "FIGURE_SUFFIXES", "CONTROLLER_COLORS"]
 
 #: A fixed colour per controller, the same in every figure.
 CONTROLLER_COLORS = {
@@ -551,13 +549,3 @@ def plot_run(res: SimResult, path: str | Path | None = None, *, plant=None, tran
     if path is not None:
         save_figure(fig, path, dpi=dpi, what="plot_run.path")
     return fig
-
-
-def replay_png(res: SimResult, *, transient: float = 0.0, units: Sequence[str] | None = None,
-               dpi: int = 90) -> bytes:
-    """PNG bytes of e(t) and |s| against F(t) per joint, for an HTML replay."""
-    fig = _run_figure(res, ("error", "sliding", "u"), None, transient, units,
-                      width=min(3.6 * res.n_joints, 16.0), row_height=1.8, title=None)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi, bbox_inches="tight")
-    return buf.getvalue()
