@@ -78,11 +78,11 @@ def urdf_source(preset) -> tuple[str, str, dict[str, float]]:
         path = Path(source)
         q_ref = None
     else:
-        import example_robot_data as erd
         from example_robot_data import robots_loader
 
-        path = Path(robots_loader.ROBOTS[source]().df_path)
-        q_ref = np.array(erd.load(source).q0) if lock else None
+        loader = robots_loader.ROBOTS[source]()  # builds the robot: its q0 is erd.load(source).q0
+        path = Path(loader.df_path)
+        q_ref = np.array(loader.robot.q0) if lock else None
     text = path.read_text()
     locked = {}
     if lock:
