@@ -4,9 +4,22 @@
 
 Prints one table per section and writes everything, with the machine, to
 ``benchmarks/results.json`` (or FILE). Timings are wall-clock medians over
-repeats; the closed-loop figures are reported beside a bare Pinocchio loop
-timed in the same process, so the ratios hold up on a loaded machine better
-than the absolute numbers do.
+repeats; the closed-loop figures are reported beside baselines timed in the
+same process (interleaved rounds), so the ratios hold up on a loaded machine
+better than the absolute numbers do:
+
+* the lean bare loop (:func:`lean_loop`): ``pin.aba`` + the integrator + an
+  inline PD law on a precomputed reference array, nothing else per step;
+* MuJoCo's Python ``mj_step`` loop with the same PD on the same robot
+  (``benchmarks/mujoco_peer.py``; skipped with a note without ``mujoco``,
+  ``pip install 'adaptive_rb[bench]'``), checked to be the same system;
+* the earlier bare loop (:func:`bare_loop`, evaluates the Python reference
+  every step), kept with its earlier targets;
+* for batches, ``pin.abaInParallel`` alone on the same B (``batched.aba_limit``).
+
+Targets: a single run at least 0.6x (Euler) and 0.8x (RK4) the lean loop on
+every preset, logging on; the Panda batch at B = 1000 at least 0.8x the
+abaInParallel limit; the 1000-run XY-table study with the preset's RK4 < 60 s.
 
 Sections are plain functions ``section(cfg) -> dict`` listed in ``SECTIONS``;
 add one with ``@section("name")``. A section returns
@@ -395,6 +408,7 @@ def scaling(cfg: dict) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         for n in ns:
             plant, ref = chain_setup(n, Path(tmp))
+            q_ref, v_ref = reference_arrays(ref, steps, 1e-3)
             ctrl = robust_adaptive(n, **CHAIN_GAINS)
             q, v, r = _update_inputs(n)
             ctrl.update(0.0, q, v, r)
@@ -408,7 +422,7 @@ def scaling(cfg: dict) -> dict:
                     if diverged:
                         raise RuntimeError(f"scaling: the {n}-link chain diverged; its cost per step is not a figure")
                     sim.append(per_step)
-                    bare.append(bare_loop(plant.robot, ref, steps, 1e-3, "euler", 5.0, 0.5) / steps)
+                    bare.append(lean_loop(plant.robot, q_ref, v_ref, 1e-3, "euler", 5.0, 0.5) / steps)
             rows.append([n, median(sim) * 1e6, median(bare) * 1e6, upd])
     arr = np.array([[r[0], r[1], r[2]] for r in rows if r[0] >= 10], dtype=float)
     fit = {}
@@ -416,10 +430,10 @@ def scaling(cfg: dict) -> dict:
         for col, key in ((1, "closed_loop"), (2, "bare")):
             fit[key] = float(np.polyfit(np.log(arr[:, 0]), np.log(arr[:, col]), 1)[0])
     return {"title": "Growth with n (geared planar revolute chain, robust adaptive, semi-implicit Euler)",
-            "columns": ["n", "closed-loop µs/step", "bare µs/step", "update µs"], "rows": rows,
+            "columns": ["n", "closed-loop µs/step", "lean bare µs/step", "update µs"], "rows": rows,
             "exponent_n10_100": fit,
             "targets": {"closed-loop exponent <= 1.1": bool(fit.get("closed_loop", np.inf) <= 1.1)},
-            "footer": "fitted exponent (n = 10..100): closed loop {:.2f}, bare loop {:.2f}".format(
+            "footer": "fitted exponent (n = 10..100): closed loop {:.2f}, lean bare loop {:.2f}".format(
                 fit.get("closed_loop", float("nan")), fit.get("bare", float("nan")))}
 
 
