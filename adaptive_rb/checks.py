@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .model import MASS_MATRIX_EIGEN_FLOOR, Robot, body_inertia_problems, mass_matrix_problem
+from .model import Robot, body_inertia_problems, mass_matrix_problem
 
 __all__ = ["skew_residual", "DynamicsCheck", "check_dynamics", "DEFAULT_TOLERANCE", "PhysicalCheck",
            "check_physical"]
