@@ -344,7 +344,7 @@ class Preset:
         gains = {**self.gains(name), **overrides}
         model = plant.robot if not self.section("plant", "payload") else (robot or self.build_robot())
         return make_controller(name, self.n_joints, self.simulation["control_dt"], robot=model,
-                               plant_truth=plant, **gains)
+                               plant_truth=plant, reference=self.build_reference(), **gains)
 
     def simulate(self, controller: str, *, duration: float | None = None, plant=None, progress: bool | None = None,
                  compiled: bool | None = None, **gains):

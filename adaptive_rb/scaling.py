@@ -42,7 +42,7 @@ The low-pass on a differenced velocity is ignored (the bound is conservative).
           ν_s = 0 (true velocity, no noise): 0.05 max|q̇_d| with a reference, else Λ·10⁻⁴·range;
           then ε_∞ ≥ 2δ (below)
     δ   = max(ε_∞ / k_ε, D T / (0.3 m))    (the tanh layer: at the noise floor, and wide enough that a
-          robust term of the size of the demand D = max|G_i| + M̄_i ā_i has slope D/δ ≤ 0.3 m/T:
+          robust term of the size of the demand D (below) has slope D/δ ≤ 0.3 m/T:
           a narrower layer makes −K̂φ tanh(s/δ) a sampled relay)
     β   = κ_β (m/T) δ^(1−γ)                (finite_time_ratio, 0.05: gain κ_β m/T at |s| = δ)
     K   = max(1.2 D, m δ / T)              (sliding_mode's switching gain: chatter ≈ K T/(m (2 − κ_Γ)))
@@ -53,10 +53,21 @@ The low-pass on a differenced velocity is ignored (the bound is conservative).
     PD:  k_p = ω² m, k_d = 2 ω m, gravity_compensation on          (critically damped at ω = bandwidth, default 0.05/T, ω T ≤ 0.25)
     PID: k_p = 3 ω² m, k_d = 3 ω m, k_i = ω³ m   (a triple pole at −ω)
 
+*Demand.* D_i = max(max|G_i| + M̄_i ā_i, max_t |τ_d,i(t)|) + M̄_i Λ ν_ė,i, where τ_d =
+RNEA(q_d, q̇_d, q̈_d) along the reference (Pinocchio's inverse dynamics, when a reference is
+given). M̄_i ā_i misses what the other joints' motion asks of joint i: on a planar 10-link chain
+(no gravity) the base joint needs 5.9× M̄_1 ā_1, so K̂ grows past D, its slope K̂φ/δ past the
+sampled limit, and the command chatters at 45× the effort limit. M̄ Λ ν_ė is what the noise
+in a_r = q̈_d − Λ ė asks of the inertia column.
+
 *Adaptation rates.* Every estimate θ̂_j enters u_d through a regressor ψ_j
-(u ∋ ψ_j θ̂_j, θ̂̇_j = −γ_j ψ_j s or γ_j |s| ψ_j) of scale ψ̄_j: K̂: [ā, v̄, 1, 1]
+(u ∋ ψ_j θ̂_j, θ̂̇_j = −γ_j ψ_j s or γ_j |s| ψ_j) of scale ψ̄_j: K̂: [ā + Λ ν_ė, v̄ + Λ ν_e, 1, 1]
 (ā, v̄ = the largest |q̈_d|, |q̇_d| of the reference, or Λ v̄ and min(velocity limit, 1)
-without one; for the global regressor the norm over the joints); θ̂_f: [1, 1, v̄];
+without one; for the global regressor the norm over the joints). The noise terms are the size
+of |a_r| = |q̈_d − Λ ė| and |v_r| in operation: on a slow reference (talos_arm: ‖ā‖ = 0.28 rad/s²)
+with a differenced encoder (Λ ν_ė = 0.48 rad/s² a joint, 1.2 over six) the inertia column's rate
+would otherwise be 27× too high, past the limit below, and |u| reaches 1000× the effort limit.
+θ̂_f: [1, 1, v̄];
 d̂_r, d̂_l: 1 (one of the two is active at a time); ρ̂: 1/c (ψ = s/max(F − |s|, c ε_∞)). The
 explicit-Euler step θ̂_{k+1} = θ̂_k − T γ ψ s_k closes, with the zero-order hold
 m(s_{k+1} − s_k) = T(−Γ s_k − ψ θ̃_k), the loop
@@ -170,6 +181,10 @@ class ModelScale:
         ν_ė (m/s or rad/s) and ν_e (m or rad) of the sensor; zeros for an ideal one.
     gravity : ndarray, shape (n,)
         max |G_i(q)| over the postures, N or N·m.
+    reference_torque : ndarray, shape (n,)
+        max |τ_d,i| = max |RNEA_i(q_d, q̇_d, q̈_d)| along the reference (Pinocchio's inverse
+        dynamics: gravity, inertia and the coupling of every joint's motion), N or N·m; NaN
+        without a reference.
     """
 
     dt: float
@@ -184,10 +199,19 @@ class ModelScale:
     velocity_noise: np.ndarray
     position_noise: np.ndarray
     gravity: np.ndarray
+    reference_torque: np.ndarray | None = None
 
     @property
     def n_joints(self) -> int:
         return self.inertia.shape[0]
+
+    def demand(self, slope: np.ndarray) -> np.ndarray:
+        """D: the torque the robust terms must cover, shape (n,), N or N·m (module Notes)."""
+        slope = np.asarray(slope, dtype=float)
+        demand = self.gravity + self.max_inertia * self.acceleration_scale(slope)
+        if self.reference_torque is not None and np.all(np.isfinite(self.reference_torque)):
+            demand = np.maximum(demand, self.reference_torque)
+        return demand + self.max_inertia * slope * self.velocity_noise
 
     def noise_floor(self, slope: np.ndarray) -> np.ndarray:
         """ν_s = ν_ė + Λ ν_e, shape (n,), m/s or rad/s."""
@@ -260,10 +284,11 @@ def model_scale(robot, dt: float, reference=None, sensor=None, *, samples: int =
             raise ValueError(f"model_scale.reference has {ref.q.shape[-1]} joints; robot {robot.name!r} has {n}")
         postures = list(ref.q)
         speed, accel = np.max(np.abs(ref.v), axis=0), np.max(np.abs(ref.a), axis=0)
+        torque = np.max([np.abs(robot.inverse_dynamics(q, v, a)) for q, v, a in zip(ref.q, ref.v, ref.a)], axis=0)
     else:
         rng = np.random.default_rng(seed)
         postures = [robot.random_state(rng)[0] for _ in range(int(samples))] + [robot.neutral()]
-        speed = accel = np.full(n, np.nan)
+        speed = accel = torque = np.full(n, np.nan)
     Ms = [robot.mass_matrix(q) for q in postures]
     max_inertia = np.max([np.diag(M) for M in Ms], axis=0)
     gravity = np.max([np.abs(robot.gravity(q)) for q in postures], axis=0)
@@ -278,7 +303,7 @@ def model_scale(robot, dt: float, reference=None, sensor=None, *, samples: int =
     lim = robot.limits
     rng_pos = np.array(lim.upper, dtype=float) - np.array(lim.lower, dtype=float)
     return ModelScale(float(dt), D / c, max_inertia, c, np.array(lim.effort, dtype=float), speed, accel,
-                      np.array(lim.velocity, dtype=float), rng_pos, nu_v, nu_e, gravity)
+                      np.array(lim.velocity, dtype=float), rng_pos, nu_v, nu_e, gravity, torque)
 
 
 def rate_limit_ratio(gains: dict[str, Any]) -> float:
@@ -304,7 +329,10 @@ def _knob(name: str, key: str, value: Any, n: int, rule, text: str) -> np.ndarra
 
 
 def _regressor_scales(name: str, scale: ModelScale, slope: np.ndarray, regressor: str):
-    vbar, abar = scale.speed_scale(), scale.acceleration_scale(slope)
+    # the regressor's size in operation: the reference's plus the noise floor (a_r = q̈_d − Λ ė, v_r = q̇_d − Λ e)
+    slope = np.asarray(slope, dtype=float)
+    vbar = scale.speed_scale() + slope * scale.position_noise
+    abar = scale.acceleration_scale(slope) + slope * scale.velocity_noise
     if regressor == "global":
         vbar_k, abar_k = np.full_like(vbar, np.linalg.norm(vbar)), np.full_like(abar, np.linalg.norm(abar))
     else:
@@ -366,7 +394,7 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
         eps = np.where(nu > 0, ke * nu, fallback)
     else:
         eps = ke * nu
-    demand = scale.gravity + scale.max_inertia * scale.acceleration_scale(lam)
+    demand = scale.demand(lam)
     delta = np.maximum(eps / ke, demand * T / (_KAPPA_DELTA * m))
     eps = np.maximum(eps, 2 * delta)  # the funnel is no narrower than the |s| the demand needs
     out: dict[str, Any] = {"slope": lam, "feedback_gain": kg * m / T, "boundary_layer": delta}
