@@ -1,12 +1,12 @@
 """adaptive_rb: robust adaptive joint-space control of any URDF robot, built on Pinocchio."""
-from .model import Robot, load_robot
+from .model import Robot
 from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
 from .plant import Plant
 from .reference import MinimumJerk, MultiSine, Reference, Sinusoid
 from .simulate import SimulationDiverged, simulate
 from .log import SimResult
 from . import presets
-from .presets import load_preset
+from .presets import load_preset, load_robot
 
 __version__ = "0.1.0"
 

@@ -42,7 +42,8 @@ def _err(*args) -> None:
 # ----------------------------------------------------------------------- check
 def _cmd_check(args) -> int:
     from .checks import check_dynamics, check_physical
-    from .model import MASS_MATRIX_EIGEN_FLOOR, ModelError, load_robot
+    from .model import MASS_MATRIX_EIGEN_FLOOR, ModelError
+    from .presets import load_robot
 
     try:
         robot = load_robot(args.robot)

@@ -710,18 +710,14 @@ def load_robot(source: str | bytes | os.PathLike, lock_joints: Sequence[str] | N
         name = path.stem
         q_ref = None
     else:
-        from .presets import preset_names
-
-        presets = preset_names()
-        if src in presets:
-            from .presets import load_preset
-
-            p = load_preset(src)
-            return p.build_robot(lock_joints=lock_joints, armature=armature)
         import example_robot_data as erd
 
         if src not in erd.ROBOTS:
-            raise unknown_name("robot", src, list(presets) + sorted(erd.ROBOTS))
+            presets = sorted(p.stem for p in data_dir("robots").glob("*.toml"))
+            if src in presets:
+                raise ValueError(f"{src!r} is a preset, not a robot file or example-robot-data name: load it with "
+                                 f"adaptive_rb.load_robot (adaptive_rb.presets.load_robot), which knows presets")
+            raise unknown_name("robot", src, presets + sorted(erd.ROBOTS))
         return load_example_robot(src, lock_joints, armature)
     return _finish(model, visual, name, src, continuous, lock_joints, armature, q_ref)
 

@@ -24,9 +24,10 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from ._validate import unknown_name
-from .model import Robot, data_dir, load_example_robot, load_robot
+from .model import Robot, data_dir, load_example_robot
+from .model import load_robot as _load_model
 
-__all__ = ["Preset", "load_preset", "preset_names", "is_preset", "SCHEMA", "parse_override"]
+__all__ = ["Preset", "load_preset", "load_robot", "preset_names", "is_preset", "SCHEMA", "parse_override"]
 
 # kind: "vec" per joint (n,), "mat" per joint (n, k), "float", "int", "str", "strlist"
 SCHEMA: dict[str, Any] = {
@@ -252,7 +253,7 @@ class Preset:
         arm = r.get("armature") if armature is None else armature
         with _owned_by(self.path, {"lock_joints": "robot.lock_joints", "armature": "robot.armature"}):
             if source.endswith((".urdf", ".xml")) or os.sep in source:
-                robot = load_robot(Path(source), lock_joints=lock, armature=arm)
+                robot = _load_model(Path(source), lock_joints=lock, armature=arm)
             else:
                 robot = load_example_robot(source, lock_joints=lock, armature=arm)
         robot.name = self.name
@@ -554,6 +555,14 @@ def _validated(name: str, path: Path, data: dict, robot: Robot | None = None) ->
     _check_simulation(p, robot)
     _check_controllers(p, plant)
     return p
+
+
+def load_robot(source, lock_joints=None, armature=None) -> Robot:
+    """:func:`adaptive_rb.model.load_robot`, and a shipped preset's name too (``"xy_table"``: its URDF,
+    ``lock_joints`` and armature; the arguments given here win). This is ``adaptive_rb.load_robot``."""
+    if isinstance(source, str) and source in preset_names():
+        return load_preset(source).build_robot(lock_joints=lock_joints, armature=armature)
+    return _load_model(source, lock_joints=lock_joints, armature=armature)
 
 
 def is_preset(spec: str | Path) -> bool:
