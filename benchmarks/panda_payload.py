@@ -27,6 +27,7 @@ from adaptive_rb.metrics import chattering, rms_error  # noqa: E402
 from adaptive_rb.payload import payload_parameters  # noqa: E402
 from adaptive_rb.presets import load_preset  # noqa: E402
 from adaptive_rb.regressor import inertial_parameters  # noqa: E402
+from adaptive_rb.simulate import SimulationDiverged  # noqa: E402
 
 CONTROLLERS = ("pd", "pid", "adaptive", "robust_adaptive", "passivity_adaptive", "passivity_robust_adaptive")
 
@@ -52,7 +53,12 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            res = preset.simulate(name, duration=args.duration, progress=False)
+            try:
+                res = preset.simulate(name, duration=args.duration, progress=False)
+            except SimulationDiverged as exc:
+                out["controllers"][name] = {"diverged": str(exc)}
+                print(f"{name:28s} diverged: {exc}", file=sys.stderr)
+                continue
         rms = rms_error(res, transient)
         ch = chattering(res, transient)
         row = {"rms": rms.tolist(), "worst_rms": float(rms.max()), "worst_joint": int(np.argmax(rms)),
@@ -78,7 +84,7 @@ def main(argv=None) -> int:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
         fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 3.8))
-        names = list(out["controllers"])
+        names = [k for k in out["controllers"] if "worst_rms" in out["controllers"][k]]
         worst = [1e3 * out["controllers"][k]["worst_rms"] for k in names]
         ax1.barh(names, worst, color=["#999" if not k.startswith("passivity") else "#c33" for k in names])
         ax1.set_xscale("log")
