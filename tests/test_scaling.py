@@ -179,3 +179,34 @@ def test_scaled_funnel_is_floored_and_continuous_at_the_boundary():
     assert fu.gap_floor is not None
     # the gain at the floor is κ_cap m / T = 0.5 m/T while ρ̂ = ρ̂(0)
     np.testing.assert_allclose(fu.initial_gain / (fu.gap_floor * fu.boundary.final), 0.5 * np.array([25.9, 12.7]) / T)
+
+
+def test_tanh_layer_covers_the_torque_the_reference_needs_with_coupling():
+    """δ ≥ D T/(0.3 m) with D ≥ max|RNEA(q_d, q̇_d, q̈_d)|: on a planar chain (no gravity) the base joint
+    needs 5.9× M̄_1 ā_1 (the distal joints' motion), which the per-joint estimate misses."""
+    robot = ar.load_robot(ar.model.chain_urdf(10))
+    ref = ar.Sinusoid(np.full(10, 0.3), 0.5 * (1 + 0.13 * np.arange(10)))
+    ctrl = make_controller("adaptive", 10, T, robot=robot, reference=ref)
+    scale = model_scale(robot, T, reference=ref)
+    x = ref.sample(np.linspace(0.0, 20.0, 400))
+    need = np.max([np.abs(robot.inverse_dynamics(q, v, a)) for q, v, a in zip(x.q, x.v, x.a)], axis=0)
+    assert need[0] > 3 * scale.max_inertia[0] * scale.acceleration[0]  # the coupling is what matters here
+    delta = np.broadcast_to(ctrl.bounds.boundary_layer, (10,))
+    np.testing.assert_array_less(need * T / (0.3 * scale.inertia) * (1 - 1e-12), delta)
+
+
+def test_bound_rates_respect_the_limit_at_the_regressor_size_in_operation():
+    """|a_r| = |q̈_d − Λ ė| carries Λ ν_ė of a differenced encoder: on a slow reference the K̂ rates
+    must be scaled to that size, else η = Σ γ ψ² T²/m is past κ_Γ (the talos_arm failure, |u| ≈ 1000× effort)."""
+    robot = ar.load_robot(ar.model.chain_urdf(3))
+    ref = ar.Sinusoid(np.full(3, 0.1), 0.5)  # ā = 0.025 rad/s², far below Λ ν_ė = 0.48 rad/s²
+    sensor = ar.Sensor(3, resolution=2 * np.pi / 2 ** 18, velocity="difference")
+    gains = make_controller("adaptive", 3, T, robot=robot, reference=ref, sensor=sensor)
+    scale = model_scale(robot, T, reference=ref, sensor=sensor)
+    lam = 0.02 / T
+    a_r = np.linalg.norm(scale.acceleration + lam * scale.velocity_noise)
+    v_r = np.linalg.norm(scale.speed + lam * scale.position_noise)
+    psi = np.array([a_r, v_r, 1.0, 1.0])
+    rate = np.broadcast_to(gains.bounds.adaptation_rate, (3, 4))
+    eta = (rate * psi ** 2).sum(axis=1) * T ** 2 / scale.inertia
+    assert np.all(eta < 0.3), eta  # κ_Γ, the default feedback_ratio
