@@ -24,6 +24,7 @@ VENV = ROOT / ".venv"
 BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
 PY = BIN / ("python.exe" if os.name == "nt" else "python")
 STAMP = VENV / ".installed"
+EXTRAS = {"docs": "docs", "bench": "bench"}
 
 
 def sh(*cmd, **kw) -> None:
@@ -48,11 +49,11 @@ def main(argv: list[str]) -> int:
         print(__doc__)
         return 0 if task == "help" else 2
     ensure_env()
-    if task == "docs":
-        docs_stamp = VENV / ".installed-docs"
-        if not docs_stamp.exists() or docs_stamp.stat().st_mtime < (ROOT / "pyproject.toml").stat().st_mtime:
-            sh(PY, "-m", "pip", "install", "-q", f"{ROOT}[docs]")
-            docs_stamp.touch()
+    if task in EXTRAS:  # the task's own extra (mkdocs for docs, mujoco for the benchmark's peer column)
+        stamp = VENV / f".installed-{EXTRAS[task]}"
+        if not stamp.exists() or stamp.stat().st_mtime < (ROOT / "pyproject.toml").stat().st_mtime:
+            sh(PY, "-m", "pip", "install", "-q", f"{ROOT}[{EXTRAS[task]}]")
+            stamp.touch()
     try:
         if task == "demo":
             sh(BIN / "adaptive-rb", "compare", "xy_table", *argv[1:])

@@ -506,9 +506,16 @@ def print_table(res: dict) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="fewer repeats and sizes (about a minute)")
-    ap.add_argument("--json", default=str(HERE / "results.json"), help="output file (default benchmarks/results.json)")
+    ap.add_argument("--json", default=None,
+                    help="output file (default benchmarks/results.json; with --quick, none unless given)")
     ap.add_argument("--only", nargs="*", choices=[name for name, _ in SECTIONS], help="run these sections only")
     args = ap.parse_args(argv)
+    if args.json is None and not args.quick:
+        args.json = str(HERE / "results.json")
+    if args.json is not None:
+        from adaptive_rb._atomic import check_output_path
+
+        check_output_path(args.json, (".json",), what="--json")
     cfg = CONFIGS["quick" if args.quick else "full"]
     info = machine()
     print(f"adaptive_rb benchmarks ({'quick' if args.quick else 'full'}) on {info['cpu']}, {info['cores']} cores, "
@@ -526,6 +533,9 @@ def main(argv=None) -> int:
         out["sections"][name] = res
     out["seconds"] = round(time.perf_counter() - t_all, 2)
     out["machine"]["load_average_end"] = machine().get("load_average")
+    if args.json is None:
+        print(f"\n{out['seconds']:.0f} s (quick: not written; pass --json FILE to keep it)")
+        return 0
     from adaptive_rb._atomic import write_json
 
     write_json(args.json, out, indent=2, default=float)
