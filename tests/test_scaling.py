@@ -199,7 +199,7 @@ def test_bound_rates_respect_the_limit_at_the_regressor_size_in_operation():
     """|a_r| = |q̈_d − Λ ė| carries Λ ν_ė of a differenced encoder: on a slow reference the K̂ rates
     must be scaled to that size, else η = Σ γ ψ² T²/m is past κ_Γ (the talos_arm failure, |u| ≈ 1000× effort)."""
     robot = ar.load_robot(ar.model.chain_urdf(3))
-    ref = ar.Sinusoid(np.full(3, 0.1), 0.5)  # ā = 0.025 rad/s², far below Λ ν_ė = 0.48 rad/s²
+    ref = ar.Sinusoid(np.full(3, 0.05), 0.3)  # ā = 0.0045 rad/s², far below Λ ν_ė = 0.48 rad/s²
     sensor = ar.Sensor(3, resolution=2 * np.pi / 2 ** 18, velocity="difference")
     gains = make_controller("adaptive", 3, T, robot=robot, reference=ref, sensor=sensor)
     scale = model_scale(robot, T, reference=ref, sensor=sensor)
