@@ -55,6 +55,8 @@ SCHEMA: dict[str, Any] = {
             "slope_left": ("vec", "m_l > 0 (default 1)"),
         },
         "saturation": {"limit": ("vec", "|u| ≤ limit, N or N·m")},
+        "stops": {"restitution": ("float", "hard stops at the URDF position limits (off without this table): "
+                                           "e in [0, 1], 0 inelastic; needs plant.friction.model = 'none'")},
         "payload": {  # in the plant only: the controllers get the robot without it
             "mass": ("float", "payload mass, kg"),
             "com": ("vec3", "centre of mass in payload.frame, m"),
@@ -291,10 +293,15 @@ class Preset:
         sat = self.section("plant", "saturation")
         sen = self.section("plant", "sensor")
         dist = self.section("plant", "disturbance")
+        stops = self.section("plant", "stops")
+        if stops and friction is not None:
+            raise ValueError("plant.stops needs plant.friction.model = 'none' (hard stops with stick-slip friction "
+                             "are not modelled)")
         return Plant(robot, friction=friction,
                      deadzone=Deadzone(n_joints=n, **{"right": 0.0, "left": 0.0, **dz}) if dz else None,
                      saturation=Saturation(n_joints=n, **sat) if sat else None,
-                     sensor=Sensor(n_joints=n, **sen), disturbance=Disturbance(n_joints=n, **dist))
+                     sensor=Sensor(n_joints=n, **sen), disturbance=Disturbance(n_joints=n, **dist),
+                     joint_limits="stop" if stops else "none", restitution=stops.get("restitution", 0.0))
 
     def build_reference(self):
         from .reference import Hold, MinimumJerk, MultiSine, Sinusoid

@@ -213,3 +213,23 @@ def test_sigterm_ends_montecarlo_and_reports_the_finished_plants():
     summary = json.loads(out)
     assert summary["interrupted"] is True and 1 <= summary["runs_completed"] < 40
     assert len(summary["controllers"]["adaptive"]["rms_median"]) == 2
+
+
+# --------------------------------------------------------------- hard stops
+def test_hard_stops_turn_a_swing_past_the_limits_into_physics(capsys, tmp_path):
+    """A free double pendulum swinging past its URDF limits diverges without stops; with
+    [plant.stops] it is a contact: the run is not 'diverged' and q stays inside the limits."""
+    urdf = data_dir("urdf") / "two_link_arm.urdf"
+    base = (f'name = "swing"\n[robot]\nsource = "{urdf}"\n[plant.friction]\nmodel = "none"\n'
+            '[reference]\nkind = "hold"\ngoal = [0.0, 0.0]\n'
+            '[simulation]\nduration = 2.0\ntransient = 0.5\nq0 = [1.0, -1.0]\n[controllers.pd]\nkp = 0.0\nkd = 0.0\n')
+    free, stopped = tmp_path / "free.toml", tmp_path / "stopped.toml"
+    free.write_text(base)
+    stopped.write_text(base + "[plant.stops]\nrestitution = 0.5\n")
+    lo, hi = load_preset(stopped).build_robot().limits.lower, load_preset(stopped).build_robot().limits.upper
+    rc, out, _ = cli(capsys, "run", str(free), "--controller", "pd", "--json", "--no-progress")
+    assert one_json(out)["controllers"]["pd"]["status"] == "diverged"
+    res = run_controller(load_preset(stopped), "pd").result
+    assert res.status == "ok"
+    assert np.all(res.q >= lo - 1e-9) and np.all(res.q <= hi + 1e-9)
+    assert np.any(np.isclose(res.q, lo, atol=1e-6) | np.isclose(res.q, hi, atol=1e-6))  # it did reach a stop
