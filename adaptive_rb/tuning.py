@@ -647,6 +647,7 @@ def tune(preset: str | Path | Preset, controller: str, budget: Budget | str | No
     study.enqueue_trial({d.key: d.start for d in dims})
     bar = _bar(settings["trials"], f"tune {p.name} {controller}", progress)
     reference = None
+    start = EVALUATIONS
     done = 0
     try:
         while done < settings["trials"]:
@@ -679,7 +680,7 @@ def tune(preset: str | Path | Preset, controller: str, budget: Budget | str | No
     best = _pick(results)
     robot = p.build_robot()
     return TuningResult(p.name, controller, list(robot.joint_names), budget, settings, results, best,
-                        _status(best, budget), reference, len(results) + (reference is not None))
+                        _status(best, budget), reference, EVALUATIONS - start)
 
 
 def _is_preset(obj) -> bool:
