@@ -238,11 +238,12 @@ def _first_controller(preset) -> str:
 
 
 def _check_controller(name: str) -> None:
-    from .controllers import CONTROLLER_NAMES
-    from ._validate import unknown_name
+    from .controllers import check_name
 
-    if name not in CONTROLLER_NAMES:
-        raise UsageError(str(unknown_name("controller", name, CONTROLLER_NAMES)))
+    try:
+        check_name(name)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _cmd_compare(args) -> int:
@@ -352,7 +353,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run one controller on a preset", epilog=epilog,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     common(p)
-    p.add_argument("--controller", metavar="NAME", help="default: robust_adaptive if the preset has it")
+    p.add_argument("--controller", metavar="NAME", help="a registered name or module:Class (your own controller, "
+                   "imported from the working directory); default: robust_adaptive if the preset has it")
     p.add_argument("--save", metavar="FILE.npz", help="save the log (SimResult.save)")
     p.add_argument("--csv", metavar="FILE.csv", help="export the log as CSV")
     p.add_argument("--html", metavar="FILE.html", help="write a self-contained meshcat replay with plots")

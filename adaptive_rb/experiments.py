@@ -252,7 +252,8 @@ def default_controllers(preset: Preset) -> list[str]:
     """The controllers with a ``[controllers.NAME]`` section, in :data:`CONTROLLER_NAMES` order, and
     ``adaptive_gain_matched`` (the control of the funnel's claim) where ``robust_adaptive`` has one."""
     have = set(preset.controller_names) | {c for c, src in GAINS_FROM.items() if src in preset.controller_names}
-    names = [c for c in CONTROLLER_NAMES if c in have]
+    names = [c for c in CONTROLLER_NAMES if c in have] + [c for c in preset.controller_names
+                                                           if c not in CONTROLLER_NAMES]  # your own, in file order
     if not names:
         raise ValueError(f"preset {preset.name!r} has no [controllers.NAME] section; "
                          f"pass the controllers explicitly (any of {', '.join(CONTROLLER_NAMES)})")
@@ -266,11 +267,10 @@ def parse_controllers(text: str | Iterable[str] | None, preset: Preset) -> list[
     items = [s.strip() for s in (text.split(",") if isinstance(text, str) else text) if s.strip()]
     if not items:
         raise ValueError("--controllers must name at least one controller; got an empty list")
-    from ._validate import unknown_name
+    from .controllers import check_name
 
     for name in items:
-        if name not in CONTROLLER_NAMES:
-            raise unknown_name("controller", name, CONTROLLER_NAMES)
+        check_name(name)
     if len(set(items)) != len(items):
         raise ValueError(f"--controllers names a controller twice; got {items}")
     return items

@@ -401,10 +401,12 @@ class Preset:
                         raise unknown_name(f"key in --set {key!r}:", part, spec)
                     spec = spec[part]
                 elif spec[0] == "table":  # controllers.NAME
-                    from .controllers import CONTROLLER_NAMES
+                    from .controllers import check_name
 
-                    if part not in CONTROLLER_NAMES:
-                        raise unknown_name(f"controller in --set {key!r}:", part, CONTROLLER_NAMES)
+                    try:
+                        check_name(part)
+                    except ValueError as exc:
+                        raise ValueError(f"--set {key!r}: {exc}") from None
                     spec = "controller"
                 node = node.setdefault(part, {})
             last = parts[-1]
@@ -547,11 +549,13 @@ def _validated(name: str, path: Path, data: dict, robot: Robot | None = None) ->
                 _check_table(section, data[section], SCHEMA[section], robot.nv)
     ctrls = data.get("controllers", {})
     if ctrls:
-        from .controllers import CONTROLLER_NAMES, controller_parameters
+        from .controllers import check_name, controller_parameters
 
         for cname, gains in ctrls.items():
-            if cname not in CONTROLLER_NAMES:
-                raise unknown_name(f"controller in preset {name!r}:", cname, CONTROLLER_NAMES)
+            try:
+                check_name(cname)
+            except ValueError as exc:
+                raise ValueError(f"preset {str(path)!r}: [controllers.{cname}]: {exc}") from None
             valid = controller_parameters(cname)
             for key in gains:
                 if key not in valid:

@@ -26,7 +26,11 @@ from .pd import PDController, PIDController
 __all__ = ["Controller", "check_controller", "PDController", "PIDController", "ModelBasedController",
            "SlidingModeController", "SlidingLawController", "AdaptiveController", "RobustAdaptiveController",
            "AdaptiveState", "CONTROLLER_NAMES", "make_controller", "controller_parameters", "controller_defaults",
-           "Parameter", "DisturbanceObserverController", "ADRCController"]
+           "Parameter", "DisturbanceObserverController", "ADRCController", "register", "registered",
+           "controller_names", "check_name"]
+
+from ._user import is_user, make_user, register, registered, user_parameters
+from ._user import resolve as _resolve_user
 
 CONTROLLER_NAMES = ("pd", "pid", "model_based", "sliding_mode", "adaptive_no_comp", "adaptive", "robust_adaptive",
                     *BASELINE_NAMES)
@@ -122,6 +126,21 @@ class Parameter(NamedTuple):
     meaning: str
 
 
+def controller_names() -> tuple[str, ...]:
+    """Every controller name: the built-in :data:`CONTROLLER_NAMES`, then those :func:`register` added."""
+    return CONTROLLER_NAMES + registered()
+
+
+def check_name(name: str) -> str:
+    """``name`` if it is a controller (a ``"module:Class"`` name is imported and registered here), else
+    a ValueError naming the closest valid name."""
+    if name in CONTROLLER_NAMES:
+        return name
+    if is_user(name):
+        return _resolve_user(name)
+    raise unknown_name("controller", name, controller_names())
+
+
 def controller_parameters(name: str) -> dict[str, Parameter]:
     """The gain keys of controller ``name``, in order: key -> :class:`Parameter` (default, unit, meaning).
 
@@ -129,8 +148,11 @@ def controller_parameters(name: str) -> dict[str, Parameter]:
     ``make_controller`` accepts as ``**gains``): the SI keys, then the dimensionless
     knobs of :mod:`adaptive_rb.scaling` and ``scaling``.
     """
+    if is_user(name):
+        return {key: Parameter(default, "", "a gain of this user controller")
+                for key, default in user_parameters(name).items()}
     if name not in _DEFAULTS:
-        raise unknown_name("controller", name, CONTROLLER_NAMES)
+        raise unknown_name("controller", name, controller_names())
     out = {key: Parameter(default, *_INFO[key]) for key, default in _DEFAULTS[name].items()}
     for key in (passivity_knob_keys(name) if name in PASSIVITY_NAMES else baseline_knob_keys(name)):
         default, unit, meaning = KNOBS[key]
@@ -141,6 +163,8 @@ def controller_parameters(name: str) -> dict[str, Parameter]:
 
 def controller_defaults(name: str) -> dict[str, Any]:
     """Default value of every SI gain key of controller ``name`` (the fixed defaults, no model)."""
+    if is_user(name):
+        return user_parameters(name)
     if name not in _DEFAULTS:
         raise unknown_name("controller", name, CONTROLLER_NAMES)
     return dict(_DEFAULTS[name])
@@ -244,7 +268,8 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
     Parameters
     ----------
     name : str
-        One of :data:`CONTROLLER_NAMES`.
+        One of :data:`CONTROLLER_NAMES`, a name given to :func:`register`, or
+        ``"module:Class"`` (imported and registered on first use).
     n_joints : int
     dt : float
         Control period, s.
@@ -303,8 +328,10 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
         Unknown name or gain key (naming the controller, the key and the valid
         keys), or an invalid gain value (naming owner.parameter, rule, value).
     """
+    if is_user(name):  # register(name, factory) or "module:Class"
+        return make_user(name, n_joints, dt, robot, plant_truth, **gains)
     if name not in _DEFAULTS:
-        raise unknown_name("controller", name, CONTROLLER_NAMES)
+        raise unknown_name("controller", name, controller_names())
     params = controller_parameters(name)
     for key in gains:
         if key not in params:
