@@ -338,3 +338,40 @@ def test_panda_payload_preset_hides_the_payload_from_the_controllers():
     assert ctrl.adaptation_rate[:6].tolist() == [0.0] * 6 and ctrl.adaptation_rate[6] > 0
     with pytest.raises(ValueError, match="panda_payload.toml.*payload.mass must be a finite number > 0"):
         p.with_overrides({"plant.payload.mass": -1.0})
+
+
+@pytest.mark.parametrize("batch", [None, 3])
+def test_fused_kernel_equals_the_terms(batch):
+    """The compiled per-joint kernel gives the terms' u, diagnostics and estimates (to round-off)."""
+    from adaptive_rb.presets import load_preset
+
+    p = load_preset("panda_payload")
+    plant = p.build_plant()
+    shape = (7,) if batch is None else (batch, 7)
+    ref = p.build_reference()
+    runs = []
+    for fused in (True, False):
+        ctrl = p.build_controller("passivity_robust_adaptive", plant=plant, adapted_bodies="all",
+                                  parameter_adaptation_rate=5.0)
+        ctrl.fused = fused
+        ctrl.reset(batch=batch)
+        r2 = np.random.default_rng(4)
+        us, diags = [], []
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            for k in range(40):
+                rk = ref(k * 1e-3)
+                q = rk.q + r2.normal(scale=0.05, size=shape)
+                v = rk.v + r2.normal(scale=0.5, size=shape)
+                us.append(ctrl.update(k * 1e-3, q, v, rk).copy())
+                diags.append({key: np.array(val) for key, val in ctrl.diagnostics.items()})
+        runs.append((np.array(us), diags, ctrl.parameter_estimate))
+    (u1, d1, th1), (u2, d2, th2) = runs
+    # the kernel sums Y θ̂ and Yᵀ s in another order than BLAS: round-off, grown over 40 adapting steps
+    np.testing.assert_allclose(u1, u2, rtol=1e-9, atol=1e-9)
+    for a, b in zip(d1, d2):
+        assert a.keys() == b.keys()
+        for key in a:
+            np.testing.assert_allclose(a[key], b[key], rtol=1e-9, atol=1e-9, err_msg=key)
+    np.testing.assert_allclose(th1, th2, rtol=1e-9, atol=1e-12)
+    assert np.abs(th1 - R.inertial_parameters(p.build_robot()).reshape(7, 10)).max() > 1e-6  # it adapted

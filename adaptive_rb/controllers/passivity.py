@@ -53,6 +53,7 @@ from ..reference import Reference
 from ..regressor import (N_PARAMS, PSEUDO_INERTIA_DUAL, inertial_parameters, is_physically_consistent,
                          pseudo_inertia, reference_regressor)
 from ..terms import DeadzoneInverse, Feedback, FrictionCompensator, FunnelCompensator, SlidingSurface
+from . import _fused as _fz
 from ._inputs import batch_of, check_batch, frozen, read_inputs
 
 try:
@@ -153,6 +154,101 @@ def _natural_step(theta, Jinv, g, rate_dt, S, theta_new, Jinv_new):
 
 natural_step = njit(cache=True, nogil=True)(_natural_step) if njit is not None else _natural_step
 natural_step.__doc__ = _natural_step.__doc__
+
+
+def _law_row(t, dt, q, v, q_d, v_d, a_d, Y, theta, Jinv, rate_dt, S, arm, P, flags, span, f_est, dz, rho, count,
+             out, theta_new, Jinv_new, f_new, dz_new, rho_new, count_new, g):
+    """One plant, after the regressor: u and every next estimate (the terms' laws, as :mod:`._fused` states them).
+
+    Y (n, 10 nb) is the Slotine–Li regressor at this step's q̇_r, q̈_r; ``out`` (N_SIG, n) gets the rows of
+    :data:`SIGNALS`. Returns the number of halvings of the natural step.
+    """
+    n = q.shape[0]
+    has_f, f_desired, has_fu, fu_floored, has_dz = flags[3], flags[4], flags[9], flags[10], flags[11]
+    p = Y.shape[1]
+    for i in range(n):
+        lam = P[i, _fz._LAM]
+        e = q[i] - q_d[i]
+        e_dot = v[i] - v_d[i]
+        out[0, i] = e
+        out[1, i] = e_dot
+        out[2, i] = e_dot + lam * e
+    for j in range(p):
+        acc = 0.0
+        for i in range(n):
+            acc += Y[i, j] * out[2, i]
+        g[j // 10, j % 10] = acc
+    for i in range(n):
+        s = out[2, i]
+        abs_s = abs(s)
+        a_r = a_d[i] - P[i, _fz._LAM] * out[1, i]
+        u_m = arm[i] * a_r
+        for j in range(p):
+            u_m += Y[i, j] * theta[j // 10, j % 10]
+        u_fb = -P[i, _fz._GAIN] * s
+        u_d = u_m + u_fb
+        u_f = 0.0
+        f_new[i, :] = f_est[i, :]
+        if has_f:
+            w = v_d[i] if f_desired else v[i]
+            x = w * P[i, _fz._F_INV_VS]
+            E = np.exp(-x * x)
+            sgn_w = np.sign(w)
+            p1 = E * sgn_w
+            p0 = sgn_w - p1
+            th0, th1, th2 = f_est[i, 0], f_est[i, 1], f_est[i, 2]
+            u_f = th0 * p0 + th1 * p1 + th2 * w
+            u_d = u_d + u_f
+            f_new[i, 0] = max(th0 + dt * (-P[i, _fz._F_RATE] * (s * p0) - P[i, _fz._F_RL] * th0), 0.0)
+            f_new[i, 1] = max(th1 + dt * (-P[i, _fz._F_RATE + 1] * (s * p1) - P[i, _fz._F_RL + 1] * th1), 0.0)
+            f_new[i, 2] = max(th2 + dt * (-P[i, _fz._F_RATE + 2] * (s * w) - P[i, _fz._F_RL + 2] * th2), 0.0)
+        u_u = 0.0
+        F = 0.0
+        outside = 0.0
+        count_new[i] = count[i]
+        rho_new[i] = rho[i]
+        if has_fu:
+            F = span[i] * np.exp(-P[i, _fz._FU_DECAY] * t) + P[i, _fz._FU_FINAL]
+            gap = F - abs_s
+            is_out = gap <= P[i, _fz._FU_BELOW]
+            if fu_floored:
+                inv_gap = 1.0 / max(gap, P[i, _fz._FU_FLOOR])
+            else:
+                inv_gap = (0.0 if is_out else 1.0) / max(gap, P[i, _fz._FU_FLOOR])
+            u_u = -rho[i] * s * inv_gap
+            u_d = u_d + u_u
+            if is_out:
+                outside = 1.0
+                count_new[i] = count[i] + 1
+            if fu_floored or not is_out:
+                rho_new[i] = max(rho[i] + dt * (P[i, _fz._FU_RATE] * (s * s * inv_gap) - P[i, _fz._FU_RL] * rho[i]),
+                                 0.0)
+        u = u_d
+        dz_new[i, 0] = dz[i, 0]
+        dz_new[i, 1] = dz[i, 1]
+        if has_dz:
+            d_r, d_l = dz[i, 0], dz[i, 1]
+            active = u_d > 0
+            u = u_d + (d_r if active else d_l)
+            sp0 = s if active else 0.0
+            sp1 = s - sp0
+            dz_new[i, 0] = max(d_r + dt * (-P[i, _fz._DZ_RATE] * sp0 - P[i, _fz._DZ_RL] * d_r), 0.0)
+            dz_new[i, 1] = min(d_l + dt * (-P[i, _fz._DZ_RATE + 1] * sp1 - P[i, _fz._DZ_RL + 1] * d_l), 0.0)
+        out[3, i] = F
+        out[4, i] = outside
+        out[5, i] = u_m
+        out[6, i] = u_fb
+        out[7, i] = u_f
+        out[8, i] = u_u
+        out[9, i] = u_d
+        out[10, i] = u
+    return natural_step(theta, Jinv, g, rate_dt, S, theta_new, Jinv_new)
+
+
+law_row = njit(cache=True, nogil=True)(_law_row) if njit is not None else None
+#: Rows of the fused kernel's signal block.
+SIGNALS = ("e", "e_dot", "s", "funnel_boundary", "outside_funnel", "u_model", "u_feedback", "u_friction", "u_funnel",
+           "u_d", "u")
 
 
 def _body_rates(owner: str, robot, rate: ArrayLike, adapted_bodies) -> np.ndarray:
@@ -259,6 +355,11 @@ class PassivityAdaptiveController:
                 if term.n_joints != n:
                     raise ValueError(f"{owner}.{name} must have n_joints = {n}; got {term.n_joints}")
         self.friction, self.deadzone, self.funnel = friction, deadzone, funnel
+        self.bounds = self.finite_time = self.switching = None  # the sliding laws' terms this law has not
+        self._P = _fz.pack_parameters(self)
+        self._P.setflags(write=False)
+        self._flags = _fz.pack_flags(self)
+        self._fused_on = law_row is not None
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -268,7 +369,8 @@ class PassivityAdaptiveController:
         self._shape = None if b is None else b + (self.n_joints,)
         self._funnel = self.funnel
         self._first = True
-        self._diag: dict[str, np.ndarray] = {}
+        self._diag: dict[str, np.ndarray] | None = {}
+        self._packed = None
         self._halvings = 0
         if self._shape is not None:
             self._init_state(self._shape)
@@ -288,11 +390,6 @@ class PassivityAdaptiveController:
         self._count = np.zeros(shape, dtype=np.int64)
 
     @property
-    def diagnostics(self) -> dict[str, np.ndarray]:
-        """Arrays of the last update (class Notes)."""
-        return self._diag
-
-    @property
     def parameter_estimate(self) -> np.ndarray:
         """θ̂ per body, shape (…, nb, 10) (a read-only copy; θ̂(0) before the first update)."""
         return frozen(self._theta if self._theta is not None else self.initial_parameters)
@@ -310,6 +407,41 @@ class PassivityAdaptiveController:
                           RuntimeWarning, stacklevel=3)
 
     # ----------------------------------------------------------------- update
+    @property
+    def fused(self) -> bool:
+        """Run the per-joint terms and the natural step as one compiled kernel (default with numba).
+
+        False runs the terms of :mod:`adaptive_rb.terms` one by one; both give the same u and
+        estimates (``tests/test_passivity.py``). Takes effect at the next update.
+        """
+        return self._fused_on
+
+    @fused.setter
+    def fused(self, value: bool) -> None:
+        if not isinstance(value, (bool, np.bool_)):
+            raise ValueError(f"{self._owner}.fused must be True or False; got {value!r}")
+        self._fused_on = bool(value) and law_row is not None
+
+    def diagnostics_packed(self):
+        """The last update's diagnostics as 7 arrays (None before the first update); see :meth:`unpack_diagnostics`."""
+        return self._packed
+
+    @staticmethod
+    def unpack_diagnostics(signals, theta, friction, deadzone, rho, count, halvings) -> dict[str, np.ndarray]:
+        """The ``diagnostics`` dict (views) from :meth:`diagnostics_packed` arrays, with any leading axes."""
+        out = {name: signals[..., i, :] for i, name in enumerate(SIGNALS)}
+        out.update({"outside_count": count, "friction_estimate": friction, "deadzone_right": deadzone[..., 0],
+                    "deadzone_left": deadzone[..., 1], "funnel_gain": rho, "parameter_estimate": theta,
+                    "mass_estimate": theta[..., 0], "adaptation_halvings": halvings})
+        return out
+
+    @property
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        """Arrays of the last update (class Notes)."""
+        if self._diag is None:
+            self._diag = self.unpack_diagnostics(*self._packed)
+        return self._diag
+
     def update(self, t: float, q: np.ndarray, v: np.ndarray, ref: Reference) -> np.ndarray:
         """The command u (N or N·m), shape like ``q``, for measured ``q``, ``v`` and reference ``ref``.
 
@@ -321,9 +453,56 @@ class PassivityAdaptiveController:
         q, v, q_d, v_d, a_d = read_inputs(self._owner, self.n_joints, self._shape, t, q, v, ref)
         if self._shape is None:
             self._init_state(q.shape)
-        sig = self.surface(t, q, v, q_d, v_d, a_d)
         if self._first:
-            self._start(sig)
+            self._start(self.surface(t, q, v, q_d, v_d, a_d))
+        if self._fused_on:
+            return self._update_fused(t, q, v, q_d, v_d, a_d)
+        return self._update_terms(t, q, v, q_d, v_d, a_d)
+
+    def _span(self, shape):
+        fun = self._funnel
+        span = fun.boundary._span if fun is not None else np.zeros(self.n_joints)
+        return np.broadcast_to(span, shape)
+
+    def _update_fused(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
+        robot, theta, Jinv, shape = self.robot, self._theta, self._Jinv, self._shape
+        lam = self.surface.slope
+        theta_new, Jinv_new = np.empty_like(theta), np.empty_like(Jinv)
+        f_new, dz_new, rho_new = np.empty_like(self._f_est), np.empty_like(self._dz), np.empty_like(self._rho)
+        count_new = np.empty_like(self._count)
+        out = np.empty(shape[:-1] + (len(SIGNALS), shape[-1]))
+        g = np.empty((self.n_bodies, N_PARAMS))
+        e = q - q_d
+        v_r = v_d - lam * e
+        a_r = a_d - lam * (v - v_d)
+        span = self._span(shape)
+        args = (self._rate_dt, PSEUDO_INERTIA_DUAL, self._armature, self._P, self._flags)
+        if q.ndim == 1:
+            Y = reference_regressor(robot, q, v, v_r, a_r, check=False)
+            h = law_row(float(t), self.dt, q, v, q_d, v_d, a_d, Y, theta, Jinv, *args, span, self._f_est, self._dz,
+                        self._rho, self._count, out, theta_new, Jinv_new, f_new, dz_new, rho_new, count_new, g)
+        else:
+            h = 0
+            q_d, v_d, a_d = (np.broadcast_to(a, shape) for a in (q_d, v_d, a_d))
+            for r in range(shape[0]):
+                Y = reference_regressor(robot, q[r], v[r], v_r[r], a_r[r], check=False)
+                h += law_row(float(t), self.dt, q[r], v[r], q_d[r], v_d[r], a_d[r], Y, theta[r], Jinv[r], *args,
+                             np.ascontiguousarray(span[r]), self._f_est[r], self._dz[r], self._rho[r], self._count[r],
+                             out[r], theta_new[r], Jinv_new[r], f_new[r], dz_new[r], rho_new[r], count_new[r], g)
+        return self._commit(out, theta_new, Jinv_new, f_new, dz_new, rho_new, count_new, h)
+
+    def _commit(self, out, theta_new, Jinv_new, f_new, dz_new, rho_new, count_new, h) -> np.ndarray:
+        self._halvings += int(h)
+        self._packed = (out, self._theta, self._f_est, self._dz, self._rho, count_new,
+                        np.array(float(self._halvings)))
+        self._diag = None
+        self._theta, self._Jinv = theta_new, Jinv_new
+        self._f_est, self._rho, self._dz, self._count = f_new, rho_new, dz_new, count_new
+        return out[..., len(SIGNALS) - 1, :]
+
+    def _update_terms(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
+        """The law term by term (the reference the fused kernel is tested against)."""
+        sig = self.surface(t, q, v, q_d, v_d, a_d)
         robot, theta, Jinv = self.robot, self._theta, self._Jinv
         s = sig.s
         theta_new = np.empty_like(theta)
@@ -371,16 +550,9 @@ class PassivityAdaptiveController:
             dz_new = deadzone.project(self._dz + dt * deadzone.derivative(self._dz, sig, u_d))
         else:
             u, dz_new = u_d, self._dz
-        self._halvings += int(h)
-        self._diag = {"e": sig.e, "e_dot": sig.e_dot, "s": s, "u_model": u_m, "u_feedback": u_fb,
-                      "u_friction": u_f, "u_funnel": u_u, "u_d": u_d, "u": u, "funnel_boundary": F,
-                      "outside_funnel": np.asarray(outside, dtype=float), "outside_count": count,
-                      "friction_estimate": self._f_est, "deadzone_right": self._dz[..., 0],
-                      "deadzone_left": self._dz[..., 1], "funnel_gain": self._rho, "parameter_estimate": theta,
-                      "mass_estimate": theta[..., 0], "adaptation_halvings": np.array(float(self._halvings))}
-        self._theta, self._Jinv = theta_new, Jinv_new
-        self._f_est, self._rho, self._dz, self._count = f_new, rho_new, dz_new, count
-        return u
+        signals = (sig.e, sig.e_dot, s, F, outside, u_m, u_fb, u_f, u_u, u_d, u)
+        out = np.stack([np.broadcast_to(np.asarray(a, dtype=float), s.shape) for a in signals], axis=-2)
+        return self._commit(out, theta_new, Jinv_new, f_new, dz_new, rho_new, count, h)
 
 
 class PassivityRobustAdaptiveController(PassivityAdaptiveController):
