@@ -378,6 +378,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .montecarlo import add_subparser as add_montecarlo  # adaptive-rb montecarlo PRESET --runs N ...
     add_montecarlo(sub)
+    from .tuning import add_subparser as add_tune  # adaptive-rb tune PRESET|ROBOT --controller NAME ...
+    add_tune(sub)
     return parser
 
 
