@@ -32,6 +32,39 @@ from adaptive_rb.simulate import SimulationDiverged  # noqa: E402
 CONTROLLERS = ("pd", "pid", "adaptive", "robust_adaptive", "passivity_adaptive", "passivity_robust_adaptive")
 
 
+def update_time(preset, repeat: int = 15, number: int = 2000) -> dict:
+    """Update time of passivity_robust_adaptive at n = 7 (µs): the minimum over ``repeat`` runs of ``number``
+    updates (the minimum, not the median: on a shared machine the others' load only adds), and its parts."""
+    import timeit
+
+    import pinocchio as pin
+
+    from adaptive_rb.controllers._inputs import read_inputs
+    from adaptive_rb.regressor import _workspace
+
+    plant = preset.build_plant()
+    ctrl = preset.build_controller("passivity_robust_adaptive", plant=plant)
+    r = preset.build_reference()(0.3)
+    q, v = r.q + 1e-3, r.v + 1e-2
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ctrl.update(0.0, q, v, r)
+
+    def best(f, n=number):
+        return 1e6 * min(timeit.repeat(f, number=n, repeat=repeat)) / n
+
+    ws = _workspace(ctrl.robot)
+    z = np.zeros(7)
+    out = {"update_us": best(lambda: ctrl.update(0.3, q, v, r)),
+           "regressor_calls_us": best(lambda: (pin.computeJointTorqueRegressor(ws.model, ws.data, q, v, z),
+                                               pin.computeJointTorqueRegressor(ws.model_0, ws.data_0, q, v, z))),
+           "read_inputs_us": best(lambda: read_inputs("x", 7, (7,), 0.3, q, v, r))}
+    ctrl.fused = False
+    out["update_terms_us"] = best(lambda: ctrl.update(0.3, q, v, r), number // 10)
+    out["statistic"] = f"min over {repeat} repeats"
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=None, help="s (default: the preset's, 30)")
@@ -78,6 +111,11 @@ def main(argv=None) -> int:
         extra = f", payload mass {row['payload_mass_estimate']:.3f} kg" if "payload_estimate" in row else ""
         print(f"{name:28s} worst RMS {1e3 * row['worst_rms']:8.4f} mrad (joint {row['worst_joint'] + 1}), "
               f"chattering max {row['chattering_max']:8.1f} N·m/s{extra}  [{row['wall_s']:.0f} s]", file=sys.stderr)
+    out["update_time"] = update_time(preset)
+    t = out["update_time"]
+    print(f"passivity_robust_adaptive update at n = 7: {t['update_us']:.1f} µs (of which the two regressor calls "
+          f"{t['regressor_calls_us']:.1f} µs, input checks {t['read_inputs_us']:.1f} µs); terms path "
+          f"{t['update_terms_us']:.1f} µs", file=sys.stderr)
     write_json(args.json, out, indent=1)
     if args.plot:
         import matplotlib

@@ -50,7 +50,9 @@ from numpy.typing import ArrayLike
 
 from .._validate import positive_scalar
 from ..reference import Reference
-from ..regressor import (N_PARAMS, PSEUDO_INERTIA_DUAL, inertial_parameters, is_physically_consistent,
+import pinocchio as pin
+
+from ..regressor import (N_PARAMS, PSEUDO_INERTIA_DUAL, _workspace, inertial_parameters, is_physically_consistent,
                          pseudo_inertia, reference_regressor)
 from ..terms import DeadzoneInverse, Feedback, FrictionCompensator, FunnelCompensator, SlidingSurface
 from . import _fused as _fz
@@ -246,6 +248,18 @@ def _law_row(t, dt, q, v, q_d, v_d, a_d, Y, theta, Jinv, rate_dt, S, arm, P, fla
 
 
 law_row = njit(cache=True, nogil=True)(_law_row) if njit is not None else None
+
+
+def _halves(q, v, q_d, v_d, a_d, lam, plus, minus, a_r):
+    """(q̇ + q̇_r)/2, (q̇ − q̇_r)/2 and q̈_r for the Slotine–Li regressor (module Notes of adaptive_rb.regressor)."""
+    for i in range(q.shape[0]):
+        v_r = v_d[i] - lam[i] * (q[i] - q_d[i])
+        plus[i] = 0.5 * (v[i] + v_r)
+        minus[i] = 0.5 * (v[i] - v_r)
+        a_r[i] = a_d[i] - lam[i] * (v[i] - v_d[i])
+
+
+halves = njit(cache=True, nogil=True)(_halves) if njit is not None else _halves
 #: Rows of the fused kernel's signal block.
 SIGNALS = ("e", "e_dot", "s", "funnel_boundary", "outside_funnel", "u_model", "u_feedback", "u_friction", "u_funnel",
            "u_d", "u")
@@ -360,6 +374,8 @@ class PassivityAdaptiveController:
         self._P.setflags(write=False)
         self._flags = _fz.pack_flags(self)
         self._fused_on = law_row is not None
+        self._ws = _workspace(robot)
+        self._plus, self._minus, self._a_r, self._zero_n = (np.zeros(n) for _ in range(4))
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -472,18 +488,20 @@ class PassivityAdaptiveController:
         count_new = np.empty_like(self._count)
         out = np.empty(shape[:-1] + (len(SIGNALS), shape[-1]))
         g = np.empty((self.n_bodies, N_PARAMS))
-        e = q - q_d
-        v_r = v_d - lam * e
-        a_r = a_d - lam * (v - v_d)
         span = self._span(shape)
         args = (self._rate_dt, PSEUDO_INERTIA_DUAL, self._armature, self._P, self._flags)
         if q.ndim == 1:
-            Y = reference_regressor(robot, q, v, v_r, a_r, check=False)
+            ws, plus, minus, a_r, zero = self._ws, self._plus, self._minus, self._a_r, self._zero_n
+            halves(q, v, q_d, v_d, a_d, lam, plus, minus, a_r)
+            Y = np.subtract(pin.computeJointTorqueRegressor(ws.model, ws.data, q, plus, a_r),
+                            pin.computeJointTorqueRegressor(ws.model_0, ws.data_0, q, minus, zero))
             h = law_row(float(t), self.dt, q, v, q_d, v_d, a_d, Y, theta, Jinv, *args, span, self._f_est, self._dz,
                         self._rho, self._count, out, theta_new, Jinv_new, f_new, dz_new, rho_new, count_new, g)
         else:
             h = 0
             q_d, v_d, a_d = (np.broadcast_to(a, shape) for a in (q_d, v_d, a_d))
+            v_r = v_d - lam * (q - q_d)
+            a_r = a_d - lam * (v - v_d)
             for r in range(shape[0]):
                 Y = reference_regressor(robot, q[r], v[r], v_r[r], a_r[r], check=False)
                 h += law_row(float(t), self.dt, q[r], v[r], q_d[r], v_d[r], a_d[r], Y, theta[r], Jinv[r], *args,
