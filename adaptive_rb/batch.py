@@ -229,6 +229,9 @@ class BatchPlant:
             raise ValueError("BatchPlant.from_plants: every plant needs the same sensor velocity mode and cutoff")
         if any(p.joint_limits != "none" for p in plants):
             raise ValueError("BatchPlant.from_plants: Plant.joint_limits='stop' is not supported in a batch")
+        if any(getattr(p, "unmodelled", False) for p in plants):
+            raise ValueError("BatchPlant.from_plants: Plant.delay, current_loop and transmission are not supported "
+                             "in a batch; simulate such plants one by one (adaptive_rb.simulate)")
         if any(p.disturbance.function is not None for p in plants):
             raise ValueError("BatchPlant.from_plants: Disturbance.function is not supported in a batch")
         kind = {TustinFriction: "tustin", LuGreFriction: "lugre", type(None): None}[kinds.pop()]

@@ -127,7 +127,8 @@ class Plant:
     def __init__(self, robot: Robot, friction: TustinFriction | LuGreFriction | None = None,
                  deadzone: Deadzone | None = None, saturation: Saturation | None = None,
                  sensor: Sensor | None = None, disturbance: Disturbance | None = None,
-                 joint_limits: str = "none", restitution: float = 0.0):
+                 joint_limits: str = "none", restitution: float = 0.0, delay=None, current_loop=None,
+                 transmission=None):
         self.robot = robot
         n = self.n_joints = robot.nv
         if joint_limits not in ("none", "stop"):
@@ -167,6 +168,36 @@ class Plant:
         self._stop_lo = np.where(np.isfinite(lim.lower), lim.lower, -np.inf)
         self._stop_hi = np.where(np.isfinite(lim.upper), lim.upper, np.inf)
         self._stops = joint_limits == "stop" and bool(np.any(np.isfinite(lim.lower) | np.isfinite(lim.upper)))
+        self.drive = self._drive(delay, current_loop, transmission)
+
+    def _drive(self, delay, current_loop, transmission):
+        """The :class:`~adaptive_rb.transmission.Drive` of the unmodelled effects, or None without any."""
+        from .transmission import CurrentLoop, Drive, InputDelay, Transmission
+
+        for name, obj, kind in (("delay", delay, InputDelay), ("current_loop", current_loop, CurrentLoop),
+                                ("transmission", transmission, Transmission)):
+            if obj is not None:
+                if not isinstance(obj, kind):
+                    raise ValueError(f"Plant.{name} must be a {kind.__name__}; got {type(obj).__name__}")
+                if obj.n_joints != self.n_joints:
+                    raise ValueError(f"Plant.{name} has n_joints = {obj.n_joints}, but robot "
+                                     f"{self.robot.name!r} has {self.n_joints} joints")
+        if delay is None and current_loop is None and transmission is None:
+            return None
+        if self.joint_limits != "none":
+            raise ValueError("Plant.delay, current_loop and transmission need joint_limits='none' (not "
+                             "implemented with stops)")
+        return Drive(self, delay, current_loop, transmission)
+
+    @property
+    def unmodelled(self) -> bool:
+        """Whether the plant has a delay, a current loop or a transmission (run in the Python loop only)."""
+        return self.drive is not None
+
+    def sensed(self, state) -> tuple[np.ndarray, np.ndarray]:
+        """(q, v) the encoder reads before quantization and noise: the motor side's with a motor-side
+        encoder on a transmission, else the joints'."""
+        return (state.q, state.v) if self.drive is None else self.drive.sensed(state)
 
     def __repr__(self) -> str:
         parts = [f"{k}={type(v).__name__}" for k, v in (("friction", self.friction), ("deadzone", self.deadzone),
@@ -180,10 +211,14 @@ class Plant:
             u = np.minimum(np.maximum(u, self._sat_low), self.saturation.limit)
         if self.deadzone is not None:
             u = self.deadzone.apply(u)
+        if self.drive is not None:  # the command of the period that starts: into the delay line
+            self.drive.command(u)
         return u
 
     # ---------------------------------------------------------------- state
     def initial_state(self, q0: np.ndarray, v0: np.ndarray) -> PlantState:
+        if self.drive is not None:
+            return self.drive.initial_state(q0, v0)
         q0, v0 = np.array(q0, dtype=float), np.array(v0, dtype=float)
         stuck = (v0 == 0.0) if self._tustin else np.zeros(self.n_joints, bool)
         z = np.zeros(self.n_joints) if self._lugre else None
@@ -275,6 +310,8 @@ class Plant:
         friction : ndarray, shape (n,)
             Friction force at the start of the step (the holding force on stuck joints).
         """
+        if self.drive is not None:
+            return self.drive.step(state, tau, h, integrator)
         step_fn = INTEGRATORS[integrator]
         state = PlantState(state.q, state.v, state.z, state.stuck.copy(), state.direction.copy())
         if self._tustin:

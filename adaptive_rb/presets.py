@@ -63,6 +63,16 @@ SCHEMA: dict[str, Any] = {
             "inertia": ("vec6", "[Ixx, Ixy, Iyy, Ixz, Iyz, Izz] about the centre of mass, kg·m² (default: a point)"),
             "frame": ("str", "frame it is attached to (default: the last joint's)"),
         },
+        "delay": {"time": ("vec", "input delay d >= 0, s: whole control periods plus a fraction (computation, "
+                                  "amplifier)")},
+        "current_loop": {"bandwidth": ("vec", "first-order current/torque loop f_c > 0, Hz (inf: ideal)")},
+        "transmission": {  # two-mass drive: the armature moves to the motor side, friction acts there
+            "stiffness": ("vec", "k > 0 between motor and load, N/m or N·m/rad (reflected)"),
+            "damping": ("vec", "c >= 0, N·s/m or N·m·s/rad"),
+            "motor_inertia": ("vec", "J_m > 0, kg or kg·m² (default: robot.armature)"),
+            "backlash": ("vec", "b >= 0, total dead band of the deflection, m or rad"),
+            "encoder": ("str", "'motor' (default) or 'load': the side the sensor reads"),
+        },
         "sensor": {
             "resolution": ("vec", "encoder count, m or rad"),
             "position_noise": ("vec", "σ of Gaussian position noise, m or rad"),
@@ -297,11 +307,35 @@ class Preset:
         if stops and friction is not None:
             raise ValueError("plant.stops needs plant.friction.model = 'none' (hard stops with stick-slip friction "
                              "are not modelled)")
-        return Plant(robot, friction=friction,
-                     deadzone=Deadzone(n_joints=n, **{"right": 0.0, "left": 0.0, **dz}) if dz else None,
-                     saturation=Saturation(n_joints=n, **sat) if sat else None,
-                     sensor=Sensor(n_joints=n, **sen), disturbance=Disturbance(n_joints=n, **dist),
-                     joint_limits="stop" if stops else "none", restitution=stops.get("restitution", 0.0))
+        plant = Plant(robot, friction=friction,
+                      deadzone=Deadzone(n_joints=n, **{"right": 0.0, "left": 0.0, **dz}) if dz else None,
+                      saturation=Saturation(n_joints=n, **sat) if sat else None,
+                      sensor=Sensor(n_joints=n, **sen), disturbance=Disturbance(n_joints=n, **dist),
+                      joint_limits="stop" if stops else "none", restitution=stops.get("restitution", 0.0),
+                      **self._unmodelled(n))
+        if plant.drive is not None:  # refuse a resonance the plant step cannot resolve now, not at the first step
+            sim, q0 = self.simulation, self.simulation.get("q0")
+            plant.drive.initial_state(self.build_reference()(0.0).q if q0 is None else
+                                      np.broadcast_to(np.asarray(q0, float), (n,)), np.zeros(n))
+            plant.drive._check_step(sim["control_dt"] / sim["substeps"])
+        return plant
+
+    def _unmodelled(self, n: int) -> dict:
+        """Plant keywords of plant.delay, plant.current_loop and plant.transmission (absent: off)."""
+        from .transmission import CurrentLoop, InputDelay, Transmission
+
+        kw: dict = {}
+        if self.section("plant", "delay"):
+            kw["delay"] = InputDelay(n_joints=n, control_period=self.simulation["control_dt"],
+                                     **self.section("plant", "delay"))
+        if self.section("plant", "current_loop"):
+            kw["current_loop"] = CurrentLoop(n_joints=n, **self.section("plant", "current_loop"))
+        tr = self.section("plant", "transmission")
+        if tr:
+            if "stiffness" not in tr:
+                raise ValueError("plant.transmission.stiffness is required when plant.transmission is set")
+            kw["transmission"] = Transmission(n_joints=n, **{"damping": 0.0, **tr})
+        return kw
 
     def build_reference(self):
         from .reference import Hold, MinimumJerk, MultiSine, Sinusoid
@@ -435,6 +469,7 @@ class Preset:
 #: ``Class.param`` are reported as the TOML key ``section.param`` of the preset.
 _SECTIONS = {"TustinFriction": "plant.friction", "LuGreFriction": "plant.friction", "Deadzone": "plant.deadzone",
              "Saturation": "plant.saturation", "Sensor": "plant.sensor", "Disturbance": "plant.disturbance",
+             "InputDelay": "plant.delay", "CurrentLoop": "plant.current_loop", "Transmission": "plant.transmission",
              "Sinusoid": "reference", "MultiSine": "reference", "MinimumJerk": "reference", "Hold": "reference"}
 _RENAMED = {"MinimumJerk.duration": "move_duration", "Hold.position": "goal"}
 _OWNER = re.compile(r"\b([A-Z][A-Za-z]+)\.([a-z_]+)\b")

@@ -149,7 +149,7 @@ def compiled_loop_applies(plant) -> bool:
     """Whether :func:`simulate` can run ``plant`` in its compiled loop (numba, a Plant, Tustin or no friction,
     no joint stops)."""
     return _kernels.AVAILABLE and type(plant) is Plant and not isinstance(plant.friction, LuGreFriction) \
-        and plant.joint_limits == "none"
+        and plant.joint_limits == "none" and not plant.unmodelled
 
 
 class _Run:
@@ -303,6 +303,7 @@ class _Run:
         log_friction, log_dist = log["friction"], log["disturbance"]
         lo, hi, vmax = self.bounds
         actuate, step = plant.actuate, plant.step
+        sensed = plant.sensed if getattr(plant, "unmodelled", False) else None  # a motor-side encoder
         update = self.controller.update
         bar = self.bar
 
@@ -311,15 +312,16 @@ class _Run:
             t = k * control_dt
             ref = reference(t)
             # ------------------------------------------------------ sensing
+            sq, sv = (state.q, state.v) if sensed is None else sensed(state)
             if ideal:
-                qm, vm = state.q, state.v
+                qm, vm = sq, sv
             else:
                 if res_all:
-                    qm = np.round(state.q / resolution) * resolution
+                    qm = np.round(sq / resolution) * resolution
                 elif res_any:
-                    qm = sensor.quantize(state.q)
+                    qm = sensor.quantize(sq)
                 else:
-                    qm = state.q
+                    qm = sq
                 if pos_noise:
                     qm = qm + sensor.position_noise * rng.standard_normal(n)
                 if differenced:
@@ -328,7 +330,7 @@ class _Run:
                     vm = v_filt
                     q_prev = qm
                 else:
-                    vm = state.v
+                    vm = sv
                 if vel_noise:
                     vm = vm + sensor.velocity_noise * rng.standard_normal(n)
             # ---------------------------------------------------- control

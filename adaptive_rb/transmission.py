@@ -1,0 +1,438 @@
+"""Drive dynamics the paper's design leaves out: input delay, a current loop, a two-mass transmission.
+
+Each effect is off by default and per joint; a :class:`~adaptive_rb.plant.Plant` built with any of
+them holds a :class:`Drive` between the amplifier's static nonlinearities D(sat(u)) and the robot:
+
+    u ─ sat ─ D ─ delay d ─ current loop ω_c ─ τ_m → motor J_m ─ spring k, damper c, backlash b ─ load M(q)
+
+* :class:`InputDelay`: the command reaches the motor ``time`` seconds late: whole control periods
+  plus a fraction, a ring buffer of the held commands at the control rate and, for the fraction, the
+  zero-order hold shifted inside the period (the held value changes at t_k + d_frac, where the plant
+  step is split): exact for a zero-order hold.
+* :class:`CurrentLoop`: τ̇_m = ω_c (τ_cmd − τ_m), ω_c = 2π·bandwidth, solved exactly over each segment
+  of constant τ_cmd.
+* :class:`Transmission`: a two-mass drive per joint. The robot's joint coordinate is the LOAD q_l with
+  the robot's M(q) *without* its armature; the armature (the reflected rotor inertia) moves to the motor
+  side as J_m, a 1-dof inertia per joint driven by τ_m and coupled to the load by
+
+      f = k · bl(q_m − q_l) + c · (q̇_m − q̇_l) · [in contact],   bl(δ) = δ − sgn(δ) b/2 for |δ| > b/2, else 0
+
+  (b the backlash's total width; no force, spring or damper, inside the gap):
+
+      J_m q̈_m = τ_m − f − F_f(q̇_m),   M(q_l) q̈_l + C q̇_l + G = f − F_d
+
+  The preset's friction is the drive's (screw, bearings, gear head): it acts on the motor side, with
+  the plant's stick–slip (a motor joint is stuck at q̇_m = 0 while |τ_m − f| ≤ F_s; a reversal is
+  decided at the end of the plant step in which q̇_m crosses zero, the step-end rule, since these plants
+  run short substeps). The disturbance acts on the load. The encoder reads q_m (``encoder="motor"``,
+  the usual servo: collocated) or q_l (``"load"``, a linear scale or a load-side encoder). The system is
+  stiff: a plant step h above 1/(20 f_r), f_r = √(k (1/J_m + (M⁻¹)_jj)) / 2π at the initial posture,
+  is refused with the number of substeps needed.
+
+The drive keeps the command history, so a plant with a drive serves one simulation at a time:
+:meth:`Plant.actuate` (once per control period) records the command, :meth:`Plant.step` (``substeps``
+times) applies it, :meth:`Plant.initial_state` resets it. :func:`adaptive_rb.simulate.simulate` runs
+such plants in its Python loop; the batched paths refuse them.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike
+
+from ._kernels import tustin_sliding
+from ._validate import per_joint, positive_scalar
+from .integrators import INTEGRATORS
+
+__all__ = ["InputDelay", "CurrentLoop", "Transmission", "Drive", "DriveState", "resonance_frequency",
+           "STEPS_PER_RESONANCE", "MAX_CURRENT_LOOP_STEP"]
+
+#: plant steps per period of the transmission's resonance (at least): RK4's relative frequency error is then
+#: about (ω h)⁴ / 120 ≈ 8e-5 and its numerical damping (ω h)⁶ / 144 ≈ 7e-6 per step
+STEPS_PER_RESONANCE = 20
+#: the largest ω_c h of the current loop: its output is exact, but RK4 samples it at three points a step
+MAX_CURRENT_LOOP_STEP = 1.0
+
+
+def _set(obj, name, value):
+    object.__setattr__(obj, name, value)
+
+
+@dataclass(frozen=True)
+class InputDelay:
+    """Input (computation and amplifier) delay per joint.
+
+    Parameters
+    ----------
+    time : float or ndarray, shape (n,)
+        d ≥ 0, s: ⌊d / T⌋ whole control periods plus the fraction d/T − ⌊d/T⌋, the zero-order hold
+        shifted inside the period.
+    control_period : float
+        T, s: the loop's control period (checked against the loop at run time).
+    n_joints : int
+    """
+
+    time: ArrayLike
+    control_period: float
+    n_joints: int
+
+    def __post_init__(self):
+        _set(self, "time", per_joint("InputDelay.time", self.time, self.n_joints, rule=">= 0"))
+        _set(self, "control_period", positive_scalar("InputDelay.control_period", self.control_period))
+        ratio = self.time / self.control_period
+        whole = np.floor(ratio + 1e-9)
+        _set(self, "periods", whole.astype(int))
+        _set(self, "fraction", np.where(ratio - whole < 1e-9, 0.0, ratio - whole))
+
+    @property
+    def is_zero(self) -> bool:
+        return not np.any(self.time > 0)
+
+
+@dataclass(frozen=True)
+class CurrentLoop:
+    """First-order current (torque) loop per joint: τ̇_m = 2π f_c (τ_cmd − τ_m).
+
+    Parameters
+    ----------
+    bandwidth : float or ndarray, shape (n,)
+        f_c > 0, Hz (the −3 dB frequency); ``inf`` on a joint: an ideal loop there.
+    n_joints : int
+    """
+
+    bandwidth: ArrayLike
+    n_joints: int
+
+    def __post_init__(self):
+        try:
+            bw = np.array(self.bandwidth, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"CurrentLoop.bandwidth must be numeric; got {self.bandwidth!r}") from None
+        if bw.ndim == 0:
+            bw = np.full(self.n_joints, float(bw))
+        if bw.shape != (self.n_joints,):
+            raise ValueError(f"CurrentLoop.bandwidth must be a scalar or have shape ({self.n_joints},); "
+                             f"got shape {bw.shape}")
+        if np.any(np.isnan(bw)) or np.any(bw <= 0):
+            raise ValueError(f"CurrentLoop.bandwidth must be > 0 Hz (inf: ideal); got {bw.tolist()}")
+        bw.setflags(write=False)
+        _set(self, "bandwidth", bw)
+        _set(self, "omega", 2.0 * np.pi * bw)
+
+
+@dataclass(frozen=True)
+class Transmission:
+    """Two-mass transmission per joint (ball screw's axial or gear's torsional compliance), with backlash.
+
+    Parameters
+    ----------
+    stiffness : float or ndarray, shape (n,)
+        k > 0, N/m or N·m/rad, in the joint's coordinate (reflected through the lead or the gear ratio).
+    damping : float or ndarray, shape (n,)
+        c ≥ 0, N·s/m or N·m·s/rad.
+    n_joints : int
+    motor_inertia : float or ndarray, shape (n,), optional
+        J_m > 0, kg or kg·m², reflected. Default: the robot's armature, which then leaves the load side.
+    backlash : float or ndarray, shape (n,)
+        b ≥ 0, m or rad: the total width of the dead band in the deflection.
+    encoder : {"motor", "load"}
+        Which side the sensor reads.
+    """
+
+    stiffness: ArrayLike
+    damping: ArrayLike
+    n_joints: int
+    motor_inertia: ArrayLike | None = None
+    backlash: ArrayLike = 0.0
+    encoder: str = "motor"
+
+    def __post_init__(self):
+        n = self.n_joints
+        _set(self, "stiffness", per_joint("Transmission.stiffness", self.stiffness, n, rule="> 0"))
+        _set(self, "damping", per_joint("Transmission.damping", self.damping, n, rule=">= 0"))
+        _set(self, "backlash", per_joint("Transmission.backlash", self.backlash, n, rule=">= 0"))
+        if self.motor_inertia is not None:
+            _set(self, "motor_inertia", per_joint("Transmission.motor_inertia", self.motor_inertia, n, rule="> 0"))
+        if self.encoder not in ("motor", "load"):
+            raise ValueError(f"Transmission.encoder must be 'motor' or 'load'; got {self.encoder!r}")
+
+
+def resonance_frequency(stiffness, motor_inertia, load_inertia) -> np.ndarray:
+    """f_r = √(k (1/J_m + 1/J_l)) / 2π, Hz, per joint (J_l: the load's inertia seen by the joint)."""
+    return np.sqrt(np.asarray(stiffness) * (1.0 / np.asarray(motor_inertia) + 1.0 / np.asarray(load_inertia))) \
+        / (2.0 * np.pi)
+
+
+@dataclass
+class DriveState:
+    """Mutable state of a plant with a drive.
+
+    q, v : ndarray, shape (n,)
+        The load (the robot's joint coordinates): what the log calls the true position.
+    z : None
+    stuck, direction : ndarray, shape (n,)
+        Stick–slip of the joint that carries the friction: the motor's with a transmission, else the load's.
+    torque : ndarray, shape (n,)
+        τ_m, the current loop's output.
+    q_motor, v_motor : ndarray, shape (n,), or None
+        The motor side (None without a transmission).
+    """
+
+    q: np.ndarray
+    v: np.ndarray
+    z: Any
+    stuck: np.ndarray
+    direction: np.ndarray
+    torque: np.ndarray
+    q_motor: np.ndarray | None = None
+    v_motor: np.ndarray | None = None
+
+
+def _backlash(delta: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """bl(δ): the deflection reduced by the dead band ±b/2."""
+    return np.where(delta > half, delta - half, np.where(delta < -half, delta + half, 0.0))
+
+
+class Drive:
+    """The effects between D(sat(u)) and the robot for one :class:`~adaptive_rb.plant.Plant` (see the module).
+
+    Parameters
+    ----------
+    plant : Plant
+        Its robot is the rigid model (armature included); friction, joint stops from it.
+    delay : InputDelay, optional
+    current_loop : CurrentLoop, optional
+    transmission : Transmission, optional
+    """
+
+    def __init__(self, plant, delay: InputDelay | None = None, current_loop: CurrentLoop | None = None,
+                 transmission: Transmission | None = None):
+        from .nonlinearities import LuGreFriction, TustinFriction
+        from .plant import Plant
+
+        n = plant.n_joints
+        robot = plant.robot
+        self.delay, self.current_loop, self.transmission = delay, current_loop, transmission
+        self.n = n
+        friction = plant.friction
+        self.friction = friction
+        if transmission is not None:
+            if isinstance(friction, LuGreFriction):
+                raise ValueError("Plant.transmission needs Tustin friction or none on the motor side; got "
+                                 "LuGreFriction")
+            arm = robot.armature
+            jm = transmission.motor_inertia if transmission.motor_inertia is not None else arm
+            if np.any(jm <= 0):
+                j = int(np.flatnonzero(jm <= 0)[0])
+                raise ValueError(f"Plant.transmission needs a motor inertia at joint {robot.joint_names[j]!r}: the "
+                                 f"robot's armature there is {arm[j]:g}; give Transmission.motor_inertia "
+                                 f"(plant.transmission.motor_inertia) or robot.armature")
+            self.motor_inertia = np.array(jm, dtype=float)
+            model = robot.model.copy()
+            model.armature = np.zeros(model.nv)  # the rotor inertia is on the motor side now
+            self.model, self.data = model, model.createData()
+            self.half = 0.5 * transmission.backlash
+            self.tustin = isinstance(friction, TustinFriction)
+            if self.tustin:
+                self.span = friction.static - friction.coulomb
+        else:
+            # the rigid robot as the plant has it (friction, stick–slip, stops), fed segment by segment
+            self.rigid = Plant(robot, friction=friction, joint_limits=plant.joint_limits,
+                               restitution=plant.restitution)
+        self.omega = current_loop.omega if current_loop is not None else np.full(n, np.inf)
+        self.ideal_loop = bool(np.all(np.isinf(self.omega)))
+        depth = int(delay.periods.max()) + 2 if delay is not None else 1
+        self._history = np.zeros((depth, n))
+        self._applied = np.zeros(n)
+        self._elapsed = 0.0   # time since the last command, s
+        self._commands = 0
+        self._checked_h: float | None = None
+        self.resonance = None
+
+    # ------------------------------------------------------------ commands
+    def reset(self) -> None:
+        self._history[:] = 0.0
+        self._applied = np.zeros(self.n)
+        self._elapsed, self._commands = 0.0, 0
+
+    def command(self, applied: np.ndarray) -> None:
+        """Record D(sat(u_k)), the command of the control period that starts now."""
+        d = self.delay
+        if d is not None and self._commands > 0 and abs(self._elapsed - d.control_period) > \
+                1e-9 * d.control_period:
+            raise ValueError(f"InputDelay.control_period = {d.control_period:g} s, but the loop's control period "
+                             f"is {self._elapsed:g} s (the plant steps between two commands); build the delay "
+                             f"with the loop's control_dt")
+        self._history = np.roll(self._history, 1, axis=0)
+        self._history[0] = applied
+        self._applied = np.array(applied, dtype=float)
+        self._elapsed = 0.0
+        self._commands += 1
+
+    def _segments(self, h: float):
+        """(length, command) pieces of the step [elapsed, elapsed + h]: the delayed ZOH's switching points."""
+        d, t0 = self.delay, self._elapsed
+        if d is None:
+            return [(h, self._history[0])]
+        T = d.control_period
+        if t0 + h > T * (1 + 1e-9):
+            raise ValueError(f"InputDelay.control_period = {d.control_period:g} s, but the plant stepped "
+                             f"{t0 + h:g} s since the last command; build the delay with the loop's control_dt")
+        switch = d.fraction * T
+        cuts = sorted({float(s) for s in switch if t0 + 1e-12 * T < s < t0 + h - 1e-12 * T})
+        edges = [t0, *cuts, t0 + h]
+        rows = np.arange(self.n)
+        out = []
+        for a, b in zip(edges[:-1], edges[1:]):
+            mid = 0.5 * (a + b)
+            lag = d.periods + (mid < switch)
+            out.append((b - a, self._history[lag, rows]))
+        return out
+
+    # ------------------------------------------------------------ state
+    def initial_state(self, q0: np.ndarray, v0: np.ndarray) -> DriveState:
+        """The load at (q0, v0), the current loop at zero torque; with a transmission the motor at the
+        static deflection that holds gravity at q0, moving with the load (stuck, with Tustin friction, when
+        v0 = 0), the resonance checked against the plant step at the first step."""
+        self.reset()
+        self._checked_h = None
+        n = self.n
+        q0, v0 = np.array(q0, dtype=float), np.array(v0, dtype=float)
+        zero = np.zeros(n)
+        tr = self.transmission
+        if tr is None:
+            s = self.rigid.initial_state(q0, v0)
+            return DriveState(s.q, s.v, s.z, s.stuck, s.direction, zero.copy())
+        mass = pin.crba(self.model, self.data, q0)
+        mass = np.triu(mass) + np.triu(mass, 1).T
+        try:
+            np.linalg.cholesky(mass)
+            minv_diag = np.diag(np.linalg.inv(mass))
+        except np.linalg.LinAlgError:
+            raise ValueError(f"Plant.transmission: the load's mass matrix (the robot without its armature) is not "
+                             f"positive definite at q0 = {q0}; a joint's load needs mass or inertia") from None
+        self.resonance = np.sqrt(tr.stiffness * (1.0 / self.motor_inertia + minv_diag)) / (2.0 * np.pi)
+        g = pin.computeGeneralizedGravity(self.model, self.data, q0)
+        deflection = np.where(g > 0, g / tr.stiffness + self.half, np.where(g < 0, g / tr.stiffness - self.half, 0.0))
+        stuck = (v0 == 0.0) if self.tustin else np.zeros(n, bool)
+        return DriveState(q0, v0, None, stuck, np.sign(v0), zero.copy(), q0 + deflection, v0.copy())
+
+    def sensed(self, state: DriveState) -> tuple[np.ndarray, np.ndarray]:
+        """(q, v) the encoder reads: the motor's or the load's."""
+        if self.transmission is not None and self.transmission.encoder == "motor":
+            return state.q_motor, state.v_motor
+        return state.q, state.v
+
+    def _check_step(self, h: float) -> None:
+        if self._checked_h == h:
+            return
+        if self.resonance is not None:
+            fr = self.resonance
+            j = int(np.argmax(fr))
+            if h * fr[j] * STEPS_PER_RESONANCE > 1.0 + 1e-9:
+                raise ValueError(
+                    f"Plant.transmission: the resonance at joint {j} is {fr[j]:.4g} Hz (√(k (1/J_m + 1/J_l))/2π at "
+                    f"q0); the plant step h = {h:g} s resolves it with {1.0 / (h * fr[j]):.3g} steps per period, "
+                    f"below {STEPS_PER_RESONANCE}: use h <= {1.0 / (STEPS_PER_RESONANCE * fr[j]):.3g} s "
+                    f"(multiply simulation.substeps by at least {int(np.ceil(h * fr[j] * STEPS_PER_RESONANCE - 1e-9))})")
+        # the two-mass step samples the lag's output at RK4's stages; the rigid one applies its exact mean
+        wh = np.where(np.isfinite(self.omega), self.omega * h, 0.0) if self.transmission is not None else 0.0 * h
+        if np.any(wh > MAX_CURRENT_LOOP_STEP):
+            j = int(np.argmax(wh))
+            raise ValueError(
+                f"Plant.current_loop: the bandwidth {self.current_loop.bandwidth[j]:g} Hz at joint {j} gives "
+                f"ω_c h = {wh[j]:.3g} with the plant step h = {h:g} s, above {MAX_CURRENT_LOOP_STEP:g}: "
+                f"multiply simulation.substeps by at least {int(np.ceil(wh[j] / MAX_CURRENT_LOOP_STEP - 1e-9))}")
+        self._checked_h = h
+
+    # ------------------------------------------------------------ step
+    def step(self, state: DriveState, tau: np.ndarray, h: float, integrator: str = "rk4"):
+        """Advance by ``h`` under ``tau`` = D(u_k) − F_d (the net force the loop passes): the motor gets the
+        delayed, lagged command, the load the disturbance F_d = D(u_k) − tau. Returns (state, friction at the
+        step's start)."""
+        self._check_step(h)
+        disturbance = self._applied - tau
+        friction = None
+        torque = state.torque
+        state = DriveState(state.q, state.v, state.z, state.stuck.copy(), state.direction.copy(), torque,
+                           state.q_motor, state.v_motor)
+        for s, cmd in self._segments(h):
+            w = self.omega
+            decay = np.exp(-w * s)  # exact first-order response to a constant command over the segment
+            if self.transmission is None:
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    mean = np.where(np.isinf(w), cmd, cmd + (torque - cmd) * np.where(w * s > 0, (1.0 - decay)
+                                                                                     / (w * s), 1.0))
+                inner, f = self.rigid.step(state, mean - disturbance, s, integrator)
+                state.q, state.v, state.z, state.stuck, state.direction = (inner.q, inner.v, inner.z, inner.stuck,
+                                                                           inner.direction)
+            else:
+                f = self._two_mass_segment(state, cmd, torque, disturbance, s, integrator)
+            if friction is None:
+                friction = f
+            torque = cmd + (torque - cmd) * decay
+            state.torque = torque
+        self._elapsed += h
+        return state, friction
+
+    def spring(self, delta: np.ndarray, delta_dot: np.ndarray) -> np.ndarray:
+        """f = k bl(δ) + c δ̇ in contact, the force on the load (its reaction on the motor), shape (n,)."""
+        tr = self.transmission
+        half = self.half
+        contact = (delta > half) | (delta < -half) | (half == 0.0)
+        return tr.stiffness * _backlash(delta, half) + np.where(contact, tr.damping * delta_dot, 0.0)
+
+    def _two_mass_segment(self, state: DriveState, cmd, torque0, disturbance, s: float, integrator: str):
+        n = self.n
+        model, data = self.model, self.data
+        jm = self.motor_inertia
+        w = self.omega
+        fr = self.friction
+        aba = pin.aba
+        spring = self.spring
+        # stick resolution at the segment's start, joint by joint (the motors are decoupled)
+        f_spring = spring(state.q_motor - state.q, state.v_motor - state.v)
+        if self.tustin:
+            hold = torque0 - f_spring
+            release = state.stuck & (np.abs(hold) > fr.static)
+            state.direction = np.where(release, np.sign(hold), state.direction)
+            state.stuck = state.stuck & ~release
+            friction = np.where(state.stuck, hold,
+                                tustin_sliding(state.v_motor, state.direction, fr.coulomb, self.span, fr.viscous,
+                                               fr.stribeck_velocity))
+        else:
+            friction = np.zeros(n)
+        stuck, direction = state.stuck.copy(), state.direction.copy()
+        moving = (~stuck).astype(float)
+        tustin = self.tustin
+        lagged = np.isfinite(w)
+        w = np.where(lagged, w, 0.0)
+        step0 = np.where(lagged, torque0 - cmd, 0.0)  # an ideal loop (ω_c = inf) follows the command at once
+
+        def deriv(x, vx, z):
+            ql, qm = x[:n], x[n:]
+            vl, vm = vx[:n], vx[n:] * moving
+            tau_m = cmd + step0 * np.exp(-w * z[0])
+            f = spring(qm - ql, vm - vl)
+            f_m = tustin_sliding(vm, direction, fr.coulomb, self.span, fr.viscous, fr.stribeck_velocity) \
+                if tustin else 0.0
+            am = (tau_m - f - f_m) / jm * moving
+            al = aba(model, data, ql, vl, f - disturbance)
+            return np.concatenate((al, am)), np.ones(1)
+
+        x = np.concatenate((state.q, state.q_motor))
+        vx = np.concatenate((state.v, state.v_motor * moving))
+        x, vx, _ = INTEGRATORS[integrator](x, vx, np.zeros(1), s, deriv)
+        vm = np.where(stuck, 0.0, vx[n:])
+        if tustin:  # the step-end rule: a motor whose velocity crossed zero stops there
+            crossed = ~stuck & (direction * vm <= 0.0)
+            vm = np.where(crossed, 0.0, vm)
+            state.stuck = stuck | crossed
+            state.direction = np.where(crossed, 0.0, direction)
+        else:
+            state.direction = np.sign(vm)
+        state.q, state.v, state.q_motor, state.v_motor = x[:n], vx[:n], x[n:], vm
+        return friction
