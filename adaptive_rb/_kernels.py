@@ -27,10 +27,10 @@ except ImportError:  # pragma: no cover
 
 AVAILABLE = numba is not None
 
-__all__ = ["AVAILABLE", "LOG_FIELDS", "DENSE_MAX_JOINTS", "N_EVENT", "E_JOINT", "tustin_sliding",
+__all__ = ["AVAILABLE", "entry", "LOG_FIELDS", "DENSE_MAX_JOINTS", "N_EVENT", "E_JOINT", "tustin_sliding",
            "max_events", "crossing_start", "crossing_next", "constrained_solve", "pack_plant", "sense", "actuate",
            "begin_step", "resolve_sticking", "constrained_stage", "euler_end", "rk4_stage", "rk4_end",
-           "commit_event", "end_step"]
+           "commit_event", "end_step", "step_start", "euler_finish", "rk4_finish"]
 
 #: The per-step logs of a SimResult, in the order of the log block ``L``.
 LOG_FIELDS = ("q", "v", "q_meas", "v_meas", "q_d", "v_d", "a_d", "u", "tau", "friction", "disturbance")
@@ -49,6 +49,19 @@ N_PARAM = 16
 # flags
 F_IDEAL, F_POS_NOISE, F_VEL_NOISE, F_DIFFERENCED, F_SAT, F_DZ, F_TUSTIN = range(7)
 N_FLAGS = 7
+
+
+def entry(fn, *args):
+    """The compiled entry point of kernel ``fn`` for the types of ``args`` (compiled, or loaded from
+    numba's cache, now), or ``fn`` itself without numba.
+
+    Calling it skips the dispatcher's type resolution (about 0.05 µs per argument, most of the cost of
+    a small kernel's call). It does not check what it is given: every later call must pass arguments
+    of exactly these types, arrays with the same dtype, dimensions and C-contiguity.
+    """
+    if not AVAILABLE:  # pragma: no cover
+        return fn
+    return fn.compile(tuple(numba.typeof(a) for a in args))
 
 
 def _tustin(v, direction, coulomb, span, viscous, stribeck):
@@ -592,6 +605,50 @@ def rk4_end(a4, h, W, flags, E, phase):
     return _segment_end(h, W, flags, E, phase, a4)
 
 
+def step_start(k, u, W, P, flags, L, D, drow):
+    """The start of control step ``k`` in one call: F_d = ``D[drow]`` into row D, then
+    :func:`actuate` (τ, net, the log of u, τ, F_d) and :func:`begin_step`; when every joint
+    slides, the friction at the step start is logged at row k too.
+
+    Returns the first joint with a non-finite u (nothing written), −1 when every joint slides
+    (the force of the first ``aba`` call is in row ACC), −2 when a joint is stuck (the caller
+    resolves the holding forces)."""
+    n = W.shape[1]
+    for j in range(n):
+        if not math.isfinite(u[j]):
+            return j
+    for j in range(n):
+        W[W_D, j] = D[drow, j]
+    actuate(k, u, W, P, flags, L)
+    if begin_step(W, P, flags):
+        return -2
+    for j in range(n):
+        L[L_FRICTION, k, j] = W[W_F, j]
+    return -1
+
+
+def _finish_code(t, k, N, W, P, flags, alpha, dt, noise, row, L):
+    """After a step's whole first segment: ``t`` (> 0) when a crossing search starts there, else
+    the end of the step (:func:`end_step`): −1.0, or −2.0 − j when joint j diverged."""
+    if t > 0.0:
+        return t
+    j = end_step(k, N, W, P, flags, alpha, dt, noise, row, L)
+    return -1.0 if j < 0 else -2.0 - j
+
+
+def euler_finish(k, N, a, h, W, P, flags, E, alpha, dt, noise, row, L):
+    """:func:`euler_end` of a step's whole segment (every joint sliding) and, unless a zero crossing
+    is to be located inside it, :func:`end_step`, in one call. Returns the first trial length of the
+    crossing search (> 0; nothing committed), −1.0 when the step is done and step k + 1 sensed, or
+    −2.0 − j when joint j left the finite or physical range."""
+    return _finish_code(euler_end(a, h, W, flags, E, 0), k, N, W, P, flags, alpha, dt, noise, row, L)
+
+
+def rk4_finish(k, N, a4, h, W, P, flags, E, alpha, dt, noise, row, L):
+    """:func:`rk4_end` then, as :func:`euler_finish`, :func:`end_step` unless a crossing search starts."""
+    return _finish_code(rk4_end(a4, h, W, flags, E, 0), k, N, W, P, flags, alpha, dt, noise, row, L)
+
+
 def end_step(k, N, W, P, flags, alpha, dt, noise, row, L):
     """After step ``k``: the first joint whose state is non-finite or far outside its limits
     (−1 if none); otherwise, when k + 1 < N, sense and log the state of step k + 1."""
@@ -623,3 +680,7 @@ if AVAILABLE:
     rk4_stage = _jit(rk4_stage)
     rk4_end = _jit(rk4_end)
     end_step = _jit(end_step)
+    step_start = _jit(step_start)
+    _finish_code = _jit(_finish_code)
+    euler_finish = _jit(euler_finish)
+    rk4_finish = _jit(rk4_finish)

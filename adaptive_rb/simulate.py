@@ -11,7 +11,7 @@ from . import _kernels
 from ._validate import positive_scalar, state_vector
 from .integrators import INTEGRATORS
 from .log import SimResult
-from .nonlinearities import LuGreFriction
+from .nonlinearities import Disturbance, LuGreFriction
 from .plant import Plant, PlantState
 from .reference import Reference, Trajectory
 
@@ -290,6 +290,8 @@ class _Run:
         alpha = _velocity_filter_gain(sensor, control_dt)
         disturb = plant.disturbance
         no_disturbance = disturb.is_zero
+        vectorised = not no_disturbance and _vectorised_disturbance(disturb)  # F_d a block of steps at a time
+        D, block, drow = None, _DISTURBANCE_BLOCK, 0
         zero = np.zeros(n)
         res_all = bool(np.all(sensor.resolution > 0))  # then quantize(q) == round(q / r) * r, without the masks
         res_any = bool(np.any(sensor.resolution > 0))
@@ -345,7 +347,13 @@ class _Run:
             log_qm[k], log_vm[k] = qm, vm
             log_qd[k], log_vd[k], log_ad[k] = ref.q, ref.v, ref.a
             log_u[k], log_tau[k] = u, tau_applied
-            d = zero if no_disturbance else disturb(t)
+            if vectorised:
+                if k % block == 0:
+                    D = _disturbance_block(disturb, k, min(block, N - k), substeps, control_dt, h)
+                drow = (k % block) * substeps
+                d = D[drow]
+            else:
+                d = zero if no_disturbance else disturb(t)
             log_dist[k] = d
             if k == 0:
                 self.start_diagnostics()
@@ -354,7 +362,7 @@ class _Run:
             net = tau_applied - d
             for i in range(substeps):
                 if not no_disturbance and i:
-                    net = tau_applied - disturb(t + i * h)
+                    net = tau_applied - (D[drow + i] if vectorised else disturb(t + i * h))
                 try:
                     state, friction = step(state, net, h, integrator)
                 except np.linalg.LinAlgError:
@@ -409,6 +417,9 @@ class _Run:
         alpha = _velocity_filter_gain(sensor, control_dt)
         disturb = plant.disturbance
         no_disturbance = disturb.is_zero
+        vectorised = not no_disturbance and _vectorised_disturbance(disturb)
+        D = np.zeros((max(substeps, 1), n))  # F_d of the substeps: a block of steps, or this step's
+        block = _DISTURBANCE_BLOCK
         presampled = type(reference).sample is not Trajectory.sample  # a vectorised sample(): all of it at once
         if presampled and N:
             r = reference.sample(self.t_log)
@@ -416,6 +427,14 @@ class _Run:
         update = self.controller.update
         f8 = np.dtype(np.float64)
         bar = self.bar
+        # the kernels of the common step, bound to their argument types (all arrays here are C-contiguous
+        # float64 but flags; u is made so below, aba returns a fresh vector)
+        step_start = K.entry(K.step_start, 0, Wa1, W, P, flags, L, D, 0)
+        euler_finish = K.entry(K.euler_finish, 0, N, Wa1, h, W, P, flags, E, alpha, control_dt, noise, 0, L)
+        rk4_finish = K.entry(K.rk4_finish, 0, N, Wa1, h, W, P, flags, E, alpha, control_dt, noise, 0, L)
+        stage_at = K.entry(K.rk4_stage, 1, Wa1, h, W, P, flags)
+        one = substeps == 1
+        drow = 0
 
         if N:
             sense(0, True, W, P, flags, alpha, control_dt, noise, 0, L)
@@ -428,35 +447,67 @@ class _Run:
                 ref = reference(t)
                 log_qd[k], log_vd[k], log_ad[k] = ref.q, ref.v, ref.a
             u = update(t, log_qm[k], log_vm[k], ref)
-            if type(u) is not np.ndarray or u.dtype != f8:
+            if type(u) is not np.ndarray or u.dtype != f8 or not u.flags.c_contiguous:
                 u = np.asarray(u, dtype=float)
+                if u.ndim:  # the kernels' entry points take C-contiguous vectors (a 0-d u is refused below)
+                    u = np.ascontiguousarray(u)
             if u.shape != (n,):
                 self.bad_command(u, t, k)
-            if not no_disturbance:
-                Wd[:] = disturb(t)
-            if actuate(k, u, W, P, flags, L) >= 0:
+            if vectorised:
+                b = k % block
+                if b == 0:
+                    D = _disturbance_block(disturb, k, min(block, N - k), substeps, control_dt, h)
+                drow = b * substeps
+            elif not no_disturbance:
+                D[0] = disturb(t)
+            code = step_start(k, u, W, P, flags, L, D, drow)
+            if code >= 0:
                 self.bad_command(u, t, k)
             if k == 0:
                 self.start_diagnostics()
             self.log_diagnostics(k)
+            if width and (k + 1) % chunk == 0:  # the draws of the next step's sensing
+                noise = rng.standard_normal((chunk, width))
+            row = (k + 1) % chunk if width else 0
+            pending = 0.0  # > 0: the step's first segment is integrated and a crossing search starts there
+            if one and code == -1:  # the common step: every joint slides, one substep, in two or five calls
+                if euler:
+                    r = euler_finish(k, N, aba(model, data, Wq, Wv, Wacc), h, W, P, flags, E, alpha, control_dt,
+                                     noise, row, L)
+                else:
+                    stage_at(1, aba(model, data, Wq, Wv, Wacc), h, W, P, flags)
+                    stage_at(2, aba(model, data, Wqs, Wv2, Wacc), h, W, P, flags)
+                    stage_at(3, aba(model, data, Wqs, Wv3, Wacc), h, W, P, flags)
+                    r = rk4_finish(k, N, aba(model, data, Wqs, Wv4, Wacc), h, W, P, flags, E, alpha, control_dt,
+                                   noise, row, L)
+                if r == -1.0:
+                    if bar is not None and k % 1000 == 999:
+                        bar.update(1000)
+                    continue
+                if r < -1.0:
+                    self.diverged(k, Wq.copy(), Wv.copy())
+                pending = r
             for i in range(substeps):
                 if i and not no_disturbance:
-                    np.subtract(Wtau, disturb(t + i * h), out=Wnet)
+                    np.subtract(Wtau, D[drow + i] if vectorised else disturb(t + i * h), out=Wnet)
                 # segments between the zero crossings inside the step (Plant._tustin_step)
                 remaining = h
                 for event in range(budget + 1):
                     mode = 0
-                    if begin_step(W, P, flags):  # a joint is stuck: solve the holding forces
-                        mode = resolve_sticking(W, P, mass(model, data, Wq), nle(model, data, Wq, Wv), inverse)
-                        if mode < 0:
-                            self.not_positive_definite(k, Wq)
-                    if i == 0 and event == 0:
-                        log_friction[k] = Wf
-                    if mode == 1:  # every joint held: nothing moves
-                        break
-                    phase = 0 if event < budget else 1
-                    # the whole segment, then trials from its start (stage 1 reused from row A1)
-                    s, a1 = remaining, (aba(model, data, Wq, Wv, Wacc) if mode == 0 else Wa)
+                    if pending > 0.0:  # the whole first segment is done: on to its trials
+                        s, a1, phase, pending = pending, Wa1, 2, 0.0
+                    else:
+                        if begin_step(W, P, flags):  # a joint is stuck: solve the holding forces
+                            mode = resolve_sticking(W, P, mass(model, data, Wq), nle(model, data, Wq, Wv), inverse)
+                            if mode < 0:
+                                self.not_positive_definite(k, Wq)
+                        if i == 0 and event == 0:
+                            log_friction[k] = Wf
+                        if mode == 1:  # every joint held: nothing moves
+                            break
+                        phase = 0 if event < budget else 1
+                        # the whole segment, then trials from its start (stage 1 reused from row A1)
+                        s, a1 = remaining, (aba(model, data, Wq, Wv, Wacc) if mode == 0 else Wa)
                     while True:
                         if euler:
                             t_next = euler_end(a1, s, W, flags, E, phase)
@@ -482,13 +533,29 @@ class _Run:
                     if t_next < 0.0:  # committed with the step-end rule
                         break
                     remaining = remaining - s  # a crossing at s: the next segment starts there
-            if width and (k + 1) % chunk == 0:
-                noise = rng.standard_normal((chunk, width))
-            if end_step(k, N, W, P, flags, alpha, control_dt, noise, (k + 1) % chunk if width else 0, L) >= 0:
+            if end_step(k, N, W, P, flags, alpha, control_dt, noise, row, L) >= 0:
                 self.diverged(k, Wq.copy(), Wv.copy())
             if bar is not None and k % 1000 == 999:
                 bar.update(1000)
 
+
+#: Control steps of F_d evaluated at once (:func:`_disturbance_block`).
+_DISTURBANCE_BLOCK = 2048
+
+
+def _vectorised_disturbance(disturb) -> bool:
+    """Whether ``disturb`` is a plain :class:`Disturbance` (no user ``function``) that evaluates on an
+    array of times (every component broadcasts): then both loops take F_d from
+    :func:`_disturbance_block`, a block of steps at a time, rather than one call per step."""
+    return type(disturb) is Disturbance and disturb.function is None
+
+
+def _disturbance_block(disturb, k0: int, steps: int, substeps: int, control_dt: float, h: float) -> np.ndarray:
+    """F_d at t = k T + i h for the steps k0 ≤ k < k0 + steps and substeps i, row (k − k0)·substeps + i,
+    shape (steps·substeps, n): the same expressions as ``disturb(t)`` (times as the loops form them)."""
+    k = np.arange(k0, k0 + steps) * control_dt
+    t = k[:, None] + np.arange(substeps) * h if substeps > 1 else k[:, None]
+    return np.ascontiguousarray(disturb(t.reshape(-1, 1)), dtype=float)
 
 def _velocity_filter_gain(sensor, control_dt: float) -> float:
     """α of the differenced-velocity low-pass v_f ← v_f + α (raw − v_f)."""
