@@ -196,6 +196,21 @@ class _Run:
                 val = np.asarray(val, dtype=float)
                 self.diags[key] = np.full((N,) + val.shape, np.nan)
 
+    def diagnostics_logger(self):
+        """``log(k)``: :meth:`log_diagnostics`, unrolled for a controller that packs its diagnostics in
+        three arrays (after :meth:`start_diagnostics`)."""
+        if self.packed_logs is not None and len(self.packed_logs) == 3:
+            packed = self.packed_fn
+            b0, b1, b2 = self.packed_logs
+
+            def log(k):
+                a0, a1, a2 = packed()
+                b0[k] = a0
+                b1[k] = a1
+                b2[k] = a2
+            return log
+        return self.log_diagnostics
+
     def log_diagnostics(self, k: int) -> None:
         if self.packed_logs is not None:
             for buf, a in zip(self.packed_logs, self.packed_fn()):
@@ -438,15 +453,16 @@ class _Run:
 
         if N:
             sense(0, True, W, P, flags, alpha, control_dt, noise, 0, L)
-        for k in range(N):
+        new = tuple.__new__  # Reference(q, v, a) without NamedTuple's Python-level __new__
+        for k, (qm, vm, qd, vd, ad) in enumerate(zip(log_qm, log_vm, log_qd, log_vd, log_ad)):
             self.k = k
             t = k * control_dt
             if presampled:
-                ref = Reference(log_qd[k], log_vd[k], log_ad[k])
+                ref = new(Reference, (qd, vd, ad))
             else:
                 ref = reference(t)
-                log_qd[k], log_vd[k], log_ad[k] = ref.q, ref.v, ref.a
-            u = update(t, log_qm[k], log_vm[k], ref)
+                qd[:], vd[:], ad[:] = ref.q, ref.v, ref.a
+            u = update(t, qm, vm, ref)
             if type(u) is not np.ndarray or u.dtype != f8 or not u.flags.c_contiguous:
                 u = np.asarray(u, dtype=float)
                 if u.ndim:  # the kernels' entry points take C-contiguous vectors (a 0-d u is refused below)
@@ -465,7 +481,8 @@ class _Run:
                 self.bad_command(u, t, k)
             if k == 0:
                 self.start_diagnostics()
-            self.log_diagnostics(k)
+                log_diagnostics = self.diagnostics_logger()
+            log_diagnostics(k)
             if width and (k + 1) % chunk == 0:  # the draws of the next step's sensing
                 noise = rng.standard_normal((chunk, width))
             row = (k + 1) % chunk if width else 0
