@@ -118,6 +118,10 @@ class PlantDraws:
 
         preset = _preset(preset)
         nominal = preset.build_plant()
+        if nominal.unmodelled:  # the batch has no delay, current loop or transmission: refuse, never drop them
+            raise ValueError(f"preset {str(preset.path)!r}: plant.delay, plant.current_loop and plant.transmission "
+                             f"are not supported by the batched Monte-Carlo study; unset them (adaptive-rb "
+                             f"margins studies them)")
         R = self.runs
         fr = nominal.friction
         kw: dict[str, Any] = {}

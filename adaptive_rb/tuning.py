@@ -324,6 +324,9 @@ def _simulate(preset: Preset, name: str, tables: list[dict], draws: PlantDraws, 
     from .batch import simulate_batch
 
     nominal = preset.build_plant()
+    if nominal.unmodelled:  # the batch has no delay, current loop or transmission: refuse, never drop them
+        raise ValueError(f"preset {str(preset.path)!r}: plant.delay, plant.current_loop and plant.transmission are "
+                         f"not supported by batched tuning; unset them")
     out: list[dict | None] = [None] * len(tables)
     ctrls, where = [], []
     for i, table in enumerate(tables):
