@@ -202,3 +202,23 @@ def test_preset_keys_build_the_effects_and_name_the_key():
                                                 "plant.transmission.backlash": -1e-6})
     with pytest.raises(ValueError, match=r"robots/xy_table.toml.*resonance .*simulation.substeps"):
         load_preset("xy_table").with_overrides({"plant.transmission.stiffness": 2e7})
+
+
+def test_margins_bisection_brackets_the_threshold_and_refuses_bad_input():
+    from adaptive_rb.margins import _bisect, margins
+
+    calls = []
+
+    def passes(d):
+        calls.append(d)
+        return d <= 3.3e-3
+    lo, hi = _bisect(passes, 0.0, 0.02, 8, log=False)
+    assert lo <= 3.3e-3 < hi and hi - lo == pytest.approx(0.02 / 256) and len(calls) == 8
+    fail, good = _bisect(lambda f: f < 47.0, 2.0, 1000.0, 8, log=True)  # "passes" = fails below 47 Hz
+    assert fail < 47.0 <= good and good / fail == pytest.approx(500 ** (1 / 256))
+    with pytest.raises(ValueError, match=r"unknown controller 'pdd'; did you mean 'pd'"):
+        margins("xy_table", ["pdd"])
+    with pytest.raises(ValueError, match=r"min_resonance < max_resonance"):
+        margins("xy_table", ["pd"], min_resonance=100.0, max_resonance=10.0)
+    with pytest.raises(ValueError, match=r"the margins study adds them itself"):
+        margins("xy_table", ["pd"], overrides=["plant.delay.time=1e-3"])
