@@ -400,9 +400,8 @@ class Trial:
         return math.isfinite(self.score) and self.ratio <= 1.0
 
     def to_dict(self) -> dict:
-        from .experiments import _jsonable
-
-        return _jsonable({k: getattr(self, k) for k in ("number", "params", "table", "rms_error", "chattering",
+        """JSON-ready (NaN and inf, inside arrays too, as None)."""
+        return _clean({k: getattr(self, k) for k in ("number", "params", "table", "rms_error", "chattering",
                                                         "control_effort", "score", "achieved", "ratio", "diverged",
                                                         "funnel_violations", "error")})
 
@@ -476,10 +475,8 @@ class TuningResult:
 
     def summary(self) -> dict:
         """JSON-ready: budget, achieved, status, the tuned table, and every trial's (RMS, chattering) per joint."""
-        from .experiments import _jsonable
-
         b = self.best
-        return _jsonable({
+        return _clean({
             "preset": self.preset, "controller": self.controller, "joint_names": self.joint_names,
             "budget": None if self.budget is None else {"kind": self.budget.kind, "value": list(self.budget.value)},
             "achieved": b.achieved, "achieved_ratio": b.ratio, "status": self.status, "score": b.score,
@@ -509,6 +506,19 @@ class TuningResult:
         ref = None if d.get("reference") is None else Trial.from_dict(d["reference"])
         return cls(d["preset"], d["controller"], list(d["joint_names"]), budget, dict(d["settings"]), trials,
                    trials[int(d["best"])], d["status"], ref, 0, True, d.get("key", ""))
+
+
+def _clean(obj):
+    """``_jsonable`` that also turns the NaN and inf inside arrays into None (strict JSON)."""
+    from .experiments import _jsonable
+
+    if isinstance(obj, np.ndarray):
+        obj = obj.tolist()
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return _jsonable(obj)
 
 
 def _worst(a: np.ndarray) -> list | None:

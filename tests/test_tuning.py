@@ -176,3 +176,17 @@ def test_written_toml_loads_back_as_a_preset_table(arm, tmp_path):
     np.testing.assert_allclose(gain, b.feedback.feedback_gain)
     assert not math.isclose(float(gain[0]), 20.0)  # the preset's SI Γ (20) is not what runs: the knobs are
     np.testing.assert_allclose(a.surface.slope, table["bandwidth"])
+
+
+def test_a_diverged_trial_round_trips_through_strict_json():
+    """NaN metrics of a diverged run (inside arrays) are cached as null and read back as NaN / inf."""
+    import json
+
+    from adaptive_rb.tuning import Trial
+
+    t = Trial(5, {"bandwidth": 20.0}, {"bandwidth": 20.0}, np.array([[np.nan, 1e-3]]), np.zeros((1, 2)),
+              np.zeros((1, 2)), float("inf"), np.array([np.nan, 2.0]), float("inf"), diverged=1, error="diverged")
+    back = Trial.from_dict(json.loads(json.dumps(t.to_dict(), allow_nan=False)))
+    assert back.score == float("inf") and back.ratio == float("inf") and not back.feasible
+    np.testing.assert_array_equal(back.rms_error, t.rms_error)
+    np.testing.assert_array_equal(back.achieved, t.achieved)
