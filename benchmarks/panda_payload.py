@@ -4,7 +4,8 @@
                                        [--plot docs/panda_payload_compare.png]
 
 Runs every controller of ``robots/panda_payload.toml`` at its preset gains (the model-scaled
-defaults of one budget), and writes per controller the RMS error per joint after the preset's
+defaults of one budget), adaptive and robust_adaptive also at ``robots/panda.toml``'s hand-tuned
+SI gains (unless --no-variants), and writes per controller the RMS error per joint after the preset's
 transient, the worst joint, the chattering (total variation of u per second), and for the
 Slotine–Li laws the estimate of the last body's parameters: the payload estimate θ̂_7 − θ_7,nominal
 against the true payload (mass, centre of mass, inertia), and the mass estimate over time.
@@ -30,6 +31,7 @@ from adaptive_rb.regressor import inertial_parameters  # noqa: E402
 from adaptive_rb.simulate import SimulationDiverged  # noqa: E402
 
 CONTROLLERS = ("pd", "pid", "adaptive", "robust_adaptive", "passivity_adaptive", "passivity_robust_adaptive")
+VARIANTS = ("adaptive", "robust_adaptive")
 
 
 def update_time(preset, repeat: int = 15, number: int = 2000) -> dict:
@@ -69,6 +71,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=None, help="s (default: the preset's, 30)")
     ap.add_argument("--controllers", default=",".join(CONTROLLERS))
+    ap.add_argument("--no-variants", action="store_true", help="skip the panda.toml-gain variants")
     ap.add_argument("--json", default=str(ROOT / "benchmarks" / "panda_payload.json"))
     ap.add_argument("--plot", default=str(ROOT / "docs" / "panda_payload_compare.png"))
     args = ap.parse_args(argv)
@@ -82,12 +85,16 @@ def main(argv=None) -> int:
            "transient": transient, "payload_true": {"mass": pay["mass"], "parameters": true_payload.tolist(),
                                                     "body": robot.joint_names[body]}, "controllers": {}}
     series = {}
-    for name in args.controllers.split(","):
+    runs = [(name, name, {}) for name in args.controllers.split(",")]
+    if not args.no_variants:  # the sliding laws also at the Panda preset's hand-tuned SI gains
+        panda = load_preset("panda")
+        runs += [(f"{name} (panda.toml gains)", name, panda.gains(name)) for name in VARIANTS]
+    for name, controller, gains in runs:
         t0 = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             try:
-                res = preset.simulate(name, duration=args.duration, progress=False)
+                res = preset.simulate(controller, duration=args.duration, progress=False, **gains)
             except SimulationDiverged as exc:
                 out["controllers"][name] = {"diverged": str(exc)}
                 print(f"{name:28s} diverged: {exc}", file=sys.stderr)
@@ -107,9 +114,10 @@ def main(argv=None) -> int:
             com_hat = payload_hat[1:4] / payload_hat[0]
             row["payload_com_estimate"] = com_hat.tolist()
             series[name] = (res.t, est[:, 0] - nominal[0])
+        row["controller"], row["gains"] = controller, "panda.toml" if gains else "model-scaled (panda_payload.toml)"
         out["controllers"][name] = row
         extra = f", payload mass {row['payload_mass_estimate']:.3f} kg" if "payload_estimate" in row else ""
-        print(f"{name:28s} worst RMS {1e3 * row['worst_rms']:8.4f} mrad (joint {row['worst_joint'] + 1}), "
+        print(f"{name:40s} worst RMS {1e3 * row['worst_rms']:8.4f} mrad (joint {row['worst_joint'] + 1}), "
               f"chattering max {row['chattering_max']:8.1f} N·m/s{extra}  [{row['wall_s']:.0f} s]", file=sys.stderr)
     out["update_time"] = update_time(preset)
     t = out["update_time"]
