@@ -380,6 +380,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_montecarlo(sub)
     from .tuning import add_subparser as add_tune  # adaptive-rb tune PRESET|ROBOT --controller NAME ...
     add_tune(sub)
+    from .margins import add_subparser as add_margins  # adaptive-rb margins PRESET|ROBOT ...
+    add_margins(sub)
     return parser
 
 
