@@ -9,7 +9,8 @@ import pytest
 
 import adaptive_rb as ar
 from adaptive_rb.controllers import make_controller
-from adaptive_rb.metrics import chattering, funnel_violations, rms_error
+from adaptive_rb.experiments import default_controllers
+from adaptive_rb.metrics import chattering, degradations, funnel_violations, rms_error
 from adaptive_rb.model import chain_urdf
 
 DURATION, TRANSIENT = 10.0, 2.0
@@ -33,18 +34,24 @@ def rms(preset_name, controller, **kw):
 
 
 # ----------------------------------------------------------------- bounds
-# RMS bounds per joint, m (XY table) or rad (arm). Measured (10 s): XY table, µm:
-# pd 35/33, pid 2.0/2.2, model_based 0.8/2.0, sliding_mode 3.7/4.5, adaptive_no_comp
-# 194/149, adaptive 5.9/4.9, robust_adaptive 5.0/4.0. Arm, mrad: pd 14.5/5.1, pid
-# 0.18/0.25, model_based 0.008/0.021, sliding_mode 0.34/0.75, adaptive_no_comp 2.1/2.0,
-# adaptive 1.17/0.59, robust_adaptive 0.54/0.39. Each bound is 1.5× the larger joint's
-# figure: tight enough that a sign error, a lost module or a halved gain fails it.
+# RMS bounds per joint, m (XY table) or rad (arm). Measured (10 s, stick–slip reversals
+# located inside the step): XY table, µm: pd 35/33, pid 2.0/2.2, model_based 0.8/2.0,
+# sliding_mode 9.0/8.1, adaptive_no_comp 194/149, adaptive 5.8/4.8, robust_adaptive 5.0/3.9.
+# Arm, mrad: pd 14.5/5.1, pid 0.19/0.26, model_based 0.008/0.019, sliding_mode 0.46/1.08,
+# adaptive_no_comp 2.1/2.0, adaptive 1.17/0.59, robust_adaptive 0.71/0.45 (ρ̂(0) = [10, 1.6];
+# 0.54/0.39 with the earlier [20, 3.2], whose elbow leaves the funnel at 9.2 s, see the preset).
+# Each bound is 1.5× the larger joint's figure: tight enough that a sign error, a lost module
+# or a halved gain fails it. The sign sliding modes' figures are converged in the step size
+# (1, 4, 16 substeps: XY 9.04/8.12, 9.24/8.08, 9.15/8.12 µm; arm 0.46/1.08, 0.47/1.10,
+# 0.46/1.09 mrad) and their bounds are 1.5× the 16-substep figure. The first-order reversals
+# before gave 3.7/4.5 µm and 0.34/0.75 mrad at 1 substep, a step-size artefact: the same code
+# gave 9.0 µm (X) and 0.46/1.08 mrad at 16 substeps.
 BOUNDS = {
     ("xy_table", "pd"): 53e-6, ("xy_table", "pid"): 3.4e-6, ("xy_table", "model_based"): 3.0e-6,
-    ("xy_table", "sliding_mode"): 6.8e-6, ("xy_table", "adaptive_no_comp"): 291e-6,
+    ("xy_table", "sliding_mode"): 13.7e-6, ("xy_table", "adaptive_no_comp"): 291e-6,
     ("xy_table", "adaptive"): 9.5e-6, ("xy_table", "robust_adaptive"): 7.5e-6,
     ("two_link_arm", "pd"): 22e-3, ("two_link_arm", "pid"): 0.38e-3, ("two_link_arm", "model_based"): 0.033e-3,
-    ("two_link_arm", "sliding_mode"): 1.1e-3, ("two_link_arm", "adaptive_no_comp"): 3.2e-3,
+    ("two_link_arm", "sliding_mode"): 1.6e-3, ("two_link_arm", "adaptive_no_comp"): 3.2e-3,
     ("two_link_arm", "adaptive"): 1.8e-3, ("two_link_arm", "robust_adaptive"): 0.81e-3,
 }
 
@@ -109,6 +116,38 @@ def test_s_stays_inside_a_feasible_funnel(preset_name):
     s, F = res.diagnostics["s"], res.diagnostics["funnel_boundary"]
     late = res.t >= TRANSIENT
     assert np.all(np.abs(s[late]) < F[late])
+
+
+# Healthy after the transient (adaptive_rb.metrics.degradations, what `adaptive-rb compare` reports
+# as "degraded"): never outside the funnel, at the saturation limit on at most 1 % of the steps,
+# |u| within the URDF effort limits. Not listed, degraded by design: sign sliding mode on the arm
+# (shoulder at ±10 N·m on 21 % of the steps: the exact sign of K = 8 N·m over 5.7 N·m of gravity) and
+# adaptive_no_comp on the arm (past 12 s, outside these runs, K̂ grows into a relay at the limits:
+# without the compensators it is the bound term that must carry friction and deadzone).
+HEALTHY = [("xy_table", c) for c in ("pd", "pid", "model_based", "sliding_mode", "adaptive_no_comp", "adaptive",
+                                     "robust_adaptive")] + \
+          [("two_link_arm", c) for c in ("pd", "pid", "model_based", "adaptive", "robust_adaptive")]
+
+
+@pytest.mark.parametrize("preset_name, controller", HEALTHY)
+def test_runs_are_healthy_after_the_transient(preset_name, controller):
+    """The arm's robust adaptive law with its earlier ρ̂(0) = [20, 3.2] (centre gain 0.6 m/T) fails
+    this: its elbow oscillates at ~110 Hz from the 3.9 s reversal on and both commands saturate."""
+    res = run(preset_name, controller)
+    plant = ar.load_preset(preset_name).build_plant()
+    reasons = degradations(res, TRANSIENT, saturation=plant.saturation.limit, effort=plant.robot.limits.effort)
+    assert reasons == []
+
+
+@pytest.mark.parametrize("preset_name", ["xy_table", "two_link_arm", "panda", "ur5"])
+def test_every_default_controller_of_a_preset_builds(preset_name):
+    """What `adaptive-rb compare PRESET` runs must build, adaptive_gain_matched (Γ + ρ̂(0)/ε_∞) included:
+    on the UR5's last wrist joint (m = 0.049 kg·m²) Γ = 100 N·m·s/rad made it Γ T/m = 2.25, past the
+    sampled loop's limit of 2, and compare stopped there."""
+    p = ar.load_preset(preset_name)
+    plant = p.build_plant()
+    for name in default_controllers(p):
+        assert p.build_controller(name, plant=plant).n_joints == plant.robot.nv, name
 
 
 def test_leaving_an_infeasible_funnel_never_gives_nan():
