@@ -35,6 +35,9 @@ BASE_FREQUENCY, FREQUENCY_STEP = 0.5, 0.13   # ω_k = 0.5 (1 + 0.13 k) rad/s
 PLACEHOLDER_RATIO = 1e3      # effort limits this far above the model's own torque scale are placeholders
 ARMATURE_TIME2 = 1e-3        # armature = effort · 1e-3 s² (a drive that accelerates its rotor at 1000 rad/s²)
 DURATION, TRANSIENT = 10.0, 2.0
+TORQUE_BUDGET = 0.8          # max over the reference of the whole torque it needs / effort_i (20 % left to feedback)
+TRACKING_BUDGET = 0.02       # the slowest closed-loop mode's predicted lag error / amplitude at the highest ω
+FREQUENCY_FLOOR = 0.1        # the frequencies are lowered at most to this fraction of ω_k
 
 
 @dataclass(frozen=True)
@@ -57,6 +60,15 @@ class Defaults:
     torque_ratio : float
         The same with the whole torque the reference needs (RNEA with the armature, plus
         static friction, viscous friction and the deadzone).
+    frequency_scale : float
+        k ≤ 1: the reference's frequencies are k ω_k (1: as the rule gives them; lowered by the
+        torque budget or the tracking rule).
+    amplitude_scale : float
+        ≤ 1: the amplitudes after the torque budget (1 unless lowering the frequencies to
+        the floor was not enough).
+    predicted_lag : float
+        ρ, the predicted lag error of the model-scaled loop's slowest mode over the amplitude,
+        at the reference's highest frequency (Notes of :func:`default_preset`).
     """
 
     data: dict
@@ -66,6 +78,9 @@ class Defaults:
     gravity_ratio: float
     torque_ratio: float
     effort_scale: np.ndarray = field(repr=False)
+    frequency_scale: float = 1.0
+    amplitude_scale: float = 1.0
+    predicted_lag: float = 0.0
 
     def toml(self) -> str:
         """The preset as commented TOML (:func:`preset_toml` with these notes and comments)."""
@@ -112,6 +127,23 @@ def default_preset(source: str | os.PathLike, lock_joints: Sequence[str] | None 
       10 s and 256 seeded points of the box offset ± A; if none does, the one with the lowest
       max |G_i|/τ_i among those and 64 seeded postures. A robot whose best posture needs more
       than its effort limits is an error.
+    - Torque budget: the whole torque the reference needs, max_t |RNEA_i(q_d, q̇_d, q̈_d)| (with
+      the armature) + static + viscous friction + the deadzone's right width, stays within 80 %
+      of τ_i (20 % is left to feedback). Above it, every frequency is multiplied by the largest
+      k ∈ [0.1, 1] that meets it (inertia and Coriolis scale as k², viscous friction as k); if
+      k = 0.1 is not enough, the amplitudes are lowered too. When the same postures at rest
+      (gravity, static friction, deadzone) already exceed the budget, slowing cannot help:
+      the reference is kept and the notes say so (talos_arm: URDF friction 1.5 N·m static on a
+      3 N·m wrist).
+    - Tracking rule: with the model-scaled gains (Γ = 0.3 m/T, Λ = 0.02/T,
+      :mod:`adaptive_rb.scaling`) the sliding loop's slowest mode has rate r = 0.3 μ/T, μ =
+      min_q λ_min(M(q)⁻¹ diag(m)) (:attr:`~adaptive_rb.scaling.ModelScale.mode_ratio`), and a
+      sinusoid of frequency ω in that mode lags by e/A = ρ(ω) = ω² / (√(ω² + Λ²) √(ω² + r²))
+      (M ë + (MΛ + Γ) ė + ΓΛ e = −M q̈_d with feedback alone). When ρ at the highest frequency
+      exceeds 2 %, the frequencies are lowered until it does not (at most to 0.1 ω_k; below that
+      the notes state that the robot is outside what per-joint control can track at 2 %). A
+      strongly coupled chain is where this binds: a planar 30-link chain has μ = 3e-4
+      (cond M ≈ 2800), r = 0.09/s.
     - Friction (Tustin): Coulomb = URDF ``<dynamics friction>`` where non-zero (Pinocchio's
       ``model.friction``; a zero reads as absent), else 1 % of τ_i; static = 1.5 × Coulomb;
       viscous = URDF ``<dynamics damping>`` where non-zero, else 0.5 % of τ_i per rad/s
@@ -346,15 +378,70 @@ def derive_defaults(source: str | os.PathLike, lock_joints: Sequence[str] | None
     m.armature = np.array(data["robot"]["armature"])
     d = m.createData()
     t = np.linspace(0.0, DURATION, 401)[:, None]
-    qs, vs, accs = offset + amp * np.sin(omega * t), amp * omega * np.cos(omega * t), -amp * omega ** 2 * np.sin(
-        omega * t)
-    need = np.max([np.abs(pin.rnea(m, d, q, v, a)) + np.array(friction["static"]) + np.array(friction["viscous"])
-                   * np.abs(v) + np.array(deadzone["right"]) for q, v, a in zip(qs, vs, accs)], axis=0)
-    torque_ratio = float(np.max(need / effort))
+    static, viscous, width = (np.array(friction["static"]), np.array(friction["viscous"]),
+                              np.array(deadzone["right"]))
+
+    def need(offset, amp, k):
+        """max_t of the torque / effort along offset + amp sin(ω t) with q̇, q̈ scaled by k, k² (postures at ω)."""
+        qs, vs, accs = (offset + amp * np.sin(omega * t), k * amp * omega * np.cos(omega * t),
+                        -k * k * amp * omega ** 2 * np.sin(omega * t))
+        return float(np.max([(np.abs(pin.rnea(m, d, q, v, a)) + static + viscous * np.abs(v) + width) / effort
+                             for q, v, a in zip(qs, vs, accs)]))
+
+    def largest(ok, lo, hi=1.0):
+        """The largest x in [lo, hi] with ok(x) (ok monotone, decreasing in x); lo if none."""
+        if ok(hi):
+            return hi
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+        return lo
+
+    k_freq, k_amp = 1.0, 1.0
+    first, rest = need(offset, amp, 1.0), need(offset, amp, 0.0)
+    if first > TORQUE_BUDGET and rest > TORQUE_BUDGET:
+        notes.append(f"The default reference needs {first:.2f} of the effort (budget {TORQUE_BUDGET}), but at rest on "
+                     f"the same postures (gravity, static friction, deadzone) already {rest:.2f}: slowing it cannot "
+                     f"help, the frequencies are kept; check the saturation margin.")
+    elif first > TORQUE_BUDGET:
+        k_freq = largest(lambda k: need(offset, amp, k) <= TORQUE_BUDGET, FREQUENCY_FLOOR)
+        if need(offset, amp, k_freq) > TORQUE_BUDGET:
+            k_amp = largest(lambda a: need(offset, a * amp, k_freq) <= TORQUE_BUDGET, 0.0)
+        notes.append(f"The default reference needs {first:.2f} of the effort (budget {TORQUE_BUDGET}): frequencies "
+                     f"x {k_freq:.3g}" + (f", amplitudes x {k_amp:.3g}" if k_amp < 1 else "") + ".")
+    # the slowest mode of the model-scaled sliding loop against the reference's highest frequency
+    from .reference import Sinusoid
+    from .scaling import model_scale, slowest_mode_lag
+
+    T = float(data["simulation"]["control_dt"])
+    amp_k = np.array(_floor_sig(k_amp * amp)) if k_amp < 1 else amp
+    scale = model_scale(Robot(m, robot.name), T, reference=Sinusoid(amp_k, k_freq * omega, offset=offset))
+    rate = slowest_mode_lag(scale, 0.0)[1]
+
+    def lag(k):
+        return slowest_mode_lag(scale, k * float(np.max(omega)))[0]
+
+    rho = lag(k_freq)
+    if rho > TRACKING_BUDGET:
+        k_track = largest(lambda k: lag(k) <= TRACKING_BUDGET, FREQUENCY_FLOOR * k_freq, k_freq)
+        notes.append(f"The model-scaled loop's slowest mode (mu = {scale.mode_ratio:.3g}, rate {rate:.3g}/s) would "
+                     f"lag the reference by {rho:.1%} of its amplitude (budget {TRACKING_BUDGET:.0%}): frequencies "
+                     f"x {k_track / k_freq:.3g} more.")
+        k_freq, rho = k_track, lag(k_track)
+        if rho > TRACKING_BUDGET * (1 + 1e-9):
+            notes.append(f"Outside what per-joint control can track: even at {FREQUENCY_FLOOR} of the frequencies "
+                         f"the slowest mode lags by {rho:.1%} of the amplitude.")
+    if k_freq < 1 or k_amp < 1:
+        omega = np.array(_floor_sig(k_freq * omega, 4))
+        amp = amp_k
+        data["reference"]["amplitude"] = [float(x) for x in amp]
+        data["reference"]["frequency"] = [float(x) for x in omega]
+        rho = lag(1.0)  # at the written frequencies (ω now holds them)
+    torque_ratio = need(offset, amp, 1.0)
     notes.append(f"Torque the reference needs (RNEA + static + viscous friction + deadzone) / effort: "
-                 f"max {torque_ratio:.2f}.")
+                 f"max {torque_ratio:.2f}; the slowest mode's predicted lag {rho:.2%} of the amplitude.")
     comments = _comments(robot, urdf_friction > 0, urdf_damping > 0, has_armature, has_limit, unit, per_s)
-    return Defaults(data, notes, comments, label, g_ratio, torque_ratio, effort)
+    return Defaults(data, notes, comments, label, g_ratio, torque_ratio, effort, k_freq, k_amp, rho)
 
 
 def _names(robot: Robot, mask) -> list[str]:

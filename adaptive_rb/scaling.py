@@ -104,7 +104,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["ModelScale", "model_scale", "scaled_gains", "check_rates", "KNOBS", "knob_keys", "rate_limit_ratio",
-           "drift_leakage"]
+           "drift_leakage", "slowest_mode_lag"]
 
 #: Dimensionless / bandwidth knobs: key -> (default, unit, meaning). A default None is
 #: computed from T (bandwidth) at scaling time.
@@ -138,16 +138,18 @@ SCALED_KEYS = {
     "model_based": ("slope", "feedback_gain", "boundary_layer"),
     "sliding_mode": ("slope", "feedback_gain", "switching_gain", "boundary_layer"),
     "adaptive_no_comp": ("slope", "feedback_gain", "boundary_layer", "bound_adaptation_rate", "bound_leakage",
-                         "finite_time_gain"),
+                         "finite_time_gain", "bound_limit"),
 }
 SCALED_KEYS["adaptive"] = SCALED_KEYS["adaptive_no_comp"] + (
-    "friction_adaptation_rate", "friction_leakage", "deadzone_adaptation_rate", "deadzone_leakage")
+    "friction_adaptation_rate", "friction_leakage", "deadzone_adaptation_rate", "deadzone_leakage", "deadzone_limit")
 SCALED_KEYS["robust_adaptive"] = SCALED_KEYS["adaptive"] + (
     "funnel_final", "funnel_decay_rate", "funnel_adaptation_rate", "funnel_leakage", "funnel_initial_gain",
     "funnel_gap_floor")
 
 _SAMPLES = 64
 _KAPPA_DELTA = 0.3  # the robust terms' tanh(s/δ) at the demand D has slope ≤ 0.3 m/T
+BOUND_CAP = 0.5     # K̄_j ψ̄_j = 0.5 min(D, effort): the four columns together at most 2 min(D, effort)
+DEADZONE_CAP = 0.1  # d̄ = 0.1 × the effort limit (a drive datasheet's deadzone is a few % of its rating)
 _REFERENCE_HORIZON = 20.0  # s of the reference sampled for postures and speeds
 _REFERENCE_POINTS = 400
 
@@ -185,6 +187,10 @@ class ModelScale:
         max |τ_d,i| = max |RNEA_i(q_d, q̇_d, q̈_d)| along the reference (Pinocchio's inverse
         dynamics: gravity, inertia and the coupling of every joint's motion), N or N·m; NaN
         without a reference.
+    mode_ratio : float
+        μ = min over the postures of λ_min(M(q)⁻¹ diag(m)), in (0, 1]: the slowest mode of a loop
+        with per-joint gains ∝ m runs μ times slower than a joint of inertia m (1 on a decoupled
+        plant; panda 0.026, a planar 30-link chain 3e-4).
     """
 
     dt: float
@@ -200,6 +206,7 @@ class ModelScale:
     position_noise: np.ndarray
     gravity: np.ndarray
     reference_torque: np.ndarray | None = None
+    mode_ratio: float = 1.0
 
     @property
     def n_joints(self) -> int:
@@ -299,11 +306,15 @@ def model_scale(robot, dt: float, reference=None, sensor=None, *, samples: int =
                          f"(a joint without inertia? give it armature)") from None
     D = 1.0 / np.max([np.diag(X) for X in Minv], axis=0)
     c = max(1.0, max(float(np.max(np.linalg.eigvals(X * D[None, :]).real)) for X in Minv))
+    m = D / c
+    root = np.sqrt(m)
+    mu = min(float(np.min(np.linalg.eigvalsh(root[:, None] * X * root[None, :]))) for X in Minv)
     nu_v, nu_e = _sensor_noise(sensor, n, float(dt))
     lim = robot.limits
     rng_pos = np.array(lim.upper, dtype=float) - np.array(lim.lower, dtype=float)
-    return ModelScale(float(dt), D / c, max_inertia, c, np.array(lim.effort, dtype=float), speed, accel,
-                      np.array(lim.velocity, dtype=float), rng_pos, nu_v, nu_e, gravity, torque)
+    return ModelScale(float(dt), m, max_inertia, c, np.array(lim.effort, dtype=float), speed, accel,
+                      np.array(lim.velocity, dtype=float), rng_pos, nu_v, nu_e, gravity, torque,
+                      min(1.0, max(mu, 0.0)))
 
 
 def rate_limit_ratio(gains: dict[str, Any]) -> float:
@@ -316,6 +327,39 @@ def drift_leakage(scale: ModelScale, psi: np.ndarray, a: np.ndarray) -> np.ndarr
     m = scale.inertia.reshape((-1,) + (1,) * (np.ndim(psi) - 1))
     a = np.asarray(a, dtype=float).reshape(m.shape)
     return psi ** 2 * scale.dt / (2 * m * (2 - a))
+
+
+def slowest_mode_lag(scale: ModelScale, frequency: float, bandwidth: float | None = None,
+                     feedback_ratio: float | None = None) -> tuple[float, float]:
+    """The lag of the model-scaled sliding loop's slowest mode behind a sinusoid, and that mode's rate.
+
+    Parameters
+    ----------
+    scale : ModelScale
+    frequency : float
+        ω of the reference, rad/s.
+    bandwidth, feedback_ratio : float, optional
+        Λ (default 0.02/T) and κ_Γ (default 0.3), as :func:`scaled_gains` uses them.
+
+    Returns
+    -------
+    lag : float
+        ρ = e/A = ω² / (√(ω² + Λ²) √(ω² + r²)), dimensionless.
+    rate : float
+        r = κ_Γ μ / T, 1/s (μ = :attr:`ModelScale.mode_ratio`).
+
+    Notes
+    -----
+    With feedback alone (u = −Γ s, Γ = κ_Γ m/T) the error obeys M ë + (MΛ + Γ) ė + ΓΛ e = −M q̈_d;
+    in the eigen-direction of M⁻¹Γ with the smallest eigenvalue r the transfer from q_d to e is
+    −ω²/((jω + Λ)(jω + r)). The robust and adaptive terms only add gain, so ρ is an upper estimate.
+    """
+    T = scale.dt
+    lam = 0.02 / T if bandwidth is None else float(bandwidth)
+    kappa = KNOBS["feedback_ratio"][0] if feedback_ratio is None else float(feedback_ratio)
+    rate = kappa * scale.mode_ratio / T
+    w = float(frequency)
+    return w * w / (math.hypot(w, lam) * math.hypot(w, rate)), rate
 
 
 def _knob(name: str, key: str, value: Any, n: int, rule, text: str) -> np.ndarray:
@@ -381,7 +425,8 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
                   lambda x: (x > 0) & (x * T <= 0.25), f"> 0 rad/s and <= 0.25/T = {0.25 / T:.6g} rad/s")
         if name == "pd":
             return {"kp": w ** 2 * m, "kd": 2 * w * m, "gravity_compensation": True}
-        return {"kp": 3 * w ** 2 * m, "kd": 3 * w * m, "ki": w ** 3 * m, "gravity_compensation": True}
+        return {"kp": 3 * w ** 2 * m, "kd": 3 * w * m, "ki": scale.mode_ratio * w ** 3 * m,
+                "gravity_compensation": True}
     lam = _knob(name, "bandwidth", k["bandwidth"] if k["bandwidth"] is not None else 0.02 / T, n,
                 lambda x: (x > 0) & (x * T <= 0.1), f"> 0 rad/s and <= 0.1/T = {0.1 / T:.6g} rad/s (Λ T ≪ 1)")
     kg = _knob(name, "feedback_ratio", k["feedback_ratio"], n, lambda x: (x > 0) & (x < 1), "in (0, 1)")
@@ -414,12 +459,16 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
     base = (eta_col * m / T ** 2)[:, None]
     out["bound_adaptation_rate"] = base / psi_K ** 2
     out["bound_leakage"] = 2 * drift_leakage(scale, psi_K, kg)
+    cover = np.minimum(demand, scale.effort)
+    cover = np.where(cover > 0, cover, m * delta / T)  # no demand at all: the relay floor of sliding_mode's K
+    out["bound_limit"] = BOUND_CAP * cover[:, None] / psi_K
     if name == "adaptive_no_comp":
         return out
     out["friction_adaptation_rate"] = base / psi_f ** 2
     out["friction_leakage"] = drift_leakage(scale, psi_f, kg)
     out["deadzone_adaptation_rate"] = np.repeat(base, 2, axis=1)
     out["deadzone_leakage"] = np.repeat(2 * drift_leakage(scale, np.ones((n, 1)), kg), 2, axis=1)
+    out["deadzone_limit"] = np.repeat((DEADZONE_CAP * scale.effort)[:, None], 2, axis=1)  # inf: no effort limit
     if name == "adaptive":
         return out
     kr = _knob(name, "funnel_gain_ratio", k["funnel_gain_ratio"], n, lambda x: x > 0, "> 0")

@@ -109,13 +109,25 @@ def test_deadzone_only_zero_leakage_is_bounded_at_the_scaled_rate_and_drifts_at_
     # measured: 4.1 / 2.5 N at 10 s, approaching from below (the width sum only grows: see scaling Notes)
     assert np.all(d_r.max(axis=0) <= 1.1 * np.array([6.0, 3.0])), d_r.max(axis=0)
     assert np.all(d_r[-1] > 0.5 * np.array([6.0, 3.0])), d_r[-1]
-    # the preset's rate 4e4 with zero leakage: the excess relay drift r = γT/(2m(2 − a)) ≈ 1/s on Y
+    # the preset's rate 4e4 with zero leakage and no upper bound: the excess relay drift r = γT/(2m(2 − a)) ≈ 1/s on Y
     try:
         res = xy_table_run(["deadzone"], dz, 10.0, deadzone_leakage=0.0, deadzone_adaptation_rate=4e4,
-                           scaling="model")
+                           deadzone_limit=np.inf, scaling="model")
     except ar.SimulationDiverged as exc:  # measured: diverges at t = 4.3 s, the Y estimate past 100 N
         res = exc.result
     assert res.diagnostics["deadzone_right"][-1, 1] > 20 * 3.0, res.diagnostics["deadzone_right"][-1]
+
+
+def test_the_scaled_deadzone_bound_stops_the_relay_drift():
+    # the drifting run above with the model-scaled upper bound d̄ = 0.1 × effort: the estimate stops at d̄
+    dz = {"deadzone": ar.Deadzone(right=[6.0, 3.0], left=[-4.0, -2.0], n_joints=2)}
+    cap = 0.1 * np.asarray(ar.load_robot(XY_URDF).limits.effort, dtype=float)
+    assert np.all(np.isfinite(cap))
+    res = xy_table_run(["deadzone"], dz, 10.0, deadzone_leakage=0.0, deadzone_adaptation_rate=4e4, scaling="model")
+    d_r, d_l = res.diagnostics["deadzone_right"], res.diagnostics["deadzone_left"]
+    assert res.status == "ok"  # without the bound it diverges at 4.3 s
+    assert np.all(d_r.max(axis=0) <= cap * (1 + 1e-12)) and np.all(d_l.min(axis=0) >= -cap * (1 + 1e-12))
+    assert d_r[-1, 1] == pytest.approx(cap[1])  # measured: Y sits on the bound (59.7 N) by 10 s
 
 
 @pytest.mark.parametrize("factor", [0.5, 2.0])

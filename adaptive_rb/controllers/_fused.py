@@ -40,7 +40,8 @@ _FT_GAIN, _FT_EXP, _FT_INV = 18, 19, 20    # β, γ, 1/δ
 _SW_GAIN, _SW_INV = 21, 22                 # K, 1/δ
 _FU_FINAL, _FU_DECAY, _FU_RATE, _FU_RL, _FU_FLOOR, _FU_BELOW = 23, 24, 25, 26, 27, 28
 _DZ_RATE, _DZ_RL = 29, 31                  # [γ_r, γ_l], [γ_r σ_r, γ_l σ_l]
-N_PARAMS = 33
+_B_MAX, _DZ_MAX = 33, 37                   # K̄ (4), [d̄_r, d̄_l]: the projections' upper bounds (inf: none)
+N_PARAMS = 39
 
 # flags
 (_HAS_B, _B_LOCAL, _B_EXACT, _HAS_F, _F_DESIRED, _HAS_FT, _FT_EXACT, _HAS_SW, _SW_EXACT, _HAS_FU, _FU_FLOORED,
@@ -56,6 +57,7 @@ def pack_parameters(ctrl) -> np.ndarray:
     if ctrl.bounds is not None:
         b = ctrl.bounds
         P[:, _B_RATE:_B_RATE + 4], P[:, _B_RL:_B_RL + 4], P[:, _B_INV] = b.adaptation_rate, b._rate_leak, b._inv_delta
+        P[:, _B_MAX:_B_MAX + 4] = b.upper_bound
     if ctrl.friction is not None:
         f = ctrl.friction
         P[:, _F_RATE:_F_RATE + 3], P[:, _F_RL:_F_RL + 3], P[:, _F_INV_VS] = f.adaptation_rate, f._rate_leak, f._inv_vs
@@ -73,6 +75,7 @@ def pack_parameters(ctrl) -> np.ndarray:
     if ctrl.deadzone is not None:
         d = ctrl.deadzone
         P[:, _DZ_RATE:_DZ_RATE + 2], P[:, _DZ_RL:_DZ_RL + 2] = d.adaptation_rate, d._rate_leak
+        P[:, _DZ_MAX:_DZ_MAX + 2] = d.width_limit
     return P
 
 
@@ -127,10 +130,14 @@ def _row(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, c
             k0, k1, k2, k3 = est[i, 0], est[i, 1], est[i, 2], est[i, 3]
             u_b = -(k0 * phi_a + k1 * phi_v + k2 + k3) * sg
             u_d = u_d + u_b
-            est_new[i, 0] = max(k0 + dt * (P[i, _B_RATE] * (abs_s * phi_a) - P[i, _B_RL] * k0), 0.0)
-            est_new[i, 1] = max(k1 + dt * (P[i, _B_RATE + 1] * (abs_s * phi_v) - P[i, _B_RL + 1] * k1), 0.0)
-            est_new[i, 2] = max(k2 + dt * (P[i, _B_RATE + 2] * abs_s - P[i, _B_RL + 2] * k2), 0.0)
-            est_new[i, 3] = max(k3 + dt * (P[i, _B_RATE + 3] * abs_s - P[i, _B_RL + 3] * k3), 0.0)
+            est_new[i, 0] = min(max(k0 + dt * (P[i, _B_RATE] * (abs_s * phi_a) - P[i, _B_RL] * k0), 0.0),
+                                P[i, _B_MAX])
+            est_new[i, 1] = min(max(k1 + dt * (P[i, _B_RATE + 1] * (abs_s * phi_v) - P[i, _B_RL + 1] * k1), 0.0),
+                                P[i, _B_MAX + 1])
+            est_new[i, 2] = min(max(k2 + dt * (P[i, _B_RATE + 2] * abs_s - P[i, _B_RL + 2] * k2), 0.0),
+                                P[i, _B_MAX + 2])
+            est_new[i, 3] = min(max(k3 + dt * (P[i, _B_RATE + 3] * abs_s - P[i, _B_RL + 3] * k3), 0.0),
+                                P[i, _B_MAX + 3])
         u_f = 0.0
         if has_f:
             w = v_d[i] if f_desired else v[i]
@@ -182,8 +189,9 @@ def _row(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, c
             u = u_d + (d_r if active else d_l)
             sp0 = s if active else 0.0
             sp1 = s - sp0
-            est_new[i, 7] = max(d_r + dt * (-P[i, _DZ_RATE] * sp0 - P[i, _DZ_RL] * d_r), 0.0)
-            est_new[i, 8] = min(d_l + dt * (-P[i, _DZ_RATE + 1] * sp1 - P[i, _DZ_RL + 1] * d_l), 0.0)
+            est_new[i, 7] = min(max(d_r + dt * (-P[i, _DZ_RATE] * sp0 - P[i, _DZ_RL] * d_r), 0.0), P[i, _DZ_MAX])
+            est_new[i, 8] = max(min(d_l + dt * (-P[i, _DZ_RATE + 1] * sp1 - P[i, _DZ_RL + 1] * d_l), 0.0),
+                                -P[i, _DZ_MAX + 1])
         out[3, i] = F
         out[4, i] = outside
         out[5, i] = u_fb

@@ -54,3 +54,23 @@ def check_exponent(owner: str, value: ArrayLike, n: int) -> np.ndarray:
     if not np.all((arr > 0) & (arr < 1)):
         raise ValueError(f"{owner} must be in (0, 1); got {np.array2string(arr, separator=', ')}")
     return arr
+
+
+def upper_limit(owner: str, value: ArrayLike, n: int, columns: int | None = None) -> np.ndarray:
+    """A per-joint upper bound of a projection: > 0, ``inf`` allowed (no bound), NaN refused.
+
+    Shape ``(n,)`` or ``(n, columns)`` (a scalar, or a length-``columns`` vector, is broadcast).
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner} must be numeric; got {value!r}") from None
+    shape = (n,) if columns is None else (n, columns)
+    if arr.ndim == 0 or (columns is not None and arr.shape == (columns,)):
+        arr = np.broadcast_to(arr, shape).copy()
+    if arr.shape != shape:
+        raise ValueError(f"{owner} must be a scalar or have shape {shape}; got shape {arr.shape}")
+    if np.any(np.isnan(arr)) or not np.all(arr > 0):
+        raise ValueError(f"{owner} must be > 0 (inf: no bound); got {np.array2string(arr, separator=', ')}")
+    arr.setflags(write=False)
+    return arr

@@ -7,7 +7,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._validate import per_joint
-from ._common import check_choice, check_n_joints, check_sign, set_field, sign_of
+from ._common import check_choice, check_n_joints, check_sign, set_field, sign_of, upper_limit
 from .sliding import Sliding
 
 __all__ = ["BoundAdaptation"]
@@ -37,13 +37,19 @@ class BoundAdaptation:
         sgn(s) as tanh(s/δ) (default) or exact.
     boundary_layer : float or ndarray, shape (n,)
         δ > 0, m/s or rad/s.
+    upper_bound : float or ndarray, shape (4,) or (n, 4)
+        K̄_ij > 0, the projection's upper bound (inf, the default: none); ≥ K̂(0).
 
     Notes
     -----
     Torque (part of eqs. 24, 41) and adaptation law (25)::
 
         u_i   = −(K̂_i · φ) sgn(s_i)
-        K̂̇_ij = γ_ij (|s_i| φ_j − σ_ij K̂_ij),   projected onto K̂ ≥ 0
+        K̂̇_ij = γ_ij (|s_i| φ_j − σ_ij K̂_ij),   projected onto 0 ≤ K̂ ≤ K̄
+
+    The upper bound is a box, so the projection stays the non-expansive clip onto a convex
+    set that contains the true bounds (when K̄ is above them); the model-scaled K̄ is in
+    :mod:`adaptive_rb.scaling` (it keeps the tanh layer's slope K̂φ/δ below the sampled limit).
 
     The paper prints −K̂ᵀφ without sgn(s); the Lyapunov step needs the term to
     oppose s (``design/controller.md``).
@@ -56,6 +62,7 @@ class BoundAdaptation:
     regressor: str = "global"
     sign: str = "tanh"
     boundary_layer: ArrayLike = 0.01
+    upper_bound: ArrayLike = np.inf
 
     def __post_init__(self):
         n = check_n_joints("BoundAdaptation", self.n_joints)
@@ -63,6 +70,11 @@ class BoundAdaptation:
         for name, rule in (("adaptation_rate", "> 0"), ("leakage", ">= 0"), ("initial_estimate", ">= 0")):
             set_field(self, name, per_joint(f"BoundAdaptation.{name}", getattr(self, name), n,
                                             rule=rule, columns=4))
+        set_field(self, "upper_bound", upper_limit("BoundAdaptation.upper_bound", self.upper_bound, n, columns=4))
+        if np.any(self.initial_estimate > self.upper_bound):
+            i, j = np.argwhere(self.initial_estimate > self.upper_bound)[0]
+            raise ValueError(f"BoundAdaptation.initial_estimate must be <= upper_bound; got "
+                             f"{self.initial_estimate[i, j]:.6g} > {self.upper_bound[i, j]:.6g} at joint {i}, column {j}")
         check_choice("BoundAdaptation.regressor", self.regressor, REGRESSORS)
         set_field(self, "_inv_delta", check_sign("BoundAdaptation", self.sign, self.boundary_layer, n))
         set_field(self, "boundary_layer", per_joint("BoundAdaptation.boundary_layer", self.boundary_layer, n))
@@ -113,5 +125,5 @@ class BoundAdaptation:
         return self.adaptation_rate * (abs_s * phi) - self._rate_leak * est
 
     def project(self, est: np.ndarray) -> np.ndarray:
-        """Clip onto K̂ ≥ 0 (returns a new array)."""
-        return np.maximum(est, 0.0)
+        """Clip onto 0 ≤ K̂ ≤ K̄ (returns a new array)."""
+        return np.minimum(np.maximum(est, 0.0), self.upper_bound)

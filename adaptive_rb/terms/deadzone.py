@@ -7,7 +7,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._validate import per_joint
-from ._common import check_n_joints, set_field
+from ._common import check_n_joints, set_field, upper_limit
 from .sliding import Sliding
 
 __all__ = ["DeadzoneInverse"]
@@ -31,6 +31,9 @@ class DeadzoneInverse:
         d̂_r(0) ≥ 0, N or N·m.
     initial_left : float or ndarray, shape (n,)
         d̂_l(0) ≤ 0, N or N·m.
+    width_limit : float or ndarray, shape (2,) or (n, 2)
+        [d̄_r, d̄_l] > 0, N or N·m: the projection keeps d̂_r ≤ d̄_r and d̂_l ≥ −d̄_l (a drive
+        datasheet's largest deadzone; inf, the default: no bound).
 
     Notes
     -----
@@ -39,8 +42,12 @@ class DeadzoneInverse:
         p_i = 1 if u_d,i > 0 else 0                                      (4)
         u_i = (u_d,i + d̂_r,i) p_i + (u_d,i + d̂_l,i)(1 − p_i)            (3)
         D(u) − u_d = −d̃_r p − d̃_l (1 − p),  d̃ = d − d̂                   (5)
-        d̂̇_r = −γ_r (s p + σ_r d̂_r),        projected onto d̂_r ≥ 0      (29)
-        d̂̇_l = −γ_l (s (1 − p) + σ_l d̂_l),  projected onto d̂_l ≤ 0      (30)
+        d̂̇_r = −γ_r (s p + σ_r d̂_r),        projected onto 0 ≤ d̂_r ≤ d̄_r      (29)
+        d̂̇_l = −γ_l (s (1 − p) + σ_l d̂_l),  projected onto −d̄_l ≤ d̂_l ≤ 0    (30)
+
+    The upper bound is the control review's H1 remedy: while feedback dominates u_d the
+    width sum d̂_r − d̂_l only grows (a sampled relay feeding its own chatter), and leakage
+    alone only slows that; the box stops it at the datasheet's width.
 
     As for friction, the paper's |s| is replaced by s (the Lyapunov step
     needs the sign).
@@ -51,6 +58,7 @@ class DeadzoneInverse:
     leakage: ArrayLike = 0.01
     initial_right: ArrayLike = 0.0
     initial_left: ArrayLike = 0.0
+    width_limit: ArrayLike = np.inf
 
     def __post_init__(self):
         n = check_n_joints("DeadzoneInverse", self.n_joints)
@@ -62,10 +70,17 @@ class DeadzoneInverse:
                   per_joint("DeadzoneInverse.initial_right", self.initial_right, n, rule=">= 0"))
         set_field(self, "initial_left",
                   per_joint("DeadzoneInverse.initial_left", self.initial_left, n, rule="<= 0"))
+        set_field(self, "width_limit", upper_limit("DeadzoneInverse.width_limit", self.width_limit, n, columns=2))
+        for side, col, init in (("initial_right", 0, self.initial_right), ("initial_left", 1, -self.initial_left)):
+            if np.any(init > self.width_limit[:, col]):
+                i = int(np.argmax(init - self.width_limit[:, col]))
+                raise ValueError(f"DeadzoneInverse.{side} must be within width_limit; got |{init[i]:.6g}| > "
+                                 f"{self.width_limit[i, col]:.6g} at joint {i}")
         rate_leak = self.adaptation_rate * self.leakage
         rate_leak.setflags(write=False)
         set_field(self, "_rate_leak", rate_leak)
-        lower, upper = np.array([0.0, -np.inf]), np.array([np.inf, 0.0])
+        lower = np.stack([np.zeros(n), -self.width_limit[:, 1]], axis=-1)
+        upper = np.stack([self.width_limit[:, 0], np.zeros(n)], axis=-1)
         lower.setflags(write=False)
         upper.setflags(write=False)
         set_field(self, "_lower", lower)
@@ -93,5 +108,5 @@ class DeadzoneInverse:
         return -self.adaptation_rate * sp - self._rate_leak * est
 
     def project(self, est: np.ndarray) -> np.ndarray:
-        """Clip onto d̂_r ≥ 0 ≥ d̂_l (returns a new array)."""
+        """Clip onto d̄_r ≥ d̂_r ≥ 0 ≥ d̂_l ≥ −d̄_l (returns a new array)."""
         return np.minimum(np.maximum(est, self._lower), self._upper)
