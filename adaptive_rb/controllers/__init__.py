@@ -46,13 +46,13 @@ _MODEL_BASED = {**_SURFACE, "switching_gain": 0.0, "sign": "tanh", "boundary_lay
 _SLIDING_MODE = {**_SURFACE, "switching_gain": 1.0, "sign": "exact", "boundary_layer": 0.01,
                  "deadzone_right": 0.0, "deadzone_left": 0.0}
 _ADAPTIVE_CORE = {**_SURFACE, "sign": "tanh", "boundary_layer": 0.01, "regressor": "global",
-                  "bound_adaptation_rate": 1.0, "bound_leakage": 0.01, "bound_initial": 0.0,
+                  "bound_adaptation_rate": 1.0, "bound_leakage": 0.01, "bound_initial": 0.0, "bound_limit": np.inf,
                   "finite_time_gain": 0.5, "finite_time_exponent": 0.5}
 _COMP = {"compensation": COMPENSATIONS,
          "friction_adaptation_rate": 1.0, "friction_leakage": 0.01, "friction_initial": 0.0,
          "stribeck_velocity": 0.01, "friction_velocity": "measured",
          "deadzone_adaptation_rate": 1.0, "deadzone_leakage": 0.01,
-         "deadzone_initial_right": 0.0, "deadzone_initial_left": 0.0}
+         "deadzone_initial_right": 0.0, "deadzone_initial_left": 0.0, "deadzone_limit": np.inf}
 _FUNNEL = {"funnel_initial": None, "funnel_final": 0.01, "funnel_decay_rate": 1.0,
            "funnel_adaptation_rate": 1.0, "funnel_leakage": 0.01, "funnel_initial_gain": 0.0,
            "funnel_gap_floor": None}
@@ -90,6 +90,7 @@ _INFO: dict[str, tuple[str, str]] = {
     "bound_adaptation_rate": ("per K̂ column", "γ of K̂ (length 4 or (n, 4))"),
     "bound_leakage": ("per K̂ column", "σ of K̂"),
     "bound_initial": ("kg, N·s/m, N, N", "K̂(0)"),
+    "bound_limit": ("kg, N·s/m, N, N", "K̄: the projection 0 ≤ K̂ ≤ K̄ (inf: none; length 4 or (n, 4))"),
     "finite_time_gain": ("N/(m/s)^γ", "β of −β|s|^γ sgn(s)"),
     "finite_time_exponent": ("1", "γ in (0, 1)"),
     "compensation": ("-", "subset of ('friction', 'deadzone')"),
@@ -101,6 +102,7 @@ _INFO: dict[str, tuple[str, str]] = {
     "deadzone_leakage": ("(m/s)/N", "[σ_r, σ_l] of d̂"),
     "deadzone_initial_right": ("N or N·m", "d̂_r(0) ≥ 0"),
     "deadzone_initial_left": ("N or N·m", "d̂_l(0) ≤ 0"),
+    "deadzone_limit": ("N or N·m", "[d̄_r, d̄_l]: the projection d̂_r ≤ d̄_r, d̂_l ≥ −d̄_l (inf: none)"),
     "funnel_initial": ("m/s or rad/s", "ε_0 (None: from s(0))"),
     "funnel_final": ("m/s or rad/s", "ε_∞"),
     "funnel_decay_rate": ("1/s", "a of F(t)"),
@@ -182,7 +184,8 @@ def _adaptive_terms(n: int, g: dict[str, Any], compensation) -> dict[str, Any]:
     sign, delta = g["sign"], g["boundary_layer"]
     terms: dict[str, Any] = {
         "bounds": BoundAdaptation(n, g["bound_adaptation_rate"], g["bound_leakage"], g["bound_initial"],
-                                  regressor=g["regressor"], sign=sign, boundary_layer=delta),
+                                  regressor=g["regressor"], sign=sign, boundary_layer=delta,
+                                  upper_bound=g["bound_limit"]),
         "finite_time": FiniteTimeTerm(n, g["finite_time_gain"], g["finite_time_exponent"], sign=sign,
                                       boundary_layer=delta),
     }
@@ -192,7 +195,8 @@ def _adaptive_terms(n: int, g: dict[str, Any], compensation) -> dict[str, Any]:
                                                 velocity=g["friction_velocity"])
     if "deadzone" in compensation:
         terms["deadzone"] = DeadzoneInverse(n, g["deadzone_adaptation_rate"], g["deadzone_leakage"],
-                                            g["deadzone_initial_right"], g["deadzone_initial_left"])
+                                            g["deadzone_initial_right"], g["deadzone_initial_left"],
+                                            width_limit=g["deadzone_limit"])
     return terms
 
 
