@@ -47,6 +47,9 @@ class Truth:
 
 
 def build(name, n, robot=None, **gains):
+    if robot is None and name.startswith("passivity"):  # the Slotine–Li laws need a Pinocchio model
+        from adaptive_rb.model import chain_urdf
+        robot = load_robot(chain_urdf(n))
     robot = robot if robot is not None else IdentityRobot(n)
     return make_controller(name, n, 1e-3, robot=robot, plant_truth=Truth(n, robot), **gains)
 

@@ -387,7 +387,6 @@ class PassivityAdaptiveController:
         self._first = True
         self._diag: dict[str, np.ndarray] | None = {}
         self._packed = None
-        self._halvings = 0
         if self._shape is not None:
             self._init_state(self._shape)
         else:
@@ -404,6 +403,7 @@ class PassivityAdaptiveController:
         self._dz = self.deadzone.initial(batch) if self.deadzone else np.zeros(shape + (2,))
         self._rho = self.funnel.initial(batch) if self.funnel else z.copy()
         self._count = np.zeros(shape, dtype=np.int64)
+        self._halvings = np.zeros(batch)
 
     @property
     def parameter_estimate(self) -> np.ndarray:
@@ -498,21 +498,22 @@ class PassivityAdaptiveController:
             h = law_row(float(t), self.dt, q, v, q_d, v_d, a_d, Y, theta, Jinv, *args, span, self._f_est, self._dz,
                         self._rho, self._count, out, theta_new, Jinv_new, f_new, dz_new, rho_new, count_new, g)
         else:
-            h = 0
-            q_d, v_d, a_d = (np.broadcast_to(a, shape) for a in (q_d, v_d, a_d))
-            v_r = v_d - lam * (q - q_d)
-            a_r = a_d - lam * (v - v_d)
+            h = np.zeros(shape[0])
+            q_d, v_d, a_d = (np.ascontiguousarray(np.broadcast_to(a, shape)) for a in (q_d, v_d, a_d))
+            ws, plus, minus, a_r, zero = self._ws, self._plus, self._minus, self._a_r, self._zero_n
             for r in range(shape[0]):
-                Y = reference_regressor(robot, q[r], v[r], v_r[r], a_r[r], check=False)
-                h += law_row(float(t), self.dt, q[r], v[r], q_d[r], v_d[r], a_d[r], Y, theta[r], Jinv[r], *args,
+                halves(q[r], v[r], q_d[r], v_d[r], a_d[r], lam, plus, minus, a_r)
+                Y = np.subtract(pin.computeJointTorqueRegressor(ws.model, ws.data, q[r], plus, a_r),
+                                pin.computeJointTorqueRegressor(ws.model_0, ws.data_0, q[r], minus, zero))
+                h[r] = law_row(float(t), self.dt, q[r], v[r], q_d[r], v_d[r], a_d[r], Y, theta[r], Jinv[r], *args,
                              np.ascontiguousarray(span[r]), self._f_est[r], self._dz[r], self._rho[r], self._count[r],
                              out[r], theta_new[r], Jinv_new[r], f_new[r], dz_new[r], rho_new[r], count_new[r], g)
         return self._commit(out, theta_new, Jinv_new, f_new, dz_new, rho_new, count_new, h)
 
     def _commit(self, out, theta_new, Jinv_new, f_new, dz_new, rho_new, count_new, h) -> np.ndarray:
-        self._halvings += int(h)
+        self._halvings = self._halvings + h
         self._packed = (out, self._theta, self._f_est, self._dz, self._rho, count_new,
-                        np.array(float(self._halvings)))
+                        np.array(self._halvings, dtype=float))
         self._diag = None
         self._theta, self._Jinv = theta_new, Jinv_new
         self._f_est, self._rho, self._dz, self._count = f_new, rho_new, dz_new, count_new
@@ -532,14 +533,14 @@ class PassivityAdaptiveController:
             h = natural_step(theta, Jinv, g, self._rate_dt, PSEUDO_INERTIA_DUAL, theta_new, Jinv_new)
         else:
             u_m = np.empty(q.shape)
-            h = 0
+            h = np.zeros(q.shape[0])
             v_r, a_r = np.broadcast_to(sig.v_r, q.shape), np.broadcast_to(sig.a_r, q.shape)
             for r in range(q.shape[0]):
                 Y = reference_regressor(robot, q[r], v[r], v_r[r], a_r[r], check=False)
                 u_m[r] = Y @ theta[r].reshape(-1)
                 g = (s[r] @ Y).reshape(self.n_bodies, N_PARAMS)
-                h += natural_step(theta[r], Jinv[r], g, self._rate_dt, PSEUDO_INERTIA_DUAL, theta_new[r],
-                                  Jinv_new[r])
+                h[r] = natural_step(theta[r], Jinv[r], g, self._rate_dt, PSEUDO_INERTIA_DUAL, theta_new[r],
+                                    Jinv_new[r])
         u_m = u_m + self._armature * sig.a_r
         u_fb = self.feedback.torque(sig)
         u_d = u_m + u_fb
