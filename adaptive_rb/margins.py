@@ -307,7 +307,10 @@ def table(study: dict) -> str:
     for name, r in study["controllers"].items():
         d, f = r["delay"], r["resonance"]
         if d["bound"] == "fails_nominal":
-            rows.append(f"| {name} | fails nominally ({r['nominal']['status']}) | | | |")
+            nom = r["nominal"]
+            why = nom["status"] if nom["status"] != "ok" else \
+                f"{'/'.join(str(x) for x in nom.get('funnel_violations', []))} steps outside the funnel"
+            rows.append(f"| {name} | fails nominally: {why} | | | |")
             continue
         ds = ("≥ " if d["bound"] == "at_least" else "") + f"{1e3 * d['margin_s']:.3g}"
         fs = {"at_most": "≤ ", "above_range": "> "}.get(f["bound"], "") + f"{f['margin_hz']:.3g}"
