@@ -20,6 +20,8 @@ VARIANTS = [
     ("adaptive", {"bound_initial": [0.1, 0.2, 0.3, 0.4], "friction_initial": 0.2, "deadzone_initial_right": 0.1,
                   "deadzone_initial_left": -0.2}),
     ("adaptive", {"compensation": ["deadzone"]}),
+    ("adaptive", {"bound_limit": [0.02, 0.05, 0.01, np.inf], "deadzone_limit": [0.01, 0.004],
+                  "deadzone_adaptation_rate": 500.0}),  # the upper bounds bind
     ("adaptive_no_comp", {}),
     ("sliding_mode", {}),
     ("sliding_mode", {"sign": "tanh", "deadzone_right": 0.3, "deadzone_left": -0.1}),

@@ -156,6 +156,33 @@ def test_deadzone_inverse_matches_eq3_and_derivative_eq29_30(seed):
                                atol=1e-15)
 
 
+def test_bound_upper_bound_is_a_box_projection():
+    term = BoundAdaptation(2, 1.0, 0.0, upper_bound=[0.5, 1.0, np.inf, 2.0])
+    est = np.array([[-1.0, 3.0, 1e9, 1.5], [0.7, 0.2, 5.0, 9.0]])
+    np.testing.assert_array_equal(term.project(est), [[0.0, 1.0, 1e9, 1.5], [0.5, 0.2, 5.0, 2.0]])
+    # the clip is non-expansive toward any K inside the box (the Lyapunov argument of the projection)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        k_true = rng.uniform(0, [0.5, 1.0, 10.0, 2.0], (2, 4))
+        x = rng.normal(scale=3.0, size=(2, 4))
+        assert np.linalg.norm(term.project(x) - k_true) <= np.linalg.norm(x - k_true) + 1e-15
+
+
+def test_deadzone_width_limit_bounds_both_sides():
+    term = DeadzoneInverse(2, 1.0, 0.0, width_limit=[[0.3, 0.2], [np.inf, 0.1]])
+    projected = term.project(np.array([[0.5, -0.5], [7.0, -0.05]]))
+    np.testing.assert_array_equal(projected, [[0.3, -0.2], [7.0, -0.05]])
+    # while u_d opposes s the width sum only grows (the H1 relay); the bound stops it at d̄_r − (−d̄_l)
+    surf = SlidingSurface(2, 1.0)
+    est = np.zeros((2, 2))
+    for k in range(4000):
+        s_sign = 1.0 if k % 2 else -1.0  # a period-2 chatter of s, u_d = −Γ s opposing it
+        sig = surf(0.0, np.zeros(2), np.full(2, 0.05 * s_sign), np.zeros(2), np.zeros(2), np.zeros(2))
+        est = term.project(est + 1e-1 * term.derivative(est, sig, -sig.s))
+    np.testing.assert_allclose(est[0], [0.3, -0.2])
+    assert est[1, 0] > 1.0 and est[1, 1] == -0.1  # the unbounded side keeps growing
+
+
 def test_deadzone_sign_and_projection():
     term = DeadzoneInverse(1, 1.0, 0.0)
     surf = SlidingSurface(1, 1.0)
@@ -297,6 +324,13 @@ def test_terms_broadcast_over_a_batch_row_by_row():
     (lambda: FrictionCompensator(2, velocity="commanded"), r"FrictionCompensator\.velocity must be one of"),
     (lambda: DeadzoneInverse(2, initial_right=-0.1), r"DeadzoneInverse\.initial_right must be >= 0"),
     (lambda: DeadzoneInverse(2, initial_left=0.1), r"DeadzoneInverse\.initial_left must be <= 0"),
+    (lambda: DeadzoneInverse(2, width_limit=0.0), r"DeadzoneInverse\.width_limit must be > 0 \(inf: no bound\)"),
+    (lambda: DeadzoneInverse(2, width_limit=np.nan), r"DeadzoneInverse\.width_limit must be > 0"),
+    (lambda: DeadzoneInverse(2, initial_right=0.5, width_limit=0.2),
+     r"DeadzoneInverse\.initial_right must be within width_limit; got \|0\.5\| > 0\.2 at joint 0"),
+    (lambda: BoundAdaptation(2, upper_bound=-1.0), r"BoundAdaptation\.upper_bound must be > 0 \(inf: no bound\)"),
+    (lambda: BoundAdaptation(2, initial_estimate=1.0, upper_bound=[2.0, 2.0, 0.5, 2.0]),
+     r"BoundAdaptation\.initial_estimate must be <= upper_bound; got 1 > 0\.5 at joint 0, column 2"),
     (lambda: FunnelBoundary(2, final=0.1, initial=0.1), r"FunnelBoundary\.initial must be > final"),
     (lambda: FunnelBoundary(2, final=0.0), r"FunnelBoundary\.final must be > 0"),
     (lambda: FunnelBoundary(2, decay_rate=-1.0), r"FunnelBoundary\.decay_rate must be > 0"),
