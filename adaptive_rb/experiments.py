@@ -31,6 +31,10 @@ from .simulate import SimulationDiverged
 __all__ = ["PAPER_RESULTS", "RunOutcome", "Comparison", "prepare", "default_controllers", "parse_controllers",
            "run_controller", "compare", "joint_units", "format_table", "JSON_SCHEMA"]
 
+#: Diagnostics reported at the end of a run as "final_estimates" in the JSON (where a controller logs them).
+ESTIMATES = ("bound_estimate", "friction_estimate", "deadzone_right", "deadzone_left", "funnel_gain",
+             "disturbance_estimate", "mass_estimate")
+
 #: The controller every RMS is divided by in a comparison.
 REFERENCE_CONTROLLER = "adaptive"
 
@@ -80,6 +84,9 @@ JSON_SCHEMA = """\
       "funnel_violations": [n ints],  # control steps with |s_i| >= F_i(t) (0 without a funnel)
       "rms_ratio": [n floats|null] | null, # rms_error / rms_error of "adaptive" (null if it did not
                                       # run; an entry is null where the ratio is undefined, e.g. 0/0)
+      "final_estimates": {NAME: [...]},  # the controller's estimates at the last step (K̂, θ̂_f, d̂, ρ̂, d̂ of an
+                                      # observer, the payload body's mass), where it logs them
+      "payload": {"mass", "mass_estimate", "mass_error"},  # kg; presets with plant.payload, adaptive models only
       "transient": s,                 # the transient actually used (0 if a diverged run ended before it)
       "steps": int,                   # control steps logged
       "wall_time": s
@@ -171,6 +178,14 @@ class Comparison:
             }
             if o.metrics is None:
                 ctrls[name]["steps"] = o.result.n_steps
+            diag = o.result.diagnostics
+            if o.result.n_steps:
+                ctrls[name]["final_estimates"] = {k: np.asarray(diag[k][-1]).tolist() for k in ESTIMATES if k in diag}
+            payload = p.section("plant", "payload")
+            if payload and "mass_estimate" in diag and o.result.n_steps:
+                est = float(np.atleast_1d(diag["mass_estimate"][-1])[-1])  # the body carrying the payload
+                ctrls[name]["payload"] = {"mass": payload["mass"], "mass_estimate": est,
+                                          "mass_error": est - payload["mass"]}
         return _jsonable({
             "schema": "adaptive_rb.experiment/1", "command": command, "preset": p.name,
             "preset_path": str(p.path), "preset_values": _jsonable(p.to_dict()), "overrides": list(self.overrides),
