@@ -28,7 +28,8 @@ except ImportError:  # pragma: no cover
 AVAILABLE = numba is not None
 
 __all__ = ["AVAILABLE", "entry", "LOG_FIELDS", "DENSE_MAX_JOINTS", "N_EVENT", "E_JOINT", "tustin_sliding",
-           "max_events", "crossing_start", "crossing_next", "constrained_solve", "pack_plant", "sense", "actuate",
+           "max_events", "crossing_start", "crossing_next", "crossing_accept", "shift_to_crossing",
+           "constrained_solve", "pack_plant", "sense", "actuate",
            "begin_step", "resolve_sticking", "constrained_stage", "euler_end", "rk4_stage", "rk4_end",
            "commit_event", "end_step", "step_start", "euler_finish", "rk4_finish"]
 
@@ -93,14 +94,22 @@ else:  # pragma: no cover
 #: The bracket of one zero-crossing search, a float vector of N_EVENT entries: the joint, the
 #: bracket [lo, hi] with g at both ends, the Illinois side flag, the trial count, the segment,
 #: and the previous trial (s, g) for the secant.
-(E_JOINT, E_LO, E_GLO, E_HI, E_GHI, E_SIDE, E_ITER, E_SPAN, E_SP, E_GP) = range(10)
-N_EVENT = 10
+(E_JOINT, E_LO, E_GLO, E_HI, E_GHI, E_SIDE, E_ITER, E_SPAN, E_SP, E_GP, E_HERMITE, E_DELTA) = range(12)
+N_EVENT = 12
 #: The crossing is accepted when the next estimate moves it by less than this fraction of the
 #: segment; the velocity set to zero there is then below |q̈|·1e-10·h (far less in practice: the
 #: iteration converges superlinearly, and the test of the reversal's order sees none of it).
 CROSSING_RTOL = 1e-10
 #: Trial integrations per crossing at most (Euler needs 1, RK4 about 2–3).
 CROSSING_MAX_TRIALS = 60
+#: :func:`crossing_accept` ends the search at the first trial, the root of the cubic Hermite
+#: interpolant of σ_j v_j over the segment (from v and v̇ at both ends, the step's own values),
+#: when |σ_j v_j| there is at most this fraction of |g| at the bracket's ends (the interpolant's
+#: error, O(h⁴) against O(h) for |g|: small steps take it and the reversal keeps the integrator's
+#: order, tests/test_plant.py; a coarse step iterates on). On the XY table at 1 kHz, in the Stribeck
+#: regime, 1e-4 cuts the RK4 run from 3.61 to 3.21 aba calls a step (10 s, robust adaptive); 1e-3
+#: passes more but its first-order state correction then moves q by ~1e-13 m a reversal.
+HERMITE_ACCEPT = 1e-4
 
 
 def max_events(n):
@@ -179,6 +188,7 @@ def crossing_start(v0, v1, a0, a1, direction, stuck, s, E):
     _bracket(E, j, g0, s, g1)
     E[E_ITER], E[E_SPAN] = 0.0, s
     theta = _hermite_root(g0, s * direction[j] * a0[j], g1, s * direction[j] * a1[j], t / s)
+    E[E_HERMITE], E[E_DELTA] = (1.0 if theta > 0.0 else 0.0), 0.0
     return theta * s if theta > 0.0 else t
 
 
@@ -217,6 +227,42 @@ def crossing_next(v0, v, a, direction, stuck, s, E):
     return t
 
 
+def crossing_accept(v0, v, a, direction, stuck, s, E):
+    """:func:`crossing_next`, except that the first trial, at the Hermite root of
+    :func:`crossing_start`, is the crossing when no other sliding joint crossed before it and
+    |σ_j v_j| there is within :data:`HERMITE_ACCEPT` of the bracket's |g0| + |g1|: one
+    re-integration per reversal instead of two to four (RK4; Euler's linear v is exact at once).
+
+    Accepted, the crossing is moved by the Newton correction δ = −v_j / v̇_j (``a``: the trial's
+    last acceleration), O(h⁴) for RK4, to which the caller advances the trial's end to first order,
+    q += δ v, v += δ a (:func:`shift_to_crossing`), an error O(δ²): ``E[E_DELTA]`` = δ (0 when the
+    search iterated to CROSSING_RTOL instead, or the correction leaves the bracket)."""
+    j = int(E[E_JOINT])
+    E[E_DELTA] = 0.0
+    if E[E_ITER] == 0.0 and E[E_HERMITE] != 0.0:
+        alone = True
+        for k in range(v0.shape[0]):
+            if k != j and stuck[k] == 0 and direction[k] * v0[k] > 0.0 and direction[k] * v[k] <= 0.0:
+                alone = False
+                break
+        if alone and abs(direction[j] * v[j]) <= HERMITE_ACCEPT * (abs(E[E_GLO]) + abs(E[E_GHI])):
+            E[E_ITER] = 1.0
+            if direction[j] * a[j] < 0.0:
+                d = -v[j] / a[j]
+                if E[E_LO] < s + d < E[E_HI]:
+                    E[E_DELTA] = d
+            return 0.0
+    return crossing_next(v0, v, a, direction, stuck, s, E)
+
+
+def shift_to_crossing(q, v, a, d):
+    """q + d v and v + d a, each shape (n,): a segment's end moved by the crossing's correction ``d``
+    (s) of :func:`crossing_accept`, written into ``q`` and ``v``."""
+    for j in range(q.shape[0]):
+        q[j] = q[j] + d * v[j]
+        v[j] = v[j] + d * a[j]
+
+
 if AVAILABLE:
     _earliest = numba.njit(cache=True)(_earliest)
     _bracket = numba.njit(cache=True, inline="always")(_bracket)
@@ -224,6 +270,8 @@ if AVAILABLE:
     _hermite_root = numba.njit(cache=True)(_hermite_root)
     crossing_start = numba.njit(cache=True)(crossing_start)
     crossing_next = numba.njit(cache=True)(crossing_next)
+    crossing_accept = numba.njit(cache=True)(crossing_accept)
+    shift_to_crossing = numba.njit(cache=True)(shift_to_crossing)
 
 
 #: Up to this many joints, held-joint steps solve M_FF by Cholesky (from ``crba``); above, they use
@@ -531,8 +579,10 @@ def _segment_end(h, W, flags, E, phase, a_last):
     (:func:`commit_event`). ``a_last``: the integrator's last acceleration (v̇ at the end)."""
     tustin = flags[F_TUSTIN]
     if phase == 2:
-        t = crossing_next(W[W_V], W[W_VN], a_last, W[W_DIR], W[W_STUCK], h, E)
+        t = crossing_accept(W[W_V], W[W_VN], a_last, W[W_DIR], W[W_STUCK], h, E)
         if t == 0.0:
+            if E[E_DELTA] != 0.0:
+                shift_to_crossing(W[W_QN], W[W_VN], a_last, E[E_DELTA])
             commit_event(W, E)
         return t
     if phase == 0 and tustin:

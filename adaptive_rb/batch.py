@@ -39,7 +39,7 @@ from typing import Any, Sequence
 import numpy as np
 import pinocchio as pin
 
-from ._kernels import E_JOINT, N_EVENT, crossing_next, crossing_start, max_events, tustin_sliding
+from ._kernels import E_DELTA, E_JOINT, N_EVENT, crossing_accept, crossing_start, max_events, tustin_sliding
 from ._validate import positive_scalar
 from .integrators import INTEGRATORS
 from .model import Robot
@@ -608,8 +608,11 @@ class _Dynamics:
             vx = np.where(stS[rr], 0.0, vx)
             hit = []
             for k, (ii, r) in enumerate(zip(i, rr)):
-                t[ii] = crossing_next(vS[r], vx[k], ax[k], dirS[r], stS[r], s[k], E[ii])
-                if t[ii] == 0.0:  # the crossing: as Plant (kernels' commit_event)
+                t[ii] = crossing_accept(vS[r], vx[k], ax[k], dirS[r], stS[r], s[k], E[ii])
+                if t[ii] == 0.0:  # the crossing: as Plant (kernels' shift_to_crossing and commit_event)
+                    d = E[ii, E_DELTA]
+                    if d != 0.0:
+                        qx[k], vx[k], s[k] = qx[k] + d * vx[k], vx[k] + d * ax[k], s[k] + d
                     crossed = ~stS[r] & (dirS[r] * vx[k] <= 0.0)
                     crossed[int(E[ii, E_JOINT])] = True
                     qS[r], vS[r] = qx[k], np.where(crossed, 0.0, vx[k])

@@ -15,10 +15,12 @@ joints free:
 (h = C q̇ + G). The stuck joint with the largest |f_i| / F_s,i above 1 breaks
 away in the direction of f_i; the rest are solved again, until every remaining
 stuck joint holds. A sliding joint whose velocity crosses zero inside a step
-is stopped at the crossing: the step is integrated again to trial lengths
-(secant–Newton on σ_j v_j in a bracket, to 1e-10 of the step) until its time is
-found, the joint is set to v = 0 and stuck there, the holding forces are
-solved at that instant (it reverses if its force exceeds static friction the
+is stopped at the crossing: the step is integrated again to the root of the cubic
+Hermite interpolant of σ_j v_j over the step (from v and v̇ at both ends), which is
+taken, moved by one Newton correction, when σ_j v_j is small there (see
+:func:`~adaptive_rb._kernels.crossing_accept`), else refined by secant–Newton
+trials in a bracket to 1e-10 of the step; the joint is set to v = 0 and stuck
+there, the holding forces are solved at that instant (it reverses if its force exceeds static friction the
 other way, otherwise it stays), and the rest of the step is integrated in the
 new mode. Reversals thus converge at the integrator's order instead of losing
 up to a step. Stuck joints have exactly zero velocity, so there is no chatter
@@ -31,8 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ._kernels import (DENSE_MAX_JOINTS, E_JOINT, N_EVENT, constrained_solve, crossing_next, crossing_start,
-                       max_events, tustin_sliding)
+from ._kernels import (DENSE_MAX_JOINTS, E_DELTA, E_JOINT, N_EVENT, constrained_solve, crossing_accept, crossing_next,
+                       crossing_start, max_events, tustin_sliding)
 from .integrators import INTEGRATORS
 from .model import Robot
 from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
@@ -471,7 +473,10 @@ class Plant:
                 q, v, _ = step_fn(state.q, state.v, None, s, deriv)
                 if held:
                     v = np.where(stuck, 0.0, v)
-                t = crossing_next(state.v, v, last[1], state.direction, stuck, s, E)
+                t = crossing_accept(state.v, v, last[1], state.direction, stuck, s, E)
+            d = E[E_DELTA]
+            if d != 0.0:  # the accepted Hermite root, moved by its Newton correction (kernels' shift_to_crossing)
+                q, v, s = q + d * v, v + d * last[1], s + d
             # the state at the crossing (kernels' commit_event): the joint, and any other that
             # reached zero there, stops; the next segment's stick resolution decides
             crossed = ~stuck & (state.direction * v <= 0.0)

@@ -549,6 +549,7 @@ class _Run:
                         s, a1, phase = t_next, Wa1, 2
                     if t_next < 0.0:  # committed with the step-end rule
                         break
+                    s = s + E[K.E_DELTA]  # the accepted crossing's correction (0 after an iterated search)
                     remaining = remaining - s  # a crossing at s: the next segment starts there
             if end_step(k, N, W, P, flags, alpha, control_dt, noise, row, L) >= 0:
                 self.diverged(k, Wq.copy(), Wv.copy())
