@@ -155,7 +155,10 @@ def default_preset(source: str | os.PathLike, lock_joints: Sequence[str] | None 
     - Armature (reflected rotor inertia), only when the model has none: τ_i · 1e-3 s², a drive
       that accelerates its own rotor at 1000 rad/s² (0.15 kg·m² for a 150 N·m joint, as the
       hand-written ur5 preset).
-    - Simulation: 10 s, 1 kHz control, RK4, 2 s transient; q0 defaults to the reference at t = 0.
+    - Simulation: 10 s, 1 kHz control, RK4, 2 s transient; the run starts on the reference: q0
+      defaults to q_d(0), and v0 = q̇_d(0) = A ω is written (starting at rest is a velocity step
+      that excites the slowest mode, which on a coupled chain decays at r, the tracking rule's
+      rate: 11 s on the 30-link chain, longer than the run).
     """
     return derive_defaults(source, lock_joints, name).data
 
@@ -437,6 +440,9 @@ def derive_defaults(source: str | os.PathLike, lock_joints: Sequence[str] | None
         data["reference"]["amplitude"] = [float(x) for x in amp]
         data["reference"]["frequency"] = [float(x) for x in omega]
         rho = lag(1.0)  # at the written frequencies (ω now holds them)
+    # start on the reference: q0 is the reference at t = 0 by default, v0 = q̇_d(0) = A ω (a velocity step at t = 0
+    # excites the slowest mode, which on a coupled chain decays at r: 0.09/s on the 30-link chain)
+    data["simulation"]["v0"] = _sig(amp * omega, 6)
     torque_ratio = need(offset, amp, 1.0)
     notes.append(f"Torque the reference needs (RNEA + static + viscous friction + deadzone) / effort: "
                  f"max {torque_ratio:.2f}; the slowest mode's predicted lag {rho:.2%} of the amplitude.")
@@ -483,6 +489,7 @@ def _comments(robot, friction_urdf, damping_urdf, has_armature, has_limit, unit,
         "reference.amplitude": "min(10 % of the range, 0.3 rad | 0.05 m), A w <= 50 % of the velocity limit",
         "reference.frequency": "w_k = 0.5 (1 + 0.13 k) rad/s, staggered across joints",
         "simulation.transient": "s excluded from the metrics; q0 defaults to the reference at t = 0",
+        "simulation.v0": "the reference's velocity at t = 0 (the run starts on the reference)",
         "controllers": "no gains: each controller takes gains scaled from the model; add keys to override",
     }
 

@@ -225,3 +225,35 @@ def test_toml_writer_refuses_nan_and_unknown_types():
         preset_toml({"plant": {"x": [1.0, float("nan")]}})
     with pytest.raises(TypeError, match="a.b has unsupported type"):
         preset_toml({"a": {"b": object()}})
+
+
+def test_a_long_coupled_chain_gets_a_reference_within_the_torque_budget_and_the_slowest_mode(tmp_path):
+    # chain_urdf(30): the rule's ω_k = 0.5..2.4 rad/s needs 3.4x the effort at joint 1 and its slowest mode
+    # (μ = 3e-4, r = 0.09/s) would lag 5.7 % of the amplitude; both rules lower the frequencies
+    from adaptive_rb.scaling import model_scale, slowest_mode_lag
+
+    d = derive_defaults(_write(tmp_path, chain_urdf(30), "chain30.urdf"))
+    assert d.frequency_scale < 0.2 and d.amplitude_scale == 1.0
+    assert d.torque_ratio <= 0.8
+    preset = _validated(d.data["name"], Path("/nonexistent/preset.toml"), d.data)
+    ref, robot = preset.build_reference(), preset.build_plant().robot
+    r = reference(preset)
+    need = max(np.max(np.abs(robot.inverse_dynamics(q, v, a)) / robot.limits.effort) for q, v, a in zip(r.q, r.v, r.a))
+    assert need <= 0.8  # RNEA alone along the written reference, with the preset's own armature
+    scale = model_scale(robot, 1e-3, reference=ref)
+    lag, rate = slowest_mode_lag(scale, max(d.data["reference"]["frequency"]))
+    assert lag <= 0.02 + 1e-6 and rate < 0.2
+    assert any("slowest mode" in note and "lag" in note for note in d.notes)
+    assert any("needs 3.4" in note for note in d.notes)
+    np.testing.assert_allclose(d.data["simulation"]["v0"], ref(0.0).v, rtol=1e-5)  # the run starts on the reference
+
+
+@pytest.mark.parametrize("robot", ["panda", "chain10"])
+def test_robots_within_both_budgets_keep_the_rule_frequencies(robot):
+    d, _ = derived(robot)
+    assert d.frequency_scale == 1.0 and d.amplitude_scale == 1.0
+    assert d.data["reference"]["frequency"] == _sig_list(0.5 * (1 + 0.13 * np.arange(len(d.data["reference"]["frequency"]))))
+
+
+def _sig_list(x):
+    return [float(f"{v:.4g}") for v in x]

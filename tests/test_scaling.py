@@ -10,7 +10,7 @@ import pytest
 
 import adaptive_rb as ar
 from adaptive_rb.controllers import controller_parameters, make_controller
-from adaptive_rb.scaling import model_scale
+from adaptive_rb.scaling import model_scale, scaled_gains
 
 XY_URDF = str(Path(__file__).resolve().parent.parent / "urdf" / "xy_table.urdf")
 T = 1e-3
@@ -222,3 +222,48 @@ def test_bound_rates_respect_the_limit_at_the_regressor_size_in_operation():
     rate = np.broadcast_to(gains.bounds.adaptation_rate, (3, 4))
     eta = (rate * psi ** 2).sum(axis=1) * T ** 2 / scale.inertia
     assert np.all(eta < 0.3), eta  # κ_Γ, the default feedback_ratio
+
+
+@pytest.mark.parametrize("arm", ["z1", "ur10"])
+def test_scaled_pid_is_hurwitz_on_the_coupled_mass_matrix(arms, arm):
+    # M ë + K_d ė + K_p e + K_i ∫e = 0 at frozen postures: a triple pole at −ω on the effective inertia m
+    # (k_i = ω³ m) is unstable wherever a mode's inertia exceeds 9 m (Routh: k_d k_p > k_i M); k_i = μ ω³ m is not
+    robot = arms[arm]
+    ctrl = make_controller("pid", robot.nv, T, robot=robot)
+    scale = model_scale(robot, T)
+    w = 0.05 / T
+    assert scale.mode_ratio < 1 / 9  # coupled: the old rule is unstable here
+    np.testing.assert_allclose(ctrl.ki, scale.mode_ratio * w ** 3 * scale.inertia, rtol=1e-12)
+    n, rng = robot.nv, np.random.default_rng(3)
+    I, Z = np.eye(n), np.zeros((n, n))
+
+    def worst(ki):
+        out = -np.inf
+        for _ in range(16):
+            Mi = np.linalg.inv(robot.mass_matrix(robot.random_state(rng)[0]))
+            A = np.block([[Z, I, Z], [Z, Z, I], [-Mi @ np.diag(ki), -Mi @ np.diag(ctrl.kp), -Mi @ np.diag(ctrl.kd)]])
+            out = max(out, float(np.linalg.eigvals(A).real.max()))
+        return out
+
+    assert worst(ctrl.ki) < 0  # measured: −0.12 (z1), −0.20 (ur10) 1/s
+    assert worst(w ** 3 * scale.inertia) > 1.0  # the old rule: +3.9 1/s
+
+
+def test_scaled_bound_limit_keeps_the_robust_slope_below_the_sampled_limit(arms):
+    robot = arms["rrr"]
+    ref = mid_range_sinusoid(robot)
+    scale = model_scale(robot, T, reference=ref)
+    g = scaled_gains("adaptive", scale, {}, {})
+    from adaptive_rb.scaling import _regressor_scales
+
+    psi_K, _ = _regressor_scales("adaptive", scale, g["slope"], "global")
+    cover = np.minimum(scale.demand(g["slope"]), scale.effort)
+    # the four columns together at the regressor's scale cover at most 2 min(D, effort) ...
+    np.testing.assert_allclose((g["bound_limit"] * psi_K).sum(axis=1), 2 * cover, rtol=1e-12)
+    # ... so the robust term's slope K̂φ/δ plus Γ stays under m/T (no sampled oscillation)
+    slope = (g["feedback_gain"] + (g["bound_limit"] * psi_K).sum(axis=1) / g["boundary_layer"]) * T / scale.inertia
+    assert np.all(slope < 1.0), slope
+    np.testing.assert_allclose(g["deadzone_limit"], 0.1 * np.stack([robot.limits.effort] * 2, axis=-1))
+    # no model: no bound (the shipped presets' SI gains do not move)
+    ctrl = make_controller("adaptive", 3, T, slope=10.0, feedback_gain=10.0)
+    assert np.all(np.isinf(ctrl.bounds.upper_bound)) and np.all(np.isinf(ctrl.deadzone.width_limit))
