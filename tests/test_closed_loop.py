@@ -38,8 +38,9 @@ def rms(preset_name, controller, **kw):
 # located inside the step): XY table, µm: pd 35/33, pid 2.0/2.2, model_based 0.8/2.0,
 # sliding_mode 9.0/8.1, adaptive_no_comp 194/149, adaptive 5.8/4.8, robust_adaptive 5.0/3.9.
 # Arm, mrad: pd 14.5/5.1, pid 0.19/0.26, model_based 0.008/0.019, sliding_mode 0.46/1.08,
-# adaptive_no_comp 2.1/2.0, adaptive 1.17/0.59, robust_adaptive 0.71/0.45 (ρ̂(0) = [10, 1.6];
-# 0.54/0.39 with the earlier [20, 3.2], whose elbow leaves the funnel at 9.2 s, see the preset).
+# adaptive_no_comp 2.1/2.2, adaptive 1.18/0.62, robust_adaptive 0.71/0.47 (ρ̂(0) = [10, 1.6] and
+# the K̂ leakage of the preset; 0.54/0.39 with the earlier ρ̂(0) = [20, 3.2], whose elbow leaves the
+# funnel at 9.2 s, see the preset).
 # Each bound is 1.5× the larger joint's figure: tight enough that a sign error, a lost module
 # or a halved gain fails it. The sign sliding modes' figures are converged in the step size
 # (1, 4, 16 substeps: XY 9.04/8.12, 9.24/8.08, 9.15/8.12 µm; arm 0.46/1.08, 0.47/1.10,
@@ -82,7 +83,7 @@ def test_orderings_of_the_adaptive_family(preset_name):
     """
     r = {c: rms(preset_name, c) for c in ("model_based", "robust_adaptive", "adaptive", "adaptive_no_comp")}
     assert np.all(r["robust_adaptive"] < r["adaptive"]), r
-    assert np.all(r["adaptive"] < 0.7 * r["adaptive_no_comp"]), r  # measured 0.03 (XY), 0.55 and 0.30 (arm)
+    assert np.all(r["adaptive"] < 0.7 * r["adaptive_no_comp"]), r  # measured 0.03 (XY), 0.55 and 0.28 (arm)
     assert np.all(r["model_based"] < r["robust_adaptive"]), r
 
 
@@ -121,12 +122,10 @@ def test_s_stays_inside_a_feasible_funnel(preset_name):
 # Healthy after the transient (adaptive_rb.metrics.degradations, what `adaptive-rb compare` reports
 # as "degraded"): never outside the funnel, at the saturation limit on at most 1 % of the steps,
 # |u| within the URDF effort limits. Not listed, degraded by design: sign sliding mode on the arm
-# (shoulder at ±10 N·m on 21 % of the steps: the exact sign of K = 8 N·m over 5.7 N·m of gravity) and
-# adaptive_no_comp on the arm (past 12 s, outside these runs, K̂ grows into a relay at the limits:
-# without the compensators it is the bound term that must carry friction and deadzone).
+# (shoulder at ±10 N·m on 21 % of the steps: the exact sign of K = 8 N·m over 5.7 N·m of gravity).
 HEALTHY = [("xy_table", c) for c in ("pd", "pid", "model_based", "sliding_mode", "adaptive_no_comp", "adaptive",
                                      "robust_adaptive")] + \
-          [("two_link_arm", c) for c in ("pd", "pid", "model_based", "adaptive", "robust_adaptive")]
+          [("two_link_arm", c) for c in ("pd", "pid", "model_based", "adaptive_no_comp", "adaptive", "robust_adaptive")]
 
 
 @pytest.mark.parametrize("preset_name, controller", HEALTHY)
@@ -137,6 +136,20 @@ def test_runs_are_healthy_after_the_transient(preset_name, controller):
     plant = ar.load_preset(preset_name).build_plant()
     reasons = degradations(res, TRANSIENT, saturation=plant.saturation.limit, effort=plant.robot.limits.effort)
     assert reasons == []
+
+
+def test_the_arms_bound_estimate_does_not_drift_into_a_relay_over_60_s():
+    """K̂'s ‖q̈_r‖ column sees the noise Λ r/T of q̈_r; with the constant columns' σ = 0.05 it drifted
+    (shoulder 0.09 → 0.5 N·m·s²/rad by 45 s) and the adaptive law then sat at ±10 / ±5 N·m on 17 % and
+    19 % of the steps. The preset's σ = 2σ* for that column keeps it healthy and the column bounded."""
+    res = run("two_link_arm", "adaptive", duration=60.0)
+    plant = ar.load_preset("two_link_arm").build_plant()
+    assert degradations(res, TRANSIENT, saturation=plant.saturation.limit, effort=plant.robot.limits.effort) == []
+    # 1/(γσ) = 20 s on the shoulder, so the column still settles between the windows (measured
+    # 0.21 → 0.24 N·m·s²/rad); the relay multiplied it (0.51 → 2.4 with σ = 0.05)
+    k1 = res.diagnostics["bound_estimate"][:, :, 0]
+    mid, last = k1[(res.t >= 20) & (res.t < 40)].max(axis=0), k1[res.t >= 40].max(axis=0)
+    assert np.all(last <= 1.5 * mid + 1e-9), (mid, last)
 
 
 @pytest.mark.parametrize("preset_name", ["xy_table", "two_link_arm", "panda", "ur5"])
