@@ -247,7 +247,7 @@ def _check_controller(name: str) -> None:
 
 
 def _cmd_compare(args) -> int:
-    from .experiments import compare, format_table, parse_controllers
+    from .experiments import compare, format_table, joint_units, parse_controllers
 
     _check_outputs(args)
     preset = _prepare(args)
@@ -255,12 +255,40 @@ def _cmd_compare(args) -> int:
         names = parse_controllers(args.controllers, preset)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    _err(f"{preset.name}: {', '.join(names)}; {preset.simulation['duration']:g} s each")
+    if (args.budget or args.pareto) and not args.fair:
+        raise UsageError("--budget and --pareto apply to --fair comparisons")
+    if args.pareto:
+        _check_outputs(argparse.Namespace(plot=args.pareto))
+    _err(f"{preset.name}: {', '.join(names)}; {preset.simulation['duration']:g} s each"
+         + (f", each first tuned to {args.budget or 'the least error'} ({args.trials} trials, nominal + "
+            f"{args.plants} plants, {args.tune_duration:g} s runs)" if args.fair else ""))
+    report = None
     try:
-        comp = compare(preset, names, progress=_progress, overrides=args.set or (),
-                       bar=None if args.progress else False)
+        if args.fair:
+            from .tuning import fair_compare
+
+            comp, report = fair_compare(preset, names, args.budget, plants=args.plants, perturb=args.perturb,
+                                        seed=args.seed, trials=args.trials,
+                                        duration=min(args.tune_duration, preset.simulation["duration"]),
+                                        transient=min(preset.simulation["transient"], 0.25 * args.tune_duration),
+                                        progress=None if args.progress else False)
+            comp.overrides = list(args.set or ())
+            for name, o in comp.outcomes.items():
+                _progress(name, o)
+        else:
+            comp = compare(preset, names, progress=_progress, overrides=args.set or (),
+                           bar=None if args.progress else False)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    if report is not None:
+        for name, r in report.items():
+            _err(f"  tuned {name:<22} {r.status:<10} {r.achieved_text()}")
+        if args.pareto:
+            from .plots import save_figure
+            from .tuning import plot_pareto
+
+            save_figure(plot_pareto(report, units=joint_units(preset.build_robot())), args.pareto, what="--pareto")
+            _err(f"wrote {args.pareto}")
     _warn_unhealthy(comp.outcomes)
     if comp.not_run:
         _err(f"interrupted: not run: {', '.join(comp.not_run)}")
@@ -275,7 +303,10 @@ def _cmd_compare(args) -> int:
                         title=f"{preset.name}: every controller on the same plant and reference", paper=paper)
         _err(f"wrote {args.plot}")
     if args.json:
-        _emit_json(comp.to_dict("compare"))
+        payload = comp.to_dict("compare")
+        if report is not None:
+            payload["fair"] = {name: r.summary() for name, r in report.items()}
+        _emit_json(payload)
     else:
         print(format_table(comp))
     return _exit_code([o.status for o in comp.outcomes.values()], args.strict)
@@ -367,6 +398,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controllers", metavar="a,b,...",
                    help="comma-separated (default: those with a [controllers.NAME] section, in the order "
                         "pd, pid, model_based, sliding_mode, adaptive_no_comp, adaptive, robust_adaptive)")
+    fair = p.add_argument_group("fair comparison: every controller first tuned by the same tuner to the same budget "
+                                "(adaptive_rb.tuning; cached under ~/.cache/adaptive_rb/tuning)")
+    fair.add_argument("--fair", action="store_true", help="tune each controller before comparing")
+    fair.add_argument("--budget", metavar="KIND=X", help="chattering=X (N/s or N·m/s) or effort=X (N or N·m) per "
+                      "joint; default: the least error")
+    fair.add_argument("--trials", type=int, default=32, help="tuning trials per controller (default 32)")
+    fair.add_argument("--plants", type=int, default=3, help="perturbed plants beside the nominal one (default 3)")
+    fair.add_argument("--perturb", type=float, default=0.3, help="their relative perturbation (default 0.3)")
+    fair.add_argument("--seed", type=int, default=0, help="tuner and plant seed (default 0)")
+    fair.add_argument("--tune-duration", type=float, default=10.0, help="s of each tuning run (default 10)")
+    fair.add_argument("--pareto", metavar="F.png", help="RMS error against chattering per joint, each controller's "
+                      "front from its tuning trials")
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("init", help="write the default preset of any robot, with comments, for you to edit")

@@ -465,10 +465,10 @@ class TuningResult:
                   f"{self.settings['trials']} trials, {self.settings['plants']} perturbed plants (perturb "
                   f"{self.settings['perturb']:g}) + nominal, seed {self.settings['seed']}, "
                   f"{self.settings['duration']:g} s runs (transient {self.settings['transient']:g} s)\n"
-                  f"worst RMS {b.score:.6g}; achieved {self._achieved_text()}")
+                  f"worst RMS {b.score:.6g}; achieved {self.achieved_text()}")
         return preset_toml({"controllers": {self.controller: _toml_ready(self.table)}}, header=header)
 
-    def _achieved_text(self) -> str:
+    def achieved_text(self) -> str:
         kind = self.budget.kind if self.budget else "chattering"
         return f"{kind} " + ", ".join(f"{x:.6g}" for x in self.best.achieved) + \
             (f" (budget {', '.join(f'{x:.6g}' for x in self.budget.value)})" if self.budget else "")
@@ -962,7 +962,7 @@ def main(args) -> int:
         print(f"{result.preset} {result.controller}: {len(result.trials)} trials, nominal + "
               f"{result.settings['plants']} plants; status {result.status}")
         print(f"  worst RMS {b.score:.4g} per joint {[f'{x:.4g}' for x in summary['rms_error_worst'] or []]}")
-        print(f"  {result._achieved_text()}")
+        print(f"  {result.achieved_text()}")
         print("  " + result.to_toml().split("\n[", 1)[-1].replace("\n", "\n  ").join(["[", ""]))
         if args.output:
             print(f"  written: {args.output}")
