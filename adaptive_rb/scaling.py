@@ -51,7 +51,28 @@ The low-pass on a differenced velocity is ignored (the bound is conservative).
           while ρ̂ ≤ ρ̂(0): u_u is continuous at the boundary and |u_u| ≤ ρ̂ |s| / (c ε_∞)
     a   = Λ / 2                            (funnel decay rate)
     PD:  k_p = ω² m, k_d = 2 ω m, gravity_compensation on          (critically damped at ω = bandwidth, default 0.05/T, ω T ≤ 0.25)
-    PID: k_p = 3 ω² m, k_d = 3 ω m, k_i = ω³ m   (a triple pole at −ω)
+    PID: k_p = 3 ω² m, k_d = 3 ω m, k_i = μ ω³ m (a triple pole at −ω on a decoupled joint; μ below)
+    K̄   = 0.5 τ_max / ψ̄_j per column of K̂  (bound_limit: the projection 0 ≤ K̂ ≤ K̄; τ_max the effort
+          limit, D without one): the robust term at the regressor's scale is at most 2 τ_max
+    d̄   = 0.1 τ_max                        (deadzone_limit: d̂_r ≤ d̄, d̂_l ≥ −d̄; inf without an effort limit)
+
+*Slowest mode.* μ = min_q λ_min(M(q)⁻¹ diag(m)) ∈ (0, 1] (:attr:`ModelScale.mode_ratio`): with per-joint
+gains ∝ m every mode of M⁻¹Γ runs at least μ times slower than a decoupled joint (z1 0.03, panda 0.16,
+a planar 30-link chain 3e-4, cond M ≈ 2800). PID: in a mode of that ratio the loop is
+s³ + 3μω s² + 3μω² s + μ k_i/m = 0, Hurwitz iff k_i < 9 μ ω³ m (Routh); k_i = ω³ m diverged on panda
+and kinova at 2.8 s, k_i = μ ω³ m keeps the decoupled triple pole's margin 9 in the slowest mode.
+The sliding loop's slowest mode has rate r = κ_Γ μ / T and lags a sinusoid q_d of frequency ω by
+e/A = ω² / (√(ω² + Λ²) √(ω² + r²)) with feedback alone (:func:`slowest_mode_lag`; the default preset
+lowers its frequencies until that is ≤ 2 %, :func:`adaptive_rb.defaults.default_preset`).
+
+*Upper bounds.* σ-modification slows the relay drift below but does not stop a wind-up driven by
+a transient or by an infeasible reference (30-link chain: K̂ grew until |u| = 1600× the effort
+limit). K̄ and d̄ are box projections (non-expansive toward any true value inside them, so the
+Lyapunov argument is kept); more than 2 τ_max of robust term, or a deadzone estimate above 10 %
+of the drive's rating, is saturation or drift, not compensation. On the XY table's deadzone-only
+run at γ_d = 4e4 and zero leakage, d̂_r stops at d̄ = 59.7 N instead of diverging at 4.3 s. K̄ is
+not D-based: on talos_arm the constant columns carry URDF friction (static 1.5 N·m on a 3 N·m
+joint) beyond D, and a cap at 0.5 D per column raised the worst RMS from 3.9 % to 4.8 %.
 
 *Demand.* D_i = max(max|G_i| + M̄_i ā_i, max_t |τ_d,i(t)|) + M̄_i Λ ν_ė,i, where τ_d =
 RNEA(q_d, q̇_d, q̈_d) along the reference (Pinocchio's inverse dynamics, when a reference is
@@ -148,7 +169,7 @@ SCALED_KEYS["robust_adaptive"] = SCALED_KEYS["adaptive"] + (
 
 _SAMPLES = 64
 _KAPPA_DELTA = 0.3  # the robust terms' tanh(s/δ) at the demand D has slope ≤ 0.3 m/T
-BOUND_CAP = 0.5     # K̄_j ψ̄_j = 0.5 min(D, effort): the four columns together at most 2 min(D, effort)
+BOUND_CAP = 0.5     # K̄_j ψ̄_j = 0.5 × effort (D without one): the four columns together at most 2 × effort
 DEADZONE_CAP = 0.1  # d̄ = 0.1 × the effort limit (a drive datasheet's deadzone is a few % of its rating)
 _REFERENCE_HORIZON = 20.0  # s of the reference sampled for postures and speeds
 _REFERENCE_POINTS = 400
@@ -459,8 +480,8 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
     base = (eta_col * m / T ** 2)[:, None]
     out["bound_adaptation_rate"] = base / psi_K ** 2
     out["bound_leakage"] = 2 * drift_leakage(scale, psi_K, kg)
-    cover = np.minimum(demand, scale.effort)
-    cover = np.where(cover > 0, cover, m * delta / T)  # no demand at all: the relay floor of sliding_mode's K
+    cover = np.where(np.isfinite(scale.effort), scale.effort, demand)  # no effort limit: the demand D
+    cover = np.where(cover > 0, cover, m * delta / T)  # neither: the relay floor of sliding_mode's K
     out["bound_limit"] = BOUND_CAP * cover[:, None] / psi_K
     if name == "adaptive_no_comp":
         return out

@@ -249,7 +249,7 @@ def test_scaled_pid_is_hurwitz_on_the_coupled_mass_matrix(arms, arm):
     assert worst(w ** 3 * scale.inertia) > 1.0  # the old rule: +3.9 1/s
 
 
-def test_scaled_bound_limit_keeps_the_robust_slope_below_the_sampled_limit(arms):
+def test_scaled_bound_limit_caps_the_robust_term_at_twice_the_effort(arms):
     robot = arms["rrr"]
     ref = mid_range_sinusoid(robot)
     scale = model_scale(robot, T, reference=ref)
@@ -257,12 +257,10 @@ def test_scaled_bound_limit_keeps_the_robust_slope_below_the_sampled_limit(arms)
     from adaptive_rb.scaling import _regressor_scales
 
     psi_K, _ = _regressor_scales("adaptive", scale, g["slope"], "global")
-    cover = np.minimum(scale.demand(g["slope"]), scale.effort)
-    # the four columns together at the regressor's scale cover at most 2 min(D, effort) ...
-    np.testing.assert_allclose((g["bound_limit"] * psi_K).sum(axis=1), 2 * cover, rtol=1e-12)
-    # ... so the robust term's slope K̂φ/δ plus Γ stays under m/T (no sampled oscillation)
-    slope = (g["feedback_gain"] + (g["bound_limit"] * psi_K).sum(axis=1) / g["boundary_layer"]) * T / scale.inertia
-    assert np.all(slope < 1.0), slope
+    # each column at the regressor's scale covers half the effort limit, the four together twice it
+    # (chain30 before the bound: K̂ wound up and |u| reached 1600x the limit)
+    np.testing.assert_allclose(g["bound_limit"] * psi_K, 0.5 * np.stack([robot.limits.effort] * 4, axis=-1),
+                               rtol=1e-12)
     np.testing.assert_allclose(g["deadzone_limit"], 0.1 * np.stack([robot.limits.effort] * 2, axis=-1))
     # no model: no bound (the shipped presets' SI gains do not move)
     ctrl = make_controller("adaptive", 3, T, slope=10.0, feedback_gain=10.0)
