@@ -116,6 +116,21 @@ SCHEMA: dict[str, Any] = {
 }
 
 
+def _extended(ctrls: dict, name: str, seen: tuple = ()) -> dict:
+    """``[controllers.NAME]`` with ``extends`` resolved (a chain of tables, the later keys winning)."""
+    table = dict(ctrls.get(name, {}))
+    base = table.pop("extends", None)
+    if base is None:
+        return table
+    if not isinstance(base, str) or base not in ctrls:
+        raise ValueError(f"controllers.{name}.extends must name another [controllers.NAME] table of the preset "
+                         f"(one of {sorted(k for k in ctrls if k != name)}); got {base!r}")
+    if base in seen + (name,):
+        raise ValueError(f"controllers.{name}.extends = {base!r} makes a cycle: "
+                         f"{' -> '.join(seen + (name, base))}")
+    return {**_extended(ctrls, base, seen + (name,)), **table}
+
+
 #: Controllers whose gains, when a preset has no table for them, come from another controller's table.
 GAINS_FROM = {"adaptive_gain_matched": "robust_adaptive"}
 
@@ -370,13 +385,14 @@ class Preset:
     def gains(self, controller: str) -> dict:
         """The ``[controllers.NAME]`` table of ``controller``.
 
-        A controller of :data:`GAINS_FROM` without a table of its own takes the table it is
-        matched to (``adaptive_gain_matched`` takes ``robust_adaptive``'s and maps it).
+        ``extends = "OTHER"`` in a table starts from OTHER's (resolved) table, the table's own
+        keys winning. A controller of :data:`GAINS_FROM` without a table of its own takes the
+        table it is matched to (``adaptive_gain_matched`` takes ``robust_adaptive``'s and maps it).
         """
-        table = self.section("controllers", controller)
-        if controller not in self.section("controllers") and controller in GAINS_FROM:
-            table = self.section("controllers", GAINS_FROM[controller])
-        return dict(table)
+        ctrls = self.section("controllers")
+        if controller not in ctrls and controller in GAINS_FROM:
+            controller = GAINS_FROM[controller]
+        return _extended(ctrls, controller)
 
     def build_controller(self, name: str, robot: Robot | None = None, plant=None, **overrides):
         """Controller ``name`` with this preset's gains (``overrides`` win)."""
@@ -407,18 +423,30 @@ class Preset:
         Returns
         -------
         SimResult
-            Raises :class:`adaptive_rb.simulate.SimulationDiverged` (with ``.result``) as
+            ``meta`` also records the preset (name, path, every value after overrides) and the
+            controller's gain table (after ``extends`` and ``gains``). Raises
+            :class:`adaptive_rb.simulate.SimulationDiverged` (with ``.result``) as
             :func:`adaptive_rb.simulate` does.
         """
         from .simulate import simulate
 
+        from .simulate import SimulationDiverged
+
         sim = self.simulation
         plant = plant if plant is not None else self.build_plant()
         ctrl = self.build_controller(controller, plant=plant, **gains)
-        return simulate(plant, ctrl, self.build_reference(), sim["duration"] if duration is None else duration,
-                        control_dt=sim["control_dt"], substeps=sim["substeps"], integrator=sim["integrator"],
-                        q0=sim.get("q0"), v0=sim.get("v0"), progress=progress, controller_name=controller,
-                        compiled=compiled)
+        config = {"preset": self.name, "preset_path": str(self.path), "preset_values": self.to_dict(),
+                  "gains": {**self.gains(controller), **gains}}
+        try:
+            res = simulate(plant, ctrl, self.build_reference(), sim["duration"] if duration is None else duration,
+                           control_dt=sim["control_dt"], substeps=sim["substeps"], integrator=sim["integrator"],
+                           q0=sim.get("q0"), v0=sim.get("v0"), progress=progress, controller_name=controller,
+                           compiled=compiled)
+        except SimulationDiverged as exc:
+            exc.result.meta.update(config)
+            raise
+        res.meta.update(config)  # the full configuration travels with the log (and its .npz)
+        return res
 
     # ------------------------------------------------------------ overrides
     def with_overrides(self, overrides: dict[str, Any] | list[str]) -> "Preset":
@@ -451,7 +479,7 @@ class Preset:
             elif spec == "controller":
                 from .controllers import controller_parameters
 
-                valid = controller_parameters(parts[-2])
+                valid = {**controller_parameters(parts[-2]), "extends": None}
                 if last not in valid:
                     raise unknown_name(f"gain of {parts[-2]!r} in --set {key!r}:", last, valid)
             else:
@@ -592,9 +620,12 @@ def _validated(name: str, path: Path, data: dict, robot: Robot | None = None) ->
             except ValueError as exc:
                 raise ValueError(f"preset {str(path)!r}: [controllers.{cname}]: {exc}") from None
             valid = controller_parameters(cname)
-            for key in gains:
+            with _owned_by(path):
+                resolved = _extended(ctrls, cname)
+            for key in resolved:
                 if key not in valid:
-                    raise unknown_name(f"gain of {cname!r} in preset {name!r}:", key, valid)
+                    where = "" if key in gains else f" (from controllers.{gains.get('extends')} by extends)"
+                    raise unknown_name(f"gain of {cname!r} in preset {name!r}{where}:", key, valid)
     with _owned_by(path):
         plant = p.build_plant(robot)
         p.build_reference()

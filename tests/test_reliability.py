@@ -233,3 +233,19 @@ def test_hard_stops_turn_a_swing_past_the_limits_into_physics(capsys, tmp_path):
     assert res.status == "ok"
     assert np.all(res.q >= lo - 1e-9) and np.all(res.q <= hi + 1e-9)
     assert np.any(np.isclose(res.q, lo, atol=1e-6) | np.isclose(res.q, hi, atol=1e-6))  # it did reach a stop
+
+
+# ------------------------------------------------------------ configuration
+def test_extends_gives_the_base_table_and_the_log_records_the_configuration(tmp_path):
+    p = load_preset("xy_table")
+    assert p.gains("robust_adaptive")["feedback_gain"] == p.gains("adaptive")["feedback_gain"] == [1.0e4, 5.0e3]
+    moved = p.with_overrides(["controllers.adaptive_no_comp.slope=20.0"])
+    assert moved.gains("robust_adaptive")["slope"] == 20.0  # through adaptive -> adaptive_no_comp
+    with pytest.raises(ValueError, match="makes a cycle"):
+        p.with_overrides(['controllers.adaptive.extends="robust_adaptive"'])
+    res = prepare(p, duration=0.3, transient=0.1).simulate("robust_adaptive", progress=False)
+    assert res.meta["gains"]["funnel_initial_gain"] == [40.0, 20.0] and res.meta["preset"] == "xy_table"
+    res.save(tmp_path / "run.npz")
+    from adaptive_rb.log import SimResult
+
+    assert SimResult.load(tmp_path / "run.npz").meta["preset_values"]["simulation"]["duration"] == 0.3
