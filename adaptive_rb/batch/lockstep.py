@@ -1,0 +1,278 @@
+"""The lockstep loop: B closed loops at once, one vectorised controller (or one per group of runs).
+
+Every run k of a batch is the closed loop of :func:`~adaptive_rb.simulate.simulate`
+on its own plant: same sensing, zero-order hold, actuation D(sat(u)), the same
+stick–slip step (:mod:`adaptive_rb.batch.dynamics`) and the same divergence test.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from .._validate import positive_scalar
+from ..simulate import divergence_bounds, step_settings
+from .dynamics import BatchDynamics
+from .plants import BatchPlant
+from .result import BatchResult
+
+__all__ = ["simulate_batch"]
+
+
+def _noise_streams(plant: BatchPlant):
+    """Per-run generators and which of (position, velocity) noise each run draws, as simulate() does."""
+    s = plant.sensor
+    pos = np.any(s["position_noise"] != 0, axis=1)
+    vel = np.any(s["velocity_noise"] != 0, axis=1)
+    rows = np.flatnonzero(pos | vel)
+    gens = {int(r): np.random.default_rng(int(s["seed"][r])) for r in rows}
+    return rows, pos, vel, gens
+
+
+def _outside_counts(ctrls, slices, B: int, n: int) -> np.ndarray:
+    """Cumulative control steps outside the funnel per run and joint (zeros without a funnel)."""
+    out = np.zeros((B, n), dtype=np.int64)
+    for c, sl in zip(ctrls, slices):
+        state = getattr(c, "state", None)
+        cnt = getattr(state, "outside_count", None)
+        if cnt is not None:
+            out[sl] = np.broadcast_to(cnt, (sl.stop - sl.start, n))
+    return out
+
+
+def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *, control_dt: float | None = None,
+                   substeps: int = 1, integrator: str = "rk4", q0=None, v0=None, transient: float = 0.0,
+                   groups: Sequence[int] | None = None, record: bool = False, noise_block: int = 1000) -> BatchResult:
+    """Run B closed loops in lockstep; run k is :func:`~adaptive_rb.simulate.simulate` on ``plant.plant(k)``.
+
+    Parameters
+    ----------
+    plant : BatchPlant
+    controllers : controller or sequence of controllers
+        One controller vectorised over the whole batch, or one per group of
+        consecutive runs (``groups`` sizes; equal split by default), e.g. one per
+        gain set of a sweep or one per law of a study. Each gets ``reset(batch=size)``.
+    reference : Trajectory
+        Shared by every run.
+    duration : float
+        s.
+    control_dt : float, optional
+        Defaults to the controllers' ``dt`` (all equal).
+    substeps : int
+    integrator : {"rk4", "euler"}
+    q0, v0 : array_like, shape (n,) or (B, n), optional
+        Default: on the reference at t = 0, at rest.
+    transient : float
+        s excluded from the figures of merit.
+    groups : sequence of int, optional
+        Runs per controller.
+    record : bool
+        Keep the full trajectories in ``trace`` (memory N·B·n per array).
+    noise_block : int
+        Steps of sensor noise drawn at once per noisy run (same stream as simulate's
+        per-step draws).
+
+    Returns
+    -------
+    BatchResult
+        A run that diverges (NaN/inf, q or v far outside the limits, a non-finite
+        command) is frozen and flagged with its time; the others go on.
+    """
+    B, n = plant.batch, plant.n_joints
+    ctrls = list(controllers) if isinstance(controllers, (list, tuple)) else [controllers]
+    if groups is None:
+        if B % len(ctrls):
+            raise ValueError(f"simulate_batch: {B} runs do not split evenly over {len(ctrls)} controllers; "
+                             f"pass groups=")
+        groups = [B // len(ctrls)] * len(ctrls)
+    groups = [int(g) for g in groups]
+    if len(groups) != len(ctrls) or sum(groups) != B or min(groups) < 1:
+        raise ValueError(f"simulate_batch.groups must give one size >= 1 per controller summing to {B}; got {groups}")
+    bounds = np.cumsum([0] + groups)
+    slices = [slice(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+    duration = positive_scalar("simulate_batch.duration", duration)
+    dts = {float(getattr(c, "dt", np.nan)) for c in ctrls}
+    if len(dts) > 1:
+        raise ValueError(f"simulate_batch: every controller must have the same dt; got {sorted(dts)}")
+    control_dt, substeps = step_settings("simulate_batch", dts.pop() if dts else np.nan, control_dt, substeps,
+                                         integrator)
+    for c in ctrls:
+        if getattr(c, "n_joints", n) != n:
+            raise ValueError(f"controller has n_joints = {c.n_joints}, plant {plant.robot.name!r} has {n}")
+
+    N = int(round(duration / control_dt))
+    ref0 = reference(0.0)
+    q = np.ascontiguousarray(np.broadcast_to(np.asarray(ref0.q if q0 is None else q0, dtype=float), (B, n))).copy()
+    v = np.ascontiguousarray(np.broadcast_to(np.asarray(0.0 if v0 is None else v0, dtype=float), (B, n))).copy()
+    stuck = (v == 0.0) if plant.friction == "tustin" else np.zeros((B, n), bool)
+    direction = np.sign(v)
+    z = np.zeros((B, n)) if plant.friction == "lugre" else None
+    for c, sl in zip(ctrls, slices):
+        c.reset(batch=sl.stop - sl.start)
+    dyn = BatchDynamics(plant)
+    lo, hi, vmax = divergence_bounds(plant.robot)
+    h = control_dt / substeps
+
+    sen = plant.sensor
+    diff_vel = sen["velocity"] == "difference"
+    quantize = bool(np.any(sen["resolution"] > 0))
+    res = sen["resolution"]
+    res_safe = np.where(res > 0, res, 1.0)
+    cutoff = sen["velocity_cutoff"]
+    lp = 1.0 - np.exp(-cutoff * control_dt) if np.isfinite(cutoff) else 1.0
+    noise_rows, pos_noisy, vel_noisy, gens = _noise_streams(plant)
+    pos_sigma, vel_sigma = sen["position_noise"], sen["velocity_noise"]
+    noise_pos = np.zeros((B, n))
+    noise_vel = np.zeros((B, n))
+    blocks: dict[int, np.ndarray] = {}
+    ideal = not diff_vel and not quantize and noise_rows.size == 0
+    q_prev = None
+    v_filt = np.zeros((B, n))
+    zero = np.zeros((B, n))
+    no_dist = plant.disturbance_is_zero
+
+    active = np.ones(B, bool)
+    diverged = np.zeros(B, bool)
+    failure_time = np.full(B, np.nan)
+    messages = [""] * B
+    steps = np.full(B, N, dtype=np.int64)
+    sum_e2 = np.zeros((B, n))
+    sum_u2 = np.zeros((B, n))
+    max_e = np.zeros((B, n))
+    count = np.zeros(B, dtype=np.int64)
+    outside = np.zeros((B, n), dtype=np.int64)
+    trace: dict[str, np.ndarray] = {}
+    if record:
+        trace = {k: np.full((N, B, n), np.nan) for k in ("q", "v", "q_meas", "v_meas", "u", "tau")}
+        trace["q_d"] = np.full((N, n), np.nan)
+    names = plant.robot.joint_names
+    u = np.zeros((B, n))
+    count_start = None  # the controllers' cumulative steps outside the funnel when t reaches the transient
+    count_frozen = np.zeros((B, n), dtype=np.int64)
+
+    with np.errstate(all="ignore"):
+        for k in range(N):
+            t = k * control_dt
+            ref = reference(t)
+            # ------------------------------------------------------ sensing
+            if ideal:
+                qm, vm = q, v
+            else:
+                qm = np.where(res > 0, np.round(q / res_safe) * res, q) if quantize else q
+                if noise_rows.size:
+                    j = k % noise_block
+                    if j == 0:
+                        left = min(noise_block, N - k)
+                        for r in noise_rows:
+                            m = n * (int(pos_noisy[r]) + int(vel_noisy[r]))
+                            blocks[int(r)] = gens[int(r)].standard_normal((left, m))
+                    for r in noise_rows:
+                        blk = blocks[int(r)][j]
+                        if pos_noisy[r]:
+                            noise_pos[r] = blk[:n]
+                            if vel_noisy[r]:
+                                noise_vel[r] = blk[n:]
+                        else:
+                            noise_vel[r] = blk
+                    qm = np.where(pos_noisy[:, None], qm + pos_sigma * noise_pos, qm)
+                if diff_vel:
+                    raw = zero if q_prev is None else (qm - q_prev) / control_dt
+                    v_filt = v_filt + lp * (raw - v_filt)
+                    vm = v_filt
+                    q_prev = qm
+                else:
+                    vm = v
+                if noise_rows.size:
+                    vm = np.where(vel_noisy[:, None], vm + vel_sigma * noise_vel, vm)
+            if not active.all():  # frozen runs feed their last finite measurement
+                qm = np.where(active[:, None], qm, q)
+                vm = np.where(active[:, None], vm, 0.0)
+            if t >= transient and count_start is None:
+                count_start = _outside_counts(ctrls, slices, B, n)
+            # ---------------------------------------------------- control
+            if len(ctrls) == 1:
+                u = np.asarray(ctrls[0].update(t, qm, vm, ref), dtype=float)
+            else:
+                u = np.empty((B, n))
+                for c, sl in zip(ctrls, slices):
+                    u[sl] = c.update(t, qm[sl], vm[sl], ref)
+            bad_u = active & ~np.isfinite(u).all(axis=1)
+            if bad_u.any():
+                for r in np.flatnonzero(bad_u):
+                    j = int(np.flatnonzero(~np.isfinite(u[r]))[0])
+                    messages[r] = (f"controller returned a non-finite command at joint {j} ({names[j]}), "
+                                   f"t = {t:.6g} s")
+                    failure_time[r] = t
+                    steps[r] = k
+                if count_start is not None:
+                    count_frozen[bad_u] = _outside_counts(ctrls, slices, B, n)[bad_u]
+                diverged |= bad_u
+                active &= ~bad_u
+                stuck[bad_u], v[bad_u], direction[bad_u] = True, 0.0, 0.0
+            if not active.all():
+                u = np.where(active[:, None], u, 0.0)
+            tau_applied = plant.actuate(u)
+            # ---------------------------------------------------- metrics
+            e = q - ref.q
+            if t >= transient:
+                if active.all():
+                    sum_e2 += e * e
+                    sum_u2 += u * u
+                    np.maximum(max_e, np.abs(e), out=max_e)
+                    count += 1
+                else:
+                    act = active[:, None]
+                    sum_e2 += np.where(act, e * e, 0.0)
+                    sum_u2 += np.where(act, u * u, 0.0)
+                    np.maximum(max_e, np.where(act, np.abs(e), 0.0), out=max_e)
+                    count += active
+            if record:
+                trace["q"][k], trace["v"][k], trace["q_meas"][k], trace["v_meas"][k] = q, v, qm, vm
+                trace["u"][k], trace["tau"][k], trace["q_d"][k] = u, tau_applied, ref.q
+            # ------------------------------------------------------ plant
+            q_old = q
+            net = tau_applied if no_dist else tau_applied - plant.disturbance_at(t)
+            for i in range(substeps):
+                if not no_dist and i:
+                    net = tau_applied - plant.disturbance_at(t + i * h)
+                q, v, z, stuck, direction = dyn.step(q, v, z, stuck, direction, net, h, integrator, active)
+            # ------------------------------------------------- divergence
+            ok = np.isfinite(q) & np.isfinite(v) & (q >= lo) & (q <= hi) & (np.abs(v) <= vmax)
+            if not ok.all():
+                bad_rows = active & ~ok.all(axis=1)
+                for r in np.flatnonzero(bad_rows):
+                    j = int(np.flatnonzero(~ok[r])[0])
+                    what = "non-finite" if not (np.isfinite(q[r, j]) and np.isfinite(v[r, j])) \
+                        else "far outside its limits"
+                    messages[r] = (f"simulation diverged at t = {t + control_dt:.6g} s: joint {j} ({names[j]}) "
+                                   f"state is {what} (q = {q[r, j]:.6g}, v = {v[r, j]:.6g})")
+                    failure_time[r] = t + control_dt
+                    steps[r] = k + 1
+                if count_start is not None:
+                    count_frozen[bad_rows] = _outside_counts(ctrls, slices, B, n)[bad_rows]
+                diverged |= bad_rows
+                active &= ~bad_rows
+                frozen = ~active
+                q = np.where(frozen[:, None], q_old, q)
+                v = np.where(frozen[:, None], 0.0, v)
+                if z is not None:
+                    z = np.where(frozen[:, None], 0.0, z)
+                stuck = stuck | frozen[:, None]
+                direction = np.where(frozen[:, None], 0.0, direction)
+
+    if count_start is not None:
+        outside = np.where(diverged[:, None], count_frozen, _outside_counts(ctrls, slices, B, n)) - count_start
+        outside = np.maximum(outside, 0)
+    cnt = np.where(count > 0, count, 1)[:, None]
+    nan_rows = (count == 0)[:, None]
+    rms = np.where(nan_rows, np.nan, np.sqrt(sum_e2 / cnt))
+    effort = np.where(nan_rows, np.nan, np.sqrt(sum_u2 / cnt))
+    max_e = np.where(nan_rows, np.nan, max_e)
+    meta = {"robot": plant.robot.name, "batch": B, "control_dt": control_dt, "substeps": substeps,
+            "integrator": integrator, "duration": duration, "transient": transient, "groups": groups,
+            "fast_path": plant.models is None, "num_threads": plant.num_threads}
+    if record:
+        for r in np.flatnonzero(diverged):
+            for key in ("q", "v", "q_meas", "v_meas", "u", "tau"):
+                trace[key][steps[r]:, r] = np.nan
+    return BatchResult(rms, max_e, effort, outside, diverged, failure_time, steps, messages, trace, meta)
