@@ -52,8 +52,9 @@ The low-pass on a differenced velocity is ignored (the bound is conservative).
     a   = Λ / 2                            (funnel decay rate)
     PD:  k_p = ω² m, k_d = 2 ω m, gravity_compensation on          (critically damped at ω = bandwidth, default 0.05/T, ω T ≤ 0.25)
     PID: k_p = 3 ω² m, k_d = 3 ω m, k_i = μ ω³ m (a triple pole at −ω on a decoupled joint; μ below)
-    K̄   = 0.5 τ_max / ψ̄_j per column of K̂  (bound_limit: the projection 0 ≤ K̂ ≤ K̄; τ_max the effort
-          limit, D without one): the robust term at the regressor's scale is at most 2 τ_max
+    K̄   = min((1 − κ_Γ) m δ/T, 2 τ_max) / (4 ψ̄_j) per column of K̂ (bound_limit: the projection 0 ≤ K̂ ≤ K̄;
+          τ_max the effort limit): at the regressor's scale the robust term's slope K̂φ/δ keeps
+          (Γ + K̂φ/δ) T/m ≤ 1 (no sampled relay), and it never exceeds 2 τ_max
     d̄   = 0.1 τ_max                        (deadzone_limit: d̂_r ≤ d̄, d̂_l ≥ −d̄; inf without an effort limit)
 
 *Slowest mode.* μ = min_q λ_min(M(q)⁻¹ diag(m)) ∈ (0, 1] (:attr:`ModelScale.mode_ratio`): with per-joint
@@ -70,9 +71,10 @@ a transient or by an infeasible reference (30-link chain: K̂ grew until |u| = 1
 limit). K̄ and d̄ are box projections (non-expansive toward any true value inside them, so the
 Lyapunov argument is kept); more than 2 τ_max of robust term, or a deadzone estimate above 10 %
 of the drive's rating, is saturation or drift, not compensation. On the XY table's deadzone-only
-run at γ_d = 4e4 and zero leakage, d̂_r stops at d̄ = 59.7 N instead of diverging at 4.3 s. K̄ is
-not D-based: on talos_arm the constant columns carry URDF friction (static 1.5 N·m on a 3 N·m
-joint) beyond D, and a cap at 0.5 D per column raised the worst RMS from 3.9 % to 4.8 %.
+run at γ_d = 4e4 and zero leakage, d̂_r stops at d̄ = 59.7 N instead of diverging at 4.3 s. The
+slope bound on K̄ is what asr_twodof needs (without it, or with K̄ from the effort alone, its K̂
+chatters the command to 18x the limit); it costs talos_arm, whose constant columns carry URDF
+friction (static 1.5 N·m on a 3 N·m wrist) beyond D: worst RMS 3.9 % → 4.7 %, |u| 3.1 against 3.
 
 *Demand.* D_i = max(max|G_i| + M̄_i ā_i, max_t |τ_d,i(t)|) + M̄_i Λ ν_ė,i, where τ_d =
 RNEA(q_d, q̇_d, q̈_d) along the reference (Pinocchio's inverse dynamics, when a reference is
@@ -169,7 +171,7 @@ SCALED_KEYS["robust_adaptive"] = SCALED_KEYS["adaptive"] + (
 
 _SAMPLES = 64
 _KAPPA_DELTA = 0.3  # the robust terms' tanh(s/δ) at the demand D has slope ≤ 0.3 m/T
-BOUND_CAP = 0.5     # K̄_j ψ̄_j = 0.5 × effort (D without one): the four columns together at most 2 × effort
+BOUND_CAP = 0.5     # the four K̂ columns together at most min((1 − κ_Γ) m δ/T, 4 × 0.5 × effort)
 DEADZONE_CAP = 0.1  # d̄ = 0.1 × the effort limit (a drive datasheet's deadzone is a few % of its rating)
 _REFERENCE_HORIZON = 20.0  # s of the reference sampled for postures and speeds
 _REFERENCE_POINTS = 400
@@ -480,9 +482,9 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
     base = (eta_col * m / T ** 2)[:, None]
     out["bound_adaptation_rate"] = base / psi_K ** 2
     out["bound_leakage"] = 2 * drift_leakage(scale, psi_K, kg)
-    cover = np.where(np.isfinite(scale.effort), scale.effort, demand)  # no effort limit: the demand D
-    cover = np.where(cover > 0, cover, m * delta / T)  # neither: the relay floor of sliding_mode's K
-    out["bound_limit"] = BOUND_CAP * cover[:, None] / psi_K
+    # the four columns together: at most the slope the sampled loop allows, (Γ + K̂φ/δ) T/m ≤ 1, and 2 × effort
+    total = np.minimum((1 - kg) * m * delta / T, 4 * BOUND_CAP * scale.effort)
+    out["bound_limit"] = (total / 4)[:, None] / psi_K
     if name == "adaptive_no_comp":
         return out
     out["friction_adaptation_rate"] = base / psi_f ** 2

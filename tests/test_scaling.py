@@ -257,10 +257,12 @@ def test_scaled_bound_limit_caps_the_robust_term_at_twice_the_effort(arms):
     from adaptive_rb.scaling import _regressor_scales
 
     psi_K, _ = _regressor_scales("adaptive", scale, g["slope"], "global")
-    # each column at the regressor's scale covers half the effort limit, the four together twice it
+    # the four columns together at the regressor's scale: the sampled loop's slope limit and at most 2 x effort
     # (chain30 before the bound: K̂ wound up and |u| reached 1600x the limit)
-    np.testing.assert_allclose(g["bound_limit"] * psi_K, 0.5 * np.stack([robot.limits.effort] * 4, axis=-1),
-                               rtol=1e-12)
+    total = (g["bound_limit"] * psi_K).sum(axis=1)
+    slope = (g["feedback_gain"] + total / g["boundary_layer"]) * T / scale.inertia
+    assert np.all(slope <= 1.0 + 1e-12), slope
+    assert np.all(total <= 2 * robot.limits.effort * (1 + 1e-12))
     np.testing.assert_allclose(g["deadzone_limit"], 0.1 * np.stack([robot.limits.effort] * 2, axis=-1))
     # no model: no bound (the shipped presets' SI gains do not move)
     ctrl = make_controller("adaptive", 3, T, slope=10.0, feedback_gain=10.0)
