@@ -274,6 +274,11 @@
       frames(parts[1]).forEach(function (c) { viewer.handle_command_bytearray(c); });
       viewer.set_dirty();
       status.textContent = "";
+      var at = /[#&]t=([0-9.eE+-]+)/.exec(window.location.hash);  // replay.html#t=2.5: paused at t = 2.5 s
+      if (at) {
+        if (viewer.animator.pause) { viewer.animator.pause(); }
+        window.replay.seek(parseFloat(at[1]));
+      }
       document.body.setAttribute("data-replay-loaded", "1");
     }).catch(function (err) {
       status.textContent = "The 3-D scene could not be loaded: " + err.message;

@@ -122,10 +122,12 @@ def test_the_plot_cursor_follows_the_animation(tmp_path):
     preset = prepare("xy_table", ["simulation.transient=0.5"], duration=4.0)
     res = run_controller(preset, "adaptive").result
     page = visualize.export_html(res, preset.build_robot(), tmp_path / "xy.html")
-    early = cursor_columns(screenshot(page.resolve().as_uri(), tmp_path / "early.png", 1200, "1280,800"))
-    late = cursor_columns(screenshot(page.resolve().as_uri(), tmp_path / "late.png", 3200, "1280,800"))
+    # the animation clock set through the page (replay.html#t=T seeks meshcat's animator and pauses it), so the
+    # two frames are at known times whatever the machine's load
+    early = cursor_columns(screenshot(page.resolve().as_uri() + "#t=0.8", tmp_path / "early.png", 3000, "1280,800"))
+    late = cursor_columns(screenshot(page.resolve().as_uri() + "#t=3.0", tmp_path / "late.png", 3000, "1280,800"))
     assert early.size and late.size, "no cursor drawn"
-    # the same axes are 400+ px wide for 4 s: 2 s more of animation moves the cursor well over 100 px
+    # the same axes are 400+ px wide for 4 s: 2.2 s more of animation moves the cursor well over 100 px
     assert late.mean() - early.mean() > 100, (early, late)
 
 
