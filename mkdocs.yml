@@ -14,6 +14,7 @@ theme:
 nav:
   - Home: index.md
   - Tuning guide: tuning.md
+  - Fair comparison: fair_comparison.md
   - Architecture: architecture.md
   - API reference:
       - Robots and presets: api/model.md
