@@ -584,7 +584,7 @@ def _check_int(owner: str, value, low: int) -> int:
 
 
 def _settings(preset: Preset, trials, batch, plants, perturb, seed, duration, transient) -> tuple[dict, dict]:
-    from .montecarlo import _sim_settings
+    from .montecarlo.execution import sim_settings as _sim_settings
 
     trials = _check_int("tune.trials", trials, 1)
     batch = _check_int("tune.batch", batch, 1)
