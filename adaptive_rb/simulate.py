@@ -96,8 +96,9 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
         (:mod:`adaptive_rb._kernels`). Default: whenever it applies, i.e. numba is
         importable and the plant is a :class:`Plant` with Tustin friction or none.
         False runs the same step in Python, one numpy operation at a time; both give the
-        same log bit for bit. A step that starts with a joint stuck is the plant's own
-        :meth:`Plant.step` either way.
+        same log bit for bit. A step that starts with a joint stuck holds it in either loop
+        (the compiled one solves the holding forces in its own kernels, on ``crba`` and
+        ``nonLinearEffects``).
 
     Returns
     -------
@@ -108,6 +109,8 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
     ------
     SimulationDiverged
         NaN/inf, or q or v far outside the robot's limits; ``.result`` keeps the log so far.
+    ValueError
+        A command of a shape other than (n,), with the log of the steps before it as ``.result``.
     Exception
         Whatever the controller, the reference or the disturbance raised mid-run, with the log
         of the steps before it as ``.result`` (``meta["status"]`` "error").
@@ -222,12 +225,14 @@ class _Run:
 
     # ------------------------------------------------------------ failures
     def bad_command(self, u: np.ndarray, t: float, k: int):
-        """Raise SimulationDiverged for a command of the wrong shape or with NaN/inf."""
+        """Raise ValueError for a command of the wrong shape (a usage error: the log so far goes with it, as
+        for any error of user code), SimulationDiverged for one with NaN/inf."""
         n = self.n
-        bad = u.shape != (n,)
-        j = 0 if bad else int(np.flatnonzero(~np.isfinite(u))[0])
-        msg = (f"controller returned shape {u.shape}, expected ({n},)" if bad else
-               f"controller returned a non-finite command at joint {j} "
+        if u.shape != (n,):
+            raise ValueError(f"controller returned shape {u.shape} at t = {t:.6g} s, expected ({n},): one command "
+                             f"per joint of {self.plant.robot.name!r}")
+        j = int(np.flatnonzero(~np.isfinite(u))[0])
+        msg = (f"controller returned a non-finite command at joint {j} "
                f"({self.plant.robot.joint_names[j]}), t = {t:.6g} s")
         self.meta["status"], self.meta["message"] = "diverged", msg
         raise SimulationDiverged(msg, self.result(k), t, j)

@@ -40,6 +40,12 @@ def _outside_counts(ctrls, slices, B: int, n: int) -> np.ndarray:
     return out
 
 
+def _bad_shape(i: int, controller, shape: tuple, runs: int, n: int, t: float):
+    """Refuse a command that is not one row of n per run of the controller's group."""
+    raise ValueError(f"simulate_batch: controller {i} ({type(controller).__name__}) returned shape {shape} for its "
+                     f"{runs} runs at t = {t:.6g} s, expected ({runs}, {n}): one row per run")
+
+
 def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *, control_dt: float | None = None,
                    substeps: int = 1, integrator: str = "rk4", q0=None, v0=None, transient: float = 0.0,
                    groups: Sequence[int] | None = None, record: bool = False, noise_block: int = 1000) -> BatchResult:
@@ -77,6 +83,11 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
     BatchResult
         A run that diverges (NaN/inf, q or v far outside the limits, a non-finite
         command) is frozen and flagged with its time; the others go on.
+
+    Raises
+    ------
+    ValueError
+        A controller's command of a shape other than (runs of its group, n).
     """
     B, n = plant.batch, plant.n_joints
     ctrls = list(controllers) if isinstance(controllers, (list, tuple)) else [controllers]
@@ -192,10 +203,15 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
             # ---------------------------------------------------- control
             if len(ctrls) == 1:
                 u = np.asarray(ctrls[0].update(t, qm, vm, ref), dtype=float)
+                if u.shape != (B, n):
+                    _bad_shape(0, ctrls[0], u.shape, B, n, t)
             else:
                 u = np.empty((B, n))
-                for c, sl in zip(ctrls, slices):
-                    u[sl] = c.update(t, qm[sl], vm[sl], ref)
+                for i, (c, sl) in enumerate(zip(ctrls, slices)):
+                    u_c = np.asarray(c.update(t, qm[sl], vm[sl], ref), dtype=float)
+                    if u_c.shape != (sl.stop - sl.start, n):  # never broadcast one command over a group
+                        _bad_shape(i, c, u_c.shape, sl.stop - sl.start, n, t)
+                    u[sl] = u_c
             bad_u = active & ~np.isfinite(u).all(axis=1)
             if bad_u.any():
                 for r in np.flatnonzero(bad_u):
