@@ -72,6 +72,21 @@ def test_sweep_ranks_gain_sets(xy):
     assert scores == sorted(scores)
     assert res.best["gains"]["feedback_gain"] == [3000.0, 1500.0]
     assert len(gain_sets(ranges={"slope": (1.0, 100.0)}, samples=4, seed=0)) == 4
+    assert set(res.summary()["best"][0]) == {"gains", "score", "diverged", "left_funnel"}
+
+
+def test_study_statistics_count_plants_and_the_per_run_figures_count_steps():
+    from adaptive_rb.montecarlo.study import failures, statistics
+
+    per_run = {"rms_error": np.full((3, 2), 1e-3), "diverged": np.array([False, False, True]),
+               "funnel_violations": np.array([[0, 5], [0, 0], [3, 0]]), "failure_time": np.array([np.nan, np.nan, 0.2]),
+               "messages": ["", "", "diverged"], "plant": np.array([4, 5, 6])}
+    st = statistics(per_run)
+    # plant 4 left the funnel (on 5 steps); plant 6 diverged, which is counted once, as a divergence
+    assert st["failures"] == {"diverged": 1, "left_funnel": 1, "total": 2}
+    failed = failures(per_run, ["x", "y"])
+    assert [(f["plant"], f["kind"]) for f in failed] == [(4, "funnel"), (6, "diverged")]
+    assert "joint 'y' on 5 steps" in failed[0]["message"]
 
 
 def test_cli_montecarlo_json():
@@ -83,7 +98,7 @@ def test_cli_montecarlo_json():
     assert set(data["controllers"]) == {"adaptive", "robust_adaptive"}
     for st in data["controllers"].values():
         assert len(st["rms_median"]) == 2 and len(st["rms_p95"]) == 2 and len(st["rms_worst"]) == 2
-        assert set(st["failures"]) == {"diverged", "funnel_violation", "total"}
+        assert set(st["failures"]) == {"diverged", "left_funnel", "total"}
     assert data["runs"] == 8 and "inertia_scale" in data["perturbation"]
 
 

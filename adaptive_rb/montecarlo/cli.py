@@ -85,7 +85,7 @@ def main(args) -> int:
     for name, st in study.stats.items():
         f = st["failures"]
         print(f"  {name:<18} median {fmt(st['rms_median'])}  p95 {fmt(st['rms_p95'])}  worst {fmt(st['rms_worst'])}"
-              f"  failures {f['total']} (diverged {f['diverged']}, funnel {f['funnel_violation']})")
+              f"  failures {f['total']} (diverged {f['diverged']}, left the funnel {f['left_funnel']})")
         for f in st["failed_plants"]:
             when = "" if f["time"] is None else f" at t = {f['time']:.6g} s"
             print(f"    plant {f['plant']}: {f['kind']}{when}: {f['message']}")

@@ -13,7 +13,7 @@ from .execution import CHUNK_RUNS, execute, gather, portable_preset, sim_setting
 if TYPE_CHECKING:
     from ..presets import Preset
 
-__all__ = ["run_study", "StudyResult", "failures", "DEFAULT_CONTROLLERS"]
+__all__ = ["run_study", "StudyResult", "failures", "statistics", "DEFAULT_CONTROLLERS"]
 
 DEFAULT_CONTROLLERS = ("adaptive", "robust_adaptive")
 
@@ -36,17 +36,24 @@ def failures(per_run: dict, joint_names: Sequence[str]) -> list[dict]:
     return out
 
 
-def _stats(per_run: dict) -> dict:
+def statistics(per_run: dict) -> dict:
+    """The RMS error's median, 95th percentile and worst per joint over the plants that did not diverge
+    (None per joint when every plant diverged), and the failures counted in plants.
+
+    ``failures``: ``diverged`` (plants), ``left_funnel`` (plants that did not diverge and were outside the
+    funnel on at least one control step after the transient) and ``total``. The per-run
+    ``funnel_violations`` arrays count control steps, as :func:`adaptive_rb.metrics.funnel_violations`.
+    """
     rms, diverged = per_run["rms_error"], per_run["diverged"]
     if rms.shape[0] == 0:  # an interrupted study that finished no chunk
         return {"rms_median": [], "rms_p95": [], "rms_worst": [],
-                "failures": {"diverged": 0, "funnel_violation": 0, "total": 0}}
+                "failures": {"diverged": 0, "left_funnel": 0, "total": 0}}
     funnel = (per_run["funnel_violations"].sum(axis=1) > 0) & ~diverged
     ok = rms[~diverged]
     pick = lambda f: (f(ok, axis=0).tolist() if ok.shape[0] else [None] * rms.shape[1])  # noqa: E731
     return {"rms_median": pick(np.median), "rms_p95": pick(lambda a, axis: np.percentile(a, 95, axis=axis)),
             "rms_worst": pick(np.max),
-            "failures": {"diverged": int(diverged.sum()), "funnel_violation": int(funnel.sum()),
+            "failures": {"diverged": int(diverged.sum()), "left_funnel": int(funnel.sum()),
                          "total": int((diverged | funnel).sum())}}
 
 
@@ -63,11 +70,12 @@ class StudyResult:
         duration, integrator, substeps, transient, runs, perturb, seed.
     per_run : dict of str to dict
         Per controller: ``rms_error``, ``max_error``, ``control_effort`` (R, n),
-        ``funnel_violations`` (R, n), ``diverged`` (R,), ``failure_time`` (R,), ``messages``.
+        ``funnel_violations`` (R, n: control steps outside the funnel after the transient), ``diverged`` (R,),
+        ``failure_time`` (R,), ``messages``.
     stats : dict of str to dict
         Per controller: ``rms_median``, ``rms_p95``, ``rms_worst`` per joint (over the
-        runs that did not diverge; m or rad) and ``failures`` (diverged, funnel_violation
-        after the transient, total).
+        runs that did not diverge; m or rad) and ``failures``, counted in plants (``diverged``,
+        ``left_funnel`` after the transient, ``total``; see :func:`statistics`).
     """
 
     preset: str
@@ -144,7 +152,7 @@ def run_study(preset: str | Preset, controllers: Sequence[str] = DEFAULT_CONTROL
     results, interrupted = execute(tasks, scheduler, workers, progress)
     merged = gather(results, len(specs))
     per_run = {name: m for (name, _), m in zip(specs, merged)}
-    stats = {name: _stats(m) for name, m in per_run.items()}
+    stats = {name: statistics(m) for name, m in per_run.items()}
     names = preset.build_robot().joint_names
     for name, m in per_run.items():
         stats[name]["failed_plants"] = failures(m, names)

@@ -26,7 +26,7 @@ class SweepResult:
     criterion : str
         "max over joints of the worst RMS over the runs" (m or rad); a diverged run scores inf.
     ranked : list of dict
-        ``gains``, ``score``, ``rms_error`` (R, n), ``diverged`` (count), ``funnel_violations`` (count of runs).
+        ``gains``, ``score``, ``rms_error`` (R, n), ``diverged`` and ``left_funnel`` (counts of plants).
     """
 
     controller: str
@@ -42,7 +42,7 @@ class SweepResult:
 
         return _jsonable({"controller": self.controller, "criterion": self.criterion,
                           "best": [{"gains": r["gains"], "score": r["score"], "diverged": r["diverged"],
-                                    "funnel_violations": r["funnel_violations"]} for r in self.ranked[:top]]})
+                                    "left_funnel": r["left_funnel"]} for r in self.ranked[:top]]})
 
 
 def gain_sets(grid: dict[str, Sequence] | None = None, ranges: dict[str, tuple[float, float]] | None = None,
@@ -122,6 +122,6 @@ def sweep(preset: str | Preset, controller: str, sets: Sequence[dict] | None = N
         rms = res["rms_error"]
         score = float("inf") if res["diverged"].any() else float(np.max(rms))
         ranked.append({"gains": s, "score": score, "rms_error": rms, "diverged": int(res["diverged"].sum()),
-                       "funnel_violations": int((res["funnel_violations"].sum(axis=1) > 0).sum())})
+                       "left_funnel": int((res["funnel_violations"].sum(axis=1) > 0).sum())})
     ranked.sort(key=lambda r: r["score"])
     return SweepResult(controller, "max over joints of the worst-run RMS error", ranked)
