@@ -214,7 +214,7 @@ def _cmd_run(args) -> int:
 
         robot = preset.build_robot()
         if args.html:
-            visualize.export_html(res, robot, args.html, plant=outcome.plant, transient=transient)
+            visualize.export_html(res, robot, args.html, transient=transient)
             _err(f"wrote {args.html}")
     if args.json:
         _emit_json(comp.to_dict("run"))

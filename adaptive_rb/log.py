@@ -80,10 +80,6 @@ class SimResult:
         """Tracking error e = q − q_d (true position), shape (N, n)."""
         return self.q - self.q_d
 
-    def after(self, t0: float) -> np.ndarray:
-        """Boolean mask of the samples with t ≥ t0."""
-        return self.t >= t0
-
     def truncated(self, k: int) -> "SimResult":
         """The first ``k`` samples."""
         arrays = {name: getattr(self, name)[:k] for name in _ARRAYS}

@@ -20,7 +20,7 @@ from numpy.typing import ArrayLike
 
 from ._validate import per_joint, state_vector, unknown_name
 
-__all__ = ["Robot", "load_robot", "load_example_robot", "data_dir", "example_robot_names", "chain_urdf",
+__all__ = ["Robot", "load_robot", "load_example_robot", "data_dir", "chain_urdf",
            "ModelError", "ModelWarning", "body_inertia_problems", "mass_matrix_problem", "data_bytes"]
 
 
@@ -88,13 +88,6 @@ def data_dir(kind: str) -> Path:
     if checkout.is_dir():
         return checkout
     raise FileNotFoundError(f"adaptive_rb's {kind}/ directory is missing (looked in {installed} and {checkout})")
-
-
-def example_robot_names() -> list[str]:
-    """Names known to example-robot-data (whether or not they load as fixed-base)."""
-    import example_robot_data as erd
-
-    return sorted(erd.ROBOTS)
 
 
 @dataclass(frozen=True)

@@ -231,7 +231,7 @@ class Plant:
         fr = self.friction
         return tustin_sliding(v, direction, fr.coulomb, self._f_span, fr.viscous, fr.stribeck_velocity)
 
-    def _constrained(self, q, v, tau, stuck, free_idx, stuck_idx):
+    def _constrained(self, q, v, tau, free_idx, stuck_idx):
         """q̈ with the stuck joints held (q̈_S = 0), and the holding forces f_S."""
         return constrained_acceleration(self._model, self._data, q, v, tau, free_idx, stuck_idx)
 
@@ -246,7 +246,7 @@ class Plant:
         while state.stuck.any():
             stuck_idx = np.flatnonzero(state.stuck)
             free_idx = np.flatnonzero(~state.stuck)
-            _, hold = self._constrained(state.q, state.v, tau - f, state.stuck, free_idx, stuck_idx)
+            _, hold = self._constrained(state.q, state.v, tau - f, free_idx, stuck_idx)
             k = breakaway_joint(hold, fs[stuck_idx])
             if k is None:
                 f[stuck_idx] = hold
@@ -279,8 +279,8 @@ class Plant:
 
                 def deriv(q, v, z):
                     v = v * moving
-                    a, _ = self._constrained(q, v, tau - self._sliding_friction(v, direction), stuck,
-                                             free_idx, stuck_idx)
+                    a, _ = self._constrained(q, v, tau - self._sliding_friction(v, direction), free_idx,
+                                             stuck_idx)
                     return a, None
             else:
                 def deriv(q, v, z):

@@ -381,7 +381,7 @@ def _truth(plant, n):
     return theta, dead
 
 
-def _draw_row(ax, row: str, res: SimResult, j: int, unit: str, plant, truth) -> bool:
+def _draw_row(ax, row: str, res: SimResult, j: int, unit: str, truth) -> bool:
     """Draw panel ``row`` of joint ``j``; False if the run has no such data."""
     d = res.diagnostics
     k = _stride(res.n_steps)
@@ -502,7 +502,7 @@ def _run_figure(res: SimResult, rows: Sequence[str], plant, transient: float, un
             if j >= n:
                 ax.set_visible(False)
                 continue
-            if not _draw_row(ax, row, res, j, units[j], plant, truth):
+            if not _draw_row(ax, row, res, j, units[j], truth):
                 ax.text(0.5, 0.5, "—", ha="center", va="center", transform=ax.transAxes, color="0.5")
             _shade(ax, transient)
             ax.grid(alpha=0.3)

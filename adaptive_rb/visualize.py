@@ -657,7 +657,7 @@ def replay_data(res: SimResult, *, transient: float, units: Sequence[str], fps: 
             "joints": joints, "signals": signals}
 
 
-def export_html(res: SimResult, robot: Robot, path: str | Path, *, plant=None, fps: float = DEFAULT_FPS,
+def export_html(res: SimResult, robot: Robot, path: str | Path, *, fps: float = DEFAULT_FPS,
                 ghost: bool = True, transient: float | None = None, units: Sequence[str] | None = None,
                 title: str | None = None, repetitions: int = 1) -> Path:
     """Write a self-contained HTML replay of ``res``: meshcat scene + animation + signal plots.
@@ -675,8 +675,6 @@ def export_html(res: SimResult, robot: Robot, path: str | Path, *, plant=None, f
     path : str or Path
         Ends in ``.html`` or ``.htm``; checked before any work, written atomically (a
         reader sees the old page or the new one, never a partial one).
-    plant : Plant, optional
-        Unused by the 3-D view; reserved for the true values in the plots.
     fps : float
         Animation frames per simulated second (the run is decimated to it).
     ghost : bool
