@@ -30,6 +30,8 @@ __all__ = ["plot_comparison", "plot_run", "plot_tradeoff", "save_figure", "FIGUR
 CONTROLLER_COLORS = {
     "pd": "#7f7f7f", "pid": "#bcbd22", "model_based": "#2ca02c", "sliding_mode": "#9467bd",
     "adaptive_no_comp": "#8c564b", "adaptive": "#1f77b4", "robust_adaptive": "#d62728",
+    "adaptive_gain_matched": "#17becf", "dob": "#ff7f0e", "adrc": "#e377c2",
+    "passivity_adaptive": "#393b79", "passivity_robust_adaptive": "#637939",
 }
 _MILLI = {"m": ("mm", 1e3), "rad": ("mrad", 1e3)}
 _EFFORT = {"m": "N", "rad": "N·m"}
