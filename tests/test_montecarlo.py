@@ -121,3 +121,15 @@ def test_payload_uses_per_run_models_and_matches_simulate():
         single = simulate(bp.plant(1), ctrl(), p.build_reference(), 0.3, integrator="rk4")
     # per-run models use Plant's own calls; α only rescales τ and the holding forces
     np.testing.assert_allclose(res.trace["q"][:, 1], single.q, rtol=0, atol=1e-9 * np.abs(single.q).max())
+
+
+def test_a_study_refuses_hard_stops_rather_than_dropping_them(tmp_path):
+    from adaptive_rb.model import data_dir
+
+    urdf = data_dir("urdf") / "two_link_arm.urdf"
+    preset = tmp_path / "stops.toml"
+    preset.write_text(f'name = "stops"\n[robot]\nsource = "{urdf}"\n[plant.friction]\nmodel = "none"\n'
+                      '[plant.stops]\nrestitution = 0.5\n[reference]\nkind = "hold"\ngoal = [0.0, 0.0]\n'
+                      '[simulation]\nduration = 0.2\ntransient = 0.1\n[controllers.pd]\n')
+    with pytest.raises(ValueError, match=r"stops\.toml.*plant\.stops.*not supported"):
+        run_study(preset, ["pd"], runs=2)

@@ -110,6 +110,9 @@ class PlantDraws:
             raise ValueError(f"preset {str(preset.path)!r}: plant.delay, plant.current_loop and plant.transmission "
                              f"are not supported by the batched Monte-Carlo study; unset them (adaptive-rb "
                              f"margins studies them)")
+        if nominal.joint_limits != "none":  # the batch has no hard stops: refuse, never drop them
+            raise ValueError(f"preset {str(preset.path)!r}: plant.stops (hard stops at the position limits) is not "
+                             f"supported by the batched Monte-Carlo study; remove the [plant.stops] table")
         R = self.runs
         fr = nominal.friction
         kw: dict[str, Any] = {}
