@@ -189,7 +189,7 @@ class Plant:
         if self.joint_limits != "none":
             raise ValueError("Plant.delay, current_loop and transmission need joint_limits='none' (not "
                              "implemented with stops)")
-        return Drive(self, delay, current_loop, transmission)
+        return Drive(self, delay, current_loop, transmission, rigid_type=Plant)
 
     @property
     def unmodelled(self) -> bool:

@@ -206,12 +206,15 @@ class Drive:
     delay : InputDelay, optional
     current_loop : CurrentLoop, optional
     transmission : Transmission, optional
+    rigid_type : type, optional
+        The class of the rigid load-side plant built with a transmission (default: ``type(plant)``).
     """
 
     def __init__(self, plant, delay: InputDelay | None = None, current_loop: CurrentLoop | None = None,
-                 transmission: Transmission | None = None):
+                 transmission: Transmission | None = None, *, rigid_type=None):
         from .nonlinearities import LuGreFriction, TustinFriction
-        from .plant import Plant
+
+        Plant = rigid_type or type(plant)  # the rigid load-side plant's class (plant.py passes Plant: no import back)
 
         n = plant.n_joints
         robot = plant.robot
