@@ -56,6 +56,7 @@ The low-pass on a differenced velocity is ignored (the bound is conservative).
           τ_max the effort limit): at the regressor's scale the robust term's slope K̂φ/δ keeps
           (Γ + K̂φ/δ) T/m ≤ 1 (no sampled relay), and it never exceeds 2 τ_max
     d̄   = 0.1 τ_max                        (deadzone_limit: d̂_r ≤ d̄, d̂_l ≥ −d̄; inf without an effort limit)
+    φ_f at q̇_d                             (friction_velocity = "desired"; see *Friction* below)
 
 *Slowest mode.* μ = min_q λ_min(M(q)⁻¹ diag(m)) ∈ (0, 1] (:attr:`ModelScale.mode_ratio`): with per-joint
 gains ∝ m every mode of M⁻¹Γ runs at least μ times slower than a decoupled joint (z1 0.03, panda 0.16,
@@ -73,15 +74,33 @@ Lyapunov argument is kept); more than 2 τ_max of robust term, or a deadzone est
 of the drive's rating, is saturation or drift, not compensation. On the XY table's deadzone-only
 run at γ_d = 4e4 and zero leakage, d̂_r stops at d̄ = 59.7 N instead of diverging at 4.3 s. The
 slope bound on K̄ is what asr_twodof needs (without it, or with K̄ from the effort alone, its K̂
-chatters the command to 18x the limit); it costs talos_arm, whose constant columns carry URDF
-friction (static 1.5 N·m on a 3 N·m wrist) beyond D: worst RMS 3.9 % → 4.7 %, |u| 3.1 against 3.
+chatters the command to 18x the limit). Its reach (1 − κ_Γ) m δ/T ≥ 2.3 D grows with D, so D
+must hold every torque the reference needs, friction included (below).
 
-*Demand.* D_i = max(max|G_i| + M̄_i ā_i, max_t |τ_d,i(t)|) + M̄_i Λ ν_ė,i, where τ_d =
+*Demand.* D_i = max(max|G_i| + M̄_i ā_i, max_t |τ_d,i(t)|) + F_c,i + b_i v̄_i + M̄_i Λ ν_ė,i, where τ_d =
 RNEA(q_d, q̇_d, q̈_d) along the reference (Pinocchio's inverse dynamics, when a reference is
 given). M̄_i ā_i misses what the other joints' motion asks of joint i: on a planar 10-link chain
 (no gravity) the base joint needs 5.9× M̄_1 ā_1, so K̂ grows past D, its slope K̂φ/δ past the
 sampled limit, and the command chatters at 45× the effort limit. M̄ Λ ν_ė is what the noise
-in a_r = q̈_d − Λ ė asks of the inertia column.
+in a_r = q̈_d − Λ ė asks of the inertia column. F_c + b v̄ is the friction the reference needs as
+the *model* states it: the URDF's ``<dynamics friction damping>`` (Pinocchio's ``model.friction``,
+``model.damping``; :attr:`ModelScale.friction`), a datasheet value the controller may know, never
+the plant's truth (which may differ; the default preset happens to take it as its Coulomb and
+viscous friction). talos_arm's wrist declares 1 N·m + 1 N·m·s/rad on a 3 N·m joint: without them
+D = 1.15 N·m there and K̄ capped the robust term below the friction the reference needs.
+
+*Friction.* The model-scaled friction regressor φ_f is taken at q̇_d: at stick the measured velocity
+is 0, so φ_f(v) = 0 silences the compensator exactly when the breakaway torque is needed, and a
+differenced encoder's velocity quantum r/T (0.024 rad/s at 18 bits and 1 kHz) is the size of a
+Stribeck velocity, so sgn(v) chatters there; q̇_d has neither problem. θ̂_f still starts at 0, not
+at the model's F_c and b: an over-estimated friction feedforward is an active torque (true friction
+only dissipates), and z1's URDF friction (1 N·m on a 1.3e-4 kg·m² gripper) fed forward to a plant
+without friction diverged in 0.07 s. On a 2-joint wrist with talos_arm's URDF friction on a 3 N·m
+joint (tests/test_scaling.py) the adaptive law's worst RMS is 13.7 % of the amplitude with neither
+rule, 4.1 % with the friction in D alone, 4.3 % with φ_f at q̇_d alone and 3.5 % with both. On
+talos_arm (a 0.139 rad wrist amplitude): 4.7 % and |u| = 3.1 N·m on the 3 N·m joint with neither,
+5.2 % with D alone (its wider δ softens the robust term), 3.6 % with φ_f at q̇_d alone, 4.3 % with
+both (|u| ≤ 0.9 τ_max).
 
 *Adaptation rates.* Every estimate θ̂_j enters u_d through a regressor ψ_j
 (u ∋ ψ_j θ̂_j, θ̂̇_j = −γ_j ψ_j s or γ_j |s| ψ_j) of scale ψ̄_j: K̂: [ā + Λ ν_ė, v̄ + Λ ν_e, 1, 1]
@@ -214,6 +233,11 @@ class ModelScale:
         μ = min over the postures of λ_min(M(q)⁻¹ diag(m)), in (0, 1]: the slowest mode of a loop
         with per-joint gains ∝ m runs μ times slower than a joint of inertia m (1 on a decoupled
         plant; panda 0.026, a planar 30-link chain 3e-4).
+    friction, damping : ndarray, shape (n,), optional
+        The robot model's nominal joint friction F_c (N or N·m) and damping b (N·s/m or N·m·s/rad):
+        the URDF's ``<dynamics friction damping>`` as Pinocchio reads them (``model.friction``,
+        ``model.damping``); zeros where the URDF gives none. Part of the model the controller is
+        designed from, not the plant's truth (which may differ from it).
     """
 
     dt: float
@@ -230,6 +254,8 @@ class ModelScale:
     gravity: np.ndarray
     reference_torque: np.ndarray | None = None
     mode_ratio: float = 1.0
+    friction: np.ndarray | None = None
+    damping: np.ndarray | None = None
 
     @property
     def n_joints(self) -> int:
@@ -241,7 +267,13 @@ class ModelScale:
         demand = self.gravity + self.max_inertia * self.acceleration_scale(slope)
         if self.reference_torque is not None and np.all(np.isfinite(self.reference_torque)):
             demand = np.maximum(demand, self.reference_torque)
-        return demand + self.max_inertia * slope * self.velocity_noise
+        return demand + self.model_friction() + self.max_inertia * slope * self.velocity_noise
+
+    def model_friction(self) -> np.ndarray:
+        """F_c + b v̄: the model's nominal friction at the reference's speed, shape (n,), N or N·m."""
+        fc = 0.0 if self.friction is None else np.asarray(self.friction, dtype=float)
+        b = 0.0 if self.damping is None else np.asarray(self.damping, dtype=float)
+        return fc + b * self.speed_scale()
 
     def noise_floor(self, slope: np.ndarray) -> np.ndarray:
         """ν_s = ν_ė + Λ ν_e, shape (n,), m/s or rad/s."""
@@ -335,9 +367,24 @@ def model_scale(robot, dt: float, reference=None, sensor=None, *, samples: int =
     nu_v, nu_e = _sensor_noise(sensor, n, float(dt))
     lim = robot.limits
     rng_pos = np.array(lim.upper, dtype=float) - np.array(lim.lower, dtype=float)
+    friction, damping = (_nominal(robot, key, n) for key in ("friction", "damping"))
     return ModelScale(float(dt), m, max_inertia, c, np.array(lim.effort, dtype=float), speed, accel,
                       np.array(lim.velocity, dtype=float), rng_pos, nu_v, nu_e, gravity, torque,
-                      min(1.0, max(mu, 0.0)))
+                      min(1.0, max(mu, 0.0)), friction, damping)
+
+
+def _nominal(robot, key: str, n: int) -> np.ndarray:
+    """The model's ``friction`` or ``damping`` per joint (Pinocchio reads them from the URDF), refused if bad."""
+    model = getattr(robot, "model", None)
+    value = np.asarray(getattr(model, key, np.zeros(n)), dtype=float).reshape(-1)
+    if value.shape != (n,):
+        raise ValueError(f"model_scale: {robot.name!r} model.{key} has {value.size} entries; the robot has {n} joints")
+    bad = ~np.isfinite(value) | (value < 0)
+    if np.any(bad):
+        j = int(np.argmax(bad))
+        raise ValueError(f"model_scale: {robot.name!r} model.{key} must be finite and >= 0 at every joint; got "
+                         f"{float(value[j]):g} at joint {j} ({robot.joint_names[j]!r})")
+    return value
 
 
 def rate_limit_ratio(gains: dict[str, Any]) -> float:
@@ -489,6 +536,7 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
         return out
     out["friction_adaptation_rate"] = base / psi_f ** 2
     out["friction_leakage"] = drift_leakage(scale, psi_f, kg)
+    out["friction_velocity"] = "desired"  # φ_f at q̇_d: stuck, the measured v = 0 silences φ_f (Notes, *Friction*)
     out["deadzone_adaptation_rate"] = np.repeat(base, 2, axis=1)
     out["deadzone_leakage"] = np.repeat(2 * drift_leakage(scale, np.ones((n, 1)), kg), 2, axis=1)
     out["deadzone_limit"] = np.repeat((DEADZONE_CAP * scale.effort)[:, None], 2, axis=1)  # inf: no effort limit

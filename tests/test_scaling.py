@@ -267,3 +267,86 @@ def test_scaled_bound_limit_caps_the_robust_term_at_twice_the_effort(arms):
     # no model: no bound (the shipped presets' SI gains do not move)
     ctrl = make_controller("adaptive", 3, T, slope=10.0, feedback_gain=10.0)
     assert np.all(np.isinf(ctrl.bounds.upper_bound)) and np.all(np.isinf(ctrl.deadzone.width_limit))
+
+
+def wrist_urdf(friction: float | None = 1.0, damping: float | None = 1.0) -> str:
+    """A yaw joint (9 N·m) carrying a pitch wrist (3 N·m) that declares talos_arm's URDF friction
+    (1 N·m Coulomb, 1 N·m·s/rad damping on a 3 N·m joint); None leaves out the <dynamics> tag."""
+    dyn = "" if friction is None else f'<dynamics friction="{friction}" damping="{damping}"/>'
+    parts = ['<?xml version="1.0"?>', '<robot name="wrist">', '<link name="base"/>']
+    prev = "base"
+    for i, (length, mass, axis, effort) in enumerate([(0.3, 1.0, "0 0 1", 9.0), (0.1, 0.5, "0 1 0", 3.0)], start=1):
+        parts.append(f'<joint name="j{i}" type="revolute"><parent link="{prev}"/><child link="l{i}"/>'
+                     f'<origin xyz="0 0 0.1"/><axis xyz="{axis}"/>'
+                     f'<limit lower="-0.7" upper="0.7" effort="{effort}" velocity="3"/>{dyn}</joint>')
+        inertia = mass * length ** 2 / 12
+        parts.append(f'<link name="l{i}"><inertial><origin xyz="0 0 {length / 2}"/><mass value="{mass}"/>'
+                     f'<inertia ixx="{inertia}" ixy="0" ixz="0" iyy="{inertia}" iyz="0" izz="{inertia / 4}"/>'
+                     f'</inertial></link>')
+        prev = f"l{i}"
+    parts.append("</robot>")
+    return "\n".join(parts)
+
+
+def test_the_demand_holds_the_friction_the_model_declares():
+    """D is the torque the reference needs: with the URDF's <dynamics friction damping> it needs F_c + b |q̇_d|
+    more than gravity and inertia (the K̄ reach, ≥ 2.3 D, must cover it: talos_arm's wrist)."""
+    ref = ar.Sinusoid([0.2, 0.15], [0.8, 1.1])
+    sensor = ar.Sensor(2, resolution=2 * np.pi / 2 ** 18, velocity="difference")
+    bare = model_scale(ar.load_robot(wrist_urdf(None)), T, reference=ref, sensor=sensor)
+    robot = ar.load_robot(wrist_urdf(1.0, 0.5))
+    scale = model_scale(robot, T, reference=ref, sensor=sensor)
+    np.testing.assert_allclose(scale.friction, 1.0)
+    np.testing.assert_allclose(scale.damping, 0.5)
+    lam = 0.02 / T
+    np.testing.assert_allclose(scale.demand(lam) - bare.demand(lam), 1.0 + 0.5 * scale.speed, rtol=1e-12)
+    x = ref.sample(np.linspace(0.0, 20.0, 400))
+    need = np.max([np.abs(robot.inverse_dynamics(q, v, a) + 1.0 * np.sign(v) + 0.5 * v)
+                   for q, v, a in zip(x.q, x.v, x.a)], axis=0)
+    assert np.all(scale.demand(lam) >= need), (scale.demand(lam), need)
+
+
+def test_negative_model_friction_is_refused_with_the_joint():
+    robot = ar.load_robot(wrist_urdf(1.0, 0.5))
+    robot.model.damping = np.array([0.5, -0.1])
+    with pytest.raises(ValueError, match=r"'wrist' model\.damping must be finite and >= 0 .* got -0\.1 at joint 1 "
+                                         r"\('j2'\)"):
+        model_scale(robot, T)
+
+
+def test_scaled_friction_feedforward_pushes_a_stuck_joint_along_the_reference():
+    """φ_f at q̇_d: a stuck joint (v = 0) that the reference moves off gets F̂_c sgn(q̇_d) + F̂_v q̇_d, the breakaway
+    feedforward (at the measured v = 0 the regressor, hence the feedforward, is zero)."""
+    robot = ar.load_robot(wrist_urdf(1.0, 0.5))
+    ctrl = make_controller("adaptive", 2, T, robot=robot, reference=ar.Sinusoid([0.2, 0.15], [0.8, 1.1]),
+                           friction_initial=[1.0, 1.0, 0.5])  # an estimate that has converged to the URDF's
+    np.testing.assert_allclose(ctrl.friction.initial_estimate, [[1.0, 1.0, 0.5]] * 2)
+    v_d = np.array([0.3, -0.3])  # ≫ the Stribeck velocity: φ_f(q̇_d) = [sgn(q̇_d), ~0, q̇_d]
+    ctrl.update(0.0, np.zeros(2), np.zeros(2), ar.Reference(np.zeros(2), v_d, np.zeros(2)))
+    np.testing.assert_allclose(ctrl.diagnostics["u_friction"], np.sign(v_d) * 1.0 + 0.5 * v_d, rtol=1e-6)
+    si = make_controller("adaptive", 2, T, robot=robot, slope=10.0, feedback_gain=1.0)
+    assert si.friction.velocity == "measured"  # SI gains (the shipped presets): the fixed default is kept
+
+
+def test_adaptive_tracks_a_wrist_whose_friction_is_most_of_its_effort():
+    """The default preset of the wrist (plant: the URDF's Coulomb 1 N·m, static 1.5, viscous 1 on 3 N·m):
+    the criterion of tests/test_any_robot.py on every joint. Measured 3.5 % of the amplitude and |u| ≤ 0.52 τ_max;
+    13.7 % with D from gravity and inertia alone and φ_f at the measured v (scaling Notes, *Friction*)."""
+    import tempfile
+
+    from adaptive_rb.defaults import preset_for_robot
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "wrist.urdf"
+        path.write_text(wrist_urdf())
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            preset = preset_for_robot(str(path))
+            res = preset.simulate("adaptive", progress=False)
+    assert res.status == "ok"
+    late = res.t >= preset.simulation["transient"]
+    amplitude = np.abs(np.asarray(preset.data["reference"]["amplitude"], dtype=float))
+    rms = np.sqrt(np.mean((res.q - res.q_d)[late] ** 2, axis=0))
+    assert np.all(rms <= 0.05 * amplitude), rms / amplitude
+    peak = np.max(np.abs(res.u[late]), axis=0)
+    assert np.all(peak <= preset.build_robot().limits.effort), peak
