@@ -375,3 +375,43 @@ def test_fused_kernel_equals_the_terms(batch):
             np.testing.assert_allclose(a[key], b[key], rtol=1e-9, atol=1e-9, err_msg=key)
     np.testing.assert_allclose(th1, th2, rtol=1e-9, atol=1e-12)
     assert np.abs(th1 - R.inertial_parameters(p.build_robot()).reshape(7, 10)).max() > 1e-6  # it adapted
+
+
+# ------------------------------------------------- default gains on a weakly excited plant
+def test_xy_table_default_rate_stays_below_what_the_reference_and_noise_allow():
+    """On the XY table the reference's inertial force (6 kg x 80 µm/s², 0.5 mN) is a thousandth of the force
+    the differenced encoder's noise makes the feedback produce (K_D ν_s = 0.78 N): the default γ is cut by
+    χ² (excitation_ratio) and the budget uses q̈_r at the noise floor (|q̈_d| + Λ ν_ė), so the rate is
+    orders below the one normalised to q̈_d alone (1.3e11, with which the mass went to 1.7e5 kg in 10 ms)."""
+    from adaptive_rb.presets import load_preset
+
+    p = load_preset("xy_table")
+    ctrl = p.build_controller("passivity_adaptive")
+    assert np.all(ctrl.adaptation_rate > 0) and np.all(ctrl.adaptation_rate < 1e4), ctrl.adaptation_rate
+    assert p.build_controller("passivity_robust_adaptive").friction.velocity == "desired"  # ν_ė = 0.25 v̄
+
+
+@pytest.mark.parametrize("name, rms_bound", [("passivity_adaptive", 3e-4), ("passivity_robust_adaptive", 5e-5)])
+def test_xy_table_default_gains_stay_healthy(name, rms_bound):
+    """A 4 s XY-table run (stick–slip, deadzone, 0.1 µm differenced encoder) at the model-scaled defaults:
+    healthy after the 2 s transient (no |u| above the effort limit, no step outside the funnel), the mass
+    estimates within a factor 2 of the model's at every step, and the error within a stated bound. The
+    bound of passivity_adaptive, which has no friction term, is what its feedback needs to hold the
+    static friction: F_s / (Λ K_D) = 30 N / (20 x 7770 N·s/m) = 193 µm, +50 %; the robust law's friction
+    compensator and funnel bring it to 17 µm (bound 50 µm). Before the fix: mass 1.7e5 kg at 10 ms, then
+    1e-7 kg; |u| 5e8 N (robust law)."""
+    from adaptive_rb.metrics import degradations, rms_error
+    from adaptive_rb.presets import load_preset
+
+    p = load_preset("xy_table")
+    plant = p.build_plant()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = p.simulate(name, duration=4.0, plant=plant)
+    assert res.status == "ok"
+    assert degradations(res, 2.0, saturation=plant.saturation.limit if plant.saturation else None,
+                        effort=plant.robot.limits.effort) == []
+    mass = np.asarray(res.diagnostics["mass_estimate"])
+    nominal = R.inertial_parameters(plant.robot).reshape(-1, 10)[:, 0]
+    assert np.all(mass > 0.5 * nominal) and np.all(mass < 2.0 * nominal), (mass.min(axis=0), mass.max(axis=0))
+    assert np.all(rms_error(res, 2.0) < rms_bound), rms_error(res, 2.0)
