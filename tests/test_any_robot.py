@@ -13,6 +13,7 @@ import pytest
 
 from adaptive_rb.cli import main
 from adaptive_rb.model import chain_urdf
+from adaptive_rb.presets import preset_names
 
 pytestmark = pytest.mark.slow
 
@@ -21,7 +22,13 @@ ROBOTS = ["ur3", "ur5", "ur10", "kinova", "xarm7", "z1", "talos_arm", "panda", "
 DURATION = "10"
 
 
-def _source(name, tmp_path_factory):
+def _source(name, tmp_path_factory, capsys):
+    if name in preset_names():  # panda, ur5: a shipped preset of that name has hand-tuned gains, so the
+        # robot's default preset goes through `adaptive-rb init` (which reads the name as a robot), as a user would
+        path = tmp_path_factory.mktemp("init") / f"{name}.toml"
+        assert main(["init", name, "-o", str(path)]) == 0
+        capsys.readouterr()
+        return str(path)
     if not name.startswith("chain"):
         return name
     path = tmp_path_factory.mktemp("urdf") / f"{name}.urdf"
@@ -31,7 +38,7 @@ def _source(name, tmp_path_factory):
 
 @pytest.mark.parametrize("robot", ROBOTS)
 def test_default_gains_track_any_robot(robot, capsys, tmp_path_factory):
-    source = _source(robot, tmp_path_factory)
+    source = _source(robot, tmp_path_factory, capsys)
     rc = main(["compare", source, "--controllers", "pd,pid,adaptive,robust_adaptive", "--duration", DURATION,
                "--json", "--no-progress"])
     out, err = capsys.readouterr()
