@@ -133,3 +133,51 @@ def test_a_study_refuses_hard_stops_rather_than_dropping_them(tmp_path):
                       '[simulation]\nduration = 0.2\ntransient = 0.1\n[controllers.pd]\n')
     with pytest.raises(ValueError, match=r"stops\.toml.*plant\.stops.*not supported"):
         run_study(preset, ["pd"], runs=2)
+
+
+# Plants of draw_plants("xy_table", 200, 0.3, seed=0) (low inertia, F_s/F_c on Y of 1.5–2.3) on which
+# robust adaptive left the Y funnel once stick–slip reversals were located inside the step: with the
+# deadzone widths bounded by leakage alone, d̂_r − d̂_l on Y crept to ~23 N (true 5 N) and s first
+# left the funnel at 10.9 s (plants 3, 11), 12.4 s (13) and 12.6 s (1), then a relay took d̂ to kN.
+XY_RELAY_PLANTS = [1, 3, 11, 13]
+
+
+def _xy_relay_runs(xy, duration=20.0, **gains):
+    import warnings
+
+    from adaptive_rb.simulate import simulate
+
+    draws = draw_plants(xy, 200, 0.3, seed=0).take(XY_RELAY_PLANTS)
+    bp, nominal = draws.batch_plant(xy), xy.build_plant()
+    out = []
+    for k in range(len(XY_RELAY_PLANTS)):
+        ctrl = xy.build_controller("robust_adaptive", plant=nominal, **gains)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            out.append(simulate(bp.plant(k), ctrl, xy.build_reference(), duration, progress=False))
+    return out
+
+
+def test_xy_deadzone_box_holds_every_drawn_deadzone(xy):
+    """The preset's d̄ (1 % of the peak thrust) must contain every true width the ±30 % study draws,
+    or the projection would exclude the truth the adaptation is meant to reach."""
+    limit = np.asarray(xy.gains("adaptive")["deadzone_limit"], dtype=float)
+    one_percent = np.repeat(xy.build_plant().saturation.limit[:, None] / 100, 2, axis=1)  # 12, 5.97 N
+    np.testing.assert_allclose(limit, one_percent, rtol=0.01)
+    d = draw_plants(xy, 200, 0.3, seed=0)
+    assert np.all(d.deadzone_right <= limit[:, 0]) and np.all(-d.deadzone_left <= limit[:, 1])
+
+
+def test_xy_deadzone_relay_stays_bounded_on_the_studys_failed_plants(xy):
+    """20 s on four plants that left the Y funnel with leakage alone (each from ~11–13 s on, 7 200–9 000 steps
+    by 20 s, d̂ in the kN): with the preset's box no step is outside the funnel after the transient,
+    the widths stay within d̄, and Y tracks as on the nominal table (measured ≤ 4.3 µm RMS at 60 s)."""
+    from adaptive_rb.metrics import funnel_violations, rms_error
+
+    limit = np.asarray(xy.gains("adaptive")["deadzone_limit"], dtype=float)
+    for k, res in zip(XY_RELAY_PLANTS, _xy_relay_runs(xy)):
+        assert res.status == "ok", (k, res.status)
+        assert funnel_violations(res, 2.0).tolist() == [0, 0], k
+        d = res.diagnostics
+        assert np.all(d["deadzone_right"] <= limit[:, 0] + 1e-9) and np.all(-d["deadzone_left"] <= limit[:, 1] + 1e-9), k
+        assert np.all(rms_error(res, 2.0) < 7.5e-6), (k, rms_error(res, 2.0))
