@@ -36,7 +36,8 @@ def rms(preset_name, controller, **kw):
 # ----------------------------------------------------------------- bounds
 # RMS bounds per joint, m (XY table) or rad (arm). Measured (10 s, stick–slip reversals
 # located inside the step): XY table, µm: pd 35/33, pid 2.0/2.2, model_based 0.8/2.0,
-# sliding_mode 9.0/8.1, adaptive_no_comp 194/149, adaptive 5.8/4.8, robust_adaptive 5.0/3.9.
+# sliding_mode 9.0/8.1, adaptive_no_comp 194/149, adaptive 4.97/3.72, robust_adaptive 4.71/3.52
+# (5.8/4.8 and 5.0/3.9 before the preset's deadzone box d̄ = 12/6 N; the bounds are unchanged).
 # Arm, mrad: pd 14.5/5.1, pid 0.19/0.26, model_based 0.008/0.019, sliding_mode 0.46/1.08,
 # adaptive_no_comp 2.1/2.2, adaptive 1.18/0.62, robust_adaptive 0.71/0.47 (ρ̂(0) = [10, 1.6] and
 # the K̂ leakage of the preset; 0.54/0.39 with the earlier ρ̂(0) = [20, 3.2], whose elbow leaves the
@@ -89,14 +90,18 @@ def test_orderings_of_the_adaptive_family(preset_name):
 
 @pytest.mark.parametrize("plant, larger", [
     ({}, "friction"),  # the preset: F_s = 30/15 N against deadzones of 6/3 N
+    # a drive with a 5x wider dead band, so its d̄ is too: twice its largest width, as the preset's
+    # 12 / 6 N are twice the preset's 6 / 3 N (the preset's box would cut the truth off)
     ({"plant.friction.coulomb": [4.0, 2.0], "plant.friction.static": [6.0, 3.0],
-      "plant.deadzone.right": [30.0, 15.0], "plant.deadzone.left": [-25.0, -12.0]}, "deadzone"),
+      "plant.deadzone.right": [30.0, 15.0], "plant.deadzone.left": [-25.0, -12.0],
+      "controllers.adaptive.deadzone_limit": [[60.0, 60.0], [30.0, 30.0]]}, "deadzone"),
 ])
 def test_the_larger_nonlinearitys_compensation_matters_more(plant, larger):
     """Paper Fig. 5(g)(h) found the deadzone compensation mattered more on its rig. Here the
     ordering follows whichever nonlinearity is larger, and each alone beats none. Both together
-    are barely better than the better one alone on some axes (measured, preset: Y 4.88 µm with
-    both, 4.93 µm with friction only): the two sign-like feed-forwards share one identifiable sum."""
+    are not much better than the better one alone (measured, preset, 10 s: 4.97/3.72 µm with both,
+    9.84/4.94 with friction only, 119/92 with the deadzone only; Y was 4.82 with both before the
+    preset's deadzone box): the two sign-like feed-forwards share one identifiable sum."""
     kw = {"overrides": plant} if plant else {}
     only_dz = rms("xy_table", "adaptive", compensation=["deadzone"], **kw)
     only_fr = rms("xy_table", "adaptive", compensation=["friction"], **kw)
