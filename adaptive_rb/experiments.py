@@ -86,7 +86,8 @@ JSON_SCHEMA = """\
                                       # run; an entry is null where the ratio is undefined, e.g. 0/0)
       "final_estimates": {NAME: [...]},  # the controller's estimates at the last step (K̂, θ̂_f, d̂, ρ̂, d̂ of an
                                       # observer, the payload body's mass), where it logs them
-      "payload": {"mass", "mass_estimate", "mass_error"},  # kg; presets with plant.payload, adaptive models only
+      "payload": {"mass", "mass_estimate", "mass_error",   # kg: the carrying body's estimate less its nominal
+                  "parameters", "parameter_estimate"},      # parameters (presets with plant.payload; Slotine–Li laws)
       "transient": s,                 # the transient actually used (0 if a diverged run ended before it)
       "steps": int,                   # control steps logged
       "wall_time": s
@@ -182,10 +183,8 @@ class Comparison:
             if o.result.n_steps:
                 ctrls[name]["final_estimates"] = {k: np.asarray(diag[k][-1]).tolist() for k in ESTIMATES if k in diag}
             payload = p.section("plant", "payload")
-            if payload and "mass_estimate" in diag and o.result.n_steps:
-                est = float(np.atleast_1d(diag["mass_estimate"][-1])[-1])  # the body carrying the payload
-                ctrls[name]["payload"] = {"mass": payload["mass"], "mass_estimate": est,
-                                          "mass_error": est - payload["mass"]}
+            if payload and "parameter_estimate" in diag and o.result.n_steps:
+                ctrls[name]["payload"] = _payload_estimate(robot, payload, diag["parameter_estimate"][-1])
         return _jsonable({
             "schema": "adaptive_rb.experiment/1", "command": command, "preset": p.name,
             "preset_path": str(p.path), "preset_values": _jsonable(p.to_dict()), "overrides": list(self.overrides),
@@ -194,6 +193,17 @@ class Comparison:
             "interrupted": any(o.status == "interrupted" for o in self.outcomes.values()),
             "not_run": list(self.not_run), "paper": PAPER_RESULTS.get(p.name),
         })
+
+
+def _payload_estimate(robot, payload: dict, estimate) -> dict:
+    """The payload as the adaptive model sees it: the carrying body's estimate less its nominal parameters."""
+    from .payload import payload_parameters
+    from .regressor import inertial_parameters
+
+    true, body = payload_parameters(robot, **payload)
+    hat = np.asarray(estimate)[body] - inertial_parameters(robot).reshape(-1, 10)[body]
+    return {"mass": float(true[0]), "mass_estimate": float(hat[0]), "mass_error": float(hat[0] - true[0]),
+            "parameters": true.tolist(), "parameter_estimate": hat.tolist()}
 
 
 def _jsonable(obj):
