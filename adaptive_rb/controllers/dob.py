@@ -6,6 +6,7 @@ from numpy.typing import ArrayLike
 
 from .._validate import per_joint, positive_scalar
 from ..reference import Reference
+from ..terms._common import check_n_joints
 from ._inputs import check_batch, read_inputs
 
 __all__ = ["DisturbanceObserverController", "DOB_CONTROL_RATIO", "DOB_OBSERVER_RATIO", "MAX_CONTROL_BANDWIDTH_T"]
@@ -88,9 +89,7 @@ class DisturbanceObserverController:
                  control_bandwidth: ArrayLike | None = None, observer_bandwidth: ArrayLike | None = None,
                  damping: ArrayLike = 1.0):
         owner = self._owner
-        if isinstance(n_joints, bool) or not isinstance(n_joints, (int, np.integer)) or n_joints < 1:
-            raise ValueError(f"{owner}.n_joints must be an integer >= 1; got {n_joints!r}")
-        n = self.n_joints = int(n_joints)
+        n = self.n_joints = check_n_joints(owner, n_joints)
         T = self.dt = positive_scalar(f"{owner}.dt", dt)
         self.nominal_inertia = per_joint(f"{owner}.nominal_inertia", nominal_inertia, n, rule="> 0")
         wc = DOB_CONTROL_RATIO / T if control_bandwidth is None else control_bandwidth
