@@ -1,4 +1,5 @@
 """adaptive_rb: robust adaptive joint-space control of any URDF robot, built on Pinocchio."""
+from . import _jit  # first: the compiled cache's stamp covers every law's home (see _jit)
 from .model import Robot
 from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
 from .plant import Plant

@@ -71,8 +71,8 @@ lowers its frequencies until that is ≤ 2 %, :func:`adaptive_rb.defaults.defaul
 a transient or by an infeasible reference (30-link chain: K̂ grew until |u| = 1600× the effort
 limit). K̄ and d̄ are box projections (non-expansive toward any true value inside them, so the
 Lyapunov argument is kept); more than 2 τ_max of robust term, or a deadzone estimate above 10 %
-of the drive's rating, is saturation or drift, not compensation. On the XY table's deadzone-only
-run at γ_d = 4e4 and zero leakage, d̂_r stops at d̄ = 59.7 N instead of diverging at 4.3 s. The
+of the drive's rating, is saturation or drift, not compensation. On the XY table with a 90 N
+deadzone on Y (past d̄ = 59.7 N) the estimate stops at d̄ (tests/test_scaling.py). The
 slope bound on K̄ is what asr_twodof needs (without it, or with K̄ from the effort alone, its K̂
 chatters the command to 18x the limit). Its reach (1 − κ_Γ) m δ/T ≥ 2.3 D grows with D, so D
 must hold every torque the reference needs, friction included (below).
@@ -123,12 +123,13 @@ and Jury's test gives stability iff 0 < b < a < 2 + b/2. Hence the limit, per jo
 The scaled rates are γ_j = (η / N) m / (T² ψ̄_j²) over the N estimates of the joint
 (adaptation_ratio η, default 2e-3, i.e. κ_Γ/150: convergence at ≈ η/(κ_Γ T) 1/s).
 
-*Relay drift.* K̂, ρ̂ and the deadzone width sum d̂_r − d̂_l only grow while u_d
-opposes s (the control review's H1). Sampled, an over-estimate K_ex acts as a relay
-−K_ex sgn(s) with a period-2 chatter |s| = K_ex T / (m (2 − a)) that feeds it, so the
+*Relay drift.* K̂ and ρ̂ only grow while u_d opposes s (the control review's H1); so did
+the deadzone width sum d̂_r − d̂_l until its update paired s_k with the side of the previous
+command, p_{k−1} (:mod:`adaptive_rb.terms.deadzone`), under which a chatter shrinks it.
+Sampled, an over-estimate K_ex acts as a relay −K_ex sgn(s) with a period-2 chatter |s| = K_ex T / (m (2 − a)) that feeds it, so the
 excess grows like exp(r t) with r = γ ψ̄² T / (2 m (2 − a)) — at any rate, only
-faster at a higher one (XY table, Y axis, γ_d = 4e4: predicted 0.98/s, measured
-1.1/s). σ-modification bounds it when γσ > r, i.e. σ > σ* = ψ̄² T / (2 m (2 − a)),
+faster at a higher one (the XY table's Y deadzone estimate at γ_d = 4e4 with the
+same-step pairing: predicted 0.98/s, measured 1.1/s). σ-modification bounds it when γσ > r, i.e. σ > σ* = ψ̄² T / (2 m (2 − a)),
 a condition on σ alone. The scaled leakages are σ = 2σ* (K̂, d̂, ρ̂; θ̂_f, a true
 gradient, gets σ* to bound its bias the same way).
 
@@ -559,25 +560,36 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
     return out
 
 
-def check_rates(name: str, scale: ModelScale, gains: dict[str, Any]) -> None:
+def check_rates(name: str, scale: ModelScale, gains: dict[str, Any], warn: bool = False) -> None:
     """Refuse adaptation rates whose explicit-Euler update is past its discrete-time limit.
 
     Per joint, η = Σ_j γ_j ψ̄_j² T²/m must be < Γ T/m (Jury's test, module Notes), and
     Γ T/m < 2 (k_d T/m < 2 for PD and PID).
+
+    ``warn=True`` (SI gains the caller chose) issues the same message as a RuntimeWarning
+    instead: m is the coupling-reduced effective inertia, a conservative estimate, so a hand-tuned
+    table past it may still run (the UR5 preset's model_based Γ = 100 N·m·s/rad is at Γ T/m = 2.1
+    on its wrist by m, 1.15 by M_66; it tracks), and the run's status reports it if it does not.
 
     Raises
     ------
     ValueError
         Naming the controller, the joint, the largest contributing key, the limit and the value.
     """
+    def fail(message: str) -> None:
+        if not warn:
+            raise ValueError(message)
+        warnings.warn(message + " (SI gains as given: kept)", RuntimeWarning, stacklevel=4)
+
     n, T, m = scale.n_joints, scale.dt, scale.inertia
     gkey = "kd" if name in ("pd", "pid") else "feedback_gain"
     G = np.broadcast_to(np.asarray(gains[gkey], dtype=float), (n,))
     a = G * T / m
     if np.any(a >= 2):
         i = int(np.argmax(a))
-        raise ValueError(f"{name}.{gkey} at joint {i} gives Γ T/m = {a[i]:.4g} (m = {m[i]:.4g}, T = {T:g} s); "
-                         f"the sampled loop s_(k+1) = (1 − ΓT/m) s_k needs Γ T/m < 2 (Γ < {2 * m[i] / T:.6g})")
+        fail(f"{name}.{gkey} at joint {i} gives Γ T/m = {a[i]:.4g} (m = {m[i]:.4g}, T = {T:g} s); "
+             f"the sampled loop s_(k+1) = (1 − ΓT/m) s_k needs Γ T/m < 2 (Γ < {2 * m[i] / T:.6g})")
+        return
     if name not in ("adaptive_no_comp", "adaptive", "robust_adaptive"):
         return
     lam = np.broadcast_to(np.asarray(gains["slope"], dtype=float), (n,))
@@ -606,7 +618,7 @@ def check_rates(name: str, scale: ModelScale, gains: dict[str, Any]) -> None:
     if np.any(bad):
         i = int(np.argmax(total / a))
         key = max(eta, key=lambda kk: eta[kk][i])
-        raise ValueError(
+        fail(
             f"{name}.{key} at joint {i} is past the discrete-time limit of its Euler update: "
             f"η = Σ γ ψ̄² T²/m = {total[i]:.4g} (of which {key} {eta[key][i]:.4g}) must be < Γ T/m = {a[i]:.4g} "
             f"(m = {m[i]:.4g}, T = {T:g} s); divide the adaptation rates by at least {total[i] / a[i]:.3g}")

@@ -163,8 +163,11 @@ def test_lugre_batch_matches_simulate():
     plants = []
     for k, scale in enumerate((0.8, 1.2)):
         fr = LuGreFriction(0.3 * scale, 0.45 * scale, 0.02, 1e3, 1.0, 0.1, 2)
+        # the ideal sensor: abaInParallel (the batch) and pin.aba differ by ~1e-14, and through the preset's
+        # 6.3e-5 rad encoder that can flip one count at some step (measured: 1.3e-9 rad from t = 0.07 s on),
+        # a discontinuity of the sensor, not a difference of the LuGre laws this compares
         plants.append(Plant(nominal.robot, friction=fr, deadzone=nominal.deadzone, saturation=nominal.saturation,
-                            sensor=nominal.sensor, disturbance=nominal.disturbance))
+                            sensor=None, disturbance=nominal.disturbance))
     bp = BatchPlant.from_plants(plants)
     res = _batch(bp, p, "adaptive", "rk4", duration=0.3)
     for k in range(2):

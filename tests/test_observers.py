@@ -279,9 +279,14 @@ def test_registry_builds_the_gain_matched_adaptive_law_from_a_robust_adaptive_ta
         ref = Reference(*(rng.normal(scale=1e-4, size=2) for _ in range(3)))
         np.testing.assert_array_equal(ctrl.update(k * T, q, v, ref), same.update(k * T, q, v, ref))
     check_controller(ctrl)
-    # the matched Γ is checked against the sampled loop's limit Γ T/m < 2: the bare URDF (M = 9, 3 kg) fails it
-    with pytest.raises(ValueError, match=r"adaptive\.feedback_gain at joint 1 gives Γ T/m = 8\.33"):
-        make_controller("adaptive_gain_matched", 2, T, robot=_bare_xy_table(), **table)
+    # the matched Γ is checked against the sampled loop's limit Γ T/m < 2: the bare URDF (M = 9, 3 kg) fails it.
+    # SI gains are the caller's: a warning, alike for the gain-matched law and the adaptive law given that table
+    for name, gains in (("adaptive_gain_matched", table), ("adaptive", gain_matched_gains(table))):
+        with pytest.warns(RuntimeWarning, match=r"adaptive\.feedback_gain at joint 1 gives Γ T/m = 8\.33"):
+            make_controller(name, 2, T, robot=_bare_xy_table(), **gains)
+    # model-scaled gains are refused past the limits instead (they are ours to keep inside them)
+    with pytest.raises(ValueError, match=r"discrete-time limit"):
+        make_controller("adaptive", 2, T, robot=_bare_xy_table(), adaptation_ratio=0.5)
 
 
 def _bare_xy_table():

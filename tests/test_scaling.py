@@ -102,32 +102,38 @@ def xy_table_run(compensation, plant_kw, duration, **gains):
         return ar.simulate(plant, ctrl, ref, duration, progress=False)
 
 
-def test_deadzone_only_zero_leakage_is_bounded_at_the_scaled_rate_and_drifts_at_the_presets():
-    dz = {"deadzone": ar.Deadzone(right=[6.0, 3.0], left=[-4.0, -2.0], n_joints=2)}
-    res = xy_table_run(["deadzone"], dz, 10.0, deadzone_leakage=0.0, scaling="model")
-    d_r = res.diagnostics["deadzone_right"]
-    # measured: 4.1 / 2.5 N at 10 s, approaching from below (the width sum only grows: see scaling Notes)
-    assert np.all(d_r.max(axis=0) <= 1.1 * np.array([6.0, 3.0])), d_r.max(axis=0)
-    assert np.all(d_r[-1] > 0.5 * np.array([6.0, 3.0])), d_r[-1]
-    # the preset's rate 4e4 with zero leakage and no upper bound: the excess relay drift r = γT/(2m(2 − a)) ≈ 1/s on Y
-    try:
-        res = xy_table_run(["deadzone"], dz, 10.0, deadzone_leakage=0.0, deadzone_adaptation_rate=4e4,
-                           deadzone_limit=np.inf, scaling="model")
-    except ar.SimulationDiverged as exc:  # measured: diverges at t = 4.3 s, the Y estimate past 100 N
-        res = exc.result
-    assert res.diagnostics["deadzone_right"][-1, 1] > 20 * 3.0, res.diagnostics["deadzone_right"][-1]
+def test_deadzone_only_zero_leakage_settles_near_the_widths_at_the_scaled_and_the_presets_rates():
+    """Noise-free, deadzone only, zero leakage: the estimates settle near the true widths (no relay drift)."""
+    true_r, true_l = np.array([6.0, 3.0]), np.array([-4.0, -2.0])
+    dz = {"deadzone": ar.Deadzone(right=true_r, left=true_l, n_joints=2)}
+    res = xy_table_run(["deadzone"], dz, 30.0, deadzone_leakage=0.0, scaling="model")
+    d_r, d_l = res.diagnostics["deadzone_right"], res.diagnostics["deadzone_left"]
+    k20, k30 = int(round(20.0 / T)) - 1, len(d_r) - 1
+    # measured at 30 s: 6.54 / 3.50 N and −4.64 / −2.46 N; 20 → 30 s they move by 0.2–0.9 % of the width
+    for est, true in ((d_r, true_r), (d_l, true_l)):
+        assert np.all(np.abs(est[k30] - est[k20]) <= 0.02 * np.abs(true)), (est[k20], est[k30])
+        assert np.all(np.abs(est[k30] / true - 1) <= 0.3), est[k30]  # a bias of 9–23 %, see the Notes
+        assert np.all(np.abs(est).max(axis=0) <= 1.3 * np.abs(true)), np.abs(est).max(axis=0)
+    # the preset's rate 4e4 with zero leakage and no upper bound: with the same-step pairing of s_k and p_k
+    # this diverged at 4.3 s (the Y estimate past 100 N); paired with p_{k−1}: 6.6 / 3.6 N at 10 s
+    res = xy_table_run(["deadzone"], dz, 10.0, deadzone_leakage=0.0, deadzone_adaptation_rate=4e4,
+                       deadzone_limit=np.inf, scaling="model")
+    assert res.status == "ok"
+    for est, true in ((res.diagnostics["deadzone_right"], true_r), (res.diagnostics["deadzone_left"], true_l)):
+        # measured: at most 1.10 / 1.20 (right) and 1.21 / 1.35 (left) of the width, at 8x the scaled rate
+        assert np.all(np.abs(est).max(axis=0) <= 1.5 * np.abs(true)), np.abs(est).max(axis=0)
 
 
-def test_the_scaled_deadzone_bound_stops_the_relay_drift():
-    # the drifting run above with the model-scaled upper bound d̄ = 0.1 × effort: the estimate stops at d̄
-    dz = {"deadzone": ar.Deadzone(right=[6.0, 3.0], left=[-4.0, -2.0], n_joints=2)}
+def test_the_scaled_deadzone_bound_holds_an_estimate_the_plant_pushes_past_it():
+    # a Y deadzone of 90 N, past the model-scaled bound d̄ = 0.1 × effort = 59.7 N: d̂_r stops at d̄
+    dz = {"deadzone": ar.Deadzone(right=[6.0, 90.0], left=[-4.0, -2.0], n_joints=2)}
     cap = 0.1 * np.asarray(ar.load_robot(XY_URDF).limits.effort, dtype=float)
     assert np.all(np.isfinite(cap))
     res = xy_table_run(["deadzone"], dz, 10.0, deadzone_leakage=0.0, deadzone_adaptation_rate=4e4, scaling="model")
     d_r, d_l = res.diagnostics["deadzone_right"], res.diagnostics["deadzone_left"]
-    assert res.status == "ok"  # without the bound it diverges at 4.3 s
     assert np.all(d_r.max(axis=0) <= cap * (1 + 1e-12)) and np.all(d_l.min(axis=0) >= -cap * (1 + 1e-12))
-    assert d_r[-1, 1] == pytest.approx(cap[1])  # measured: Y sits on the bound (59.7 N) by 10 s
+    assert d_r[-1, 1] == pytest.approx(cap[1])  # measured: on the bound from t = 0.11 s
+    assert abs(d_r[-1, 0] / 6.0 - 1) < 0.3  # the X estimate, inside its bound, still near its 6 N
 
 
 @pytest.mark.parametrize("factor", [0.5, 2.0])

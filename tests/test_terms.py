@@ -150,7 +150,7 @@ def test_deadzone_inverse_matches_eq3_and_derivative_eq29_30(seed):
     np.testing.assert_allclose(u, (u_d + dr) * p + (u_d + dl) * (1 - p), rtol=1e-14)
     # with the true widths the inverse cancels the deadzone exactly
     np.testing.assert_allclose(deadzone(u, dr, dl), u_d, atol=1e-14)
-    d = term.derivative(est, sig, u_d)
+    d = term.derivative(est, sig, term.side(u_d))  # p⁻: here the side of the same u_d
     np.testing.assert_allclose(d[:, 0], -rate[:, 0] * (sig.s * p + leak[:, 0] * dr), rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(d[:, 1], -rate[:, 1] * (sig.s * (1 - p) + leak[:, 1] * dl), rtol=1e-12,
                                atol=1e-15)
@@ -172,15 +172,22 @@ def test_deadzone_width_limit_bounds_both_sides():
     term = DeadzoneInverse(2, 1.0, 0.0, width_limit=[[0.3, 0.2], [np.inf, 0.1]])
     projected = term.project(np.array([[0.5, -0.5], [7.0, -0.05]]))
     np.testing.assert_array_equal(projected, [[0.3, -0.2], [7.0, -0.05]])
-    # while u_d opposes s the width sum only grows (the H1 relay); the bound stops it at d̄_r − (−d̄_l)
+    # a period-2 chatter of s with u_d = −Γ s opposing it (the H1 relay). Paired with the previous
+    # command's side p⁻ (the command whose effect s_k shows) the update shrinks the width sum;
+    # paired with the same step's p it would only grow, to the bound on the bounded joint.
     surf = SlidingSurface(2, 1.0)
-    est = np.zeros((2, 2))
+    est = np.array([[0.2, -0.1], [2.0, -0.05]])
+    same = est.copy()
+    side = term.initial_side((), 2)
     for k in range(4000):
-        s_sign = 1.0 if k % 2 else -1.0  # a period-2 chatter of s, u_d = −Γ s opposing it
+        s_sign = 1.0 if k % 2 else -1.0
         sig = surf(0.0, np.zeros(2), np.full(2, 0.05 * s_sign), np.zeros(2), np.zeros(2), np.zeros(2))
-        est = term.project(est + 1e-1 * term.derivative(est, sig, -sig.s))
-    np.testing.assert_allclose(est[0], [0.3, -0.2])
-    assert est[1, 0] > 1.0 and est[1, 1] == -0.1  # the unbounded side keeps growing
+        est = term.step(est, sig, side, 1e-1)
+        side = term.side(-sig.s)
+        same = term.step(same, sig, term.side(-sig.s), 1e-1)
+    np.testing.assert_allclose(est, [[0.0, 0.0], [0.0, 0.0]], atol=1e-12)  # widths shrink to 0: no relay drift
+    np.testing.assert_allclose(same[0], [0.3, -0.2])  # the same-step pairing runs to the bound d̄ ...
+    assert same[1, 0] > 10.0 and same[1, 1] == -0.1  # ... and grows without one (from 2.0: +0.005 a step)
 
 
 def test_deadzone_sign_and_projection():

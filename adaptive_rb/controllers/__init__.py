@@ -246,6 +246,10 @@ def _resolve_gains(name, n, dt, robot, plant_truth, reference, sensor, gains: di
                 warnings.warn(f"{name}: robot= is given with SI gains, so the omitted {missing} take the fixed "
                               f"defaults {[_DEFAULTS[name][k] for k in missing]}, not the model's scale; pass "
                               f"scaling='model' to scale them", RuntimeWarning, stacklevel=3)
+            if getattr(model, "nv", None) == n:  # SI gains meet the same discrete-time limits as scaled ones
+                check_rates(name, model_scale(model, dt, reference=reference,
+                                              sensor=sensor if sensor is not None else _truth(plant_truth, "sensor")),
+                            g, warn=True)
         return g
     if model is None:
         raise ValueError(f"{name}.scaling='model' needs robot= (the gains are scaled from its inertia); got None")

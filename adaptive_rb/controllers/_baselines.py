@@ -89,10 +89,10 @@ def build_baseline(name: str, n: int, dt: float, robot, plant_truth, reference, 
     if name == "adaptive_gain_matched":
         g = gain_matched_gains(_resolve_gains("robust_adaptive", n, dt, robot, plant_truth, reference, sensor,
                                               dict(gains)))
-        full = model is not None and all(hasattr(model, a) for a in _ROBOT_ATTRS)
-        # every SI key is given: "model" changes none of them, but checks Γ T/m < 2 and the rates at the new Γ
+        # every SI key is given: the adaptive table's SI path, which checks Γ T/m < 2 and the rates at the
+        # new Γ against the model (a warning, as for any SI table; the scaled robust_adaptive gains passed)
         return make_controller("adaptive", n, dt, robot, plant_truth, reference=reference, sensor=sensor,
-                               scaling="model" if full else "none", **g)
+                               scaling="none", **g)
     scaling = gains.pop("scaling", "auto")
     if scaling not in _SCALING_CHOICES:
         raise ValueError(f"{name}.scaling must be one of {_SCALING_CHOICES}; got {scaling!r}")

@@ -9,7 +9,8 @@ diagnostics and estimates as the term-by-term path (to 1e-12) for every option.
 Packed layouts (per joint, the last axis):
 
 - parameters ``P`` (n, N_PARAMS): the columns named below;
-- estimates ``est`` (…, n, N_EST): K̂ (4), θ̂_f (3), d̂_r, d̂_l, ρ̂;
+- estimates ``est`` (…, n, N_EST): K̂ (4), θ̂_f (3), d̂_r, d̂_l, ρ̂, p⁻ (the deadzone side of the
+  previous command, :func:`~adaptive_rb.terms.deadzone.deadzone_rates`);
 - signals ``out`` (…, N_SIG, n): the rows of :data:`SIGNALS`.
 """
 from __future__ import annotations
@@ -21,7 +22,10 @@ try:  # numba is a dependency; the term-by-term path stays available without it
 except ImportError:  # pragma: no cover
     njit = None
 
-__all__ = ["AVAILABLE", "SIGNALS", "EST_K", "EST_THETA", "EST_DR", "EST_DL", "EST_RHO", "N_EST",
+from ..terms import _common as _tc
+from ..terms import deadzone as _dz
+
+__all__ = ["AVAILABLE", "SIGNALS", "EST_K", "EST_THETA", "EST_DR", "EST_DL", "EST_RHO", "EST_SIDE", "N_EST",
            "pack_parameters", "pack_flags", "run_row", "run_rows"]
 
 AVAILABLE = njit is not None
@@ -30,7 +34,7 @@ AVAILABLE = njit is not None
 SIGNALS = ("e", "e_dot", "s", "funnel_boundary", "outside_funnel", "u_feedback", "u_bound", "u_friction",
            "u_finite_time", "u_switching", "u_funnel", "u_d", "u")
 N_SIG = len(SIGNALS)
-EST_K, EST_THETA, EST_DR, EST_DL, EST_RHO, N_EST = slice(0, 4), slice(4, 7), 7, 8, 9, 10
+EST_K, EST_THETA, EST_DR, EST_DL, EST_RHO, EST_SIDE, N_EST = slice(0, 4), slice(4, 7), 7, 8, 9, 10, 11
 
 # parameter columns
 _LAM, _GAIN = 0, 1
@@ -185,13 +189,12 @@ def _row(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, c
         u = u_d
         if has_dz:
             d_r, d_l = est[i, 7], est[i, 8]
-            active = u_d > 0
-            u = u_d + (d_r if active else d_l)
-            sp0 = s if active else 0.0
-            sp1 = s - sp0
-            est_new[i, 7] = min(max(d_r + dt * (-P[i, _DZ_RATE] * sp0 - P[i, _DZ_RL] * d_r), 0.0), P[i, _DZ_MAX])
-            est_new[i, 8] = max(min(d_l + dt * (-P[i, _DZ_RATE + 1] * sp1 - P[i, _DZ_RL + 1] * d_l), 0.0),
-                                -P[i, _DZ_MAX + 1])
+            u = _dz.deadzone_command(u_d, d_r, d_l)
+            r_dot, l_dot = _dz.deadzone_rates(s, est[i, 10], d_r, d_l, P[i, _DZ_RATE], P[i, _DZ_RATE + 1],
+                                              P[i, _DZ_RL], P[i, _DZ_RL + 1])
+            est_new[i, 7] = _tc.box_step(d_r, r_dot, dt, 0.0, P[i, _DZ_MAX])
+            est_new[i, 8] = _tc.box_step(d_l, l_dot, dt, -P[i, _DZ_MAX + 1], 0.0)
+            est_new[i, 10] = _dz.deadzone_side(u_d)
         out[3, i] = F
         out[4, i] = outside
         out[5, i] = u_fb

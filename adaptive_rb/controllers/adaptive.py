@@ -178,6 +178,7 @@ class SlidingLawController:
         if self.deadzone:
             dz = self.deadzone.initial(batch)
             est[..., _fused.EST_DR], est[..., _fused.EST_DL] = dz[..., 0], dz[..., 1]
+            est[..., _fused.EST_SIDE] = self.deadzone.initial_side(batch, self.n_joints)
         if self.funnel:
             est[..., _fused.EST_RHO] = self.funnel.initial(batch)
         self._est = est
@@ -210,7 +211,7 @@ class SlidingLawController:
     def diagnostics_packed(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """The last update's diagnostics as three arrays (None before the first update).
 
-        ``(signals (…, 13, n), estimates used (…, n, 10), outside_count (…, n))``;
+        ``(signals (…, 13, n), estimates used (…, n, 11), outside_count (…, n))``;
         :meth:`unpack_diagnostics` turns them, or the same arrays stacked along
         new leading axes (a log), into the ``diagnostics`` dict. The simulator
         logs these three instead of the ~20 dict entries.
@@ -364,7 +365,8 @@ class SlidingLawController:
         if friction is not None:
             est_new[..., _fused.EST_THETA] = friction.project(theta + dt * friction.derivative(theta, sig, phi_f))
         if deadzone is not None:
-            est_new[..., _fused.EST_DR:_fused.EST_DL + 1] = deadzone.project(dz + dt * deadzone.derivative(dz, sig, u_d))
+            est_new[..., _fused.EST_DR:_fused.EST_DL + 1] = deadzone.step(dz, sig, est[..., _fused.EST_SIDE], dt)
+            est_new[..., _fused.EST_SIDE] = deadzone.side(u_d)
         if funnel is not None:
             est_new[..., _fused.EST_RHO] = funnel.project(rho + dt * funnel.derivative(rho, sig, gap))
         self._packed = (out, est, count)

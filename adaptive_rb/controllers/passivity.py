@@ -55,6 +55,8 @@ import pinocchio as pin
 from ..regressor import (N_PARAMS, PSEUDO_INERTIA_DUAL, _workspace, inertial_parameters, is_physically_consistent,
                          pseudo_inertia, reference_regressor)
 from ..terms import DeadzoneInverse, Feedback, FrictionCompensator, FunnelCompensator, SlidingSurface
+from ..terms import _common as _tc
+from ..terms import deadzone as _dz
 from . import _fused as _fz
 from ._inputs import batch_of, check_batch, frozen, read_inputs
 
@@ -229,14 +231,15 @@ def _law_row(t, dt, q, v, q_d, v_d, a_d, Y, theta, Jinv, rate_dt, S, arm, P, fla
         u = u_d
         dz_new[i, 0] = dz[i, 0]
         dz_new[i, 1] = dz[i, 1]
+        dz_new[i, 2] = dz[i, 2]
         if has_dz:
             d_r, d_l = dz[i, 0], dz[i, 1]
-            active = u_d > 0
-            u = u_d + (d_r if active else d_l)
-            sp0 = s if active else 0.0
-            sp1 = s - sp0
-            dz_new[i, 0] = max(d_r + dt * (-P[i, _fz._DZ_RATE] * sp0 - P[i, _fz._DZ_RL] * d_r), 0.0)
-            dz_new[i, 1] = min(d_l + dt * (-P[i, _fz._DZ_RATE + 1] * sp1 - P[i, _fz._DZ_RL + 1] * d_l), 0.0)
+            u = _dz.deadzone_command(u_d, d_r, d_l)
+            r_dot, l_dot = _dz.deadzone_rates(s, dz[i, 2], d_r, d_l, P[i, _fz._DZ_RATE], P[i, _fz._DZ_RATE + 1],
+                                              P[i, _fz._DZ_RL], P[i, _fz._DZ_RL + 1])
+            dz_new[i, 0] = _tc.box_step(d_r, r_dot, dt, 0.0, P[i, _fz._DZ_MAX])
+            dz_new[i, 1] = _tc.box_step(d_l, l_dot, dt, -P[i, _fz._DZ_MAX + 1], 0.0)
+            dz_new[i, 2] = _dz.deadzone_side(u_d)
         out[3, i] = F
         out[4, i] = outside
         out[5, i] = u_m
@@ -401,7 +404,10 @@ class PassivityAdaptiveController:
         z = np.zeros(shape)
         self._zeros = z
         self._f_est = self.friction.initial(batch) if self.friction else np.zeros(shape + (3,))
-        self._dz = self.deadzone.initial(batch) if self.deadzone else np.zeros(shape + (2,))
+        self._dz = np.zeros(shape + (3,))  # d̂_r, d̂_l, p⁻ (the side of the previous command)
+        if self.deadzone:
+            self._dz[..., :2] = self.deadzone.initial(batch)
+            self._dz[..., 2] = self.deadzone.initial_side(batch, self.n_joints)
         self._rho = self.funnel.initial(batch) if self.funnel else z.copy()
         self._count = np.zeros(shape, dtype=np.int64)
         self._halvings = np.zeros(batch)
@@ -567,7 +573,9 @@ class PassivityAdaptiveController:
             u_u, F, outside, count, rho_new = zeros, zeros, zeros, self._count, self._rho
         if deadzone is not None:
             u = deadzone.command(self._dz, u_d)
-            dz_new = deadzone.project(self._dz + dt * deadzone.derivative(self._dz, sig, u_d))
+            dz_new = np.empty_like(self._dz)
+            dz_new[..., :2] = deadzone.step(self._dz[..., :2], sig, self._dz[..., 2], dt)
+            dz_new[..., 2] = deadzone.side(u_d)
         else:
             u, dz_new = u_d, self._dz
         signals = (sig.e, sig.e_dot, s, F, outside, u_m, u_fb, u_f, u_u, u_d, u)

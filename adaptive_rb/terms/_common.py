@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._jit import law
 from .._validate import per_joint
 
 SIGN_KINDS = ("tanh", "exact")
@@ -74,3 +75,9 @@ def upper_limit(owner: str, value: ArrayLike, n: int, columns: int | None = None
         raise ValueError(f"{owner} must be > 0 (inf: no bound); got {np.array2string(arr, separator=', ')}")
     arr.setflags(write=False)
     return arr
+
+
+@law
+def box_step(x, x_dot, dt, lower, upper):
+    """One explicit-Euler step of an estimate, projected onto ``lower ≤ x ≤ upper`` (a box clip)."""
+    return np.minimum(np.maximum(x + dt * x_dot, lower), upper)

@@ -6,11 +6,40 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._jit import law
 from .._validate import per_joint
-from ._common import check_n_joints, set_field, upper_limit
+from ._common import box_step, check_n_joints, set_field, upper_limit
 from .sliding import Sliding
 
-__all__ = ["DeadzoneInverse"]
+__all__ = ["DeadzoneInverse", "deadzone_command", "deadzone_rates", "NO_SIDE"]
+
+#: The side before the first command: no deadzone update from s(0).
+NO_SIDE = -1.0
+
+
+@law
+def deadzone_command(u_d, d_r, d_l):
+    """u = D̂⁻¹(u_d) = u_d + d̂_r p + d̂_l (1 − p), p = [u_d > 0] (eqs. 3–4); N or N·m, shape of u_d."""
+    right = u_d > 0.0
+    return u_d + (right * d_r + (1.0 - right) * d_l)
+
+
+@law
+def deadzone_side(u_d):
+    """p = 1.0 where u_d > 0, else 0.0 (eq. 4): the side of the inverse a command used."""
+    return (u_d > 0.0) * 1.0
+
+
+@law
+def deadzone_rates(s, side, d_r, d_l, rate_r, rate_l, rate_leak_r, rate_leak_l):
+    """(d̂̇_r, d̂̇_l) = (−γ_r s p⁻ − γ_r σ_r d̂_r, −γ_l s (1 − p⁻) − γ_l σ_l d̂_l) (eqs. 29–30, sampled).
+
+    ``side`` is p⁻, the side of the previous command (:func:`deadzone_side`; ``NO_SIDE`` before
+    the first): s_k is the first sample that shows what u_{k−1} did (see the class Notes).
+    """
+    s_r = s * (side == 1.0)
+    s_l = s * (side == 0.0)
+    return -rate_r * s_r - rate_leak_r * d_r, -rate_l * s_l - rate_leak_l * d_l
 
 
 @dataclass(frozen=True)
@@ -45,9 +74,18 @@ class DeadzoneInverse:
         d̂̇_r = −γ_r (s p + σ_r d̂_r),        projected onto 0 ≤ d̂_r ≤ d̄_r      (29)
         d̂̇_l = −γ_l (s (1 − p) + σ_l d̂_l),  projected onto −d̄_l ≤ d̂_l ≤ 0    (30)
 
-    The upper bound is the control review's H1 remedy: while feedback dominates u_d the
-    width sum d̂_r − d̂_l only grows (a sampled relay feeding its own chatter), and leakage
-    alone only slows that; the box stops it at the datasheet's width.
+    *Sampled, the update pairs s_k with p_{k−1}*, the side of the command u_{k−1} whose effect
+    s_k is the first sample to show (m (s_k − s_{k−1}) = T (… − d̃ p_{k−1})): that is the
+    discrete-time gradient of ½ m s², as (29)–(30) are the continuous one. Pairing s_k with p_k
+    instead correlates the update with the feedback's own sign (u_d ≈ −Γ s, so p_k = 1 exactly
+    when s_k < 0): every sample of a period-2 chatter then raises the width sum d̂_r − d̂_l, a
+    sampled relay that feeds itself. On the XY table with the deadzone only, no noise, zero
+    leakage and the model-scaled rates, that pairing took d̂_r from 6.1/3.2 N at 10 s to the bound
+    (120/59.7 N) by 60 s; paired with p_{k−1} it stays at 6.6/3.5 N (true 6/3) and d̂_l at
+    −4.6/−2.5 N (true −4/−2) through 90 s (tests/test_scaling.py).
+
+    The upper bound is a datasheet's bound on the estimate (a drift from a transient or an
+    infeasible reference stops there).
 
     As for friction, the paper's |s| is replaced by s (the Lyapunov step
     needs the sign).
@@ -92,21 +130,30 @@ class DeadzoneInverse:
         return np.broadcast_to(d0, tuple(batch) + d0.shape).copy()
 
     @staticmethod
-    def active(u_d: np.ndarray) -> np.ndarray:
-        """p = 1 where u_d > 0 else 0 (eq. 4), float, shape like ``u_d``."""
-        return (u_d > 0).astype(float)
+    def initial_side(batch: tuple[int, ...], n: int) -> np.ndarray:
+        """p⁻ before the first command: :data:`NO_SIDE`, shape ``batch + (n,)``."""
+        return np.full(tuple(batch) + (n,), NO_SIDE)
+
+    @staticmethod
+    def side(u_d: np.ndarray) -> np.ndarray:
+        """p = 1.0 where u_d > 0 else 0.0 (eq. 4), shape like ``u_d``: the next update's p⁻."""
+        return deadzone_side.py_func(u_d)
 
     def command(self, est: np.ndarray, u_d: np.ndarray) -> np.ndarray:
         """u = D̂⁻¹(u_d) = u_d + d̂_r p + d̂_l (1 − p), shape like ``u_d``, N or N·m."""
-        return u_d + np.where(u_d > 0, est[..., 0], est[..., 1])
+        return deadzone_command.py_func(u_d, est[..., 0], est[..., 1])
 
-    def derivative(self, est: np.ndarray, sig: Sliding, u_d: np.ndarray) -> np.ndarray:
-        """[d̂̇_r, d̂̇_l] = −γ ⊙ ([s p, s (1 − p)] + σ ⊙ d̂), shape like ``est``."""
-        sp = np.empty(est.shape)
-        sp[..., 0] = sig.s * (u_d > 0)
-        sp[..., 1] = sig.s - sp[..., 0]
-        return -self.adaptation_rate * sp - self._rate_leak * est
+    def derivative(self, est: np.ndarray, sig: Sliding, side: np.ndarray) -> np.ndarray:
+        """[d̂̇_r, d̂̇_l] with p⁻ = ``side`` (the previous command's :meth:`side`), shape like ``est``."""
+        rate, rl = self.adaptation_rate, self._rate_leak
+        d_r, d_l = deadzone_rates.py_func(sig.s, side, est[..., 0], est[..., 1], rate[:, 0], rate[:, 1], rl[:, 0],
+                                          rl[:, 1])
+        return np.stack([d_r, d_l], axis=-1)
 
     def project(self, est: np.ndarray) -> np.ndarray:
         """Clip onto d̄_r ≥ d̂_r ≥ 0 ≥ d̂_l ≥ −d̄_l (returns a new array)."""
         return np.minimum(np.maximum(est, self._lower), self._upper)
+
+    def step(self, est: np.ndarray, sig: Sliding, side: np.ndarray, dt: float) -> np.ndarray:
+        """The next estimate: explicit Euler over ``dt`` (s), then the projection (:func:`box_step`)."""
+        return box_step.py_func(est, self.derivative(est, sig, side), dt, self._lower, self._upper)
