@@ -3,10 +3,13 @@ plant and the compiled loop of :func:`~adaptive_rb.simulate.simulate`.
 
 Pinocchio does the dynamics (``aba``, ``crba`` or ``computeMinverse``, ``nonLinearEffects``); what runs around
 it at every step (sensor, actuator, Tustin friction, the integrator's stage
-arithmetic, stick detection, the divergence test and the logging) is restated
-here joint by joint, in the same order of operations as the numpy expressions of
-:mod:`adaptive_rb.plant` and :mod:`adaptive_rb.integrators`, so that both loops give
-the same numbers bit for bit (``tests/test_compiled_loop.py``).
+arithmetic, stick detection, the divergence test and the logging) runs here joint by joint,
+in the same order of operations as the numpy expressions of :mod:`adaptive_rb.plant` and
+:mod:`adaptive_rb.integrators`, so that both loops give the same numbers bit for bit
+(``tests/test_compiled_loop.py``). The plant's laws are not restated here: the Tustin
+curve, the stick/breakaway decision, quantization, the differenced velocity's filter,
+saturation and the deadzone are the functions of :mod:`adaptive_rb.nonlinearities`, reached
+through that module (``_nl.tustin(...)``) so that numba compiles the law found there.
 
 Layouts (each row has shape ``(n,)``):
 
@@ -19,6 +22,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from . import nonlinearities as _nl
 
 try:  # numba is a dependency; Plant falls back to numpy (and simulate to its Python loop) without it
     import numba
@@ -65,21 +70,10 @@ def entry(fn, *args):
     return fn.compile(tuple(numba.typeof(a) for a in args))
 
 
-def _tustin(v, direction, coulomb, span, viscous, stribeck):
-    """σ [F_c + (F_s − F_c) e^{−(v/v_s)²}] + F_v v, with σ the held sliding direction."""
-    x = v / stribeck
-    return direction * (coulomb + span * math.exp(-x * x)) + viscous * v
-
-
-if AVAILABLE:
-    #: Sliding Tustin friction as a ufunc (broadcasts like numpy); ``span`` = F_s − F_c.
-    tustin_sliding = numba.vectorize(["float64(float64, float64, float64, float64, float64, float64)"],
-                                     cache=True)(_tustin)
-    _tustin = numba.njit(cache=True, inline="always")(_tustin)
-else:  # pragma: no cover
-    def tustin_sliding(v, direction, coulomb, span, viscous, stribeck):
-        x = v / stribeck
-        return direction * (coulomb + span * np.exp(-x * x)) + viscous * v
+#: Sliding Tustin friction σ g(v) + F_v v (``span`` = F_s − F_c), the one law of
+#: :func:`adaptive_rb.nonlinearities.tustin`: every path calls that compiled function (the kernels
+#: below through the module, with scalars; the numpy paths with arrays, broadcasting like numpy).
+tustin_sliding = _nl.tustin
 
 
 # ------------------------------------------------------------------ reversals inside a step
@@ -437,14 +431,12 @@ def sense(k, first, W, P, flags, alpha, dt, noise, row, L):
         q, v = W[W_Q, j], W[W_V, j]
         qm, vm = q, v
         if not ideal:
-            r = P[P_RES, j]
-            if r > 0:
-                qm = np.rint(q / r) * r
+            qm = _nl.quantize(q, P[P_RES, j])
             if pos_noise:
                 qm = qm + P[P_PNOISE, j] * noise[row, j]
             if differenced:
-                raw = 0.0 if first else (qm - W[W_QPREV, j]) / dt
-                vf = W[W_VFILT, j] + alpha * (raw - W[W_VFILT, j])
+                raw = 0.0 if first else _nl.difference(qm, W[W_QPREV, j], dt)
+                vf = _nl.lowpass(W[W_VFILT, j], raw, alpha)
                 W[W_VFILT, j] = vf
                 W[W_QPREV, j] = qm
                 vm = vf
@@ -467,14 +459,9 @@ def actuate(k, u, W, P, flags, L):
     for j in range(n):
         x = u[j]
         if sat:
-            x = min(max(x, -P[P_SAT, j]), P[P_SAT, j])
+            x = _nl.saturate(x, P[P_SAT, j])
         if dz:
-            if x >= P[P_DZR, j]:
-                x = P[P_MR, j] * (x - P[P_DZR, j])
-            elif x <= P[P_DZL, j]:
-                x = P[P_ML, j] * (x - P[P_DZL, j])
-            else:
-                x = 0.0
+            x = _nl.deadzone(x, P[P_DZR, j], P[P_DZL, j], P[P_MR, j], P[P_ML, j])
         W[W_TAU, j] = x
         W[W_NET, j] = x - W[W_D, j]
         L[L_U, k, j], L[L_TAU, k, j], L[L_DIST, k, j] = u[j], x, W[W_D, j]
@@ -493,7 +480,7 @@ def begin_step(W, P, flags):
             if W[W_STUCK, j] != 0.0:
                 return True
         for j in range(n):
-            f = _tustin(W[W_V, j], W[W_DIR, j], P[P_FC, j], P[P_FSPAN, j], P[P_FV, j], P[P_VS, j])
+            f = _nl.tustin(W[W_V, j], W[W_DIR, j], P[P_FC, j], P[P_FSPAN, j], P[P_FV, j], P[P_VS, j])
             W[W_F, j] = f
             W[W_ACC, j] = W[W_NET, j] - f
     else:
@@ -514,9 +501,9 @@ def resolve_sticking(W, P, M, nle, inverse):
     constrained acceleration is in row A); −1 if M_FF is not positive definite.
     """
     n = W.shape[1]
-    rhs, a, hold = np.empty(n), W[W_A], np.empty(n)
+    rhs, a, hold, held = np.empty(n), W[W_A], np.empty(n), np.zeros(n)
     for j in range(n):
-        W[W_F, j] = _tustin(W[W_V, j], W[W_DIR, j], P[P_FC, j], P[P_FSPAN, j], P[P_FV, j], P[P_VS, j])
+        W[W_F, j] = _nl.tustin(W[W_V, j], W[W_DIR, j], P[P_FC, j], P[P_FSPAN, j], P[P_FV, j], P[P_VS, j])
     while True:
         free, stuck = _split(W)
         if stuck.shape[0] == 0:
@@ -527,26 +514,17 @@ def resolve_sticking(W, P, M, nle, inverse):
             rhs[j] = (W[W_NET, j] - W[W_F, j]) - nle[j]
         if not constrained_solve(M, rhs, free, stuck, a, hold, inverse):
             return -1
-        # breakaway_joint: the largest |f_i| / F_s,i above 1 (NaN first, as numpy's argmax)
-        best, best_ratio = -1, -np.inf
         for i in range(stuck.shape[0]):
-            fs = P[P_FS, stuck[i]]
-            excess = abs(hold[i]) - fs
-            ratio = excess / fs if fs > 0 else (np.inf if excess > 0 else 0.0)
-            if math.isnan(ratio):
-                best = i
-                break
-            if ratio > best_ratio:
-                best, best_ratio = i, ratio
-        if abs(hold[best]) - P[P_FS, stuck[best]] <= 0.0:
+            held[stuck[i]] = hold[i]
+        j = _nl.breakaway(held, P[P_FS], W[W_STUCK])  # the one stick/breakaway decision
+        if j < 0:
             for i in range(stuck.shape[0]):
                 W[W_F, stuck[i]] = hold[i]
             return 1 if free.shape[0] == 0 else 2
-        j = stuck[best]
         W[W_STUCK, j] = 0.0
-        W[W_DIR, j] = np.sign(hold[best])
+        W[W_DIR, j] = np.sign(held[j])
         for i in range(n):
-            W[W_F, i] = _tustin(W[W_V, i], W[W_DIR, i], P[P_FC, i], P[P_FSPAN, i], P[P_FV, i], P[P_VS, i])
+            W[W_F, i] = _nl.tustin(W[W_V, i], W[W_DIR, i], P[P_FC, i], P[P_FSPAN, i], P[P_FV, i], P[P_VS, i])
 
 
 def constrained_stage(W, M, nle, inverse):
@@ -639,7 +617,8 @@ def rk4_stage(stage, a, h, W, P, flags):
         if tustin:
             v = v * (1.0 - W[W_STUCK, j])
             W[W_VS, j] = v
-            W[W_ACC, j] = W[W_NET, j] - _tustin(v, W[W_DIR, j], P[P_FC, j], P[P_FSPAN, j], P[P_FV, j], P[P_VS, j])
+            W[W_ACC, j] = W[W_NET, j] - _nl.tustin(v, W[W_DIR, j], P[P_FC, j], P[P_FSPAN, j], P[P_FV, j],
+                                                   P[P_VS, j])
         else:
             W[W_ACC, j] = W[W_NET, j]
 

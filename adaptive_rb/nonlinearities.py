@@ -3,6 +3,17 @@
 Each is a small frozen object with per-joint parameters (shape ``(n,)``; a
 scalar broadcasts), validated at construction. Units are SI: forces in N for
 prismatic joints and N·m for revolute ones, velocities in m/s or rad/s.
+
+The laws themselves (:func:`stribeck`, :func:`tustin`, :func:`lugre_z_dot`) are written
+once, here, as array-generic functions compiled by numba (:func:`adaptive_rb._jit.law`):
+the compiled loop's kernels (:mod:`adaptive_rb._kernels`) call them with the scalars of
+their joint loop, and the numpy paths (:class:`~adaptive_rb.plant.Plant`, the batch of
+:mod:`adaptive_rb.batch`, the objects below) call the same compiled function with arrays.
+The numpy paths call the compiled form rather than numpy's own: numpy's SIMD ``exp``
+differs from libm's in the last bit on about 5 % of arguments (AVX-512), and the compiled
+loop is tested bit for bit against the Python one. Each law reaches the others through
+this module's globals, so a law replaced here before anything is compiled is the one
+every path runs (``tests/test_law_substitution.py``).
 """
 from __future__ import annotations
 
@@ -12,13 +23,205 @@ from typing import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ._jit import law, njit
 from ._validate import per_joint
 
-__all__ = ["TustinFriction", "LuGreFriction", "Deadzone", "Saturation", "Sensor", "Disturbance"]
+__all__ = ["TustinFriction", "LuGreFriction", "Deadzone", "Saturation", "Sensor", "Disturbance",
+           "stribeck", "tustin", "lugre_z_dot", "breakaway", "breakaway_rows", "saturate", "deadzone", "quantize",
+           "difference", "lowpass", "lowpass_gain"]
 
 
 def _set(obj, name, value):
     object.__setattr__(obj, name, value)
+
+
+# ------------------------------------------------------------------------------ the friction laws
+@law
+def stribeck(v, coulomb, span, stribeck_velocity):
+    """The Coulomb–Stribeck level g(v) = F_c + (F_s − F_c) exp(−(v/v_s)²), N or N·m.
+
+    The one home of the Stribeck curve: Tustin's sliding friction (:func:`tustin`) and
+    LuGre's g(v) (:func:`lugre_z_dot`) call it.
+
+    Parameters
+    ----------
+    v : float or ndarray, shape (...)
+        Velocity, m/s or rad/s.
+    coulomb : float or ndarray, broadcast with ``v``
+        F_c, N or N·m.
+    span : float or ndarray, broadcast with ``v``
+        F_s − F_c ≥ 0, N or N·m.
+    stribeck_velocity : float or ndarray, broadcast with ``v``
+        v_s > 0, m/s or rad/s.
+
+    Returns
+    -------
+    float or ndarray, the broadcast shape
+    """
+    x = v / stribeck_velocity
+    return coulomb + span * np.exp(-x * x)
+
+
+@law
+def tustin(v, direction, coulomb, span, viscous, stribeck_velocity):
+    """Sliding Tustin friction σ g(v) + F_v v (paper eq. 6) with σ the sliding direction held.
+
+    Parameters
+    ----------
+    v : float or ndarray, shape (...)
+        Velocity, m/s or rad/s.
+    direction : float or ndarray, broadcast with ``v``
+        σ ∈ {−1, 0, +1} (``sgn(v)`` while sliding; the step's held direction in the plant).
+    coulomb, span, stribeck_velocity
+        As in :func:`stribeck`.
+    viscous : float or ndarray, broadcast with ``v``
+        F_v ≥ 0, N·s/m or N·m·s/rad.
+
+    Returns
+    -------
+    float or ndarray, the broadcast shape
+        N or N·m.
+    """
+    return direction * stribeck(v, coulomb, span, stribeck_velocity) + viscous * v
+
+
+@law
+def lugre_z_dot(z, v, coulomb, span, stiffness, stribeck_velocity):
+    """LuGre's bristle rate ż = v − σ_0 |v| z / g(v), g the Stribeck curve (:func:`stribeck`).
+
+    Parameters
+    ----------
+    z : float or ndarray, shape (...)
+        Bristle deflection, m or rad.
+    v : float or ndarray, broadcast with ``z``
+        Velocity, m/s or rad/s.
+    coulomb, span, stribeck_velocity
+        As in :func:`stribeck`.
+    stiffness : float or ndarray
+        σ_0 > 0, N/m or N·m/rad.
+
+    Returns
+    -------
+    float or ndarray, the broadcast shape
+        m/s or rad/s.
+    """
+    return v - stiffness * np.abs(v) * z / stribeck(v, coulomb, span, stribeck_velocity)
+
+
+# ------------------------------------------------------------------------------ the actuator laws
+@law
+def saturate(u, limit):
+    """sat(u) = min(max(u, −u_max), u_max), N or N·m, the broadcast shape of ``u`` and ``limit``
+    (``limit`` > 0, ``inf`` for none)."""
+    return np.minimum(np.maximum(u, -limit), limit)
+
+
+@law
+def deadzone(u, right, left, slope_right, slope_left):
+    """D(u) (paper eq. 2): m_r (u − d_r) for u ≥ d_r, m_l (u − d_l) for u ≤ d_l, 0 between.
+
+    Written with the branch conditions as 0/1 factors (d_l ≤ 0 ≤ d_r, so at most one is 1
+    but at u = d_l = d_r = 0, where both terms are 0); for a finite ``u`` it equals the
+    piecewise form to the bit.
+
+    Parameters
+    ----------
+    u : float or ndarray, shape (...)
+        Command, N or N·m.
+    right, left : float or ndarray, broadcast with ``u``
+        d_r ≥ 0, d_l ≤ 0, N or N·m.
+    slope_right, slope_left : float or ndarray, broadcast with ``u``
+        m_r, m_l > 0.
+
+    Returns
+    -------
+    float or ndarray, the broadcast shape
+        N or N·m.
+    """
+    return (u >= right) * (slope_right * (u - right)) + (u <= left) * (slope_left * (u - left))
+
+
+# -------------------------------------------------------------------------------- the sensor laws
+@law
+def quantize(q, resolution):
+    """The encoder count nearest ``q``: r·round(q/r) (half to even), or ``q`` itself where r = 0.
+
+    |q − quantize(q, r)| ≤ r/2. ``q`` finite, m or rad; ``resolution`` r ≥ 0 broadcast with it.
+    """
+    ideal = resolution <= 0.0
+    return np.rint(q / (resolution + ideal)) * resolution + ideal * q
+
+
+@law
+def difference(q, q_prev, dt):
+    """The backward difference (q − q_prev) / T, m/s or rad/s (``dt`` = T > 0, s)."""
+    return (q - q_prev) / dt
+
+
+@law
+def lowpass(y, x, gain):
+    """One step of the first-order low-pass y ← y + α (x − y) (``gain`` = α ∈ (0, 1], see
+    :func:`lowpass_gain`), the shape of ``y`` and ``x``."""
+    return y + gain * (x - y)
+
+
+def lowpass_gain(cutoff: float, dt: float) -> float:
+    """α = 1 − exp(−ω_c T) of :func:`lowpass` sampled every ``dt`` = T s at cut-off ω_c (rad/s;
+    ``inf``: α = 1, no filter). Computed once a run, outside the kernels."""
+    return 1.0 - np.exp(-cutoff * dt) if np.isfinite(cutoff) else 1.0
+
+
+# ------------------------------------------------------------------ the stick/breakaway decision
+@njit
+def breakaway(hold, static, stuck):
+    """The stuck joint that breaks away: the largest |f_i| / F_s,i above 1, or −1 if none.
+
+    The one home of the stick–slip decision (:meth:`~adaptive_rb.plant.Plant.step`, the compiled
+    loop's :func:`~adaptive_rb._kernels.resolve_sticking` and the batch's resolution all call it):
+    among the joints with ``stuck[i]`` ≠ 0, the excess ratio (|f_i| − F_s,i) / F_s,i (+inf for
+    F_s,i = 0 under a non-zero force, 0 under none) is ranked, the first NaN first and the first
+    of equals on a tie (as numpy's argmax); that joint breaks away unless its holding force is
+    within static friction, |f_i| ≤ F_s,i. The caller releases it in the direction of f_i and
+    solves the holding forces of the rest again.
+
+    Parameters
+    ----------
+    hold : ndarray, shape (n,)
+        Holding force f_i on each stuck joint, N or N·m (read on the stuck joints only).
+    static : ndarray, shape (n,)
+        F_s ≥ 0, N or N·m.
+    stuck : ndarray, shape (n,), bool or 0/1 float
+        Which joints are stuck.
+
+    Returns
+    -------
+    int
+        The joint index, or −1 when every stuck joint holds.
+    """
+    best, best_ratio = -1, -np.inf
+    for i in range(hold.shape[0]):
+        if stuck[i] == 0:
+            continue
+        fs = static[i]
+        excess = abs(hold[i]) - fs
+        ratio = excess / fs if fs > 0 else (np.inf if excess > 0 else 0.0)
+        if ratio != ratio:  # NaN
+            best = i
+            break
+        if best < 0 or ratio > best_ratio:
+            best, best_ratio = i, ratio
+    if best < 0 or abs(hold[best]) - static[best] <= 0.0:
+        return -1
+    return best
+
+
+@njit
+def breakaway_rows(hold, static, stuck):
+    """:func:`breakaway` of each row: ``hold``, ``static``, ``stuck`` of shape (R, n); returns (R,) int64."""
+    out = np.empty(hold.shape[0], np.int64)
+    for r in range(hold.shape[0]):
+        out[r] = breakaway(hold[r], static[r], stuck[r])
+    return out
 
 
 @dataclass(frozen=True)
@@ -60,15 +263,18 @@ class TustinFriction:
         if np.any(self.static < self.coulomb):
             raise ValueError(f"TustinFriction.static must be >= coulomb; got static {self.static}, "
                              f"coulomb {self.coulomb}")
+        _set(self, "span", self.static - self.coulomb)
 
     def magnitude(self, v: np.ndarray) -> np.ndarray:
-        """F_c + (F_s − F_c) exp(−(v/v_s)²), the Coulomb–Stribeck level at speed |v|."""
-        x = v / self.stribeck_velocity
-        return self.coulomb + (self.static - self.coulomb) * np.exp(-x * x)
+        """F_c + (F_s − F_c) exp(−(v/v_s)²) (:func:`stribeck`), the Coulomb–Stribeck level at speed
+        |v|; ``v`` of shape (n,) or (..., n)."""
+        return stribeck(np.asarray(v, dtype=float), self.coulomb, self.span, self.stribeck_velocity)
 
     def force(self, v: np.ndarray) -> np.ndarray:
-        """Sliding friction F_f(v), shape like ``v`` (zero Coulomb part at exactly v = 0)."""
-        return self.magnitude(v) * np.sign(v) + self.viscous * v
+        """Sliding friction F_f(v) (:func:`tustin` with σ = sgn v), shape like ``v`` ((n,) or (..., n));
+        zero Coulomb part at exactly v = 0."""
+        v = np.asarray(v, dtype=float)
+        return tustin(v, np.sign(v), self.coulomb, self.span, self.viscous, self.stribeck_velocity)
 
 
 @dataclass(frozen=True)
@@ -110,13 +316,15 @@ class LuGreFriction:
         if np.any(self.static < self.coulomb):
             raise ValueError(f"LuGreFriction.static must be >= coulomb; got static {self.static}, "
                              f"coulomb {self.coulomb}")
+        _set(self, "span", self.static - self.coulomb)
 
     def z_dot(self, z: np.ndarray, v: np.ndarray) -> np.ndarray:
-        x = v / self.stribeck_velocity
-        g = self.coulomb + (self.static - self.coulomb) * np.exp(-x * x)
-        return v - self.stiffness * np.abs(v) * z / g
+        """ż (:func:`lugre_z_dot`), m/s or rad/s; ``z`` and ``v`` of shape (n,) or (..., n)."""
+        return lugre_z_dot(np.asarray(z, dtype=float), np.asarray(v, dtype=float), self.coulomb, self.span,
+                           self.stiffness, self.stribeck_velocity)
 
     def force(self, z: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """F = σ_0 z + σ_1 ż + σ_2 v, N or N·m, shape like ``v``."""
         return self.stiffness * z + self.damping * self.z_dot(z, v) + self.viscous * v
 
 
@@ -151,9 +359,8 @@ class Deadzone:
         _set(self, "slope_left", per_joint("Deadzone.slope_left", self.slope_left, n, rule="> 0"))
 
     def apply(self, u: np.ndarray) -> np.ndarray:
-        """D(u), shape like ``u``."""
-        return np.where(u >= self.right, self.slope_right * (u - self.right),
-                        np.where(u <= self.left, self.slope_left * (u - self.left), 0.0))
+        """D(u) (:func:`deadzone`), shape like ``u`` ((n,) or (..., n)), N or N·m."""
+        return deadzone(np.asarray(u, dtype=float), self.right, self.left, self.slope_right, self.slope_left)
 
 
 @dataclass(frozen=True)
@@ -181,7 +388,8 @@ class Saturation:
         _set(self, "limit", lim.copy())
 
     def apply(self, u: np.ndarray) -> np.ndarray:
-        return np.clip(u, -self.limit, self.limit)
+        """sat(u) (:func:`saturate`), shape like ``u`` ((n,) or (..., n)), N or N·m."""
+        return saturate(np.asarray(u, dtype=float), self.limit)
 
 
 @dataclass(frozen=True)
@@ -231,9 +439,12 @@ class Sensor:
                 and not np.any(self.velocity_noise))
 
     def quantize(self, q: np.ndarray) -> np.ndarray:
-        """Round to the nearest count: |q − quantize(q)| ≤ resolution / 2."""
-        r = self.resolution
-        return np.where(r > 0, np.round(q / np.where(r > 0, r, 1.0)) * r, q)
+        """Round to the nearest count (:func:`quantize`): |q − quantize(q)| ≤ resolution / 2."""
+        return quantize(np.asarray(q, dtype=float), self.resolution)
+
+    def filter_gain(self, control_dt: float) -> float:
+        """α of the differenced velocity's low-pass sampled every ``control_dt`` s (:func:`lowpass_gain`)."""
+        return lowpass_gain(float(self.velocity_cutoff), control_dt)
 
 
 @dataclass(frozen=True)

@@ -33,8 +33,9 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from . import nonlinearities as _nl
 from ._kernels import (DENSE_MAX_JOINTS, E_DELTA, E_JOINT, N_EVENT, constrained_solve, crossing_accept, crossing_next,
-                       crossing_start, max_events, tustin_sliding)
+                       crossing_start, max_events)
 from .integrators import INTEGRATORS
 from .model import Robot
 from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
@@ -43,15 +44,15 @@ __all__ = ["Plant", "PlantState", "constrained_acceleration", "breakaway_joint"]
 
 
 def breakaway_joint(hold: np.ndarray, static: np.ndarray) -> int | None:
-    """The stuck joint to release, as an index into ``hold``: the largest |f_i| / F_s,i above 1.
+    """The stuck joint to release, as an index into ``hold``: the largest |f_i| / F_s,i above 1
+    (:func:`~adaptive_rb.nonlinearities.breakaway`, every entry a stuck joint).
 
     None when every holding force is within static friction (a joint with F_s = 0 breaks
     away under any non-zero force).
     """
-    excess = np.abs(hold) - static
-    ratio = np.where(static > 0, excess / np.where(static > 0, static, 1), np.where(excess > 0, np.inf, 0.0))
-    k = int(np.argmax(ratio))
-    return None if excess[k] <= 0.0 else k
+    hold = np.ascontiguousarray(hold, dtype=float)
+    k = _nl.breakaway(hold, np.ascontiguousarray(static, dtype=float), np.ones(hold.shape[0], np.bool_))
+    return None if k < 0 else int(k)
 
 
 def constrained_acceleration(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
@@ -165,7 +166,6 @@ class Plant:
         self._lugre = isinstance(friction, LuGreFriction)
         if self._tustin:  # constants of the friction law, computed once (same values as inline)
             self._f_span = friction.static - friction.coulomb
-        self._sat_low = -saturation.limit if saturation is not None else None
         lim = robot.limits
         self._stop_lo = np.where(np.isfinite(lim.lower), lim.lower, -np.inf)
         self._stop_hi = np.where(np.isfinite(lim.upper), lim.upper, np.inf)
@@ -209,10 +209,11 @@ class Plant:
     # ------------------------------------------------------------- actuator
     def actuate(self, u: np.ndarray) -> np.ndarray:
         """Force or torque actually applied for command ``u``: D(sat(u)), shape ``(n,)``."""
-        if self.saturation is not None:  # = Saturation.apply (np.clip), without its dispatch cost
-            u = np.minimum(np.maximum(u, self._sat_low), self.saturation.limit)
+        if self.saturation is not None:  # the laws of nonlinearities, as the kernels and the batch
+            u = _nl.saturate(u, self.saturation.limit)
         if self.deadzone is not None:
-            u = self.deadzone.apply(u)
+            dz = self.deadzone
+            u = _nl.deadzone(u, dz.right, dz.left, dz.slope_right, dz.slope_left)
         if self.drive is not None:  # the command of the period that starts: into the delay line
             self.drive.command(u)
         return u
@@ -228,8 +229,8 @@ class Plant:
 
     # ------------------------------------------------------------- dynamics
     def _sliding_friction(self, v: np.ndarray, direction: np.ndarray) -> np.ndarray:
-        fr = self.friction
-        return tustin_sliding(v, direction, fr.coulomb, self._f_span, fr.viscous, fr.stribeck_velocity)
+        fr = self.friction  # the one law (nonlinearities.tustin), looked up at call time
+        return _nl.tustin(v, direction, fr.coulomb, self._f_span, fr.viscous, fr.stribeck_velocity)
 
     def _constrained(self, q, v, tau, free_idx, stuck_idx):
         """q̈ with the stuck joints held (q̈_S = 0), and the holding forces f_S."""
@@ -243,17 +244,18 @@ class Plant:
         """
         fs = self.friction.static
         f = self._sliding_friction(state.v, state.direction)
+        held = np.zeros(self.n_joints)
         while state.stuck.any():
             stuck_idx = np.flatnonzero(state.stuck)
             free_idx = np.flatnonzero(~state.stuck)
             _, hold = self._constrained(state.q, state.v, tau - f, free_idx, stuck_idx)
-            k = breakaway_joint(hold, fs[stuck_idx])
-            if k is None:
+            held[stuck_idx] = hold
+            j = _nl.breakaway(held, fs, state.stuck)  # the one stick/breakaway decision
+            if j < 0:
                 f[stuck_idx] = hold
                 break
-            j = stuck_idx[k]
             state.stuck[j] = False
-            state.direction[j] = np.sign(hold[k])
+            state.direction[j] = np.sign(held[j])
             f = self._sliding_friction(state.v, state.direction)
         return f
 

@@ -8,6 +8,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import _kernels
+from . import nonlinearities as _nl
 from ._validate import positive_scalar, state_vector
 from .integrators import INTEGRATORS
 from .log import SimResult
@@ -313,7 +314,6 @@ class _Run:
         vectorised = not no_disturbance and _vectorised_disturbance(disturb)  # F_d a block of steps at a time
         D, block, drow = None, _DISTURBANCE_BLOCK, 0
         zero = np.zeros(n)
-        res_all = bool(np.all(sensor.resolution > 0))  # then quantize(q) == round(q / r) * r, without the masks
         res_any = bool(np.any(sensor.resolution > 0))
         resolution = sensor.resolution
         pos_noise = bool(np.any(sensor.position_noise))
@@ -338,17 +338,13 @@ class _Run:
             if ideal:
                 qm, vm = sq, sv
             else:
-                if res_all:
-                    qm = np.round(sq / resolution) * resolution
-                elif res_any:
-                    qm = sensor.quantize(sq)
-                else:
-                    qm = sq
+                # the sensor laws of nonlinearities, as the kernels' sense and the batch
+                qm = _nl.quantize(sq, resolution) if res_any else sq
                 if pos_noise:
                     qm = qm + sensor.position_noise * rng.standard_normal(n)
                 if differenced:
-                    raw = zero if q_prev is None else (qm - q_prev) / control_dt
-                    v_filt = v_filt + alpha * (raw - v_filt)
+                    raw = zero if q_prev is None else _nl.difference(qm, q_prev, control_dt)
+                    v_filt = _nl.lowpass(v_filt, raw, alpha)
                     vm = v_filt
                     q_prev = qm
                 else:
@@ -581,5 +577,5 @@ def _disturbance_block(disturb, k0: int, steps: int, substeps: int, control_dt: 
     return np.ascontiguousarray(disturb(t.reshape(-1, 1)), dtype=float)
 
 def _velocity_filter_gain(sensor, control_dt: float) -> float:
-    """α of the differenced-velocity low-pass v_f ← v_f + α (raw − v_f)."""
-    return 1.0 - np.exp(-sensor.velocity_cutoff * control_dt) if np.isfinite(sensor.velocity_cutoff) else 1.0
+    """α of the differenced-velocity low-pass v_f ← v_f + α (raw − v_f) (:meth:`Sensor.filter_gain`)."""
+    return sensor.filter_gain(control_dt)

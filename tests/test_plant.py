@@ -222,6 +222,29 @@ def test_coupled_sticking_resolved_with_the_other_joints_free(two_link_arm):
     assert res2.v[-1, 0] < 0
 
 
+def test_breakaway_decision_largest_excess_ratio_first():
+    """The one stick/breakaway decision (nonlinearities.breakaway, which Plant, the compiled loop and
+    the batch call): the largest (|f| − F_s)/F_s above 0 breaks away, not the largest force."""
+    from adaptive_rb.nonlinearities import breakaway, breakaway_rows
+    from adaptive_rb.plant import breakaway_joint
+
+    fs = np.array([10.0, 1.0, 5.0, 0.0])
+    stuck = np.array([True, True, True, False])
+    # joint 0 has the largest force (15 N, ratio 0.5), joint 1 0.2, joint 2 (−9 N) the largest ratio, 0.8
+    hold = np.array([15.0, 1.2, -9.0, 100.0])  # joint 3 slides: its entry is not read
+    assert breakaway(hold, fs, stuck) == 2
+    assert breakaway(np.array([9.9, -1.0, 5.0, 100.0]), fs, stuck) == -1  # every |f| ≤ F_s holds
+    assert breakaway(np.array([9.9, -1.0, 5.0, 0.0]), fs, ~stuck) == -1   # F_s = 0 under no force holds
+    assert breakaway(np.array([9.9, -1.0, 5.0, 1e-12]), fs, ~stuck) == 3  # ... and breaks under any
+    assert breakaway(np.array([20.0, 2.0, 0.0, 0.0]), fs, stuck) == 0     # ratio 1.0 vs 1.0: the first
+    assert breakaway(np.array([20.0, 2.5, 0.0, 0.0]), fs, stuck) == 1
+    assert breakaway(np.array([20.0, np.nan, 50.0, 0.0]), fs, stuck) == 1  # a NaN force first, as argmax
+    # the rows form is the same decision, run by run; Plant's wrapper reads only the stuck joints
+    H = np.array([hold, [9.9, -1.0, 5.0, 100.0], [20.0, 2.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(breakaway_rows(H, np.tile(fs, (3, 1)), np.tile(stuck, (3, 1))), [2, -1, 0])
+    assert breakaway_joint(hold[:3], fs[:3]) == 2 and breakaway_joint(np.array([9.0]), np.array([10.0])) is None
+
+
 def test_lugre_presliding_then_sliding():
     robot = ar.load_robot(BLOCK.format(m=1.0))
     fr = ar.LuGreFriction(coulomb=4.0, static=6.0, stribeck_velocity=0.01, stiffness=1e4, damping=200.0,
@@ -235,6 +258,12 @@ def test_lugre_presliding_then_sliding():
 
 
 # ------------------------------------------------------- nonlinearities
+# The laws are compiled at their first call (or loaded from numba's cache): do it here, at
+# collection, so that hypothesis' deadline times the law and not its compilation.
+ar.Deadzone(1.0, -1.0, 1).apply(np.zeros(1))
+ar.Sensor(1, resolution=1e-3).quantize(np.zeros(1))
+
+
 @given(u=st.floats(-50, 50))
 def test_deadzone(u):
     dz = ar.Deadzone(right=3.0, left=-2.0, n_joints=1)

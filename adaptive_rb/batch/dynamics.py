@@ -18,9 +18,10 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .._kernels import E_DELTA, E_JOINT, N_EVENT, crossing_accept, crossing_start, max_events, tustin_sliding
+from .. import nonlinearities as _nl
+from .._kernels import E_DELTA, E_JOINT, N_EVENT, crossing_accept, crossing_start, max_events
 from ..integrators import INTEGRATORS
-from ..plant import breakaway_joint, constrained_acceleration
+from ..plant import constrained_acceleration
 from .plants import BatchPlant
 
 __all__ = ["BatchDynamics"]
@@ -67,7 +68,7 @@ class BatchDynamics:
 
     def sliding_friction(self, rows, v, direction):
         p = self.p
-        return tustin_sliding(v, direction, p.coulomb[rows], p.static[rows] - p.coulomb[rows], p.viscous[rows],
+        return _nl.tustin(v, direction, p.coulomb[rows], p.static[rows] - p.coulomb[rows], p.viscous[rows],
                               p.stribeck_velocity[rows])
 
     def constrained(self, r: int, q, v, tau, free_idx, stuck_idx):
@@ -83,6 +84,7 @@ class BatchDynamics:
         rr = np.array([r])
         fric = lambda: self.sliding_friction(rr, v[None], direction[None])[0]  # noqa: E731
         f = fric()
+        held = np.zeros(self.n)
         while stuck.any():
             stuck_idx = np.flatnonzero(stuck)
             free_idx = np.flatnonzero(~stuck)
@@ -92,13 +94,13 @@ class BatchDynamics:
             _, hold = self.constrained(r, q, v, net, free_idx, stuck_idx)
             if alpha != 1.0:
                 hold = alpha * hold
-            k = breakaway_joint(hold, fs[stuck_idx])
-            if k is None:
+            held[stuck_idx] = hold
+            j = _nl.breakaway(held, fs, stuck)  # the one stick/breakaway decision
+            if j < 0:
                 f[stuck_idx] = hold
                 break
-            j = stuck_idx[k]
             stuck[j] = False
-            direction[j] = np.sign(hold[k])
+            direction[j] = np.sign(held[j])
             f = fric()
         return f
 
@@ -156,17 +158,11 @@ class BatchDynamics:
             hold = self.holding(cols[i], stR[i], a0)
             if alpha is not None:
                 hold = alpha[i] * hold
-            st = stR[i]
-            fs_i = fs[i]
-            excess = np.abs(hold) - fs_i
-            ratio = np.where(fs_i > 0, excess / np.where(fs_i > 0, fs_i, 1), np.where(excess > 0, np.inf, 0.0))
-            ratio = np.where(st, ratio, -np.inf)
-            k = np.argmax(ratio, axis=1)
-            ar = np.arange(i.size)
-            release = excess[ar, k] > 0.0
-            rel = i[release]
-            stR[rel, k[release]] = False
-            dirR[rel, k[release]] = np.sign(hold[release, k[release]])
+            k = _nl.breakaway_rows(np.ascontiguousarray(hold), fs[i], stR[i])  # the one decision, per run
+            release = k >= 0
+            rel, kr = i[release], k[release]
+            stR[rel, kr] = False
+            dirR[rel, kr] = np.sign(hold[release, kr])
             pending[i[~release]] = False
             pending &= stR.any(axis=1)
         stuck[rows], direction[rows] = stR, dirR
@@ -366,7 +362,7 @@ class BatchDynamics:
         return (*step_fn(qR, vR, zR, h, recorded), *last)
 
     def _z_dot(self, sel, z, v):
+        """LuGre's ż of the runs ``sel`` (:func:`~adaptive_rb.nonlinearities.lugre_z_dot`), (R, n)."""
         p = self.p
-        x = v / p.stribeck_velocity[sel]
-        g = p.coulomb[sel] + (p.static[sel] - p.coulomb[sel]) * np.exp(-x * x)
-        return v - p.stiffness[sel] * np.abs(v) * z / g
+        return _nl.lugre_z_dot(z, v, p.coulomb[sel], p.static[sel] - p.coulomb[sel], p.stiffness[sel],
+                               p.stribeck_velocity[sel])

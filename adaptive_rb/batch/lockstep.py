@@ -10,6 +10,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .. import nonlinearities as _nl
 from .._validate import positive_scalar
 from ..simulate import divergence_bounds, step_settings
 from .dynamics import BatchDynamics
@@ -128,9 +129,7 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
     diff_vel = sen["velocity"] == "difference"
     quantize = bool(np.any(sen["resolution"] > 0))
     res = sen["resolution"]
-    res_safe = np.where(res > 0, res, 1.0)
-    cutoff = sen["velocity_cutoff"]
-    lp = 1.0 - np.exp(-cutoff * control_dt) if np.isfinite(cutoff) else 1.0
+    lp = _nl.lowpass_gain(sen["velocity_cutoff"], control_dt)
     noise_rows, pos_noisy, vel_noisy, gens = _noise_streams(plant)
     pos_sigma, vel_sigma = sen["position_noise"], sen["velocity_noise"]
     noise_pos = np.zeros((B, n))
@@ -169,7 +168,8 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
             if ideal:
                 qm, vm = q, v
             else:
-                qm = np.where(res > 0, np.round(q / res_safe) * res, q) if quantize else q
+                # the sensor laws of nonlinearities, as simulate()'s loops
+                qm = _nl.quantize(q, res) if quantize else q
                 if noise_rows.size:
                     j = k % noise_block
                     if j == 0:
@@ -187,8 +187,8 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
                             noise_vel[r] = blk
                     qm = np.where(pos_noisy[:, None], qm + pos_sigma * noise_pos, qm)
                 if diff_vel:
-                    raw = zero if q_prev is None else (qm - q_prev) / control_dt
-                    v_filt = v_filt + lp * (raw - v_filt)
+                    raw = zero if q_prev is None else _nl.difference(qm, q_prev, control_dt)
+                    v_filt = _nl.lowpass(v_filt, raw, lp)
                     vm = v_filt
                     q_prev = qm
                 else:

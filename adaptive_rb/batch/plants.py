@@ -26,6 +26,7 @@ from typing import Any, Sequence
 import numpy as np
 import pinocchio as pin
 
+from .. import nonlinearities as _nl
 from .._validate import positive_scalar
 from ..model import Robot
 from ..nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
@@ -293,13 +294,11 @@ class BatchPlant:
     # ------------------------------------------------------------- actuator
     def actuate(self, u: np.ndarray) -> np.ndarray:
         """D(sat(u)) per run, shape (B, n)."""
-        if self.saturation is not None:
-            lim = self.saturation
-            u = np.clip(u, -lim, lim)
+        if self.saturation is not None:  # the laws of nonlinearities, as Plant and the kernels
+            u = _nl.saturate(u, self.saturation)
         dz = self.deadzone
         if dz is not None:
-            u = np.where(u >= dz["right"], dz["slope_right"] * (u - dz["right"]),
-                         np.where(u <= dz["left"], dz["slope_left"] * (u - dz["left"]), 0.0))
+            u = _nl.deadzone(u, dz["right"], dz["left"], dz["slope_right"], dz["slope_left"])
         return u
 
     def disturbance_at(self, t: float) -> np.ndarray:
