@@ -1,0 +1,147 @@
+"""A law is written once: substituted at its one home, every path runs the new law.
+
+Each case runs, in a fresh interpreter, the same short closed loop through the three
+paths of adaptive_rb — the Python loop (``simulate(compiled=False)``), the compiled loop
+(``simulate(compiled=True)``, numba kernels) and the batched lockstep loop
+(``simulate_batch`` on B = 2 identical plants) — once as shipped and once with one law
+replaced at its home before anything is compiled. The three paths must agree with each
+other in both runs as closely as they agree as shipped, and each must move away from
+the shipped result by a clear margin: a path that kept a copy of the old law would
+agree with the baseline instead.
+
+numba resolves a kernel's globals when it first compiles it and, with ``cache=True``,
+would load machine code compiled earlier from its on-disk cache (whose index knows the
+source files, not a law replaced at run time): the substituted run therefore gets a
+fresh, empty ``NUMBA_CACHE_DIR`` (``tmp_path``), so that it compiles every kernel anew.
+"""
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+#: The closed loop of every case: the XY table (Tustin stick–slip at every reversal, the motion
+#: in the Stribeck regime: the reference peaks at 0.4–0.5 mm/s, v_s = 1 mm/s) under its preset's
+#: PD gains, 0.8 s at 1 kHz with RK4, through the Python loop, the compiled loop and a batch of two.
+_LOOP = textwrap.dedent("""
+    import json, sys, warnings
+    import numpy as np
+
+    {substitute}
+
+    from adaptive_rb import _kernels
+    from adaptive_rb import nonlinearities as nl
+    from adaptive_rb.batch import BatchPlant, simulate_batch
+    from adaptive_rb.presets import load_preset
+    from adaptive_rb.simulate import simulate
+
+    DURATION = 0.8
+    preset = load_preset("xy_table")
+    sim = preset.simulation
+    out = {{}}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for name, compiled in (("python", False), ("compiled", True)):
+            plant = preset.build_plant()
+            ctrl = preset.build_controller("pd", plant=plant)
+            res = simulate(plant, ctrl, preset.build_reference(), DURATION, control_dt=sim["control_dt"],
+                           substeps=sim["substeps"], integrator=sim["integrator"], progress=False,
+                           compiled=compiled)
+            out[name] = {{"q": res.q.tolist(), "friction": res.friction.tolist(),
+                          "stuck_steps": int(np.count_nonzero(np.any(res.v == 0.0, axis=1)))}}
+        # two identical plants on the ModelPool, with Plant's stick solver
+        bp = BatchPlant.from_plants([preset.build_plant(), preset.build_plant()], stick_solver="exact")
+        ctrl = preset.build_controller("pd", plant=preset.build_plant())
+        res = simulate_batch(bp, ctrl, preset.build_reference(), DURATION, control_dt=sim["control_dt"],
+                             substeps=sim["substeps"], integrator=sim["integrator"], record=True)
+        out["batch"] = {{"q": res.trace["q"].tolist()}}
+    # the law as every path now compiles it, at one speed inside the Stribeck regime
+    out["tustin_at_half_vs"] = float(nl.tustin(0.5e-3, 1.0, 20.0, 10.0, 150.0, 1.0e-3))
+    out["kernel_alias_is_the_law"] = _kernels.tustin_sliding is nl.tustin
+    print(json.dumps(out))
+""")
+
+#: Stribeck exponent 2 -> 1: g(v) = F_c + (F_s − F_c) exp(−|v/v_s|), at the law's one home,
+#: before anything has been compiled.
+_EXPONENT_ONE = textwrap.dedent("""
+    import numba
+    from adaptive_rb import nonlinearities as _home
+
+    assert not _home.tustin.signatures, "a law was compiled before it could be substituted"
+
+    def _stribeck_exponent_one(v, coulomb, span, stribeck_velocity):
+        x = v / stribeck_velocity
+        return coulomb + span * np.exp(-np.abs(x))
+
+    _home.stribeck = numba.njit(_stribeck_exponent_one)
+""")
+
+
+def _run(substitute: str, cache_dir=None) -> dict:
+    env = dict(os.environ)
+    if cache_dir is not None:
+        env["NUMBA_CACHE_DIR"] = str(cache_dir)
+    proc = subprocess.run([sys.executable, "-c", _LOOP.format(substitute=substitute)], capture_output=True,
+                          text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    for key in ("python", "compiled"):
+        for name in ("q", "friction"):
+            out[key][name] = np.array(out[key][name])
+    out["batch"]["q"] = np.array(out["batch"]["q"])
+    return out
+
+
+def _assert_paths_agree(out):
+    """The three paths as they agree as shipped: the compiled loop is the Python loop bit for bit,
+    and a batch run with Plant's stick solver is its simulate() bit for bit on the prismatic XY
+    table (ABA's WORLD and LOCAL conventions coincide there; tests/test_batch.py)."""
+    np.testing.assert_array_equal(out["compiled"]["q"], out["python"]["q"])
+    np.testing.assert_array_equal(out["compiled"]["friction"], out["python"]["friction"])
+    for k in range(2):
+        np.testing.assert_array_equal(out["batch"]["q"][:, k], out["python"]["q"])
+
+
+def test_stribeck_exponent_substituted_at_its_home_changes_every_path(tmp_path):
+    base = _run("")  # as shipped (the usual cache)
+    sub = _run(_EXPONENT_ONE, cache_dir=tmp_path / "numba_cache")
+
+    # the run exercises stick–slip: the substituted law acts where the joints stop and break away
+    assert base["python"]["stuck_steps"] > 50 and sub["python"]["stuck_steps"] > 50
+    # the law every path compiled: exp(−(1/2)²) as shipped, exp(−1/2) substituted
+    x = 0.5
+    assert base["tustin_at_half_vs"] == pytest.approx(20.0 + 10.0 * np.exp(-x * x) + 150.0 * 0.5e-3, rel=1e-15)
+    assert sub["tustin_at_half_vs"] == pytest.approx(20.0 + 10.0 * np.exp(-x) + 150.0 * 0.5e-3, rel=1e-15)
+    assert base["kernel_alias_is_the_law"] and sub["kernel_alias_is_the_law"]
+
+    _assert_paths_agree(base)
+    _assert_paths_agree(sub)
+
+    # each path moved by a clear margin while the paths agree to the last bit: q by more than 2 %
+    # of the tracking error's RMS on each axis (5–8 % measured), the friction the loops log (the
+    # force at each step's start) by more than 1 N RMS on each axis (F_c = 20 N, 10 N)
+    for name in ("python", "compiled"):
+        df = np.sqrt(np.mean((sub[name]["friction"] - base["python"]["friction"]) ** 2, axis=0))
+        assert np.all(df > 1.0), (name, df)
+    base_q = base["python"]["q"]
+    moved = {"python": sub["python"]["q"], "compiled": sub["compiled"]["q"],
+             "batch run 0": sub["batch"]["q"][:, 0], "batch run 1": sub["batch"]["q"][:, 1]}
+    ref = _reference_q(base_q.shape[0])
+    size = np.sqrt(np.mean((base_q - ref) ** 2, axis=0))
+    for name, q in moved.items():
+        change = np.sqrt(np.mean((q - base_q) ** 2, axis=0))
+        assert np.all(change > 0.02 * size), (name, change, size)
+
+
+def _reference_q(n_steps: int) -> np.ndarray:
+    from adaptive_rb.presets import load_preset
+
+    p = load_preset("xy_table")
+    ref = p.build_reference()
+    dt = p.simulation["control_dt"]
+    return np.array([ref(k * dt).q for k in range(n_steps)])
