@@ -18,6 +18,7 @@ the term-by-term path, the compiled single run and the batch compute the same la
 from __future__ import annotations
 
 import hashlib
+import inspect
 import os
 from pathlib import Path
 
@@ -75,11 +76,19 @@ if AVAILABLE:
 
 
 def njit(fn=None, **options):
-    """``numba.njit(cache=True, nogil=True, **options)``, or ``fn`` itself without numba."""
+    """``numba.njit(cache=True, nogil=True, **options)``, or ``fn`` itself without numba.
+
+    A function without a source file (defined in ``python -c`` or a notebook) is compiled
+    without the on-disk cache, which needs one.
+    """
     def wrap(f):
         if not AVAILABLE:
             return f
-        return numba.njit(cache=True, nogil=True, **options)(f)
+        try:
+            cache = os.path.isfile(inspect.getfile(f))
+        except TypeError:
+            cache = False
+        return numba.njit(cache=cache, nogil=True, **options)(f)
     return wrap(fn) if fn is not None else wrap
 
 

@@ -1,14 +1,17 @@
 """Fused kernel of :class:`~adaptive_rb.controllers.SlidingLawController`: one compiled call per update.
 
-The terms in :mod:`adaptive_rb.terms` are the source of truth; this module
-re-states their torques, adaptation laws and projections joint by joint in a
-single numba loop, so that a control step costs one call instead of ~50 small
-numpy operations. ``tests/test_fused.py`` checks that it gives the same u,
-diagnostics and estimates as the term-by-term path (to 1e-12) for every option.
+The laws live in :mod:`adaptive_rb.terms`, once each, as array-generic functions
+(:func:`adaptive_rb._jit.law`): the term-by-term path calls them on arrays, this
+kernel calls their compiled form on each joint's scalars, in one numba loop, so that a
+control step costs one call instead of ~50 small numpy operations. What is left here
+is the order of the terms and the bookkeeping: the packed layouts below, built from
+the blocks the terms declare (``KERNEL_BLOCK``). ``tests/test_fused.py`` checks that
+both paths give the same u, diagnostics and estimates; tests/test_law_substitution.py
+that a law replaced at its home changes both.
 
 Packed layouts (per joint, the last axis):
 
-- parameters ``P`` (n, N_PARAMS): the columns named below;
+- parameters ``P`` (n, N_PARAMS): each term's ``kernel_block()`` at the offsets of :data:`BLOCKS`;
 - estimates ``est`` (…, n, N_EST): K̂ (4), θ̂_f (3), d̂_r, d̂_l, ρ̂, p⁻ (the deadzone side of the
   previous command, :func:`~adaptive_rb.terms.deadzone.deadzone_rates`);
 - signals ``out`` (…, N_SIG, n): the rows of :data:`SIGNALS`.
@@ -17,18 +20,17 @@ from __future__ import annotations
 
 import numpy as np
 
-try:  # numba is a dependency; the term-by-term path stays available without it
-    from numba import njit
-except ImportError:  # pragma: no cover
-    njit = None
-
+from .._jit import AVAILABLE, njit
 from ..terms import _common as _tc
+from ..terms import bounds as _bd
 from ..terms import deadzone as _dz
+from ..terms import feedback as _fb
+from ..terms import friction as _fr
+from ..terms import funnel as _fu
+from ..terms import sliding as _sl
 
-__all__ = ["AVAILABLE", "SIGNALS", "EST_K", "EST_THETA", "EST_DR", "EST_DL", "EST_RHO", "EST_SIDE", "N_EST",
-           "pack_parameters", "pack_flags", "run_row", "run_rows"]
-
-AVAILABLE = njit is not None
+__all__ = ["AVAILABLE", "SIGNALS", "BLOCKS", "EST_K", "EST_THETA", "EST_DR", "EST_DL", "EST_RHO", "EST_SIDE",
+           "N_EST", "pack_parameters", "pack_flags", "run_row", "run_rows"]
 
 #: Rows of the signal block, in order.
 SIGNALS = ("e", "e_dot", "s", "funnel_boundary", "outside_funnel", "u_feedback", "u_bound", "u_friction",
@@ -36,16 +38,32 @@ SIGNALS = ("e", "e_dot", "s", "funnel_boundary", "outside_funnel", "u_feedback",
 N_SIG = len(SIGNALS)
 EST_K, EST_THETA, EST_DR, EST_DL, EST_RHO, EST_SIDE, N_EST = slice(0, 4), slice(4, 7), 7, 8, 9, 10, 11
 
-# parameter columns
-_LAM, _GAIN = 0, 1
-_B_RATE, _B_RL, _B_INV = 2, 6, 10          # γ (4), γσ (4), 1/δ
-_F_RATE, _F_RL, _F_INV_VS = 11, 14, 17     # Γ_f (3), Γ_f σ_f (3), 1/v_s
-_FT_GAIN, _FT_EXP, _FT_INV = 18, 19, 20    # β, γ, 1/δ
-_SW_GAIN, _SW_INV = 21, 22                 # K, 1/δ
-_FU_FINAL, _FU_DECAY, _FU_RATE, _FU_RL, _FU_FLOOR, _FU_BELOW = 23, 24, 25, 26, 27, 28
-_DZ_RATE, _DZ_RL = 29, 31                  # [γ_r, γ_l], [γ_r σ_r, γ_l σ_l]
-_B_MAX, _DZ_MAX = 33, 37                   # K̄ (4), [d̄_r, d̄_l]: the projections' upper bounds (inf: none)
-N_PARAMS = 39
+#: The controller attribute of each term, its class, in the order of the parameter block.
+BLOCKS = (("surface", _sl.SlidingSurface), ("feedback", _fb.Feedback), ("bounds", _bd.BoundAdaptation),
+          ("friction", _fr.FrictionCompensator), ("finite_time", _fb.FiniteTimeTerm),
+          ("switching", _fb.SwitchingTerm), ("funnel", _fu.FunnelCompensator), ("deadzone", _dz.DeadzoneInverse))
+
+
+def _offsets() -> tuple[dict[str, int], int]:
+    """Column of ``attribute.name`` for every declared block entry, and the total width."""
+    off, col = {}, 0
+    for attr, cls in BLOCKS:
+        for name, width in cls.KERNEL_BLOCK:
+            off[f"{attr}.{name}"] = col
+            col += width
+    return off, col
+
+
+OFFSETS, N_PARAMS = _offsets()
+# the kernels' column constants (numba freezes module globals at compile time)
+_LAM, _GAIN = OFFSETS["surface.slope"], OFFSETS["feedback.gain"]
+_B_RATE, _B_RL, _B_INV, _B_MAX = (OFFSETS[f"bounds.{k}"] for k in ("rate", "rate_leak", "inv_delta", "upper"))
+_F_RATE, _F_RL, _F_INV_VS = (OFFSETS[f"friction.{k}"] for k in ("rate", "rate_leak", "inv_vs"))
+_FT_GAIN, _FT_EXP, _FT_INV = (OFFSETS[f"finite_time.{k}"] for k in ("gain", "exponent", "inv_delta"))
+_SW_GAIN, _SW_INV = (OFFSETS[f"switching.{k}"] for k in ("gain", "inv_delta"))
+_FU_FINAL, _FU_DECAY, _FU_RATE, _FU_RL, _FU_FLOOR, _FU_BELOW = (
+    OFFSETS[f"funnel.{k}"] for k in ("final", "decay", "rate", "rate_leak", "floor", "below"))
+_DZ_RATE, _DZ_RL, _DZ_MAX = (OFFSETS[f"deadzone.{k}"] for k in ("rate", "rate_leak", "limit"))
 
 # flags
 (_HAS_B, _B_LOCAL, _B_EXACT, _HAS_F, _F_DESIRED, _HAS_FT, _FT_EXACT, _HAS_SW, _SW_EXACT, _HAS_FU, _FU_FLOORED,
@@ -53,33 +71,14 @@ N_PARAMS = 39
 
 
 def pack_parameters(ctrl) -> np.ndarray:
-    """The per-joint parameter block ``P`` of a controller's terms (zeros for terms that are off)."""
-    n = ctrl.n_joints
-    P = np.zeros((n, N_PARAMS))
-    P[:, _LAM] = ctrl.surface.slope
-    P[:, _GAIN] = ctrl.feedback.feedback_gain
-    if ctrl.bounds is not None:
-        b = ctrl.bounds
-        P[:, _B_RATE:_B_RATE + 4], P[:, _B_RL:_B_RL + 4], P[:, _B_INV] = b.adaptation_rate, b._rate_leak, b._inv_delta
-        P[:, _B_MAX:_B_MAX + 4] = b.upper_bound
-    if ctrl.friction is not None:
-        f = ctrl.friction
-        P[:, _F_RATE:_F_RATE + 3], P[:, _F_RL:_F_RL + 3], P[:, _F_INV_VS] = f.adaptation_rate, f._rate_leak, f._inv_vs
-    if ctrl.finite_time is not None:
-        ft = ctrl.finite_time
-        P[:, _FT_GAIN], P[:, _FT_EXP], P[:, _FT_INV] = ft.gain, ft.exponent, ft._inv_delta
-    if ctrl.switching is not None:
-        sw = ctrl.switching
-        P[:, _SW_GAIN], P[:, _SW_INV] = sw.gain, sw._inv_delta
-    if ctrl.funnel is not None:
-        fu = ctrl.funnel
-        P[:, _FU_FINAL], P[:, _FU_DECAY] = fu.boundary.final, fu.boundary.decay_rate
-        P[:, _FU_RATE], P[:, _FU_RL], P[:, _FU_FLOOR], P[:, _FU_BELOW] = (fu.adaptation_rate, fu._rate_leak,
-                                                                         fu._floor, fu._outside_below)
-    if ctrl.deadzone is not None:
-        d = ctrl.deadzone
-        P[:, _DZ_RATE:_DZ_RATE + 2], P[:, _DZ_RL:_DZ_RL + 2] = d.adaptation_rate, d._rate_leak
-        P[:, _DZ_MAX:_DZ_MAX + 2] = d.width_limit
+    """The per-joint parameter block ``P`` (n, N_PARAMS) of a controller's terms (zeros for terms that are off)."""
+    P = np.zeros((ctrl.n_joints, N_PARAMS))
+    for attr, cls in BLOCKS:
+        term = getattr(ctrl, attr, None)
+        if term is not None:
+            block = term.kernel_block()
+            col = OFFSETS[f"{attr}.{cls.KERNEL_BLOCK[0][0]}"]
+            P[:, col:col + block.shape[1]] = block
     return P
 
 
@@ -94,6 +93,40 @@ def pack_flags(ctrl) -> np.ndarray:
                      ctrl.deadzone is not None], dtype=np.int64)
 
 
+def friction_row(i, s, w, dt, P, est, est_new, col):
+    """θ̂_f's torque and next estimate at joint ``i`` (estimates at ``est[i, col:col + 3]``)."""
+    p0, p1, p2 = _fr.friction_regressor(w, P[i, _F_INV_VS])
+    th0, th1, th2 = est[i, col], est[i, col + 1], est[i, col + 2]
+    est_new[i, col] = _tc.box_step(th0, _tc.leaky_rate(-(s * p0), th0, P[i, _F_RATE], P[i, _F_RL]), dt, 0.0, np.inf)
+    est_new[i, col + 1] = _tc.box_step(th1, _tc.leaky_rate(-(s * p1), th1, P[i, _F_RATE + 1], P[i, _F_RL + 1]), dt,
+                                       0.0, np.inf)
+    est_new[i, col + 2] = _tc.box_step(th2, _tc.leaky_rate(-(s * p2), th2, P[i, _F_RATE + 2], P[i, _F_RL + 2]), dt,
+                                       0.0, np.inf)
+    return _fr.friction_torque(th0, th1, th2, p0, p1, p2)
+
+
+def funnel_row(i, t, s, abs_s, span, floored, dt, P, rho):
+    """(F, outside 1.0/0.0, u_u, next ρ̂) at joint ``i`` with ρ̂ = ``rho``."""
+    F = _fu.funnel_boundary(t, span, P[i, _FU_DECAY], P[i, _FU_FINAL])
+    inv_gap, outside = _fu.funnel_gap(F, abs_s, P[i, _FU_BELOW], P[i, _FU_FLOOR], floored)
+    rho_next = rho
+    if floored or outside == 0.0:  # Remark 4: the paper's variant freezes ρ̂ outside
+        rho_next = _tc.box_step(rho, _tc.leaky_rate(s * s * inv_gap, rho, P[i, _FU_RATE], P[i, _FU_RL]), dt, 0.0,
+                                np.inf)
+    return F, outside, _fu.funnel_torque(rho, s, inv_gap), rho_next
+
+
+def deadzone_row(i, s, u_d, dt, P, est, est_new, col, side):
+    """u = D̂⁻¹(u_d) and the next d̂_r, d̂_l (at ``est[i, col]``, ``est[i, col + 1]``) and p⁻ (at ``est[i, side]``)."""
+    d_r, d_l = est[i, col], est[i, col + 1]
+    r_dot, l_dot = _dz.deadzone_rates(s, est[i, side], d_r, d_l, P[i, _DZ_RATE], P[i, _DZ_RATE + 1], P[i, _DZ_RL],
+                                      P[i, _DZ_RL + 1])
+    est_new[i, col] = _tc.box_step(d_r, r_dot, dt, 0.0, P[i, _DZ_MAX])
+    est_new[i, col + 1] = _tc.box_step(d_l, l_dot, dt, -P[i, _DZ_MAX + 1], 0.0)
+    est_new[i, side] = _dz.deadzone_side(u_d)
+    return _dz.deadzone_command(u_d, d_r, d_l)
+
+
 def _row(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, count_new):
     """One plant: write the signals into ``out`` (N_SIG, n), the next estimates into ``est_new``."""
     n = q.shape[0]
@@ -105,15 +138,10 @@ def _row(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, c
     sum_a = 0.0
     sum_v = 0.0
     for i in range(n):
-        lam = P[i, _LAM]
-        e = q[i] - q_d[i]
-        e_dot = v[i] - v_d[i]
-        lam_e = lam * e
+        e, e_dot, s, v_r, a_r = _sl.sliding_errors(q[i], v[i], q_d[i], v_d[i], a_d[i], P[i, _LAM])
         out[0, i] = e
         out[1, i] = e_dot
-        out[2, i] = e_dot + lam_e
-        v_r = v_d[i] - lam_e
-        a_r = a_d[i] - lam * e_dot
+        out[2, i] = s
         sum_a += a_r * a_r
         sum_v += v_r * v_r
     phi_a = np.sqrt(sum_a)
@@ -122,7 +150,7 @@ def _row(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, c
         s = out[2, i]
         abs_s = abs(s)
         est_new[i, :] = est[i, :]
-        u_fb = -P[i, _GAIN] * s
+        u_fb = _fb.feedback_torque(s, P[i, _GAIN])
         u_d = u_fb
         u_b = 0.0
         if has_b:
@@ -130,71 +158,39 @@ def _row(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, c
                 lam = P[i, _LAM]
                 phi_a = abs(a_d[i] - lam * out[1, i])
                 phi_v = abs(v_d[i] - lam * out[0, i])
-            sg = np.sign(s) if b_exact else np.tanh(s * P[i, _B_INV])
             k0, k1, k2, k3 = est[i, 0], est[i, 1], est[i, 2], est[i, 3]
-            u_b = -(k0 * phi_a + k1 * phi_v + k2 + k3) * sg
+            u_b = _bd.bound_torque(k0, k1, k2, k3, phi_a, phi_v, _tc.smooth_sign(s, b_exact, P[i, _B_INV]))
             u_d = u_d + u_b
-            est_new[i, 0] = min(max(k0 + dt * (P[i, _B_RATE] * (abs_s * phi_a) - P[i, _B_RL] * k0), 0.0),
-                                P[i, _B_MAX])
-            est_new[i, 1] = min(max(k1 + dt * (P[i, _B_RATE + 1] * (abs_s * phi_v) - P[i, _B_RL + 1] * k1), 0.0),
-                                P[i, _B_MAX + 1])
-            est_new[i, 2] = min(max(k2 + dt * (P[i, _B_RATE + 2] * abs_s - P[i, _B_RL + 2] * k2), 0.0),
-                                P[i, _B_MAX + 2])
-            est_new[i, 3] = min(max(k3 + dt * (P[i, _B_RATE + 3] * abs_s - P[i, _B_RL + 3] * k3), 0.0),
-                                P[i, _B_MAX + 3])
+            for j, drive in ((0, abs_s * phi_a), (1, abs_s * phi_v), (2, abs_s), (3, abs_s)):
+                k = est[i, j]
+                est_new[i, j] = _tc.box_step(k, _tc.leaky_rate(drive, k, P[i, _B_RATE + j], P[i, _B_RL + j]), dt,
+                                             0.0, P[i, _B_MAX + j])
         u_f = 0.0
         if has_f:
-            w = v_d[i] if f_desired else v[i]
-            x = w * P[i, _F_INV_VS]
-            E = np.exp(-x * x)
-            sgn_w = np.sign(w)
-            p1 = E * sgn_w
-            p0 = sgn_w - p1
-            th0, th1, th2 = est[i, 4], est[i, 5], est[i, 6]
-            u_f = th0 * p0 + th1 * p1 + th2 * w
+            u_f = friction_row(i, s, v_d[i] if f_desired else v[i], dt, P, est, est_new, 4)  # θ̂_f at 4:7
             u_d = u_d + u_f
-            est_new[i, 4] = max(th0 + dt * (-P[i, _F_RATE] * (s * p0) - P[i, _F_RL] * th0), 0.0)
-            est_new[i, 5] = max(th1 + dt * (-P[i, _F_RATE + 1] * (s * p1) - P[i, _F_RL + 1] * th1), 0.0)
-            est_new[i, 6] = max(th2 + dt * (-P[i, _F_RATE + 2] * (s * w) - P[i, _F_RL + 2] * th2), 0.0)
         u_ft = 0.0
         if has_ft:
-            sg = np.sign(s) if ft_exact else np.tanh(s * P[i, _FT_INV])
-            u_ft = -P[i, _FT_GAIN] * abs_s ** P[i, _FT_EXP] * sg
+            u_ft = _fb.finite_time_torque(abs_s, _tc.smooth_sign(s, ft_exact, P[i, _FT_INV]), P[i, _FT_GAIN],
+                                          P[i, _FT_EXP])
             u_d = u_d + u_ft
         u_sw = 0.0
         if has_sw:
-            sg = np.sign(s) if sw_exact else np.tanh(s * P[i, _SW_INV])
-            u_sw = -P[i, _SW_GAIN] * sg
+            u_sw = _fb.switching_torque(_tc.smooth_sign(s, sw_exact, P[i, _SW_INV]), P[i, _SW_GAIN])
             u_d = u_d + u_sw
         u_u = 0.0
         F = 0.0
         outside = 0.0
         count_new[i] = count[i]
         if has_fu:
-            F = span[i] * np.exp(-P[i, _FU_DECAY] * t) + P[i, _FU_FINAL]
-            gap = F - abs_s
-            is_out = gap <= P[i, _FU_BELOW]
-            if fu_floored:
-                inv_gap = 1.0 / max(gap, P[i, _FU_FLOOR])
-            else:
-                inv_gap = (0.0 if is_out else 1.0) / max(gap, P[i, _FU_FLOOR])
-            rho = est[i, 9]
-            u_u = -rho * s * inv_gap
+            F, outside, u_u, rho_next = funnel_row(i, t, s, abs_s, span[i], fu_floored, dt, P, est[i, EST_RHO])
+            est_new[i, EST_RHO] = rho_next
             u_d = u_d + u_u
-            if is_out:
-                outside = 1.0
+            if outside > 0.0:
                 count_new[i] = count[i] + 1
-            if fu_floored or not is_out:
-                est_new[i, 9] = max(rho + dt * (P[i, _FU_RATE] * (s * s * inv_gap) - P[i, _FU_RL] * rho), 0.0)
         u = u_d
         if has_dz:
-            d_r, d_l = est[i, 7], est[i, 8]
-            u = _dz.deadzone_command(u_d, d_r, d_l)
-            r_dot, l_dot = _dz.deadzone_rates(s, est[i, 10], d_r, d_l, P[i, _DZ_RATE], P[i, _DZ_RATE + 1],
-                                              P[i, _DZ_RL], P[i, _DZ_RL + 1])
-            est_new[i, 7] = _tc.box_step(d_r, r_dot, dt, 0.0, P[i, _DZ_MAX])
-            est_new[i, 8] = _tc.box_step(d_l, l_dot, dt, -P[i, _DZ_MAX + 1], 0.0)
-            est_new[i, 10] = _dz.deadzone_side(u_d)
+            u = deadzone_row(i, s, u_d, dt, P, est, est_new, EST_DR, EST_SIDE)
         out[3, i] = F
         out[4, i] = outside
         out[5, i] = u_fb
@@ -236,9 +232,12 @@ def _one(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, c
 
 
 if AVAILABLE:
-    _row = njit(cache=True, nogil=True)(_row)
-    _finite = njit(cache=True, nogil=True)(_finite)
-    run_rows = njit(cache=True, nogil=True)(_rows)
-    run_row = njit(cache=True, nogil=True)(_one)
+    friction_row = njit(friction_row)
+    funnel_row = njit(funnel_row)
+    deadzone_row = njit(deadzone_row)
+    _row = njit(_row)
+    _finite = njit(_finite)
+    run_rows = njit(_rows)
+    run_row = njit(_one)
 else:  # pragma: no cover
     run_rows = run_row = None

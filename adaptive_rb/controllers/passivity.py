@@ -55,8 +55,8 @@ import pinocchio as pin
 from ..regressor import (N_PARAMS, PSEUDO_INERTIA_DUAL, _workspace, inertial_parameters, is_physically_consistent,
                          pseudo_inertia, reference_regressor)
 from ..terms import DeadzoneInverse, Feedback, FrictionCompensator, FunnelCompensator, SlidingSurface
-from ..terms import _common as _tc
-from ..terms import deadzone as _dz
+from ..terms import feedback as _fb
+from ..terms import sliding as _sl
 from . import _fused as _fz
 from ._inputs import batch_of, check_batch, frozen, read_inputs
 
@@ -172,12 +172,10 @@ def _law_row(t, dt, q, v, q_d, v_d, a_d, Y, theta, Jinv, rate_dt, S, arm, P, fla
     has_f, f_desired, has_fu, fu_floored, has_dz = flags[3], flags[4], flags[9], flags[10], flags[11]
     p = Y.shape[1]
     for i in range(n):
-        lam = P[i, _fz._LAM]
-        e = q[i] - q_d[i]
-        e_dot = v[i] - v_d[i]
+        e, e_dot, s, v_r, a_r = _sl.sliding_errors(q[i], v[i], q_d[i], v_d[i], a_d[i], P[i, _fz._LAM])
         out[0, i] = e
         out[1, i] = e_dot
-        out[2, i] = e_dot + lam * e
+        out[2, i] = s
     for j in range(p):
         acc = 0.0
         for i in range(n):
@@ -190,56 +188,30 @@ def _law_row(t, dt, q, v, q_d, v_d, a_d, Y, theta, Jinv, rate_dt, S, arm, P, fla
         u_m = arm[i] * a_r
         for j in range(p):
             u_m += Y[i, j] * theta[j // 10, j % 10]
-        u_fb = -P[i, _fz._GAIN] * s
+        u_fb = _fb.feedback_torque(s, P[i, _fz._GAIN])
         u_d = u_m + u_fb
         u_f = 0.0
         f_new[i, :] = f_est[i, :]
         if has_f:
-            w = v_d[i] if f_desired else v[i]
-            x = w * P[i, _fz._F_INV_VS]
-            E = np.exp(-x * x)
-            sgn_w = np.sign(w)
-            p1 = E * sgn_w
-            p0 = sgn_w - p1
-            th0, th1, th2 = f_est[i, 0], f_est[i, 1], f_est[i, 2]
-            u_f = th0 * p0 + th1 * p1 + th2 * w
+            u_f = _fz.friction_row(i, s, v_d[i] if f_desired else v[i], dt, P, f_est, f_new, 0)
             u_d = u_d + u_f
-            f_new[i, 0] = max(th0 + dt * (-P[i, _fz._F_RATE] * (s * p0) - P[i, _fz._F_RL] * th0), 0.0)
-            f_new[i, 1] = max(th1 + dt * (-P[i, _fz._F_RATE + 1] * (s * p1) - P[i, _fz._F_RL + 1] * th1), 0.0)
-            f_new[i, 2] = max(th2 + dt * (-P[i, _fz._F_RATE + 2] * (s * w) - P[i, _fz._F_RL + 2] * th2), 0.0)
         u_u = 0.0
         F = 0.0
         outside = 0.0
         count_new[i] = count[i]
         rho_new[i] = rho[i]
         if has_fu:
-            F = span[i] * np.exp(-P[i, _fz._FU_DECAY] * t) + P[i, _fz._FU_FINAL]
-            gap = F - abs_s
-            is_out = gap <= P[i, _fz._FU_BELOW]
-            if fu_floored:
-                inv_gap = 1.0 / max(gap, P[i, _fz._FU_FLOOR])
-            else:
-                inv_gap = (0.0 if is_out else 1.0) / max(gap, P[i, _fz._FU_FLOOR])
-            u_u = -rho[i] * s * inv_gap
+            F, outside, u_u, rho_next = _fz.funnel_row(i, t, s, abs_s, span[i], fu_floored, dt, P, rho[i])
+            rho_new[i] = rho_next
             u_d = u_d + u_u
-            if is_out:
-                outside = 1.0
+            if outside > 0.0:
                 count_new[i] = count[i] + 1
-            if fu_floored or not is_out:
-                rho_new[i] = max(rho[i] + dt * (P[i, _fz._FU_RATE] * (s * s * inv_gap) - P[i, _fz._FU_RL] * rho[i]),
-                                 0.0)
         u = u_d
         dz_new[i, 0] = dz[i, 0]
         dz_new[i, 1] = dz[i, 1]
         dz_new[i, 2] = dz[i, 2]
         if has_dz:
-            d_r, d_l = dz[i, 0], dz[i, 1]
-            u = _dz.deadzone_command(u_d, d_r, d_l)
-            r_dot, l_dot = _dz.deadzone_rates(s, dz[i, 2], d_r, d_l, P[i, _fz._DZ_RATE], P[i, _fz._DZ_RATE + 1],
-                                              P[i, _fz._DZ_RL], P[i, _fz._DZ_RL + 1])
-            dz_new[i, 0] = _tc.box_step(d_r, r_dot, dt, 0.0, P[i, _fz._DZ_MAX])
-            dz_new[i, 1] = _tc.box_step(d_l, l_dot, dt, -P[i, _fz._DZ_MAX + 1], 0.0)
-            dz_new[i, 2] = _dz.deadzone_side(u_d)
+            u = _fz.deadzone_row(i, s, u_d, dt, P, dz, dz_new, 0, 2)
         out[3, i] = F
         out[4, i] = outside
         out[5, i] = u_m

@@ -36,11 +36,23 @@ def check_sign(owner: str, sign: str, boundary_layer: ArrayLike, n: int) -> np.n
     return inv
 
 
-def sign_of(x: np.ndarray, exact: bool, inv_delta: np.ndarray) -> np.ndarray:
-    """sgn(x) if ``exact`` else tanh(x/δ), element-wise, shape like ``x``."""
+@law
+def smooth_sign(x, exact, inv_delta):
+    """sgn(x) if ``exact`` else tanh(x/δ) (δ = 1/``inv_delta``), element-wise."""
     if exact:
         return np.sign(x)
     return np.tanh(x * inv_delta)
+
+
+def sign_of(x: np.ndarray, exact: bool, inv_delta: np.ndarray) -> np.ndarray:
+    """:func:`smooth_sign` on arrays, shape like ``x``."""
+    return smooth_sign.py_func(x, exact, inv_delta)
+
+
+@law
+def leaky_rate(drive, est, rate, rate_leak):
+    """θ̂̇ = γ ψ − γ σ θ̂: an adaptation law with its drive ψ (regressor × s) and σ-modification."""
+    return rate * drive - rate_leak * est
 
 
 def check_choice(owner: str, value: str, choices: tuple[str, ...]) -> str:

@@ -6,11 +6,18 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._jit import law
 from .._validate import per_joint
-from ._common import check_choice, check_n_joints, check_sign, set_field, sign_of, upper_limit
+from ._common import box_step, check_choice, check_n_joints, check_sign, leaky_rate, set_field, sign_of, upper_limit
 from .sliding import Sliding
 
-__all__ = ["BoundAdaptation"]
+__all__ = ["BoundAdaptation", "bound_torque"]
+
+
+@law
+def bound_torque(k0, k1, k2, k3, phi_a, phi_v, sign_s):
+    """−(K̂ · φ) sgn(s) with φ = [φ_a, φ_v, 1, 1]; ``sign_s`` the term's smooth_sign of s."""
+    return -(k0 * phi_a + k1 * phi_v + k2 + k3) * sign_s
 
 REGRESSORS = ("global", "local")
 
@@ -64,6 +71,13 @@ class BoundAdaptation:
     boundary_layer: ArrayLike = 0.01
     upper_bound: ArrayLike = np.inf
 
+    KERNEL_BLOCK = (("rate", 4), ("rate_leak", 4), ("inv_delta", 1), ("upper", 4))
+
+    def kernel_block(self) -> np.ndarray:
+        """γ (4), γσ (4), 1/δ, K̄ (4), shape (n, 13)."""
+        return np.concatenate([self.adaptation_rate, self._rate_leak, self._inv_delta[:, None], self.upper_bound],
+                              axis=-1)
+
     def __post_init__(self):
         n = check_n_joints("BoundAdaptation", self.n_joints)
         set_field(self, "n_joints", n)
@@ -115,15 +129,20 @@ class BoundAdaptation:
         """
         if phi is None:
             phi = self.regressor_of(sig)
-        return -(est * phi).sum(axis=-1) * sign_of(sig.s, self._exact, self._inv_delta)
+        return bound_torque.py_func(est[..., 0], est[..., 1], est[..., 2], est[..., 3], phi[..., 0], phi[..., 1],
+                                    sign_of(sig.s, self._exact, self._inv_delta))
 
     def derivative(self, est: np.ndarray, sig: Sliding, phi: np.ndarray | None = None) -> np.ndarray:
         """K̂̇ = γ ⊙ (|s| φ − σ ⊙ K̂), shape like ``est``."""
         if phi is None:
             phi = self.regressor_of(sig)
         abs_s = np.abs(sig.s)[..., None]
-        return self.adaptation_rate * (abs_s * phi) - self._rate_leak * est
+        return leaky_rate.py_func(abs_s * phi, est, self.adaptation_rate, self._rate_leak)
 
     def project(self, est: np.ndarray) -> np.ndarray:
         """Clip onto 0 ≤ K̂ ≤ K̄ (returns a new array)."""
         return np.minimum(np.maximum(est, 0.0), self.upper_bound)
+
+    def step(self, est: np.ndarray, sig: Sliding, phi: np.ndarray | None = None, dt: float = 1e-3) -> np.ndarray:
+        """The next K̂: explicit Euler over ``dt`` (s), projected (:func:`~._common.box_step`)."""
+        return box_step.py_func(est, self.derivative(est, sig, phi), dt, 0.0, self.upper_bound)

@@ -98,6 +98,12 @@ class DeadzoneInverse:
     initial_left: ArrayLike = 0.0
     width_limit: ArrayLike = np.inf
 
+    KERNEL_BLOCK = (("rate", 2), ("rate_leak", 2), ("limit", 2))
+
+    def kernel_block(self) -> np.ndarray:
+        """[γ_r, γ_l], [γ_r σ_r, γ_l σ_l], [d̄_r, d̄_l], shape (n, 6)."""
+        return np.concatenate([self.adaptation_rate, self._rate_leak, self.width_limit], axis=-1)
+
     def __post_init__(self):
         n = check_n_joints("DeadzoneInverse", self.n_joints)
         set_field(self, "n_joints", n)

@@ -6,11 +6,31 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._jit import law
 from .._validate import per_joint
 from ._common import check_exponent, check_n_joints, check_sign, set_field, sign_of
 from .sliding import Sliding
 
-__all__ = ["Feedback", "FiniteTimeTerm", "SwitchingTerm"]
+__all__ = ["Feedback", "FiniteTimeTerm", "SwitchingTerm", "feedback_torque", "finite_time_torque",
+           "switching_torque"]
+
+
+@law
+def feedback_torque(s, gain):
+    """−Γ s."""
+    return -gain * s
+
+
+@law
+def finite_time_torque(abs_s, sign_s, gain, exponent):
+    """−β |s|^γ sgn(s), with ``sign_s`` the term's :func:`~._common.smooth_sign` of s."""
+    return -gain * abs_s ** exponent * sign_s
+
+
+@law
+def switching_torque(sign_s, gain):
+    """−K sgn(s), with ``sign_s`` the term's :func:`~._common.smooth_sign` of s."""
+    return -gain * sign_s
 
 
 @dataclass(frozen=True)
@@ -27,6 +47,12 @@ class Feedback:
     n_joints: int
     feedback_gain: ArrayLike = 10.0
 
+    KERNEL_BLOCK = (("gain", 1),)
+
+    def kernel_block(self) -> np.ndarray:
+        """Γ, shape (n, 1)."""
+        return self.feedback_gain[:, None]
+
     def __post_init__(self):
         n = check_n_joints("Feedback", self.n_joints)
         set_field(self, "n_joints", n)
@@ -34,7 +60,7 @@ class Feedback:
 
     def torque(self, sig: Sliding) -> np.ndarray:
         """−Γ s, shape like ``sig.s``, N or N·m."""
-        return -self.feedback_gain * sig.s
+        return feedback_torque.py_func(sig.s, self.feedback_gain)
 
 
 @dataclass(frozen=True)
@@ -61,6 +87,12 @@ class FiniteTimeTerm:
     sign: str = "tanh"
     boundary_layer: ArrayLike = 0.01
 
+    KERNEL_BLOCK = (("gain", 1), ("exponent", 1), ("inv_delta", 1))
+
+    def kernel_block(self) -> np.ndarray:
+        """β, γ, 1/δ, shape (n, 3)."""
+        return np.stack([self.gain, self.exponent, self._inv_delta], axis=-1)
+
     def __post_init__(self):
         n = check_n_joints("FiniteTimeTerm", self.n_joints)
         set_field(self, "n_joints", n)
@@ -73,7 +105,8 @@ class FiniteTimeTerm:
     def torque(self, sig: Sliding) -> np.ndarray:
         """−β |s|^γ ⊙ sgn(s), shape like ``sig.s``, N or N·m."""
         s = sig.s
-        return -self.gain * np.abs(s) ** self.exponent * sign_of(s, self._exact, self._inv_delta)
+        return finite_time_torque.py_func(np.abs(s), sign_of(s, self._exact, self._inv_delta), self.gain,
+                                          self.exponent)
 
 
 @dataclass(frozen=True)
@@ -96,6 +129,12 @@ class SwitchingTerm:
     sign: str = "exact"
     boundary_layer: ArrayLike = 0.01
 
+    KERNEL_BLOCK = (("gain", 1), ("inv_delta", 1))
+
+    def kernel_block(self) -> np.ndarray:
+        """K, 1/δ, shape (n, 2)."""
+        return np.stack([self.gain, self._inv_delta], axis=-1)
+
     def __post_init__(self):
         n = check_n_joints("SwitchingTerm", self.n_joints)
         set_field(self, "n_joints", n)
@@ -106,4 +145,4 @@ class SwitchingTerm:
 
     def torque(self, sig: Sliding) -> np.ndarray:
         """−K ⊙ sgn(s), shape like ``sig.s``, N or N·m."""
-        return -self.gain * sign_of(sig.s, self._exact, self._inv_delta)
+        return switching_torque.py_func(sign_of(sig.s, self._exact, self._inv_delta), self.gain)

@@ -6,11 +6,28 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._jit import law
 from .._validate import per_joint
-from ._common import check_choice, check_n_joints, set_field
+from ._common import box_step, check_choice, check_n_joints, leaky_rate, set_field
 from .sliding import Sliding
 
-__all__ = ["FrictionCompensator"]
+__all__ = ["FrictionCompensator", "friction_regressor", "friction_torque"]
+
+
+@law
+def friction_regressor(w, inv_vs):
+    """φ_f = (sgn w (1 − e), sgn w e, w), e = exp(−(w/v_s)²): Coulomb, Stribeck and viscous columns."""
+    x = w * inv_vs
+    E = np.exp(-x * x)
+    sgn_w = np.sign(w)
+    p1 = E * sgn_w
+    return sgn_w - p1, p1, w
+
+
+@law
+def friction_torque(th0, th1, th2, p0, p1, p2):
+    """F̂_f = θ̂_fᵀ φ_f."""
+    return th0 * p0 + th1 * p1 + th2 * p2
 
 VELOCITIES = ("measured", "desired")
 
@@ -55,6 +72,12 @@ class FrictionCompensator:
     initial_estimate: ArrayLike = 0.0
     velocity: str = "measured"
 
+    KERNEL_BLOCK = (("rate", 3), ("rate_leak", 3), ("inv_vs", 1))
+
+    def kernel_block(self) -> np.ndarray:
+        """Γ_f (3), Γ_f σ_f (3), 1/v_s, shape (n, 7)."""
+        return np.concatenate([self.adaptation_rate, self._rate_leak, self._inv_vs[:, None]], axis=-1)
+
     def __post_init__(self):
         n = check_n_joints("FrictionCompensator", self.n_joints)
         set_field(self, "n_joints", n)
@@ -79,27 +102,25 @@ class FrictionCompensator:
     def regressor_of(self, sig: Sliding) -> np.ndarray:
         """φ_f, shape ``sig.v.shape + (3,)``."""
         v = sig.v_d if self._desired else sig.v
-        x = v * self._inv_vs
-        E = np.exp(-x * x)
-        sg = np.sign(v)
-        phi = np.empty(v.shape + (3,))
-        phi[..., 1] = E * sg
-        phi[..., 0] = sg - phi[..., 1]
-        phi[..., 2] = v
-        return phi
+        return np.stack(friction_regressor.py_func(v, self._inv_vs), axis=-1)
 
     def torque(self, est: np.ndarray, sig: Sliding, phi: np.ndarray | None = None) -> np.ndarray:
         """+F̂_f = θ̂_fᵀ φ_f, shape like ``sig.s``, N or N·m (added to u_d)."""
         if phi is None:
             phi = self.regressor_of(sig)
-        return (est * phi).sum(axis=-1)
+        return friction_torque.py_func(est[..., 0], est[..., 1], est[..., 2], phi[..., 0], phi[..., 1],
+                                       phi[..., 2])
 
     def derivative(self, est: np.ndarray, sig: Sliding, phi: np.ndarray | None = None) -> np.ndarray:
         """θ̂̇_f = −Γ_f ⊙ (s φ_f + σ_f ⊙ θ̂_f), shape like ``est``."""
         if phi is None:
             phi = self.regressor_of(sig)
-        return -self.adaptation_rate * (sig.s[..., None] * phi) - self._rate_leak * est
+        return leaky_rate.py_func(-(sig.s[..., None] * phi), est, self.adaptation_rate, self._rate_leak)
 
     def project(self, est: np.ndarray) -> np.ndarray:
         """Clip onto θ̂_f ≥ 0 (returns a new array)."""
         return np.maximum(est, 0.0)
+
+    def step(self, est: np.ndarray, sig: Sliding, phi: np.ndarray | None = None, dt: float = 1e-3) -> np.ndarray:
+        """The next θ̂_f: explicit Euler over ``dt`` (s), projected onto θ̂_f ≥ 0."""
+        return box_step.py_func(est, self.derivative(est, sig, phi), dt, 0.0, np.inf)

@@ -6,17 +6,45 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._jit import law
 from .._validate import _fmt, per_joint
-from ._common import check_n_joints, set_field
+from ._common import check_n_joints, leaky_rate, set_field
 from .sliding import Sliding
 
-__all__ = ["FunnelBoundary", "FunnelCompensator", "AUTO_INITIAL_MARGIN", "AUTO_INITIAL_FLOOR"]
+__all__ = ["FunnelBoundary", "FunnelCompensator", "AUTO_INITIAL_MARGIN", "AUTO_INITIAL_FLOOR", "funnel_boundary",
+           "funnel_gap", "funnel_torque"]
 
 #: ε_0 chosen from the initial state: max(AUTO_INITIAL_MARGIN·|s(0)|, AUTO_INITIAL_FLOOR·ε_∞).
 AUTO_INITIAL_MARGIN = 2.0
 AUTO_INITIAL_FLOOR = 10.0
 #: A joint is outside the funnel when F − |s| ≤ MIN_GAP·ε_∞ (so u_u stays finite).
 MIN_GAP = 1e-12
+
+
+@law
+def funnel_boundary(t, span, decay_rate, final):
+    """F(t) = (ε_0 − ε_∞) exp(−a t) + ε_∞ (eq. 37), ``span`` = ε_0 − ε_∞."""
+    return span * np.exp(-decay_rate * t) + final
+
+
+@law
+def funnel_gap(F, abs_s, outside_below, floor, floored):
+    """(1/(F − |s|) where it applies, outside as 1.0/0.0) (see :meth:`FunnelCompensator.gap`).
+
+    A joint is outside when F − |s| ≤ ``outside_below``. ``floored``: the divisor is
+    max(F − |s|, ``floor``) everywhere; else the inverse gap is 0 outside.
+    """
+    gap = F - abs_s
+    outside = (gap <= outside_below) * 1.0
+    if floored:
+        return 1.0 / np.maximum(gap, floor), outside
+    return (1.0 - outside) / np.maximum(gap, floor), outside
+
+
+@law
+def funnel_torque(rho, s, inv_gap):
+    """−u_u = −ρ̂ s / (F − |s|) (eq. 35), with ``inv_gap`` from :func:`funnel_gap`."""
+    return -rho * s * inv_gap
 
 
 @dataclass(frozen=True)
@@ -83,7 +111,7 @@ class FunnelBoundary:
         """F(t), shape ``(n,)`` (or ``(B, n)`` with a batch ε_0), m/s or rad/s."""
         if self.initial is None:
             raise ValueError("FunnelBoundary.initial is None: call resolve(s0) first")
-        return self._span * np.exp(-self.decay_rate * t) + self.final
+        return funnel_boundary.py_func(t, self._span, self.decay_rate, self.final)
 
 
 @dataclass(frozen=True)
@@ -130,6 +158,13 @@ class FunnelCompensator:
     leakage: ArrayLike = 0.01
     initial_gain: ArrayLike = 0.0
     gap_floor: float | None = None
+
+    KERNEL_BLOCK = (("final", 1), ("decay", 1), ("rate", 1), ("rate_leak", 1), ("floor", 1), ("below", 1))
+
+    def kernel_block(self) -> np.ndarray:
+        """ε_∞, a, γ_ρ, γ_ρ σ_ρ, the gap floor, the outside threshold; shape (n, 6)."""
+        return np.stack([self.boundary.final, self.boundary.decay_rate, self.adaptation_rate, self._rate_leak,
+                         self._floor, self._outside_below], axis=-1)
 
     def __post_init__(self):
         n = check_n_joints("FunnelCompensator", self.n_joints)
@@ -184,26 +219,22 @@ class FunnelCompensator:
         outside : ndarray of bool
             |s| ≥ F (within 10⁻¹² ε_∞).
         """
-        gap = self.boundary(sig.t) - np.abs(sig.s)
-        outside = gap <= self._outside_below
-        if self.gap_floor is None:
-            inv_gap = ~outside / np.maximum(gap, self._floor)
-        else:
-            inv_gap = 1.0 / np.maximum(gap, self._floor)
-        return inv_gap, outside
+        inv_gap, outside = funnel_gap.py_func(self.boundary(sig.t), np.abs(sig.s), self._outside_below, self._floor,
+                                              self.gap_floor is not None)
+        return inv_gap, outside > 0
 
     def torque(self, est: np.ndarray, sig: Sliding,
                gap: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """−u_u = −ρ̂ s / (F − |s|) (0 outside the funnel), shape like ``sig.s``, N or N·m."""
         inv_gap = (self.gap(sig) if gap is None else gap)[0]
-        return -est * sig.s * inv_gap
+        return funnel_torque.py_func(est, sig.s, inv_gap)
 
     def derivative(self, est: np.ndarray, sig: Sliding,
                    gap: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """ρ̂̇ = γ_ρ (s²/(F − |s|) − σ_ρ ρ̂) inside, 0 outside (Remark 4), shape like ``est``."""
         inv_gap, outside = self.gap(sig) if gap is None else gap
         s = sig.s
-        rho_dot = self.adaptation_rate * (s * s * inv_gap) - self._rate_leak * est
+        rho_dot = leaky_rate.py_func(s * s * inv_gap, est, self.adaptation_rate, self._rate_leak)
         if self.gap_floor is None:
             rho_dot[outside] = 0.0
         return rho_dot

@@ -12,10 +12,20 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._jit import law
 from .._validate import per_joint
 from ._common import check_n_joints, set_field
 
-__all__ = ["Sliding", "SlidingSurface"]
+__all__ = ["Sliding", "SlidingSurface", "sliding_errors"]
+
+
+@law
+def sliding_errors(q, v, q_d, v_d, a_d, slope):
+    """(e, ė, s, q̇_r, q̈_r) of the module's equations, each shaped like ``q``."""
+    e = q - q_d
+    e_dot = v - v_d
+    lam_e = slope * e
+    return e, e_dot, e_dot + lam_e, v_d - lam_e, a_d - slope * e_dot
 
 
 class Sliding(NamedTuple):
@@ -68,6 +78,13 @@ class SlidingSurface:
     n_joints: int
     slope: ArrayLike = 10.0
 
+    #: The compiled kernels' per-joint parameter block: (name, width) in column order.
+    KERNEL_BLOCK = (("slope", 1),)
+
+    def kernel_block(self) -> np.ndarray:
+        """The :data:`KERNEL_BLOCK` columns, shape (n, 1)."""
+        return self.slope[:, None]
+
     def __post_init__(self):
         n = check_n_joints("SlidingSurface", self.n_joints)
         set_field(self, "n_joints", n)
@@ -88,8 +105,4 @@ class SlidingSurface:
         -------
         Sliding
         """
-        lam = self.slope
-        e = q - q_d
-        e_dot = v - v_d
-        lam_e = lam * e
-        return Sliding(t, e, e_dot, e_dot + lam_e, v_d - lam_e, a_d - lam * e_dot, v, v_d)
+        return Sliding(t, *sliding_errors.py_func(q, v, q_d, v_d, a_d, self.slope), v, v_d)
