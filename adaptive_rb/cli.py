@@ -252,11 +252,26 @@ def _cmd_compare(args) -> int:
     _check_outputs(args)
     preset = _prepare(args)
     try:
-        names = parse_controllers(args.controllers, preset)
+        if args.fair and args.controllers is None:  # a fair comparison is of every registered controller
+            from .controllers import CONTROLLER_NAMES
+
+            names = list(CONTROLLER_NAMES)
+        else:
+            names = parse_controllers(args.controllers, preset)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     if (args.budget or args.pareto) and not args.fair:
         raise UsageError("--budget and --pareto apply to --fair comparisons")
+    tune_duration = min(args.tune_duration, preset.simulation["duration"])
+    tune_transient = min(preset.simulation["transient"], 0.25 * args.tune_duration)
+    if args.fair and args.budget is None:
+        from .tuning import reference_budget
+
+        args.budget = reference_budget(preset, "robust_adaptive", tune_duration, tune_transient)
+        _err(f"budget: {args.budget} (robust_adaptive's chattering at the preset's gains, nominal plant, "
+             f"{tune_duration:g} s)")
+    elif args.budget == "none":
+        args.budget = None
     if args.pareto:
         _check_outputs(argparse.Namespace(plot=args.pareto))
     _err(f"{preset.name}: {', '.join(names)}; {preset.simulation['duration']:g} s each"
@@ -268,10 +283,8 @@ def _cmd_compare(args) -> int:
             from .tuning import fair_compare
 
             comp, report = fair_compare(preset, names, args.budget, plants=args.plants, perturb=args.perturb,
-                                        seed=args.seed, trials=args.trials,
-                                        duration=min(args.tune_duration, preset.simulation["duration"]),
-                                        transient=min(preset.simulation["transient"], 0.25 * args.tune_duration),
-                                        progress=None if args.progress else False)
+                                        seed=args.seed, trials=args.trials, duration=tune_duration,
+                                        transient=tune_transient, progress=None if args.progress else False)
             comp.overrides = list(args.set or ())
             for name, o in comp.outcomes.items():
                 _progress(name, o)
@@ -397,12 +410,14 @@ def build_parser() -> argparse.ArgumentParser:
     common(p)
     p.add_argument("--controllers", metavar="a,b,...",
                    help="comma-separated (default: those with a [controllers.NAME] section, in the order "
-                        "pd, pid, model_based, sliding_mode, adaptive_no_comp, adaptive, robust_adaptive)")
+                        "pd, pid, model_based, sliding_mode, adaptive_no_comp, adaptive, robust_adaptive; "
+                        "with --fair: every registered controller)")
     fair = p.add_argument_group("fair comparison: every controller first tuned by the same tuner to the same budget "
                                 "(adaptive_rb.tuning; cached under ~/.cache/adaptive_rb/tuning)")
     fair.add_argument("--fair", action="store_true", help="tune each controller before comparing")
     fair.add_argument("--budget", metavar="KIND=X", help="chattering=X (N/s or N·m/s) or effort=X (N or N·m) per "
-                      "joint; default: the least error")
+                      "joint; default: robust_adaptive's chattering at the preset's gains (the funnel's claim: "
+                      "more accuracy at equal chattering); none: the least error")
     fair.add_argument("--trials", type=int, default=32, help="tuning trials per controller (default 32)")
     fair.add_argument("--plants", type=int, default=3, help="perturbed plants beside the nominal one (default 3)")
     fair.add_argument("--perturb", type=float, default=0.3, help="their relative perturbation (default 0.3)")

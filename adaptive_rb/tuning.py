@@ -60,6 +60,7 @@ if TYPE_CHECKING:  # heavy imports (Pinocchio, matplotlib) wait until used
     from .presets import Preset
 
 __all__ = ["Budget", "Trial", "TuningResult", "tune", "fair_compare", "plot_pareto", "search_space", "with_tuned",
+           "reference_budget",
            "code_version", "cache_key", "add_subparser", "main", "BUDGET_KINDS", "DEFAULT_CACHE_DIR"]
 
 BUDGET_KINDS = ("chattering", "effort")
@@ -127,6 +128,22 @@ class Budget:
 
     def __str__(self) -> str:
         return f"{self.kind}=" + ",".join(f"{x:.6g}" for x in self.value)
+
+
+def reference_budget(preset: Preset, controller: str = "robust_adaptive", duration: float = 10.0,
+                     transient: float = 2.0) -> Budget:
+    """The chattering ``controller`` has at the preset's own gains: the default budget of a fair comparison.
+
+    Per joint, on the nominal plant, over the tuning window (``duration`` s, RMS and chattering after
+    ``transient`` s), rounded to 4 significant digits: "at robust adaptive's chattering" is the
+    question of the funnel's claim (does it buy accuracy at equal chattering?).
+    """
+    from .metrics import chattering
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = preset.simulate(controller, duration=duration, progress=False)
+    return Budget("chattering", tuple(float(f"{x:.4g}") for x in chattering(res, transient)))
 
 
 # ------------------------------------------------------------ search space

@@ -14,23 +14,10 @@ import argparse
 import json
 import sys
 import time
-import warnings
 from pathlib import Path
-
-import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 CONTROLLERS = ("robust_adaptive", "adaptive_gain_matched", "dob", "adrc")
-
-
-def preset_chattering(preset, controller: str, duration: float, transient: float) -> np.ndarray:
-    """Chattering per joint of ``controller`` at the preset's gains, nominal plant, the tuning window."""
-    from adaptive_rb.metrics import chattering
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        res = preset.simulate(controller, duration=duration, progress=False)
-    return chattering(res, transient)
 
 
 def main(argv=None) -> int:
@@ -53,7 +40,7 @@ def main(argv=None) -> int:
     from adaptive_rb.experiments import joint_units
     from adaptive_rb.plots import save_figure
     from adaptive_rb.presets import load_preset
-    from adaptive_rb.tuning import DEFAULT_CACHE_DIR, Budget, fair_compare, plot_pareto
+    from adaptive_rb.tuning import DEFAULT_CACHE_DIR, fair_compare, plot_pareto, reference_budget
 
     names = [s for s in args.presets.split(",") if s]
     if args.out is None:
@@ -63,8 +50,7 @@ def main(argv=None) -> int:
     cache = Path(args.cache_dir) if args.cache_dir else DEFAULT_CACHE_DIR
     for name in names:
         p = load_preset(name)
-        chat = preset_chattering(p, "robust_adaptive", args.duration, args.transient)
-        budget = Budget("chattering", tuple(float(f"{x:.4g}") for x in chat))
+        budget = reference_budget(p, "robust_adaptive", args.duration, args.transient)
         print(f"{name}: budget {budget} (robust_adaptive at the preset's gains, nominal, {args.duration:g} s)",
               file=sys.stderr, flush=True)
         t0 = time.perf_counter()

@@ -190,3 +190,26 @@ def test_a_diverged_trial_round_trips_through_strict_json():
     assert back.score == float("inf") and back.ratio == float("inf") and not back.feasible
     np.testing.assert_array_equal(back.rms_error, t.rms_error)
     np.testing.assert_array_equal(back.achieved, t.achieved)
+
+
+def test_compare_fair_defaults_to_robust_adaptives_chattering_at_the_presets_gains(arm, tmp_path, capsys,
+                                                                                   monkeypatch):
+    """``compare --fair`` without --budget: the budget is the funnel's own chattering (the claim's question)."""
+    import json
+
+    from adaptive_rb.cli import main
+    from adaptive_rb.metrics import chattering
+
+    monkeypatch.setattr(tuning, "DEFAULT_CACHE_DIR", tmp_path)
+    budget = tuning.reference_budget(arm, "robust_adaptive", 0.5, 0.1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = arm.simulate("robust_adaptive", duration=0.5, progress=False)
+    np.testing.assert_allclose(budget.value, chattering(res, 0.1), rtol=1e-3)  # rounded to 4 digits
+    assert budget.kind == "chattering" and min(budget.value) > 0
+    code = main(["compare", "two_link_arm", "--fair", "--controllers", "pd", "--trials", "2", "--plants", "0",
+                 "--tune-duration", "0.5", "--set", "simulation.duration=0.5", "--set", "simulation.transient=0.1",
+                 "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code in (0, 1)
+    assert out["fair"]["pd"]["budget"] == {"kind": "chattering", "value": list(budget.value)}
