@@ -241,3 +241,5 @@ if AVAILABLE:
     run_row = njit(_one)
 else:  # pragma: no cover
     run_rows = run_row = None
+#: True when no entry of the five (n,) arrays is NaN or ±inf (one compiled call).
+all_finite = _finite

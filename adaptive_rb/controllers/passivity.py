@@ -60,6 +60,8 @@ from ..terms import sliding as _sl
 from . import _fused as _fz
 from ._inputs import batch_of, check_batch, frozen, read_inputs
 
+_F8 = np.dtype(np.float64)
+
 try:
     from numba import njit
 except ImportError:  # pragma: no cover
@@ -361,6 +363,8 @@ class PassivityAdaptiveController:
         self._shape = None if b is None else b + (self.n_joints,)
         self._funnel = self.funnel
         self._first = True
+        self._hot = False  # set after the first update: one plant, compiled kernels (see update)
+        self._span_b = None
         self._diag: dict[str, np.ndarray] | None = {}
         self._packed = None
         if self._shape is not None:
@@ -445,19 +449,30 @@ class PassivityAdaptiveController:
         ValueError
             Wrong shape, or NaN/inf in an input (naming the input, joint and t).
         """
+        if self._hot and self._fused_on:  # one plant, float arrays of the right shape: straight to the kernels
+            q_d, v_d, a_d = ref
+            shape, nd, f8 = self._shape, np.ndarray, _F8
+            if (type(q) is nd and type(v) is nd and type(q_d) is nd and type(v_d) is nd and type(a_d) is nd
+                    and q.shape == shape and v.shape == shape and q_d.shape == shape and v_d.shape == shape
+                    and a_d.shape == shape and q.dtype == f8 and v.dtype == f8 and q_d.dtype == f8
+                    and v_d.dtype == f8 and a_d.dtype == f8 and _fz.all_finite(q, v, q_d, v_d, a_d)):
+                return self._update_fused(t, q, v, q_d, v_d, a_d)
         q, v, q_d, v_d, a_d = read_inputs(self._owner, self.n_joints, self._shape, t, q, v, ref)
         if self._shape is None:
             self._init_state(q.shape)
         if self._first:
             self._start(self.surface(t, q, v, q_d, v_d, a_d))
+            self._hot = len(self._shape) == 1
         if self._fused_on:
             return self._update_fused(t, q, v, q_d, v_d, a_d)
         return self._update_terms(t, q, v, q_d, v_d, a_d)
 
     def _span(self, shape):
-        fun = self._funnel
-        span = fun.boundary._span if fun is not None else np.zeros(self.n_joints)
-        return np.broadcast_to(span, shape)
+        if self._span_b is None or self._span_b.shape != shape:  # fixed once ε_0 is chosen (the first update)
+            fun = self._funnel
+            span = fun.boundary._span if fun is not None else np.zeros(self.n_joints)
+            self._span_b = np.broadcast_to(span, shape)
+        return self._span_b
 
     def _update_fused(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
         robot, theta, Jinv, shape = self.robot, self._theta, self._Jinv, self._shape
@@ -741,7 +756,7 @@ def build_passivity(name: str, n: int, dt: float, robot, plant_truth, reference,
     estimate reached 1e4 N·s/m and drove a 10 Hz stick–slip cycle out of the funnel).
     """
     from ..scaling import check_rates, model_scale, scaled_gains
-    from . import _check_compensation, _truth
+    from . import _check_compensation, _in_use, _truth
 
     owner = name
     model = robot if robot is not None else _truth(plant_truth, "robot")
@@ -791,8 +806,8 @@ def build_passivity(name: str, n: int, dt: float, robot, plant_truth, reference,
             check_rates("robust_adaptive", scale, {**scaled, **g, "bound_adaptation_rate": 0.0})
     common = dict(adapted_bodies=g["adapted_bodies"])
     if name == "passivity_adaptive":
-        return PassivityAdaptiveController(n, dt, model, g["slope"], g["feedback_gain"],
-                                           g["parameter_adaptation_rate"], **common)
+        return _in_use(PassivityAdaptiveController(n, dt, model, g["slope"], g["feedback_gain"],
+                                                   g["parameter_adaptation_rate"], **common), g)
     from ..terms import FunnelBoundary
 
     compensation = _check_compensation(name, g["compensation"])
@@ -804,6 +819,6 @@ def build_passivity(name: str, n: int, dt: float, robot, plant_truth, reference,
     boundary = FunnelBoundary(n, g["funnel_final"], g["funnel_decay_rate"], g["funnel_initial"])
     funnel = FunnelCompensator(n, boundary, g["funnel_adaptation_rate"], g["funnel_leakage"],
                                g["funnel_initial_gain"], gap_floor=g["funnel_gap_floor"])
-    return PassivityRobustAdaptiveController(n, dt, model, g["slope"], g["feedback_gain"],
-                                             g["parameter_adaptation_rate"], funnel=funnel,
-                                             friction=friction, deadzone=deadzone, **common)
+    return _in_use(PassivityRobustAdaptiveController(n, dt, model, g["slope"], g["feedback_gain"],
+                                                     g["parameter_adaptation_rate"], funnel=funnel,
+                                                     friction=friction, deadzone=deadzone, **common), g)
