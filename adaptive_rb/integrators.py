@@ -11,7 +11,7 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["INTEGRATORS", "rk4_step", "semi_implicit_euler_step"]
+__all__ = ["INTEGRATORS", "rk4_step", "semi_implicit_euler_step", "recording"]
 
 Deriv = Callable[[np.ndarray, np.ndarray, "np.ndarray | None"], tuple]
 
@@ -38,6 +38,29 @@ def semi_implicit_euler_step(q, v, z, h: float, deriv: Deriv):
     a, zd = deriv(q, v, z)
     v_new = v + h * a
     return q + h * v_new, v_new, None if z is None else z + h * zd
+
+
+def recording(deriv: Deriv) -> tuple[Deriv, list]:
+    """``deriv`` that keeps its first and last accelerations in ``last``: v̇ at the step's start and
+    (RK4's stage 4) the estimate at its end, for the crossing search inside a step (Euler has one
+    stage, so both are the same). Used by :class:`~adaptive_rb.plant.Plant` and the batch alike.
+
+    Returns
+    -------
+    recorded : callable
+        ``recorded(q, v, z) -> (a, z_dot)``, as ``deriv``.
+    last : list
+        ``[a_first, a_last]``, each shape like ``a`` (None until the first call).
+    """
+    last = [None, None]
+
+    def recorded(q, v, z):
+        a, zd = deriv(q, v, z)
+        if last[0] is None:
+            last[0] = a
+        last[1] = a
+        return a, zd
+    return recorded, last
 
 
 INTEGRATORS = {"rk4": rk4_step, "euler": semi_implicit_euler_step, "semi_implicit_euler": semi_implicit_euler_step}

@@ -4,11 +4,15 @@ Each is a small frozen object with per-joint parameters (shape ``(n,)``; a
 scalar broadcasts), validated at construction. Units are SI: forces in N for
 prismatic joints and N·m for revolute ones, velocities in m/s or rad/s.
 
-The laws themselves (:func:`stribeck`, :func:`tustin`, :func:`lugre_z_dot`) are written
-once, here, as array-generic functions compiled by numba (:func:`adaptive_rb._jit.law`):
+The laws themselves are written once, here: the Stribeck curve and Tustin's and LuGre's
+friction (:func:`stribeck`, :func:`tustin`, :func:`lugre_z_dot`), the stick/breakaway
+decision (:func:`breakaway`), the actuator (:func:`saturate`, :func:`deadzone`), the sensor
+(:func:`quantize`, :func:`difference`, :func:`lowpass`) and the disturbance
+(:func:`disturbance`). All but the disturbance are compiled by numba (:func:`adaptive_rb._jit.law`):
 the compiled loop's kernels (:mod:`adaptive_rb._kernels`) call them with the scalars of
-their joint loop, and the numpy paths (:class:`~adaptive_rb.plant.Plant`, the batch of
-:mod:`adaptive_rb.batch`, the objects below) call the same compiled function with arrays.
+their joint loop, and the numpy paths (:class:`~adaptive_rb.plant.Plant`, simulate()'s
+Python loop, the batch of :mod:`adaptive_rb.batch`, the objects below) call the same
+compiled function with arrays.
 The numpy paths call the compiled form rather than numpy's own: numpy's SIMD ``exp``
 differs from libm's in the last bit on about 5 % of arguments (AVX-512), and the compiled
 loop is tested bit for bit against the Python one. Each law reaches the others through
@@ -28,7 +32,7 @@ from ._validate import per_joint
 
 __all__ = ["TustinFriction", "LuGreFriction", "Deadzone", "Saturation", "Sensor", "Disturbance",
            "stribeck", "tustin", "lugre_z_dot", "breakaway", "breakaway_rows", "saturate", "deadzone", "quantize",
-           "difference", "lowpass", "lowpass_gain"]
+           "difference", "lowpass", "lowpass_gain", "disturbance"]
 
 
 def _set(obj, name, value):
@@ -169,6 +173,34 @@ def lowpass_gain(cutoff: float, dt: float) -> float:
     """α = 1 − exp(−ω_c T) of :func:`lowpass` sampled every ``dt`` = T s at cut-off ω_c (rad/s;
     ``inf``: α = 1, no filter). Computed once a run, outside the kernels."""
     return 1.0 - np.exp(-cutoff * dt) if np.isfinite(cutoff) else 1.0
+
+
+# ---------------------------------------------------------------------------- the disturbance law
+def disturbance(t, constant, amplitude, frequency, phase, step, step_time):
+    """F_d(t) = constant + amplitude · sin(frequency · t + phase) + step · [t ≥ step_time], N or N·m.
+
+    Evaluated with numpy by :class:`Disturbance` (one run, or a block of steps: ``t`` of shape
+    (N, 1)) and by the batch (parameters (B, n)); the compiled loop reads the values it gives.
+    Not compiled: no kernel calls it, and numpy's ``sin`` keeps today's values.
+
+    Parameters
+    ----------
+    t : float or ndarray
+        s, broadcast with the parameters.
+    constant, amplitude, step : float or ndarray
+        N or N·m.
+    frequency : float or ndarray
+        rad/s.
+    phase : float or ndarray
+        rad.
+    step_time : float or ndarray
+        s (``inf``: no step).
+
+    Returns
+    -------
+    ndarray, the broadcast shape
+    """
+    return constant + amplitude * np.sin(frequency * t + phase) + np.where(t >= step_time, step, 0.0)
 
 
 # ------------------------------------------------------------------ the stick/breakaway decision
@@ -494,8 +526,8 @@ class Disturbance:
                                                               or np.any(self.step)))
 
     def __call__(self, t: float) -> np.ndarray:
-        d = self.constant + self.amplitude * np.sin(self.frequency * t + self.phase) \
-            + np.where(t >= self.step_time, self.step, 0.0)
+        """F_d(t) (:func:`disturbance` plus ``function``), shape (n,), N or N·m."""
+        d = disturbance(t, self.constant, self.amplitude, self.frequency, self.phase, self.step, self.step_time)
         if self.function is not None:
             extra = np.asarray(self.function(t), dtype=float)
             if extra.shape != (self.n_joints,) or not np.all(np.isfinite(extra)):

@@ -36,7 +36,7 @@ import pinocchio as pin
 from . import nonlinearities as _nl
 from ._kernels import (DENSE_MAX_JOINTS, E_DELTA, E_JOINT, N_EVENT, constrained_solve, crossing_accept, crossing_next,
                        crossing_start, max_events)
-from .integrators import INTEGRATORS
+from .integrators import INTEGRATORS, recording
 from .model import Robot
 from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
 
@@ -359,7 +359,7 @@ class Plant:
             state.stuck = held
             if held.all():
                 return state
-            deriv, last = self._recording(self._held_derivative(held, tau))
+            deriv, last = recording(self._held_derivative(held, tau))
             q, v, _ = step_fn(state.q, state.v, None, remaining, deriv)
             v = np.where(held, 0.0, v)
             # distance to the stop being approached: x = q − bound, σ = −sign of the approach
@@ -427,20 +427,6 @@ class Plant:
         state.q, state.v = q, v
         state.stuck = state.stuck | rest
 
-    @staticmethod
-    def _recording(deriv):
-        """``deriv`` that keeps its first and last accelerations in ``last`` (v̇ at the step's start and,
-        RK4's stage 4, the estimate at its end, for the crossing search; Euler has one)."""
-        last = [None, None]
-
-        def recorded(q, v, z):
-            a, zd = deriv(q, v, z)
-            if last[0] is None:
-                last[0] = a
-            last[1] = a
-            return a, zd
-        return recorded, last
-
     def _tustin_step(self, state: PlantState, tau: np.ndarray, h: float, step_fn):
         """:meth:`step` with stick–slip: segments between the zero crossings inside the step."""
         friction = None
@@ -455,7 +441,7 @@ class Plant:
             if stuck.all():
                 return state, friction  # every joint held: nothing moves
             held = stuck.any()
-            deriv, last = self._recording(self.derivative_factory(state, tau, f))
+            deriv, last = recording(self.derivative_factory(state, tau, f))
             q, v, _ = step_fn(state.q, state.v, None, remaining, deriv)
             if held:
                 v = np.where(stuck, 0.0, v)

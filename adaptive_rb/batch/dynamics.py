@@ -20,7 +20,7 @@ import pinocchio as pin
 
 from .. import nonlinearities as _nl
 from .._kernels import E_DELTA, E_JOINT, N_EVENT, crossing_accept, crossing_start, max_events
-from ..integrators import INTEGRATORS
+from ..integrators import INTEGRATORS, recording
 from ..plant import constrained_acceleration
 from .plants import BatchPlant
 
@@ -359,14 +359,7 @@ class BatchDynamics:
         else:
             def deriv(qq, vv, zz):
                 return self.aba(rows, qq, vv, tauR if alphaR is None else tauR / alphaR), None
-        last = [None, None]
-
-        def recorded(qq, vv, zz):
-            a, zd = deriv(qq, vv, zz)
-            if last[0] is None:
-                last[0] = a
-            last[1] = a
-            return a, zd
+        recorded, last = recording(deriv)
         return (*step_fn(qR, vR, zR, h, recorded), *last)
 
     def _z_dot(self, sel, z, v):

@@ -303,6 +303,5 @@ class BatchPlant:
 
     def disturbance_at(self, t: float) -> np.ndarray:
         """F_d(t) per run, shape (B, n)."""
-        d = self.disturbance
-        return d["constant"] + d["amplitude"] * np.sin(d["frequency"] * t + d["phase"]) \
-            + np.where(t >= d["step_time"], d["step"], 0.0)
+        d = self.disturbance  # the law of nonlinearities, as Disturbance
+        return _nl.disturbance(t, d["constant"], d["amplitude"], d["frequency"], d["phase"], d["step"], d["step_time"])
