@@ -409,7 +409,7 @@ def pack_plant(plant, lo: np.ndarray, hi: np.ndarray, vmax: np.ndarray) -> tuple
         fr = plant.friction
         flags[F_TUSTIN] = 1
         P[P_FC], P[P_FS], P[P_FV], P[P_VS] = fr.coulomb, fr.static, fr.viscous, fr.stribeck_velocity
-        P[P_FSPAN] = fr.static - fr.coulomb
+        P[P_FSPAN] = fr.span
     else:
         P[P_VS] = 1.0
     P[P_LO], P[P_HI], P[P_VMAX] = lo, hi, vmax

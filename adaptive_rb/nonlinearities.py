@@ -277,6 +277,11 @@ class TustinFriction:
     stribeck_velocity : float or ndarray, shape (n,)
         v_s > 0, m/s or rad/s.
     n_joints : int
+
+    Attributes
+    ----------
+    span : ndarray, shape (n,)
+        F_s − F_c, N or N·m (the argument of :func:`tustin`).
     """
 
     coulomb: ArrayLike
@@ -330,6 +335,11 @@ class LuGreFriction:
     viscous : float or ndarray, shape (n,)
         σ_2 ≥ 0.
     n_joints : int
+
+    Attributes
+    ----------
+    span : ndarray, shape (n,)
+        F_s − F_c, N or N·m (the argument of :func:`lugre_z_dot`).
     """
 
     coulomb: ArrayLike

@@ -164,8 +164,6 @@ class Plant:
         self._model, self._data = robot.model, robot.data
         self._tustin = isinstance(friction, TustinFriction)
         self._lugre = isinstance(friction, LuGreFriction)
-        if self._tustin:  # constants of the friction law, computed once (same values as inline)
-            self._f_span = friction.static - friction.coulomb
         lim = robot.limits
         self._stop_lo = np.where(np.isfinite(lim.lower), lim.lower, -np.inf)
         self._stop_hi = np.where(np.isfinite(lim.upper), lim.upper, np.inf)
@@ -230,7 +228,7 @@ class Plant:
     # ------------------------------------------------------------- dynamics
     def _sliding_friction(self, v: np.ndarray, direction: np.ndarray) -> np.ndarray:
         fr = self.friction  # the one law (nonlinearities.tustin), looked up at call time
-        return _nl.tustin(v, direction, fr.coulomb, self._f_span, fr.viscous, fr.stribeck_velocity)
+        return _nl.tustin(v, direction, fr.coulomb, fr.span, fr.viscous, fr.stribeck_velocity)
 
     def _constrained(self, q, v, tau, free_idx, stuck_idx):
         """q̈ with the stuck joints held (q̈_S = 0), and the holding forces f_S."""
