@@ -490,7 +490,8 @@ def _comments(robot, friction_urdf, damping_urdf, has_armature, has_limit, unit,
         "reference.frequency": "w_k = 0.5 (1 + 0.13 k) rad/s, staggered across joints",
         "simulation.transient": "s excluded from the metrics; q0 defaults to the reference at t = 0",
         "simulation.v0": "the reference's velocity at t = 0 (the run starts on the reference)",
-        "controllers": "no gains: each controller takes gains scaled from the model; add keys to override",
+        "controllers": "no gains: each controller takes gains scaled from the model; add keys to override "
+                       "(a term's in its own table: [controllers.robust_adaptive.funnel] final = 0.01)",
     }
 
 
@@ -500,7 +501,10 @@ _ESCAPES = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f
 
 
 def preset_toml(data: dict, header: str = "", comments: dict[str, str] | None = None) -> str:
-    """TOML text of a preset that parses back (``tomllib.loads``) to exactly ``data``.
+    """TOML text of a preset that parses back (``tomllib.loads``) to exactly ``data``, except that
+    the gains of a term in a ``[controllers.NAME]`` table are written in its term table
+    (``funnel_final`` as ``final`` of ``[controllers.NAME.funnel]``,
+    :func:`adaptive_rb.presets.nest_gains`): the same gains once the preset loads.
 
     Parameters
     ----------
@@ -511,13 +515,14 @@ def preset_toml(data: dict, header: str = "", comments: dict[str, str] | None = 
         Lines written as comments at the top.
     comments : dict, optional
         Dotted key (``"plant.friction.coulomb"``) → comment written above that key; a key of
-        :data:`adaptive_rb.presets.SCHEMA` without one gets the schema's description.
+        :data:`adaptive_rb.presets.SCHEMA` without one gets the schema's description. A gain's
+        comment may name it flat (``"controllers.NAME.funnel_final"``) or nested.
 
     Returns
     -------
     str
     """
-    from .presets import SCHEMA
+    from .presets import SCHEMA, nest_gains
 
     comments = comments or {}
     done: set[str] = set()  # top-level tables whose own comment is written
@@ -527,6 +532,8 @@ def preset_toml(data: dict, header: str = "", comments: dict[str, str] | None = 
         key = ".".join(path)
         if key in comments:
             return comments[key]
+        if len(path) == 4 and path[0] == "controllers" and f"{'.'.join(path[:2])}.{path[2]}_{path[3]}" in comments:
+            return comments[f"{'.'.join(path[:2])}.{path[2]}_{path[3]}"]
         spec: Any = SCHEMA
         for p in path:
             if not isinstance(spec, dict) or p not in spec:
@@ -535,6 +542,8 @@ def preset_toml(data: dict, header: str = "", comments: dict[str, str] | None = 
         return spec[1] if isinstance(spec, tuple) else None
 
     def table(path: tuple[str, ...], tab: dict) -> None:
+        if len(path) == 2 and path[0] == "controllers":
+            tab = nest_gains(tab, path[1])
         scalars = {k: v for k, v in tab.items() if not isinstance(v, dict)}
         subs = {k: v for k, v in tab.items() if isinstance(v, dict)}
         if path and (scalars or not subs):

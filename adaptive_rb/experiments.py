@@ -88,6 +88,9 @@ JSON_SCHEMA = """\
                                       # observer, the payload body's mass), where it logs them
       "payload": {"mass", "mass_estimate", "mass_error",   # kg: the carrying body's estimate less its nominal
                   "parameters", "parameter_estimate"},      # parameters (presets with plant.payload; Slotine–Li laws)
+      "gains_in_use": {KEY: value} | null, # the SI gains that ran (the preset's table, or the model-scaled
+                                      # values where it leaves them to the model; flat keys, arrays as
+                                      # lists, inf as null); null for a user controller without them
       "transient": s,                 # the transient actually used (0 if a diverged run ended before it)
       "steps": int,                   # control steps logged
       "wall_time": s
@@ -176,6 +179,7 @@ class Comparison:
                 **{k: m.get(k) for k in ("rms_error", "max_error", "control_effort", "chattering",
                                          "funnel_violations", "transient", "steps")},
                 "rms_ratio": ratios[name], "wall_time": o.wall_time, "reasons": list(o.reasons),
+                "gains_in_use": o.result.meta.get("gains_in_use"),
             }
             if o.metrics is None:
                 ctrls[name]["steps"] = o.result.n_steps

@@ -4,10 +4,33 @@ nonlinearities, the reference, the simulation settings and gains per controller.
 The schema is :data:`SCHEMA` (rendered in README). Per-joint values are arrays of
 length n (a scalar broadcasts); unknown keys and wrong lengths are errors that
 name the file, the key and the rule.
+
+A ``[controllers.NAME]`` table holds the controller's gain keys
+(:func:`adaptive_rb.controllers.controller_parameters`), and each term's gains may
+be written in a table of their own, one per term (:func:`term_tables`: ``bound``,
+``deadzone``, ``finite_time``, ``friction``, ``funnel``), the term's prefix dropped::
+
+    [controllers.robust_adaptive]
+    extends = "adaptive"          # adaptive's gains, then these, key by key
+    slope = 10.0
+
+    [controllers.robust_adaptive.funnel]
+    final = 1.0e-3                # funnel_final, ε_∞
+    decay_rate = 5.0              # funnel_decay_rate, a
+
+The term tables are mapped to the flat keys when the preset loads (:func:`term_keys`;
+:meth:`Preset.gains` returns flat keys). A gain given both ways in one table, or a key
+that the term does not have, is refused naming the file and the dotted key. ``extends``
+merges key by key, so a child's ``[..funnel] final`` replaces ``funnel_final`` only.
+``--set controllers.robust_adaptive.funnel.final=0.002`` (or the flat
+``...robust_adaptive.funnel_final=0.002``) replaces the gain in whichever form the
+table wrote it. Keys without a term's prefix (``slope``, ``sign``, ``stribeck_velocity``)
+and the dimensionless knobs (``funnel_gain_ratio``) stay in ``[controllers.NAME]``.
 """
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import os
 import re
@@ -27,7 +50,8 @@ from ._validate import unknown_name
 from .model import Robot, data_dir, load_example_robot
 from .model import load_robot as _load_model
 
-__all__ = ["Preset", "load_preset", "load_robot", "preset_names", "is_preset", "SCHEMA", "parse_override"]
+__all__ = ["Preset", "load_preset", "load_robot", "preset_names", "is_preset", "SCHEMA", "parse_override",
+           "term_tables", "term_keys", "nest_gains"]
 
 # kind: "vec" per joint (n,), "mat" per joint (n, k), "float", "int", "str", "strlist"
 SCHEMA: dict[str, Any] = {
@@ -112,13 +136,157 @@ SCHEMA: dict[str, Any] = {
         "q0": ("vec", "initial position (default: the reference at t = 0)"),
         "v0": ("vec", "initial velocity (default: 0)"),
     },
-    "controllers": ("table", "[controllers.NAME] gains per controller; keys are the controller's parameters"),
+    "controllers": ("table", "[controllers.NAME] gains per controller; keys are the controller's parameters, "
+                             "a term's gains also as [controllers.NAME.TERM] tables (funnel_final: [..funnel] final)"),
 }
 
 
-def _extended(ctrls: dict, name: str, seen: tuple = ()) -> dict:
-    """``[controllers.NAME]`` with ``extends`` resolved (a chain of tables, the later keys winning)."""
-    table = dict(ctrls.get(name, {}))
+# ------------------------------------------------------------------ term tables
+@functools.lru_cache(maxsize=1)
+def term_tables() -> tuple[str, ...]:
+    """The term tables a ``[controllers.NAME]`` table may hold, derived from the gain names.
+
+    A term is the longest ``_``-separated prefix shared by two or more SI gain keys of the
+    built-in controllers that start with the same word: ``bound``, ``deadzone``, ``finite_time``,
+    ``friction``, ``funnel`` (``funnel_final`` is ``final`` of ``[controllers.NAME.funnel]``).
+    Keys that start with no term's prefix (``slope``, ``sign``, ``stribeck_velocity``, the
+    dimensionless knobs such as ``funnel_gain_ratio``) stay in ``[controllers.NAME]``.
+
+    Returns
+    -------
+    tuple of str
+        Sorted term names.
+    """
+    from .controllers import CONTROLLER_NAMES, controller_defaults
+
+    groups: dict[str, set[tuple[str, ...]]] = {}
+    for name in CONTROLLER_NAMES:
+        for key in controller_defaults(name):
+            words = tuple(key.split("_"))
+            groups.setdefault(words[0], set()).add(words)
+    terms = set()
+    for members in groups.values():
+        if len(members) < 2:
+            continue
+        size = 1  # the longest common prefix that leaves every member a non-empty rest
+        while (all(len(m) > size + 1 for m in members)
+               and len({m[size] for m in members}) == 1):
+            size += 1
+        if all(len(m) > size for m in members):
+            terms.add("_".join(next(iter(members))[:size]))
+    return tuple(sorted(terms))
+
+
+def term_keys(controller: str) -> dict[str, dict[str, str]]:
+    """The term tables of ``controller``: term -> {key in the term table: the flat gain key}.
+
+    ``term_keys("robust_adaptive")["funnel"]["final"] == "funnel_final"``. Only the SI gain
+    keys of the controller (:func:`adaptive_rb.controllers.controller_defaults`) are mapped;
+    a term with none of them is absent.
+    """
+    from .controllers import controller_defaults
+
+    out: dict[str, dict[str, str]] = {}
+    for key in controller_defaults(controller):
+        for term in term_tables():
+            if key.startswith(term + "_"):
+                out.setdefault(term, {})[key[len(term) + 1:]] = key
+    return out
+
+
+def nest_gains(table: dict, controller: str | None = None) -> dict:
+    """A flat ``[controllers.NAME]`` table with every gain of a term moved into its term table.
+
+    The inverse of the mapping at load: ``{"slope": 10, "funnel_final": 1e-3}`` ->
+    ``{"slope": 10, "funnel": {"final": 1e-3}}``. Only the keys of :func:`term_keys` move (of
+    ``controller``; without it, or for a controller that cannot be resolved, of any built-in
+    controller): knobs such as ``funnel_gain_ratio`` stay. Keys already in term tables stay there.
+    """
+    from .controllers import CONTROLLER_NAMES
+
+    names = CONTROLLER_NAMES
+    if controller is not None:
+        try:
+            term_keys(controller)
+            names = (controller,)
+        except (ValueError, ImportError, AttributeError):
+            pass
+    place = {flat: (term, key) for name in names for term, keys in term_keys(name).items()
+             for key, flat in keys.items()}
+    out: dict[str, Any] = {}
+    nested: dict[str, dict] = {}
+    for key, value in table.items():
+        if isinstance(value, dict):
+            nested.setdefault(key, {}).update(value)
+        elif key in place:
+            nested.setdefault(place[key][0], {})[place[key][1]] = value
+        else:
+            out[key] = value
+    return {**out, **nested}
+
+
+def _flattened(cname: str, table: dict, path) -> dict:
+    """``[controllers.NAME]`` with its term tables written as flat gain keys (``funnel.final`` -> ``funnel_final``).
+
+    Raises
+    ------
+    ValueError
+        An unknown term or key (naming the file and the full dotted key, and the valid ones), or a
+        gain given both in a term table and flat.
+    """
+    where = f"preset {str(path)!r}"
+    flat = {key: value for key, value in table.items() if not isinstance(value, dict)}
+    if len(flat) == len(table):
+        return flat
+    terms = term_keys(cname)
+    for term, sub in table.items():
+        if not isinstance(sub, dict):
+            continue
+        if term not in terms:
+            from .controllers import controller_parameters
+
+            if term in controller_parameters(cname):  # a user controller's gain that takes a table
+                flat[term] = sub
+                continue
+            raise ValueError(f"{where}: " + str(unknown_name(f"term table of {cname!r}:", f"controllers.{cname}.{term}",
+                                                             [f"controllers.{cname}.{t}" for t in terms])))
+        for key, value in sub.items():
+            dotted = f"controllers.{cname}.{term}.{key}"
+            if key not in terms[term]:
+                valid = [f"controllers.{cname}.{term}.{k}" for k in terms[term]]
+                raise ValueError(f"{where}: {unknown_name('key', dotted, valid)} (the model-scaling knobs and "
+                                 f"the keys without a term's prefix stay in [controllers.{cname}])")
+            if isinstance(value, dict):
+                raise ValueError(f"{where}: {dotted} must be a value, not a table; got {value!r}")
+            name = terms[term][key]
+            if name in table:
+                raise ValueError(f"{where}: {dotted} and controllers.{cname}.{name} are the same gain, given "
+                                 f"twice; keep one of them")
+            flat[name] = value
+    return flat
+
+
+def _written(ctrls: dict, cname: str, key: str) -> str:
+    """The dotted key where gain ``key`` of ``[controllers.cname]`` is written (following ``extends``)."""
+    seen = set()
+    name = cname
+    while name in ctrls and name not in seen:
+        seen.add(name)
+        table = ctrls[name]
+        if key in table:
+            return f"controllers.{name}.{key}"
+        for term in term_tables():
+            if key.startswith(term + "_") and isinstance(table.get(term), dict) \
+                    and key[len(term) + 1:] in table[term]:
+                return f"controllers.{name}.{term}.{key[len(term) + 1:]}"
+        name = table.get("extends")
+    return f"controllers.{cname}.{key}"
+
+
+def _extended(ctrls: dict, name: str, path="the preset", seen: tuple = ()) -> dict:
+    """``[controllers.NAME]`` with its term tables flattened and ``extends`` resolved (a chain of tables,
+    the later keys winning, key by key: a child's ``[..funnel] final`` overrides only ``funnel_final``)."""
+    table = _flattened(name, ctrls[name], path) if name in ctrls else {}
     base = table.pop("extends", None)
     if base is None:
         return table
@@ -128,7 +296,7 @@ def _extended(ctrls: dict, name: str, seen: tuple = ()) -> dict:
     if base in seen + (name,):
         raise ValueError(f"controllers.{name}.extends = {base!r} makes a cycle: "
                          f"{' -> '.join(seen + (name, base))}")
-    return {**_extended(ctrls, base, seen + (name,)), **table}
+    return {**_extended(ctrls, base, path, seen + (name,)), **table}
 
 
 #: Controllers whose gains, when a preset has no table for them, come from another controller's table.
@@ -385,14 +553,16 @@ class Preset:
     def gains(self, controller: str) -> dict:
         """The ``[controllers.NAME]`` table of ``controller``.
 
+        Flat gain keys: a term table's keys are mapped to their flat names
+        (``[controllers.NAME.funnel] final`` is ``funnel_final``, :func:`term_keys`).
         ``extends = "OTHER"`` in a table starts from OTHER's (resolved) table, the table's own
-        keys winning. A controller of :data:`GAINS_FROM` without a table of its own takes the
+        keys winning one by one. A controller of :data:`GAINS_FROM` without a table of its own takes the
         table it is matched to (``adaptive_gain_matched`` takes ``robust_adaptive``'s and maps it).
         """
         ctrls = self.section("controllers")
         if controller not in ctrls and controller in GAINS_FROM:
             controller = GAINS_FROM[controller]
-        return _extended(ctrls, controller)
+        return _extended(ctrls, controller, self.path)
 
     def build_controller(self, name: str, robot: Robot | None = None, plant=None, **overrides):
         """Controller ``name`` with this preset's gains (``overrides`` win)."""
@@ -423,8 +593,11 @@ class Preset:
         Returns
         -------
         SimResult
-            ``meta`` also records the preset (name, path, every value after overrides) and the
-            controller's gain table (after ``extends`` and ``gains``). Raises
+            ``meta`` also records the preset (name, path, every value after overrides), the
+            controller's gain table (``"gains"``: flat keys, after ``extends`` and ``gains``) and
+            the SI gains that ran (``"gains_in_use"``: the controller's ``gains_in_use``, with the
+            model-scaled values where the table leaves them to the model; arrays as lists;
+            absent for a user controller that does not set it). Raises
             :class:`adaptive_rb.simulate.SimulationDiverged` (with ``.result``) as
             :func:`adaptive_rb.simulate` does.
         """
@@ -437,6 +610,9 @@ class Preset:
         ctrl = self.build_controller(controller, plant=plant, **gains)
         config = {"preset": self.name, "preset_path": str(self.path), "preset_values": self.to_dict(),
                   "gains": {**self.gains(controller), **gains}}
+        in_use = getattr(ctrl, "gains_in_use", None)
+        if in_use is not None:
+            config["gains_in_use"] = _plain(dict(in_use))
         try:
             res = simulate(plant, ctrl, self.build_reference(), sim["duration"] if duration is None else duration,
                            control_dt=sim["control_dt"], substeps=sim["substeps"], integrator=sim["integrator"],
@@ -453,6 +629,13 @@ class Preset:
         """A copy with ``{"plant.friction.coulomb": [12, 8], ...}`` (or ``["KEY=VALUE", ...]``) applied."""
         if isinstance(overrides, (list, tuple)):
             overrides = dict(parse_override(s) for s in overrides)
+        expanded: dict[str, Any] = {}
+        for key, value in overrides.items():  # controllers.NAME.TERM = {KEY = ...}: one override per key
+            if key.startswith("controllers.") and key.count(".") == 2 and isinstance(value, dict):
+                expanded.update({f"{key}.{k}": v for k, v in value.items()})
+            else:
+                expanded[key] = value
+        overrides = expanded
         data = copy.deepcopy(self.data)
         for key, value in overrides.items():
             parts = key.split(".")
@@ -462,6 +645,13 @@ class Preset:
                     if part not in spec:
                         raise unknown_name(f"key in --set {key!r}:", part, spec)
                     spec = spec[part]
+                elif spec == "controller":  # controllers.NAME.TERM
+                    terms = term_keys(parts[i - 1])
+                    if part not in terms:
+                        raise unknown_name(f"term table of {parts[i - 1]!r} in --set {key!r}:", part, terms)
+                    spec = ("term", parts[i - 1], part)
+                elif spec[0] == "term":
+                    raise ValueError(f"--set {key!r}: {'.'.join(parts[:i + 1])} is a gain, not a table")
                 elif spec[0] == "table":  # controllers.NAME
                     from .controllers import check_name
 
@@ -482,6 +672,18 @@ class Preset:
                 valid = {**controller_parameters(parts[-2]), "extends": None}
                 if last not in valid:
                     raise unknown_name(f"gain of {parts[-2]!r} in --set {key!r}:", last, valid)
+                for term, keys in term_keys(parts[-2]).items():  # the same gain in a term table goes
+                    twin = next((k for k, flat in keys.items() if flat == last), None)
+                    if twin is not None and isinstance(node.get(term), dict):
+                        node[term].pop(twin, None)
+                        if not node[term]:
+                            del node[term]
+            elif isinstance(spec, tuple) and spec[0] == "term":
+                _, cname, term = spec
+                keys = term_keys(cname)[term]
+                if last not in keys:
+                    raise unknown_name(f"key of [controllers.{cname}.{term}] in --set {key!r}:", last, keys)
+                data["controllers"][cname].pop(keys[last], None)  # the same gain written flat goes
             else:
                 raise ValueError(f"--set {key!r}: {'.'.join(parts[:-1])} is not a table")
             node[last] = value
@@ -526,6 +728,17 @@ class _owned_by:
             return self.keys.get(param, m.group(0))
 
         raise ValueError(f"preset {str(self.path)!r}: {_OWNER.sub(key, str(exc))}") from None
+
+
+def _plain(obj):
+    """``obj`` with arrays and tuples as lists and NumPy scalars as Python numbers (what JSON holds)."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, np.ndarray)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
 
 
 def _available_memory() -> float:
@@ -592,8 +805,8 @@ def _check_controllers(p: Preset, plant) -> None:
                     make_controller(cname, p.n_joints, p.simulation["control_dt"], robot=plant.robot,
                                     plant_truth=plant, **{key: value})
                 except (ValueError, TypeError) as alone:
-                    raise ValueError(f"preset {str(p.path)!r}: controllers.{cname}.{key} = {value!r} is invalid: "
-                                     f"{alone}") from None
+                    raise ValueError(f"preset {str(p.path)!r}: {_written(p.section('controllers'), cname, key)} = "
+                                     f"{value!r} is invalid: {alone}") from None
             raise ValueError(f"preset {str(p.path)!r}: the gains of [controllers.{cname}] do not fit together: "
                              f"{exc}") from None
 
@@ -621,10 +834,11 @@ def _validated(name: str, path: Path, data: dict, robot: Robot | None = None) ->
                 raise ValueError(f"preset {str(path)!r}: [controllers.{cname}]: {exc}") from None
             valid = controller_parameters(cname)
             with _owned_by(path):
-                resolved = _extended(ctrls, cname)
+                own = _flattened(cname, gains, path)
+                resolved = _extended(ctrls, cname, path)
             for key in resolved:
                 if key not in valid:
-                    where = "" if key in gains else f" (from controllers.{gains.get('extends')} by extends)"
+                    where = "" if key in own else f" (from {_written(ctrls, cname, key)} by extends)"
                     raise unknown_name(f"gain of {cname!r} in preset {name!r}{where}:", key, valid)
     with _owned_by(path):
         plant = p.build_plant(robot)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import difflib
 import warnings
+from types import MappingProxyType
 from typing import Any, Callable, NamedTuple
 
 import numpy as np
@@ -218,6 +219,23 @@ def _robot_for(name: str, robot, plant_truth, required: bool):
 _PRIMARY = ("kp", "kd", "ki", "slope", "feedback_gain")
 
 
+def _read_only(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        arr = np.array(value)
+        arr.setflags(write=False)
+        return arr
+    if isinstance(value, (list, tuple)):
+        return tuple(_read_only(v) for v in value)
+    return value
+
+
+def _in_use(ctrl, gains: dict[str, Any]):
+    """Attach ``gains`` (the resolved SI gains that built ``ctrl``) as ``ctrl.gains_in_use``: a read-only
+    mapping, arrays read-only and lists as tuples. Returns ``ctrl``."""
+    ctrl.gains_in_use = MappingProxyType({key: _read_only(value) for key, value in gains.items()})
+    return ctrl
+
+
 def _resolve_gains(name, n, dt, robot, plant_truth, reference, sensor, gains: dict[str, Any]) -> dict[str, Any]:
     """The SI gains in use: fixed defaults or model-scaled ones, then the caller's keys."""
     scaling = gains.pop("scaling", "auto")
@@ -330,6 +348,11 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
     warning if ``robot=`` is given but a primary gain such as ``kp`` or
     ``feedback_gain`` is left at its fixed default).
 
+    The built controller's ``gains_in_use`` is the read-only mapping of the SI gains it was
+    built with (every SI key of :func:`controller_defaults`: the fixed defaults, the model-scaled
+    values or the caller's, whichever applied; knobs and ``scaling`` resolved away). A user
+    controller (:func:`register`, ``"module:Class"``) has it only if its factory sets it.
+
     Raises
     ------
     ValueError
@@ -351,7 +374,11 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
     if name in PASSIVITY_NAMES:
         return build_passivity(name, n_joints, dt, robot, plant_truth, reference, sensor, dict(gains))
     g = _resolve_gains(name, n_joints, dt, robot, plant_truth, reference, sensor, dict(gains))
-    n = n_joints
+    return _in_use(_build(name, n_joints, dt, robot, plant_truth, dict(g)), g)
+
+
+def _build(name: str, n: int, dt: float, robot, plant_truth, g: dict[str, Any]):
+    """Controller ``name`` from its resolved SI gains ``g`` (see :func:`make_controller`)."""
     if name in ("pd", "pid"):
         grav = g.pop("gravity_compensation")
         if not isinstance(grav, (bool, np.bool_)):

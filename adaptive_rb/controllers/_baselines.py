@@ -83,7 +83,7 @@ def _max_inertia(name: str, model, dt: float, reference) -> np.ndarray:
 
 def build_baseline(name: str, n: int, dt: float, robot, plant_truth, reference, sensor, gains: dict[str, Any]):
     """Build ``dob``, ``adrc`` or ``adaptive_gain_matched`` from validated gain keys (see ``make_controller``)."""
-    from . import _resolve_gains, make_controller  # the registry's resolution of robust_adaptive's gains
+    from . import _in_use, _resolve_gains, make_controller  # the registry's resolution of robust_adaptive's gains
 
     model = _model(robot, plant_truth)
     if name == "adaptive_gain_matched":
@@ -117,4 +117,4 @@ def build_baseline(name: str, n: int, dt: float, robot, plant_truth, reference, 
                       f"{BASELINE_DEFAULTS[name]['nominal_inertia']}, not the model's M̄; pass scaling='model' to "
                       f"scale it", RuntimeWarning, stacklevel=3)
     cls = DisturbanceObserverController if name == "dob" else ADRCController
-    return cls(n, dt, **g)
+    return _in_use(cls(n, dt, **g), g)
