@@ -1,13 +1,13 @@
 """A law is written once: substituted at its one home, every path runs the new law.
 
-Each case runs, in a fresh interpreter, the same short closed loop through the three
-paths of adaptive_rb — the Python loop (``simulate(compiled=False)``), the compiled loop
-(``simulate(compiled=True)``, numba kernels) and the batched lockstep loop
-(``simulate_batch`` on B = 2 identical plants) — once as shipped and once with one law
-replaced at its home before anything is compiled. The three paths must agree with each
-other in both runs as closely as they agree as shipped, and each must move away from
-the shipped result by a clear margin: a path that kept a copy of the old law would
-agree with the baseline instead.
+Each case (the Stribeck curve; the encoder's quantization with the drive's deadzone) runs,
+in a fresh interpreter, the same short closed loop through the three paths of adaptive_rb —
+the Python loop (``simulate(compiled=False)``), the compiled loop (``simulate(compiled=True)``,
+numba kernels) and the batched lockstep loop (``simulate_batch`` on B = 2 identical plants) —
+with the law replaced at its home before anything is compiled, against the same loop as
+shipped. The three paths must agree with each other bit for bit, as they do as shipped, and
+each must move away from the shipped result by a clear margin (or obey the new law exactly in
+its log): a path that kept a copy of the old law would disagree with the others.
 
 numba resolves a kernel's globals when it first compiles it and, with ``cache=True``,
 would load machine code compiled earlier from its on-disk cache (whose index knows the
@@ -41,6 +41,7 @@ _LOOP = textwrap.dedent("""
     from adaptive_rb.simulate import simulate
 
     DURATION = 0.8
+    FIELDS = ("q", "q_meas", "u", "tau")
     preset = load_preset("xy_table")
     sim = preset.simulation
     out = {{}}
@@ -52,14 +53,14 @@ _LOOP = textwrap.dedent("""
             res = simulate(plant, ctrl, preset.build_reference(), DURATION, control_dt=sim["control_dt"],
                            substeps=sim["substeps"], integrator=sim["integrator"], progress=False,
                            compiled=compiled)
-            out[name] = {{"q": res.q.tolist(), "friction": res.friction.tolist(),
-                          "stuck_steps": int(np.count_nonzero(np.any(res.v == 0.0, axis=1)))}}
+            out[name] = {{k: getattr(res, k).tolist() for k in FIELDS + ("friction",)}}
+            out[name]["stuck_steps"] = int(np.count_nonzero(np.any(res.v == 0.0, axis=1)))
         # two identical plants on the ModelPool, with Plant's stick solver
         bp = BatchPlant.from_plants([preset.build_plant(), preset.build_plant()], stick_solver="exact")
         ctrl = preset.build_controller("pd", plant=preset.build_plant())
         res = simulate_batch(bp, ctrl, preset.build_reference(), DURATION, control_dt=sim["control_dt"],
                              substeps=sim["substeps"], integrator=sim["integrator"], record=True)
-        out["batch"] = {{"q": res.trace["q"].tolist()}}
+        out["batch"] = {{k: res.trace[k].tolist() for k in FIELDS}}
     # the law as every path now compiles it, at one speed inside the Stribeck regime
     out["tustin_at_half_vs"] = float(nl.tustin(0.5e-3, 1.0, 20.0, 10.0, 150.0, 1.0e-3))
     out["kernel_alias_is_the_law"] = _kernels.tustin_sliding is nl.tustin
@@ -90,25 +91,40 @@ def _run(substitute: str, cache_dir=None) -> dict:
                           text=True, env=env, timeout=300)
     assert proc.returncode == 0, proc.stderr[-4000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
-    for key in ("python", "compiled"):
-        for name in ("q", "friction"):
-            out[key][name] = np.array(out[key][name])
-    out["batch"]["q"] = np.array(out["batch"]["q"])
+    for key in ("python", "compiled", "batch"):
+        for name, value in out[key].items():
+            if isinstance(value, list):
+                out[key][name] = np.array(value)
     return out
+
+
+@pytest.fixture(scope="module")
+def baseline():
+    """The three paths as shipped (the usual numba cache)."""
+    return _run("")
 
 
 def _assert_paths_agree(out):
     """The three paths as they agree as shipped: the compiled loop is the Python loop bit for bit,
     and a batch run with Plant's stick solver is its simulate() bit for bit on the prismatic XY
     table (ABA's WORLD and LOCAL conventions coincide there; tests/test_batch.py)."""
-    np.testing.assert_array_equal(out["compiled"]["q"], out["python"]["q"])
-    np.testing.assert_array_equal(out["compiled"]["friction"], out["python"]["friction"])
+    for name in ("q", "q_meas", "u", "tau", "friction"):
+        np.testing.assert_array_equal(out["compiled"][name], out["python"][name], err_msg=name)
     for k in range(2):
-        np.testing.assert_array_equal(out["batch"]["q"][:, k], out["python"]["q"])
+        for name in ("q", "q_meas", "u", "tau"):
+            np.testing.assert_array_equal(out["batch"][name][:, k], out["python"][name], err_msg=name)
 
 
-def test_stribeck_exponent_substituted_at_its_home_changes_every_path(tmp_path):
-    base = _run("")  # as shipped (the usual cache)
+def _paths(out):
+    """(name, log) of every path's run: each a dict of (N, n) arrays q, q_meas, u, tau."""
+    yield "python", out["python"]
+    yield "compiled", out["compiled"]
+    for k in range(2):
+        yield f"batch run {k}", {name: out["batch"][name][:, k] for name in ("q", "q_meas", "u", "tau")}
+
+
+def test_stribeck_exponent_substituted_at_its_home_changes_every_path(tmp_path, baseline):
+    base = baseline
     sub = _run(_EXPONENT_ONE, cache_dir=tmp_path / "numba_cache")
 
     # the run exercises stick–slip: the substituted law acts where the joints stop and break away
@@ -129,13 +145,53 @@ def test_stribeck_exponent_substituted_at_its_home_changes_every_path(tmp_path):
         df = np.sqrt(np.mean((sub[name]["friction"] - base["python"]["friction"]) ** 2, axis=0))
         assert np.all(df > 1.0), (name, df)
     base_q = base["python"]["q"]
-    moved = {"python": sub["python"]["q"], "compiled": sub["compiled"]["q"],
-             "batch run 0": sub["batch"]["q"][:, 0], "batch run 1": sub["batch"]["q"][:, 1]}
     ref = _reference_q(base_q.shape[0])
     size = np.sqrt(np.mean((base_q - ref) ** 2, axis=0))
-    for name, q in moved.items():
-        change = np.sqrt(np.mean((q - base_q) ** 2, axis=0))
+    for name, log in _paths(sub):
+        change = np.sqrt(np.mean((log["q"] - base_q) ** 2, axis=0))
         assert np.all(change > 0.02 * size), (name, change, size)
+
+
+#: The encoder reads the count below (floor instead of the nearest) and the drive's gain outside
+#: the deadband is 25 % higher, both at their one home, before anything has been compiled.
+_SENSOR_ACTUATOR = textwrap.dedent("""
+    import numba
+    from adaptive_rb import nonlinearities as _home
+
+    assert not _home.quantize.signatures and not _home.deadzone.signatures, "compiled before substituted"
+
+    def _quantize_floor(q, resolution):
+        ideal = resolution <= 0.0
+        return np.floor(q / (resolution + ideal)) * resolution + ideal * q
+
+    def _deadzone_stiffer(u, right, left, slope_right, slope_left):
+        return (u >= right) * (1.25 * slope_right * (u - right)) + (u <= left) * (1.25 * slope_left * (u - left))
+
+    _home.quantize = numba.njit(_quantize_floor)
+    _home.deadzone = numba.njit(_deadzone_stiffer)
+""")
+
+
+def test_sensor_and_actuator_laws_substituted_at_their_home_change_every_path(tmp_path, baseline):
+    """quantize and deadzone replaced at their home: every path's log obeys the new laws exactly
+    (q_meas = r floor(q / r), τ = 1.25 m (sat(u) − d) outside the band), and the runs move."""
+    from adaptive_rb.presets import load_preset
+
+    sub = _run(_SENSOR_ACTUATOR, cache_dir=tmp_path / "numba_cache")
+    _assert_paths_agree(sub)
+    plant = load_preset("xy_table").build_plant()
+    r, dz, lim = plant.sensor.resolution, plant.deadzone, plant.saturation.limit
+    base = baseline["python"]
+    assert np.any(base["q_meas"] != np.floor(base["q"] / r) * r)  # as shipped: the nearest count
+    for name, log in _paths(sub):
+        np.testing.assert_array_equal(log["q_meas"], np.floor(log["q"] / r) * r, err_msg=name)
+        u = np.clip(log["u"], -lim, lim)
+        tau = np.where(u >= dz.right, 1.25 * dz.slope_right * (u - dz.right),
+                       np.where(u <= dz.left, 1.25 * dz.slope_left * (u - dz.left), 0.0))
+        np.testing.assert_array_equal(log["tau"], tau, err_msg=name)
+        outside = (u >= dz.right) | (u <= dz.left)
+        assert outside.mean() > 0.5, name  # the drive works outside its deadband most of the time
+        assert np.sqrt(np.mean((log["q"] - base["q"]) ** 2)) > 1e-7, name  # > one count RMS
 
 
 def _reference_q(n_steps: int) -> np.ndarray:
