@@ -734,7 +734,9 @@ def _plain(obj):
     """``obj`` with arrays and tuples as lists and NumPy scalars as Python numbers (what JSON holds)."""
     if isinstance(obj, dict):
         return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple, np.ndarray)):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()  # a 0-d array too (a number)
+    if isinstance(obj, (list, tuple)):
         return [_plain(v) for v in obj]
     if isinstance(obj, np.generic):
         return obj.item()

@@ -197,6 +197,8 @@ def test_gains_in_use_are_read_only_and_are_what_the_law_uses():
     with pytest.raises(TypeError):
         g["slope"] = 1.0
     assert g["feedback_gain"] == (20.0, 3.0)  # a list given is kept as a tuple
+    zero_d = make_controller("adaptive", 2, 1e-3, slope=np.array(10.0), feedback_gain=np.float64(20.0))
+    assert _plain(dict(zero_d.gains_in_use))["slope"] == 10.0  # a 0-d array is a number in the log
 
 
 def test_a_default_preset_run_records_the_scaled_gains_in_meta_npz_and_json(tmp_path, capsys):
