@@ -168,9 +168,16 @@ def test_montecarlo_reports_each_diverged_plant_and_exits_1(capsys, tmp_path):
 
 
 # ------------------------------------------------------------------ signals
+def _restore_signals():
+    # a suite started in the background by a non-interactive shell inherits SIGINT ignored, and Python
+    # then (rightly) keeps ignoring it; the command under test must see Ctrl-C as a terminal sends it
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _spawn(*argv):
     return subprocess.Popen([str(EXE), *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"}, preexec_fn=_restore_signals)
 
 
 def _wait_for(proc, text: str, timeout: float = 120.0) -> str:
