@@ -82,7 +82,9 @@ class DeadzoneInverse:
     sampled relay that feeds itself. On the XY table with the deadzone only, no noise, zero
     leakage and the model-scaled rates, that pairing took d̂_r from 6.1/3.2 N at 10 s to the bound
     (120/59.7 N) by 60 s; paired with p_{k−1} it stays at 6.6/3.5 N (true 6/3) and d̂_l at
-    −4.6/−2.5 N (true −4/−2) through 90 s (tests/test_scaling.py).
+    −4.6/−2.5 N (true −4/−2) through 90 s (tests/test_scaling.py). That 9–23 % excess is the
+    sampled law's fixed point, not a transient: at a half and a quarter of the rate the estimates
+    reach the same 6.6/3.5 N and −4.6/−2.5 N by 90 s.
 
     The upper bound is a datasheet's bound on the estimate (a drift from a transient or an
     infeasible reference stops there).
