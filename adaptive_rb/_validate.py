@@ -15,6 +15,24 @@ def _fmt(value: object) -> str:
     return repr(value)
 
 
+def joint_array(owner: str, value: ArrayLike, n: int, columns: int | None = None) -> np.ndarray:
+    """``value`` as a new float array of shape ``(n,)`` or ``(n, columns)``, values unchecked.
+
+    A scalar is broadcast to every joint (with ``columns``, so is a length-``columns`` vector);
+    anything else must have the shape already.
+    """
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{owner} must be numeric; got {value!r}") from None
+    shape = (n,) if columns is None else (n, columns)
+    if arr.ndim == 0 or (columns is not None and arr.shape == (columns,)):
+        arr = np.broadcast_to(arr, shape).copy()
+    if arr.shape != shape:
+        raise ValueError(f"{owner} must be a scalar or have shape {shape}; got shape {arr.shape}")
+    return arr
+
+
 def per_joint(owner: str, value: ArrayLike, n: int, *, rule: str | None = None,
               columns: int | None = None) -> np.ndarray:
     """Broadcast a scalar or check an array to shape ``(n,)`` (or ``(n, columns)``).
@@ -31,15 +49,7 @@ def per_joint(owner: str, value: ArrayLike, n: int, *, rule: str | None = None,
     rule : {"> 0", ">= 0", "<= 0", "< 0", None}
         Sign rule checked element-wise.
     """
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner} must be numeric; got {value!r}") from None
-    shape = (n,) if columns is None else (n, columns)
-    if arr.ndim == 0 or (columns is not None and arr.shape == (columns,)):
-        arr = np.broadcast_to(arr, shape).copy()
-    if arr.shape != shape:
-        raise ValueError(f"{owner} must be a scalar or have shape {shape}; got shape {arr.shape}")
+    arr = joint_array(owner, value, n, columns)
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{owner} must be finite; got {_fmt(arr)}")
     if rule is not None:

@@ -5,7 +5,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._jit import law
-from .._validate import per_joint
+from .._validate import joint_array, per_joint
 
 SIGN_KINDS = ("tanh", "exact")
 
@@ -74,15 +74,7 @@ def upper_limit(owner: str, value: ArrayLike, n: int, columns: int | None = None
 
     Shape ``(n,)`` or ``(n, columns)`` (a scalar, or a length-``columns`` vector, is broadcast).
     """
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner} must be numeric; got {value!r}") from None
-    shape = (n,) if columns is None else (n, columns)
-    if arr.ndim == 0 or (columns is not None and arr.shape == (columns,)):
-        arr = np.broadcast_to(arr, shape).copy()
-    if arr.shape != shape:
-        raise ValueError(f"{owner} must be a scalar or have shape {shape}; got shape {arr.shape}")
+    arr = joint_array(owner, value, n, columns)
     if np.any(np.isnan(arr)) or not np.all(arr > 0):
         raise ValueError(f"{owner} must be > 0 (inf: no bound); got {np.array2string(arr, separator=', ')}")
     arr.setflags(write=False)
