@@ -13,8 +13,14 @@ theme:
   features: [navigation.sections, content.code.copy]
 nav:
   - Home: index.md
+  - Robot presets: presets.md
+  - Output and guarantees: output.md
   - Tuning guide: tuning.md
+  - Results: results.md
   - Fair comparison: fair_comparison.md
+  - Robustness: robustness.md
+  - Performance: performance.md
+  - Algorithms: algorithms.md
   - Architecture: architecture.md
   - API reference:
       - Robots and presets: api/model.md
