@@ -1,4 +1,4 @@
-"""The studies behind the README's "What decides whether the funnel pays" and its compensation notes.
+"""The studies behind docs/results.md's "What decides whether the funnel pays" and its compensation notes.
 
     python benchmarks/funnel_study.py [--json FILE] [--only NAME ...]
 
