@@ -1,7 +1,7 @@
 """Robot presets: TOML files in ``robots/`` naming a URDF, the plant's true
 nonlinearities, the reference, the simulation settings and gains per controller.
 
-The schema is :data:`SCHEMA` (rendered in README). Per-joint values are arrays of
+The schema is :data:`SCHEMA` (tabled in docs/presets.md). Per-joint values are arrays of
 length n (a scalar broadcasts); unknown keys and wrong lengths are errors that
 name the file, the key and the rule.
 
