@@ -40,7 +40,7 @@ from .integrators import INTEGRATORS, recording
 from .model import Robot
 from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
 
-__all__ = ["Plant", "PlantState", "constrained_acceleration", "breakaway_joint"]
+__all__ = ["Plant", "PlantState", "constrained_acceleration", "breakaway_joint", "stop_impulse"]
 
 
 def breakaway_joint(hold: np.ndarray, static: np.ndarray) -> int | None:
@@ -81,6 +81,78 @@ def constrained_acceleration(model: pin.Model, data: pin.Data, q: np.ndarray, v:
         raise np.linalg.LinAlgError(f"the mass matrix of the free joints {free_idx.tolist()} is not positive "
                                     f"definite at q = {q}")
     return a, hold
+
+
+def stop_impulse(minv: np.ndarray, v: np.ndarray, at: np.ndarray, outward: np.ndarray,
+                 restitution: np.ndarray, settle: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The velocities after one simultaneous impact of the joints ``at`` on their stops.
+
+    Newton's restitution law for several unilateral contacts, as a linear complementarity
+    problem on the outward velocities w = σ q̇_C (σ = ``outward``, +1 on an upper stop) and the
+    inward impulses λ ≥ 0 (Δq̇ = −M⁻¹ e_C σ λ):
+
+        w⁺ = w⁻ − A λ,  A = σ (M⁻¹)_CC σ,  c = −e max(w⁻, 0),
+        y = c − w⁺ ≥ 0,  λ ≥ 0,  λ·y = 0,
+
+    solved exactly by Murty's principal pivoting (A is positive definite, so the solution is
+    unique and the pivoting finite). A joint hitting its stop alone rebounds at −e·w⁻ with the
+    others changed by M⁻¹ e_j λ; a joint resting there (w⁻ = 0) is pushed only if the others'
+    impulse would pull it off, else it leaves the stop with the velocity they give it.
+
+    Parameters
+    ----------
+    minv : ndarray, shape (n, n)
+        M⁻¹ at the contact configuration (symmetric).
+    v : ndarray, shape (n,)
+        q̇ before the impact, rad/s or m/s.
+    at : ndarray of int, shape (m,)
+        The joints on a stop.
+    outward : ndarray, shape (m,)
+        σ: +1 on the upper stop, −1 on the lower.
+    restitution : ndarray, shape (m,)
+        e of each contact, in [0, 1].
+    settle : ndarray of bool, shape (m,), optional
+        Contacts brought to rest whatever the sign of their impulse (w⁺ = 0 as an equality; the
+        resting threshold of :meth:`Plant._impact`). Such an impulse projects q̇ in the metric
+        of M, so the kinetic energy still does not rise.
+
+    Returns
+    -------
+    v : ndarray, shape (n,)
+        q̇ after the impact; exactly −e·w⁻ (outward) on a rebounding joint, exactly 0 on a resting one.
+    rest : ndarray of bool, shape (m,)
+        The contacts left at rest on their stops (to be held).
+    """
+    w = outward * v[at]
+    c = -restitution * np.maximum(w, 0.0)
+    A = outward[:, None] * minv[np.ix_(at, at)] * outward[None, :]
+    rhs = c - w  # y = A λ + rhs
+    m = at.size
+    tol = 1e-13 * max(float(np.abs(rhs).max(initial=0.0)), 1e-300)
+    fixed = np.zeros(m, bool) if settle is None else np.asarray(settle, bool)
+    c = np.where(fixed, 0.0, c)
+    rhs = c - w
+    basic = fixed.copy()
+    lam = np.zeros(m)
+    for _ in range(64 * m + 64):
+        lam = np.zeros(m)
+        if basic.any():
+            b = np.flatnonzero(basic)
+            lam[b] = np.linalg.solve(A[np.ix_(b, b)], -rhs[b])
+        y = A @ lam + rhs
+        bad = np.flatnonzero(~fixed & ((basic & (lam < -tol)) | (~basic & (y < -tol))))
+        if bad.size == 0:
+            break
+        basic[bad[0]] = not basic[bad[0]]  # Murty's least-index rule (on the Schur complement of the fixed)
+    else:  # pragma: no cover - finite for a positive definite A
+        raise np.linalg.LinAlgError(f"the stop impact of joints {at.tolist()} did not resolve")
+    lam = np.where(fixed, lam, np.maximum(lam, 0.0))
+    v_new = v - minv[:, at] @ (outward * lam)
+    w_new = outward * v_new[at]
+    rest = fixed | ((c == 0.0) & (w_new >= -1e-12 * max(1.0, float(np.abs(w).max(initial=0.0)))))
+    rebound = ~fixed & (lam > 0.0) & (c < 0.0)
+    v_new[at] = np.where(rest, 0.0, np.where(rebound, outward * c, v_new[at]))
+    return v_new, rest
 
 
 @dataclass
@@ -222,6 +294,8 @@ class Plant:
             return self.drive.initial_state(q0, v0)
         q0, v0 = np.array(q0, dtype=float), np.array(v0, dtype=float)
         stuck = (v0 == 0.0) if self._tustin else np.zeros(self.n_joints, bool)
+        if self._stops:  # at rest on a stop: held (released by the first step if the force pulls it off)
+            stuck = (v0 == 0.0) & ((q0 >= self._stop_hi) | (q0 <= self._stop_lo))
         z = np.zeros(self.n_joints) if self._lugre else None
         return PlantState(q0, v0, z, stuck, np.sign(v0))
 
@@ -332,14 +406,20 @@ class Plant:
     def _stop_step(self, state: PlantState, tau: np.ndarray, h: float, step_fn) -> PlantState:
         """:meth:`step` with hard stops (no friction): segments between the contacts inside the step.
 
-        ``state.stuck`` marks the joints resting on a stop. A contact is located by the shared
-        crossing search on the distance to the stop (:func:`~adaptive_rb._kernels.crossing_start`
-        with x = q − bound, ẋ = v), then resolved by :meth:`_impact`.
+        ``state.stuck`` marks the joints resting (held) on a stop, always with v = 0 there. A
+        contact is located by the shared crossing search on the distance to the stop
+        (:func:`~adaptive_rb._kernels.crossing_start` with x = q − bound, ẋ = v), then resolved by
+        :meth:`_impact` together with the held joints. A joint found past its stop at a segment's
+        end without a located contact (the event budget spent, or it left the stop it rested on
+        from v = 0) is put on it plastically (:meth:`_impact`'s ``unlocated``): the energy-safe rule.
         """
         model, data = self._model, self._data
         lo, hi = self._stop_lo, self._stop_hi
         budget = max_events(self.n_joints)
         E = np.empty(N_EVENT)
+        # a joint on its stop moving outward at the step start is hit there first
+        if np.any(((state.q >= hi) & (state.v > 0.0)) | ((state.q <= lo) & (state.v < 0.0))):
+            self._impact(state, tau, h)
         remaining = h
         for event in range(budget + 1):
             held = state.stuck
@@ -355,16 +435,17 @@ class Plant:
                 held = held.copy()
                 held[held_idx[k]] = False
             state.stuck = held
-            if held.all():
+            if held.all():  # every joint held, each with v = 0 (the impact's invariant): nothing moves
                 return state
             deriv, last = recording(self._held_derivative(held, tau))
             q, v, _ = step_fn(state.q, state.v, None, remaining, deriv)
             v = np.where(held, 0.0, v)
-            # distance to the stop being approached: x = q − bound, σ = −sign of the approach
-            toward_hi = state.v > 0.0
+            # distance to the stop being approached: x = q − bound, σ = −sign of the approach (a joint
+            # starting at rest approaches the stop it moves toward over the segment)
+            toward_hi = np.where(state.v != 0.0, state.v > 0.0, q > state.q)
             bound = np.where(toward_hi, hi, lo)
             direction = np.where(toward_hi, -1.0, 1.0)
-            moving = ~held & np.isfinite(bound) & (state.v != 0.0)
+            moving = ~held & np.isfinite(bound) & ((state.v != 0.0) | (q != state.q))
             x0, x1 = state.q - np.where(moving, bound, 0.0), q - np.where(moving, bound, 0.0)
             t = -1.0
             if event < budget and np.any(moving & (direction * x1 <= 0.0)):
@@ -383,7 +464,7 @@ class Plant:
                 return state
             # contact(s) at s: every joint at or past its stop is put on it and hit
             state.q, state.v = q, v
-            self._impact(state, contact, bool(toward_hi[contact]) if contact >= 0 else False)
+            self._impact(state, tau, h, contact, bool(toward_hi[contact]) if contact >= 0 else False)
             remaining = remaining - s
             if contact < 0 or remaining <= 0.0:
                 return state
@@ -401,29 +482,66 @@ class Plant:
             return a, None
         return deriv
 
-    def _impact(self, state: PlantState, contact: int = -1, upper: bool = False) -> None:
-        """Joints at or past a stop (and ``contact``, located on its ``upper`` or lower stop): q on
-        the stop, and moving outward, the impulse Δq̇ = M⁻¹ e_j λ that leaves q̇_j = −e·q̇_j (one
-        joint at a time); a joint left at rest there is held."""
+    def _impact(self, state: PlantState, tau: np.ndarray, h: float, contact: int = -1, upper: bool = False) -> None:
+        """Resolve the contacts of the joints at or past a stop (``contact``, located on its ``upper``
+        or lower stop, and the joints held there) by one simultaneous impulse (:func:`stop_impulse`).
+
+        The located contact rebounds with restitution e, and a held joint the impulse would pull
+        off its stop leaves it with the velocity the impulse gives it, unless the contact would
+        come back and settle within one step of length ``h`` (the resting threshold below); a
+        joint found strictly past its stop (contact not located) lands plastically. Afterwards
+        every contact joint either moves inward (released, ``stuck`` False) or rests on its stop
+        with v = 0 exactly (held): a held joint never keeps a velocity.
+
+        Notes
+        -----
+        Resting threshold: a contact leaving its stop at speed r (r = e·w⁻ after a rebound) with
+        an outward acceleration α > 0 (the net force pressing it on the stop, the resting joints
+        held) returns after 2r/α and, bouncing at r, e·r, e²·r, …, comes to rest after
+        2r / ((1 − e) α) in all, as an event-driven solution does. When that is ≤ h it is brought
+        to rest now (w⁺ = 0, :func:`stop_impulse`'s ``settle``): it rests at most h early, the
+        skipped bounces rising at most α h² (1 − e)² / 8 off the stop, and no energy is gained.
+        Without it the bounces outnumber a step's event budget and an O(h) velocity and energy
+        error is left at every step end (1.6e-3 rad/s at 1 kHz on a pendulum pressed on its stop).
+        """
         lo, hi, e = self._stop_lo, self._stop_hi, self.restitution
         q, v = state.q.copy(), state.v.copy()
         over, under = q >= hi, q <= lo
+        unlocated = (q > hi) | (q < lo)
         if contact >= 0:
             over[contact], under[contact] = upper, not upper
+            unlocated[contact] = False
         q = np.where(over, hi, np.where(under, lo, q))
-        hit = (over & (v > 0.0)) | (under & (v < 0.0))
-        if hit.any():
-            minv = pin.computeMinverse(self._model, self._data, q)
-            minv = np.triu(minv) + np.triu(minv, 1).T
-            for j in np.flatnonzero(hit):
-                vj = v[j]
-                if (over[j] and vj > 0.0) or (under[j] and vj < 0.0):
-                    v = v - (1.0 + e) * vj / minv[j, j] * minv[:, j]
-                    v[j] = -e * vj
-        rest = (over | under) & ((over & (v >= 0.0)) | (under & (v <= 0.0)))
-        v = np.where(rest, 0.0, v)
-        state.q, state.v = q, v
-        state.stuck = state.stuck | rest
+        at = np.flatnonzero(over | under)
+        if at.size == 0:
+            state.q = q
+            return
+        outward = np.where(over[at], 1.0, -1.0)
+        rest_e = np.where(unlocated[at], 0.0, e)
+        minv = pin.computeMinverse(self._model, self._data, q)
+        minv = np.triu(minv) + np.triu(minv, 1).T
+        v_new, rest = stop_impulse(minv, v, at, outward, rest_e)
+        settle = np.zeros(at.size, bool)
+        for _ in range(at.size):
+            # the resting threshold: a contact leaving its stop at a speed it would come back from,
+            # bounces included, within one step comes to rest
+            w_out = outward * v_new[at]
+            leaving = ~rest & (w_out < 0.0) & (rest_e < 1.0)
+            if not leaving.any():
+                break
+            held_now = np.zeros(self.n_joints, bool)
+            held_now[at[rest]] = True
+            a, _ = constrained_acceleration(self._model, self._data, q, np.where(held_now, 0.0, v_new), tau,
+                                            np.flatnonzero(~held_now), np.flatnonzero(held_now))
+            alpha = outward * a[at]
+            new = leaving & (alpha > 0.0) & (-2.0 * w_out <= (1.0 - rest_e) * alpha * h)
+            if not new.any():
+                break
+            settle |= new
+            v_new, rest = stop_impulse(minv, v, at, outward, rest_e, settle)
+        stuck = state.stuck.copy()
+        stuck[at] = rest
+        state.q, state.v, state.stuck = q, v_new, stuck
 
     def _tustin_step(self, state: PlantState, tau: np.ndarray, h: float, step_fn):
         """:meth:`step` with stick–slip: segments between the zero crossings inside the step."""
