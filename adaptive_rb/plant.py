@@ -419,7 +419,7 @@ class Plant:
         E = np.empty(N_EVENT)
         # a joint on its stop moving outward at the step start is hit there first
         if np.any(((state.q >= hi) & (state.v > 0.0)) | ((state.q <= lo) & (state.v < 0.0))):
-            self._impact(state, tau, h)
+            self._impact(state, tau=tau, h=h)
         remaining = h
         for event in range(budget + 1):
             held = state.stuck
@@ -464,7 +464,7 @@ class Plant:
                 return state
             # contact(s) at s: every joint at or past its stop is put on it and hit
             state.q, state.v = q, v
-            self._impact(state, tau, h, contact, bool(toward_hi[contact]) if contact >= 0 else False)
+            self._impact(state, contact, bool(toward_hi[contact]) if contact >= 0 else False, tau, h)
             remaining = remaining - s
             if contact < 0 or remaining <= 0.0:
                 return state
@@ -482,13 +482,15 @@ class Plant:
             return a, None
         return deriv
 
-    def _impact(self, state: PlantState, tau: np.ndarray, h: float, contact: int = -1, upper: bool = False) -> None:
+    def _impact(self, state: PlantState, contact: int = -1, upper: bool = False, tau: np.ndarray | None = None,
+                h: float = 0.0) -> None:
         """Resolve the contacts of the joints at or past a stop (``contact``, located on its ``upper``
         or lower stop, and the joints held there) by one simultaneous impulse (:func:`stop_impulse`).
 
         The located contact rebounds with restitution e, and a held joint the impulse would pull
         off its stop leaves it with the velocity the impulse gives it, unless the contact would
-        come back and settle within one step of length ``h`` (the resting threshold below); a
+        come back and settle within one step of length ``h`` under the net force ``tau`` (the
+        resting threshold below; ``h`` = 0: the bare impulse, no threshold); a
         joint found strictly past its stop (contact not located) lands plastically. Afterwards
         every contact joint either moves inward (released, ``stuck`` False) or rests on its stop
         with v = 0 exactly (held): a held joint never keeps a velocity.
@@ -522,7 +524,7 @@ class Plant:
         minv = np.triu(minv) + np.triu(minv, 1).T
         v_new, rest = stop_impulse(minv, v, at, outward, rest_e)
         settle = np.zeros(at.size, bool)
-        for _ in range(at.size):
+        for _ in range(at.size if h > 0.0 else 0):
             # the resting threshold: a contact leaving its stop at a speed it would come back from,
             # bounces included, within one step comes to rest
             w_out = outward * v_new[at]
