@@ -16,6 +16,7 @@ nav:
   - Tuning guide: tuning.md
   - Fair comparison: fair_comparison.md
   - Architecture: architecture.md
+  - Plant accuracy: plant_accuracy.md
   - API reference:
       - Robots and presets: api/model.md
       - Plant and simulation: api/simulation.md

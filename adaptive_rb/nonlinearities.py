@@ -510,6 +510,19 @@ class Disturbance:
         s (``inf``: no step).
     function : callable, optional
         ``f(t) -> (n,)``, added to the rest.
+
+    Notes
+    -----
+    Every loop (:func:`~adaptive_rb.simulate.simulate`'s Python and compiled loops, the batch, the
+    drive of :mod:`~adaptive_rb.transmission`) evaluates F_d at the start of each plant step,
+    t_k + i·h (i = 0 … substeps − 1, h = control_dt / substeps), and holds it over that step; it is
+    not evaluated at the integrator's stage times. A constant F_d is exact. A time-varying F_d is
+    applied h/2 late on average, so the trajectory error is **first order in h** whatever the
+    integrator (RK4's fourth order is lost): on a 2 kg block under F_d = 4 sin(2t) N with no input,
+    max |q − q_exact| over 2 s is 1.0e-2, 5.0e-3, 2.5e-3, 1.25e-3, 6.3e-4, 3.1e-4 m at h = 10, 5,
+    2.5, 1.25, 0.625, 0.3125 ms (docs/plant_accuracy.md). A step acts from the first plant step
+    that starts at or after ``step_time`` (up to h late). Shrink h (``substeps``) until h·|Ḟ_d|/2
+    is negligible next to the forces that matter.
     """
 
     n_joints: int

@@ -191,10 +191,17 @@ class Plant:
         there (the contact time located like a friction reversal) by an impulse that sets its
         velocity to −e·v and changes the others' consistently, Δq̇ = M⁻¹ e_j λ (so the kinetic
         energy falls by (1 − e²)/2 · v_j² / (M⁻¹)_jj, as a rigid contact with restitution e, the
-        way MuJoCo's limited joints act); a joint resting on its stop (v = 0) with the net force
-        pressing outward is held there (q̈_j = 0, like a stuck joint) and released when the force
-        turns inward. Needs ``friction=None`` for now; :func:`~adaptive_rb.simulate.simulate`
-        runs such a plant in its Python loop.
+        way MuJoCo's limited joints act). The joints already resting on their stops take part in
+        the same impact (:func:`stop_impulse`, Newton's law for several contacts): each is
+        pushed only as hard as needed to stay, or leaves its stop with the velocity the impulse
+        gives it. A joint resting on its stop (v = 0) with the net force pressing outward is held
+        there (q̈_j = 0, v = 0 exactly, like a stuck joint) and released when the force turns
+        inward. With 0 < e < 1 a pressed joint comes to rest after its bounces (an infinite
+        sequence of finite total length): the impact is made plastic once the bounces left would
+        all end within one plant step, so the joint rests at most a step early and the energy
+        never rises (:meth:`_impact`, Notes). Needs ``friction=None`` for now;
+        :func:`~adaptive_rb.simulate.simulate` runs such a plant in its Python loop (the compiled
+        loop, the batch and a drive with delay, current loop or transmission refuse stops).
     restitution : float
         e ∈ [0, 1] for ``joint_limits="stop"`` (0: inelastic).
     """
@@ -507,6 +514,7 @@ class Plant:
         error is left at every step end (1.6e-3 rad/s at 1 kHz on a pendulum pressed on its stop).
         """
         lo, hi, e = self._stop_lo, self._stop_hi, self.restitution
+        tau = np.zeros(self.n_joints) if tau is None else tau
         q, v = state.q.copy(), state.v.copy()
         over, under = q >= hi, q <= lo
         unlocated = (q > hi) | (q < lo)

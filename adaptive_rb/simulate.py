@@ -82,7 +82,9 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
     control_dt : float, optional
         Control period T, s (zero-order hold on u); defaults to ``controller.dt`` and must equal it.
     substeps : int
-        Plant integration steps per control period.
+        Plant integration steps per control period (h = control_dt / substeps). The disturbance
+        is evaluated at each plant step's start and held over it: first order in h for a
+        time-varying F_d (:class:`~adaptive_rb.nonlinearities.Disturbance`, Notes).
     integrator : {"rk4", "euler"}
         RK4 or semi-implicit Euler.
     q0, v0 : array_like, shape (n,), optional

@@ -101,6 +101,22 @@ class CurrentLoop:
     bandwidth : float or ndarray, shape (n,)
         f_c > 0, Hz (the −3 dB frequency); ``inf`` on a joint: an ideal loop there.
     n_joints : int
+
+    Notes
+    -----
+    τ_m is exact at every plant-step end (the first-order response to the held command). How the
+    robot sees it differs with and without a :class:`Transmission`:
+
+    * without one (the rigid path), each plant step of constant command applies the exact *mean*
+      of τ_m over the step as a constant force. The velocity is then exact, but the position is
+      **second order in h**: each step adds h²·Δτ_m/(12 m) (Δτ_m the change of τ_m over the step, m
+      the joint's inertia), a bounded offset h²·(τ_m(t) − τ_m(0))/(12 m) in all: 4.16e-7, 1.04e-7,
+      2.6e-8, 6.5e-9, 1.6e-9 m at h = 1, 0.5, 0.25, 0.125, 0.0625 ms for a 10 N command step on a
+      2 kg block, f_c = 50 Hz, against the closed form (h²F/(12 m) = 4.17e-7 m at 1 ms), with the
+      velocity exact to 1e-13 m/s;
+    * with one, RK4 samples the lag's output at its stages, as part of the two-mass state.
+
+    ``benchmarks/plant_accuracy.py`` reproduces the rigid path's table (docs/plant_accuracy.md).
     """
 
     bandwidth: ArrayLike

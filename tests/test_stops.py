@@ -269,6 +269,36 @@ def test_a_pressed_joint_bouncing_with_restitution_comes_to_rest_and_never_gains
     assert t[np.argmax(np.diff(np.sign(V[:, 0])) > 0)] == pytest.approx(t_first, abs=h)
 
 
+def test_bounces_on_a_stop_converge_at_rk4s_order():
+    """The pendulum's first 0.9 s with e = 0.5 (two impacts, the second with the plant's located
+    contact and rebound) against the event-driven flights on the grid: halving h (4, 2, 1 ms) cuts
+    max |Δq| by more than 2^3.5 (measured 1.8e-9, 1.1e-10, 7.0e-12 rad: 3.98, 4.02)."""
+    e, T = 0.5, 0.9
+    plant = Plant(ar.load_robot(PEND, armature=[0.02]), joint_limits="stop", restitution=e)
+    errs = []
+    for h in (4e-3, 2e-3, 1e-3):
+        n = int(round(T / h))
+        Q, _, _ = steps(plant, [1.0], [0.0], n, h)
+        t = np.arange(n + 1) * h
+        ref = np.empty(n + 1)
+        t0, q0, v0 = 0.0, 1.0, 0.0
+        while True:
+            def hit(tt, y):
+                return y[0] - LO
+            hit.terminal, hit.direction = True, -1
+            sol = solve_ivp(lambda tt, y: [y[1], -MGL * np.sin(y[0]) / J], (t0, T + h), [q0, v0], method="DOP853",
+                            rtol=1e-13, atol=1e-15, events=hit, dense_output=True)
+            t1 = float(sol.t[-1])
+            sel = (t >= t0) & (t <= t1)
+            ref[sel] = sol.sol(t[sel])[0]
+            if sol.status != 1:
+                break
+            t0, q0, v0 = t1, LO, -e * float(sol.y_events[0][0][1])
+        errs.append(np.abs(Q[:, 0] - ref).max())
+    ratios = np.array(errs[:-1]) / np.array(errs[1:])
+    assert np.all(ratios > 2 ** 3.5), (errs, np.log2(ratios))
+
+
 @pytest.mark.parametrize("e", [0.5, 0.0])
 def test_the_arm_bouncing_on_its_stops_never_gains_energy(arm, e):
     """The unactuated arm (no friction) from q = (1.2, 2.2), v = (2.0, 2.5), 3 s at 1 ms: the defect
