@@ -447,9 +447,11 @@ class Plant:
             deriv, last = recording(self._held_derivative(held, tau))
             q, v, _ = step_fn(state.q, state.v, None, remaining, deriv)
             v = np.where(held, 0.0, v)
-            # distance to the stop being approached: x = q − bound, σ = −sign of the approach (a joint
-            # starting at rest approaches the stop it moves toward over the segment)
-            toward_hi = np.where(state.v != 0.0, state.v > 0.0, q > state.q)
+            # distance to the stop being approached: x = q − bound, σ = −sign of the approach; the stop
+            # is the one the segment ends past (a joint rising off a stop may fall back onto it within
+            # the segment), else the one it moves toward
+            toward_hi = np.where(q >= hi, True, np.where(q <= lo, False, np.where(state.v != 0.0, state.v > 0.0,
+                                                                                   q > state.q)))
             bound = np.where(toward_hi, hi, lo)
             direction = np.where(toward_hi, -1.0, 1.0)
             moving = ~held & np.isfinite(bound) & ((state.v != 0.0) | (q != state.q))
