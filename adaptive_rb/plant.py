@@ -198,8 +198,8 @@ class Plant:
         there (q̈_j = 0, v = 0 exactly, like a stuck joint) and released when the force turns
         inward. With 0 < e < 1 a pressed joint comes to rest after its bounces (an infinite
         sequence of finite total length): the impact is made plastic once the bounces left would
-        all end within one plant step, so the joint rests at most a step early and the energy
-        never rises (:meth:`_impact`, Notes). Needs ``friction=None`` for now;
+        all end within one plant step, so the joint rests about a step early (at most h/(1 − e))
+        and the energy never rises (:meth:`_impact`, Notes). Needs ``friction=None`` for now;
         :func:`~adaptive_rb.simulate.simulate` runs such a plant in its Python loop (the compiled
         loop, the batch and a drive with delay, current loop or transmission refuse stops).
     restitution : float
@@ -419,6 +419,8 @@ class Plant:
         :meth:`_impact` together with the held joints. A joint found past its stop at a segment's
         end without a located contact (the event budget spent, or it left the stop it rested on
         from v = 0) is put on it plastically (:meth:`_impact`'s ``unlocated``): the energy-safe rule.
+        A joint leaving its stop that would land again within the step gets a segment that ends
+        near its apex first, so that its landing is located in the next one.
         """
         model, data = self._model, self._data
         lo, hi = self._stop_lo, self._stop_hi
@@ -444,8 +446,20 @@ class Plant:
             state.stuck = held
             if held.all():  # every joint held, each with v = 0 (the impact's invariant): nothing moves
                 return state
+            seg = remaining
+            leaving = ~held & (((state.q >= hi) & (state.v < 0.0)) | ((state.q <= lo) & (state.v > 0.0)))
+            if leaving.any() and event < budget:
+                # a joint leaving its stop while pressed back onto it: if it would land within the
+                # step, the segment ends near its apex, where it is off the stop, so that its landing,
+                # in the next segment, is located (a search needs the joint off the stop at the start)
+                a0, _ = self._held_derivative(held, tau)(state.q, state.v, None)
+                out = np.where(state.q >= hi, 1.0, -1.0)
+                alpha, speed = out * a0, -out * state.v
+                apex = np.where(leaving & (alpha > 0.0), speed / np.where(alpha > 0.0, alpha, 1.0), np.inf)
+                if 2.0 * apex.min() < remaining:
+                    seg = float(apex.min())
             deriv, last = recording(self._held_derivative(held, tau))
-            q, v, _ = step_fn(state.q, state.v, None, remaining, deriv)
+            q, v, _ = step_fn(state.q, state.v, None, seg, deriv)
             v = np.where(held, 0.0, v)
             # distance to the stop being approached: x = q − bound, σ = −sign of the approach; the stop
             # is the one the segment ends past (a joint rising off a stop may fall back onto it within
@@ -458,8 +472,8 @@ class Plant:
             x0, x1 = state.q - np.where(moving, bound, 0.0), q - np.where(moving, bound, 0.0)
             t = -1.0
             if event < budget and np.any(moving & (direction * x1 <= 0.0)):
-                t = crossing_start(x0, x1, state.v, v, direction, ~moving, remaining, E)
-            s = remaining
+                t = crossing_start(x0, x1, state.v, v, direction, ~moving, seg, E)
+            s = seg
             contact = -1
             if t > 0.0:
                 while t > 0.0:
@@ -470,13 +484,16 @@ class Plant:
                 contact = int(E[E_JOINT])
             elif not np.any(moving & (direction * x1 <= 0.0)) and not np.any((q > hi) | (q < lo)):
                 state.q, state.v = q, v
-                return state
+                if seg == remaining:
+                    return state
+                remaining = remaining - seg  # the apex: on to the landing
+                continue
             # contact(s) at s: every joint at or past its stop is put on it and hit
             state.q, state.v = q, v
             self._impact(state, contact, bool(toward_hi[contact]) if contact >= 0 else False, tau, h)
-            remaining = remaining - s
-            if contact < 0 or remaining <= 0.0:
+            if (contact < 0 and seg == remaining) or remaining - s <= 0.0:
                 return state
+            remaining = remaining - s
         return state  # pragma: no cover
 
     def _held_derivative(self, held: np.ndarray, tau: np.ndarray):
@@ -512,6 +529,11 @@ class Plant:
         2r / ((1 − e) α) in all, as an event-driven solution does. When that is ≤ h it is brought
         to rest now (w⁺ = 0, :func:`stop_impulse`'s ``settle``): it rests at most h early, the
         skipped bounces rising at most α h² (1 − e)² / 8 off the stop, and no energy is gained.
+        When a step's event budget runs out first (several bounces a step, e near 1), the next
+        landing is unlocated and plastic: at most h/(1 − e) early, bounces below α h²/8 skipped.
+        Measured on a pendulum pressed on its stop (1 ms, tests/test_stops.py): held from 0.697,
+        1.581, 4.883, 10.336 s against the event-driven 0.6972, 1.5811, 4.8842, 10.3389 s for
+        e = 0.2, 0.5, 0.8, 0.9.
         Without it the bounces outnumber a step's event budget and an O(h) velocity and energy
         error is left at every step end (1.6e-3 rad/s at 1 kHz on a pendulum pressed on its stop).
         """

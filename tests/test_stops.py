@@ -239,12 +239,14 @@ def pendulum_rest_time(e, q0=1.0):
             return first, t + 2 * abs(v) * J / (MGL * np.sin(LO)) / (1 - e)
 
 
-@pytest.mark.parametrize("e", [0.5, 0.2, 0.8])
+@pytest.mark.parametrize("e", [0.5, 0.2, 0.8, pytest.param(0.9, marks=pytest.mark.slow)])
 def test_a_pressed_joint_bouncing_with_restitution_comes_to_rest_and_never_gains_energy(e):
     """The pendulum dropped from 1 rad onto its 0.2 rad stop under gravity, no input: the
-    event-driven bounces sum to rest at t* (1.5811 s for e = 0.5, 0.6972 s for 0.2, 4.8842 s for 0.8). The plant (1 ms) must hold the
-    joint from within [t* − 3h, t* + h] (it rests when the remaining bounces fit in a step; with
-    e = 0.8 a step's event budget can end them up to ~2 steps early), then keep q = 0.2, v = 0
+    event-driven bounces sum to rest at t* (1.5811 s for e = 0.5, 0.6972 s for 0.2, 4.8842 s for 0.8,
+    10.3389 s for 0.9). The plant (1 ms) must hold the
+    joint from within [t* − max(3h, h/(1 − e)), t* + h] (it rests when the remaining bounces fit in a step; when a
+    step's event budget runs out first it may rest up to h/(1 − e) early: measured 0.2, 0.1, 1.2 and
+    2.9 steps early for e = 0.2, 0.5, 0.8, 0.9), then keep q = 0.2, v = 0
     exactly until t_push; the energy ½Jq̇² − m g l cos q must not rise on any step by more than 1e-11 J (RK4's
     per-step error on this swing is ~1e-13 J; the defect rose by ~1e-6 J a step), and an inward
     torque of 1.2× the gravity torque from t_push releases it on the first step."""
@@ -258,7 +260,8 @@ def test_a_pressed_joint_bouncing_with_restitution_comes_to_rest_and_never_gains
     t = np.arange(n + 1) * h
     before = t <= t_push
     held = np.flatnonzero(H[:, 0] & before)
-    assert held.size and t_rest - 3 * h <= t[held[0]] <= t_rest + h, (t[held[0]] if held.size else None, t_rest)
+    early = max(3 * h, h / (1 - e))  # the documented bound when the event budget ends the bounces
+    assert held.size and t_rest - early <= t[held[0]] <= t_rest + h, (t[held[0]] if held.size else None, t_rest)
     k0, k3 = held[0], int(round(t_push / h))
     assert np.all(H[k0:k3 + 1, 0]) and np.all(Q[k0:k3 + 1, 0] == LO) and np.all(V[k0:k3 + 1, 0] == 0.0)
     assert not H[k3 + 1, 0] and V[k3 + 1, 0] > 0.0  # released by the inward torque
