@@ -83,21 +83,53 @@ def constrained_acceleration(model: pin.Model, data: pin.Data, q: np.ndarray, v:
     return a, hold
 
 
+def _contact_lcp(A: np.ndarray, w: np.ndarray, c: np.ndarray, fixed: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """λ of the contacts ``active``: y = c − (w − A λ) ≥ 0, λ ≥ 0, λ·y = 0, and y = 0 with λ of
+    either sign on ``fixed``; by Murty's least-index principal pivoting (finite: A is positive
+    definite, so is every principal block and Schur complement). λ = 0 off ``active``."""
+    idx = np.flatnonzero(active)
+    A, rhs, fixed = A[np.ix_(idx, idx)], (c - w)[idx], fixed[idx]
+    m = idx.size
+    tol = 1e-13 * max(float(np.abs(rhs).max(initial=0.0)), 1e-300)
+    basic = fixed.copy()
+    for _ in range(64 * m + 64):
+        lam = np.zeros(m)
+        if basic.any():
+            b = np.flatnonzero(basic)
+            lam[b] = np.linalg.solve(A[np.ix_(b, b)], -rhs[b])
+        y = A @ lam + rhs
+        bad = np.flatnonzero(~fixed & ((basic & (lam < -tol)) | (~basic & (y < -tol))))
+        if bad.size == 0:
+            break
+        basic[bad[0]] = not basic[bad[0]]
+    else:  # pragma: no cover - finite for a positive definite A
+        raise np.linalg.LinAlgError(f"the stop impact of contacts {idx.tolist()} did not resolve")
+    out = np.zeros(active.size)
+    out[idx] = np.where(fixed, lam, np.maximum(lam, 0.0))
+    return out
+
+
 def stop_impulse(minv: np.ndarray, v: np.ndarray, at: np.ndarray, outward: np.ndarray,
                  restitution: np.ndarray, settle: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The velocities after one simultaneous impact of the joints ``at`` on their stops.
 
     Newton's restitution law for several unilateral contacts, as a linear complementarity
     problem on the outward velocities w = σ q̇_C (σ = ``outward``, +1 on an upper stop) and the
-    inward impulses λ ≥ 0 (Δq̇ = −M⁻¹ e_C σ λ):
+    inward impulses λ ≥ 0 (Δq̇ = −M⁻¹ e_C σ λ), over the contacts approaching or resting
+    (w⁻ ≥ 0):
 
-        w⁺ = w⁻ − A λ,  A = σ (M⁻¹)_CC σ,  c = −e max(w⁻, 0),
+        w⁺ = w⁻ − A λ,  A = σ (M⁻¹)_CC σ,  c = −e w⁻,
         y = c − w⁺ ≥ 0,  λ ≥ 0,  λ·y = 0,
 
     solved exactly by Murty's principal pivoting (A is positive definite, so the solution is
     unique and the pivoting finite). A joint hitting its stop alone rebounds at −e·w⁻ with the
     others changed by M⁻¹ e_j λ; a joint resting there (w⁻ = 0) is pushed only if the others'
     impulse would pull it off, else it leaves the stop with the velocity they give it.
+
+    The kinetic energy never rises: it falls by ½ Σ λ_i (w⁻_i + w⁺_i) ≥ 0, each term ≥ 0 because
+    w⁻_i ≥ 0 and w⁺_i = −e w⁻_i wherever λ_i > 0. A contact already separating (w⁻ < 0) is left
+    out, since catching it would do positive work; if the impulse turns one outward, a
+    plastic pass over every contact follows (c = 0: an M-orthogonal projection, dissipative).
 
     Parameters
     ----------
@@ -112,9 +144,9 @@ def stop_impulse(minv: np.ndarray, v: np.ndarray, at: np.ndarray, outward: np.nd
     restitution : ndarray, shape (m,)
         e of each contact, in [0, 1].
     settle : ndarray of bool, shape (m,), optional
-        Contacts brought to rest whatever the sign of their impulse (w⁺ = 0 as an equality; the
-        resting threshold of :meth:`Plant._impact`). Such an impulse projects q̇ in the metric
-        of M, so the kinetic energy still does not rise.
+        Contacts brought to rest (the resting threshold of :meth:`Plant._impact`): an approaching
+        one lands plastically (e = 0); a resting one (w⁻ = 0) is held at w⁺ = 0 whatever the sign
+        of its impulse, which does no work there.
 
     Returns
     -------
@@ -124,34 +156,25 @@ def stop_impulse(minv: np.ndarray, v: np.ndarray, at: np.ndarray, outward: np.nd
         The contacts left at rest on their stops (to be held).
     """
     w = outward * v[at]
-    c = -restitution * np.maximum(w, 0.0)
+    settle = np.zeros(at.size, bool) if settle is None else np.asarray(settle, bool)
+    e = np.where(settle, 0.0, restitution)
+    c = -e * np.maximum(w, 0.0)
+    fixed = settle & (w == 0.0)
     A = outward[:, None] * minv[np.ix_(at, at)] * outward[None, :]
-    rhs = c - w  # y = A λ + rhs
-    m = at.size
-    tol = 1e-13 * max(float(np.abs(rhs).max(initial=0.0)), 1e-300)
-    fixed = np.zeros(m, bool) if settle is None else np.asarray(settle, bool)
-    c = np.where(fixed, 0.0, c)
-    rhs = c - w
-    basic = fixed.copy()
-    lam = np.zeros(m)
-    for _ in range(64 * m + 64):
-        lam = np.zeros(m)
-        if basic.any():
-            b = np.flatnonzero(basic)
-            lam[b] = np.linalg.solve(A[np.ix_(b, b)], -rhs[b])
-        y = A @ lam + rhs
-        bad = np.flatnonzero(~fixed & ((basic & (lam < -tol)) | (~basic & (y < -tol))))
-        if bad.size == 0:
-            break
-        basic[bad[0]] = not basic[bad[0]]  # Murty's least-index rule (on the Schur complement of the fixed)
-    else:  # pragma: no cover - finite for a positive definite A
-        raise np.linalg.LinAlgError(f"the stop impact of joints {at.tolist()} did not resolve")
-    lam = np.where(fixed, lam, np.maximum(lam, 0.0))
+    lam = _contact_lcp(A, w, c, fixed, (w >= 0.0) | fixed)
     v_new = v - minv[:, at] @ (outward * lam)
     w_new = outward * v_new[at]
-    rest = fixed | ((c == 0.0) & (w_new >= -1e-12 * max(1.0, float(np.abs(w).max(initial=0.0)))))
-    rebound = ~fixed & (lam > 0.0) & (c < 0.0)
-    v_new[at] = np.where(rest, 0.0, np.where(rebound, outward * c, v_new[at]))
+    scale = 1e-12 * max(1.0, float(np.abs(w).max(initial=0.0)))
+    rebound = (lam > 0.0) & (c < 0.0)
+    exact = outward * c  # the rebounds' w⁺, exactly
+    if np.any(w_new > scale):  # a separating contact turned outward: the plastic pass over them all
+        lam2 = _contact_lcp(A, w_new, np.zeros(at.size), fixed, np.ones(at.size, bool))
+        v_new = v_new - minv[:, at] @ (outward * lam2)
+        w_new = outward * v_new[at]
+        rebound &= lam2 == 0.0
+        exact = v_new[at]  # the second pass moved the rebounds too
+    rest = fixed | (~rebound & (w_new >= -scale))
+    v_new[at] = np.where(rest, 0.0, np.where(rebound, exact, v_new[at]))
     return v_new, rest
 
 
@@ -568,7 +591,7 @@ class Plant:
             a, _ = constrained_acceleration(self._model, self._data, q, np.where(held_now, 0.0, v_new), tau,
                                             np.flatnonzero(~held_now), np.flatnonzero(held_now))
             alpha = outward * a[at]
-            new = leaving & (alpha > 0.0) & (-2.0 * w_out <= (1.0 - rest_e) * alpha * h)
+            new = leaving & ~settle & (alpha > 0.0) & (-2.0 * w_out <= (1.0 - rest_e) * alpha * h)
             if not new.any():
                 break
             settle |= new

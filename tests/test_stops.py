@@ -36,24 +36,36 @@ def steps(plant, q0, v0, n_steps, h, tau=lambda t: 0.0):
     return np.array(Q), np.array(V), np.array(H)
 
 
-def lcp_by_enumeration(minv, v, at, outward, e):
-    """Newton's multi-contact restitution by trying every active set S: λ_S solves w⁺_S = c_S,
-    λ ≥ 0 and w⁺ ≤ c off S (c = −e max(w⁻, 0)); the unique such set's q̇ after the impact."""
-    w = outward * v[at]
-    c = -e * np.maximum(w, 0.0)
-    A = outward[:, None] * minv[np.ix_(at, at)] * outward[None, :]
+def _enumerate(A, w, c, active):
+    """λ ≥ 0 on ``active`` with w⁺ = c where λ > 0 and w⁺ ≤ c elsewhere on it, by trying every
+    active set; the unique solution."""
+    idx = np.flatnonzero(active)
     found = []
-    for r in range(len(at) + 1):
-        for S in itertools.combinations(range(len(at)), r):
+    for r in range(len(idx) + 1):
+        for S in itertools.combinations(idx.tolist(), r):
             S = list(S)
-            lam = np.zeros(len(at))
+            lam = np.zeros(len(w))
             if S:
                 lam[S] = np.linalg.solve(A[np.ix_(S, S)], w[S] - c[S])
             w_new = w - A @ lam
-            if np.all(lam >= -1e-12) and np.all(w_new <= c + 1e-12):
-                found.append(v - minv[:, at] @ (outward * lam))
+            if np.all(lam >= -1e-12) and np.all(w_new[idx] <= c[idx] + 1e-12):
+                found.append(lam)
     assert len(found) >= 1
     return found[0]
+
+
+def lcp_by_enumeration(minv, v, at, outward, e):
+    """Newton's multi-contact restitution, enumerated: the contacts approaching or resting
+    (w⁻ ≥ 0) with w⁺ = −e w⁻ where pushed, then, if a separating one was turned outward, a plastic
+    pass over all. Returns q̇ after the impact."""
+    A = outward[:, None] * minv[np.ix_(at, at)] * outward[None, :]
+    w = outward * v[at]
+    lam = _enumerate(A, w, -e * np.maximum(w, 0.0), w >= 0.0)
+    v = v - minv[:, at] @ (outward * lam)
+    w = outward * v[at]
+    if np.any(w > 1e-12):
+        v = v - minv[:, at] @ (outward * _enumerate(A, w, np.zeros(len(at)), np.ones(len(at), bool)))
+    return v
 
 
 def event_driven_arm(robot, q0, v0, e, t_end, t_grid, rest_speed=1e-6):
@@ -172,6 +184,34 @@ def test_simultaneous_impulse_is_newtons_law_and_never_adds_energy(arm, seed):
         assert 0.5 * v_new @ M @ v_new <= 0.5 * v @ M @ v * (1 + 1e-15)
         if e == 0.0:
             assert np.all(rest | (w_new < 0.0))  # plastic: at rest, or leaving
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_simultaneous_impulse_on_many_contacts_is_the_unique_complementarity_solution(seed):
+    """Four of six joints on stops (random SPD M, random velocities: approaching, resting or
+    separating), e random in [0, 1]: Murty's pivoting gives the solution the enumeration of every
+    active set finds (to 1e-10 relative: solves of 4×4 blocks), the kinetic energy never rises (plain
+    Newton over every contact, separating ones included, gained up to 6× on such draws), and a
+    resting contact given as ``settle`` ends at rest, the energy still not rising."""
+    rng = np.random.default_rng(100 + seed)
+    L = rng.normal(size=(6, 6))
+    M = L @ L.T + 0.5 * np.eye(6)
+    minv = np.linalg.inv(M)
+    v = rng.uniform(-2.0, 2.0, 6)
+    at = np.sort(rng.choice(6, 4, replace=False))
+    v[at[rng.random(4) < 0.3]] = 0.0
+    outward = np.sign(rng.uniform(-1, 1, 4))
+    e = float(rng.uniform(0.0, 1.0))
+    v_new, rest = stop_impulse(minv, v, at, outward, np.full(4, e))
+    ref = lcp_by_enumeration(minv, v, at, outward, e)
+    np.testing.assert_allclose(v_new, ref, atol=1e-10 * max(1.0, np.abs(v).max()))
+    assert 0.5 * v_new @ M @ v_new <= 0.5 * v @ M @ v * (1 + 1e-14)
+    settle = np.zeros(4, bool)
+    settle[0] = True
+    v[at[0]] = 0.0  # settled while resting: held at w⁺ = 0 whichever way the others push it
+    v_set, rest_set = stop_impulse(minv, v, at, outward, np.full(4, e), settle)
+    assert rest_set[0] and v_set[at[0]] == 0.0 and np.all(outward * v_set[at] <= 1e-12)
+    assert 0.5 * v_set @ M @ v_set <= 0.5 * v @ M @ v * (1 + 1e-14)
 
 
 def test_lone_impact_rebounds_at_minus_e_with_the_contact_energy_loss(arm):
