@@ -22,6 +22,7 @@ nav:
   - Performance: performance.md
   - Algorithms: algorithms.md
   - Architecture: architecture.md
+  - Plant accuracy: plant_accuracy.md
   - API reference:
       - Robots and presets: api/model.md
       - Plant and simulation: api/simulation.md

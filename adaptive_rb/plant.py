@@ -40,7 +40,7 @@ from .integrators import INTEGRATORS, recording
 from .model import Robot
 from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
 
-__all__ = ["Plant", "PlantState", "constrained_acceleration", "breakaway_joint"]
+__all__ = ["Plant", "PlantState", "constrained_acceleration", "breakaway_joint", "stop_impulse"]
 
 
 def breakaway_joint(hold: np.ndarray, static: np.ndarray) -> int | None:
@@ -83,6 +83,101 @@ def constrained_acceleration(model: pin.Model, data: pin.Data, q: np.ndarray, v:
     return a, hold
 
 
+def _contact_lcp(A: np.ndarray, w: np.ndarray, c: np.ndarray, fixed: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """λ of the contacts ``active``: y = c − (w − A λ) ≥ 0, λ ≥ 0, λ·y = 0, and y = 0 with λ of
+    either sign on ``fixed``; by Murty's least-index principal pivoting (finite: A is positive
+    definite, so is every principal block and Schur complement). λ = 0 off ``active``."""
+    idx = np.flatnonzero(active)
+    A, rhs, fixed = A[np.ix_(idx, idx)], (c - w)[idx], fixed[idx]
+    m = idx.size
+    tol = 1e-13 * max(float(np.abs(rhs).max(initial=0.0)), 1e-300)
+    basic = fixed.copy()
+    for _ in range(64 * m + 64):
+        lam = np.zeros(m)
+        if basic.any():
+            b = np.flatnonzero(basic)
+            lam[b] = np.linalg.solve(A[np.ix_(b, b)], -rhs[b])
+        y = A @ lam + rhs
+        bad = np.flatnonzero(~fixed & ((basic & (lam < -tol)) | (~basic & (y < -tol))))
+        if bad.size == 0:
+            break
+        basic[bad[0]] = not basic[bad[0]]
+    else:  # pragma: no cover - finite for a positive definite A
+        raise np.linalg.LinAlgError(f"the stop impact of contacts {idx.tolist()} did not resolve")
+    out = np.zeros(active.size)
+    out[idx] = np.where(fixed, lam, np.maximum(lam, 0.0))
+    return out
+
+
+def stop_impulse(minv: np.ndarray, v: np.ndarray, at: np.ndarray, outward: np.ndarray,
+                 restitution: np.ndarray, settle: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The velocities after one simultaneous impact of the joints ``at`` on their stops.
+
+    Newton's restitution law for several unilateral contacts, as a linear complementarity
+    problem on the outward velocities w = σ q̇_C (σ = ``outward``, +1 on an upper stop) and the
+    inward impulses λ ≥ 0 (Δq̇ = −M⁻¹ e_C σ λ), over the contacts approaching or resting
+    (w⁻ ≥ 0):
+
+        w⁺ = w⁻ − A λ,  A = σ (M⁻¹)_CC σ,  c = −e w⁻,
+        y = c − w⁺ ≥ 0,  λ ≥ 0,  λ·y = 0,
+
+    solved exactly by Murty's principal pivoting (A is positive definite, so the solution is
+    unique and the pivoting finite). A joint hitting its stop alone rebounds at −e·w⁻ with the
+    others changed by M⁻¹ e_j λ; a joint resting there (w⁻ = 0) is pushed only if the others'
+    impulse would pull it off, else it leaves the stop with the velocity they give it.
+
+    The kinetic energy never rises: it falls by ½ Σ λ_i (w⁻_i + w⁺_i) ≥ 0, each term ≥ 0 because
+    w⁻_i ≥ 0 and w⁺_i = −e w⁻_i wherever λ_i > 0. A contact already separating (w⁻ < 0) is left
+    out, since catching it would do positive work; if the impulse turns one outward, a
+    plastic pass over every contact follows (c = 0: an M-orthogonal projection, dissipative).
+
+    Parameters
+    ----------
+    minv : ndarray, shape (n, n)
+        M⁻¹ at the contact configuration (symmetric).
+    v : ndarray, shape (n,)
+        q̇ before the impact, rad/s or m/s.
+    at : ndarray of int, shape (m,)
+        The joints on a stop.
+    outward : ndarray, shape (m,)
+        σ: +1 on the upper stop, −1 on the lower.
+    restitution : ndarray, shape (m,)
+        e of each contact, in [0, 1].
+    settle : ndarray of bool, shape (m,), optional
+        Contacts brought to rest (the resting threshold of :meth:`Plant._impact`): an approaching
+        one lands plastically (e = 0); a resting one (w⁻ = 0) is held at w⁺ = 0 whatever the sign
+        of its impulse, which does no work there.
+
+    Returns
+    -------
+    v : ndarray, shape (n,)
+        q̇ after the impact; exactly −e·w⁻ (outward) on a rebounding joint, exactly 0 on a resting one.
+    rest : ndarray of bool, shape (m,)
+        The contacts left at rest on their stops (to be held).
+    """
+    w = outward * v[at]
+    settle = np.zeros(at.size, bool) if settle is None else np.asarray(settle, bool)
+    e = np.where(settle, 0.0, restitution)
+    c = -e * np.maximum(w, 0.0)
+    fixed = settle & (w == 0.0)
+    A = outward[:, None] * minv[np.ix_(at, at)] * outward[None, :]
+    lam = _contact_lcp(A, w, c, fixed, (w >= 0.0) | fixed)
+    v_new = v - minv[:, at] @ (outward * lam)
+    w_new = outward * v_new[at]
+    scale = 1e-12 * max(1.0, float(np.abs(w).max(initial=0.0)))
+    rebound = (lam > 0.0) & (c < 0.0)
+    exact = outward * c  # the rebounds' w⁺, exactly
+    if np.any(w_new > scale):  # a separating contact turned outward: the plastic pass over them all
+        lam2 = _contact_lcp(A, w_new, np.zeros(at.size), fixed, np.ones(at.size, bool))
+        v_new = v_new - minv[:, at] @ (outward * lam2)
+        w_new = outward * v_new[at]
+        rebound &= lam2 == 0.0
+        exact = v_new[at]  # the second pass moved the rebounds too
+    rest = fixed | (~rebound & (w_new >= -scale))
+    v_new[at] = np.where(rest, 0.0, np.where(rebound, exact, v_new[at]))
+    return v_new, rest
+
+
 @dataclass
 class PlantState:
     """Mutable integration state of one plant.
@@ -119,10 +214,17 @@ class Plant:
         there (the contact time located like a friction reversal) by an impulse that sets its
         velocity to −e·v and changes the others' consistently, Δq̇ = M⁻¹ e_j λ (so the kinetic
         energy falls by (1 − e²)/2 · v_j² / (M⁻¹)_jj, as a rigid contact with restitution e, the
-        way MuJoCo's limited joints act); a joint resting on its stop (v = 0) with the net force
-        pressing outward is held there (q̈_j = 0, like a stuck joint) and released when the force
-        turns inward. Needs ``friction=None`` for now; :func:`~adaptive_rb.simulate.simulate`
-        runs such a plant in its Python loop.
+        way MuJoCo's limited joints act). The joints already resting on their stops take part in
+        the same impact (:func:`stop_impulse`, Newton's law for several contacts): each is
+        pushed only as hard as needed to stay, or leaves its stop with the velocity the impulse
+        gives it. A joint resting on its stop (v = 0) with the net force pressing outward is held
+        there (q̈_j = 0, v = 0 exactly, like a stuck joint) and released when the force turns
+        inward. With 0 < e < 1 a pressed joint comes to rest after its bounces (an infinite
+        sequence of finite total length): the impact is made plastic once the bounces left would
+        all end within one plant step, so the joint rests about a step early (at most h/(1 − e))
+        and the energy never rises (:meth:`_impact`, Notes). Needs ``friction=None`` for now;
+        :func:`~adaptive_rb.simulate.simulate` runs such a plant in its Python loop (the compiled
+        loop, the batch and a drive with delay, current loop or transmission refuse stops).
     restitution : float
         e ∈ [0, 1] for ``joint_limits="stop"`` (0: inelastic).
     """
@@ -222,6 +324,8 @@ class Plant:
             return self.drive.initial_state(q0, v0)
         q0, v0 = np.array(q0, dtype=float), np.array(v0, dtype=float)
         stuck = (v0 == 0.0) if self._tustin else np.zeros(self.n_joints, bool)
+        if self._stops:  # at rest on a stop: held (released by the first step if the force pulls it off)
+            stuck = (v0 == 0.0) & ((q0 >= self._stop_hi) | (q0 <= self._stop_lo))
         z = np.zeros(self.n_joints) if self._lugre else None
         return PlantState(q0, v0, z, stuck, np.sign(v0))
 
@@ -332,14 +436,22 @@ class Plant:
     def _stop_step(self, state: PlantState, tau: np.ndarray, h: float, step_fn) -> PlantState:
         """:meth:`step` with hard stops (no friction): segments between the contacts inside the step.
 
-        ``state.stuck`` marks the joints resting on a stop. A contact is located by the shared
-        crossing search on the distance to the stop (:func:`~adaptive_rb._kernels.crossing_start`
-        with x = q − bound, ẋ = v), then resolved by :meth:`_impact`.
+        ``state.stuck`` marks the joints resting (held) on a stop, always with v = 0 there. A
+        contact is located by the shared crossing search on the distance to the stop
+        (:func:`~adaptive_rb._kernels.crossing_start` with x = q − bound, ẋ = v), then resolved by
+        :meth:`_impact` together with the held joints. A joint found past its stop at a segment's
+        end without a located contact (the event budget spent, or it left the stop it rested on
+        from v = 0) is put on it plastically (:meth:`_impact`'s ``unlocated``): the energy-safe rule.
+        A joint leaving its stop that would land again within the step gets a segment that ends
+        near its apex first, so that its landing is located in the next one.
         """
         model, data = self._model, self._data
         lo, hi = self._stop_lo, self._stop_hi
         budget = max_events(self.n_joints)
         E = np.empty(N_EVENT)
+        # a joint on its stop moving outward at the step start is hit there first
+        if np.any(((state.q >= hi) & (state.v > 0.0)) | ((state.q <= lo) & (state.v < 0.0))):
+            self._impact(state, tau=tau, h=h)
         remaining = h
         for event in range(budget + 1):
             held = state.stuck
@@ -355,21 +467,36 @@ class Plant:
                 held = held.copy()
                 held[held_idx[k]] = False
             state.stuck = held
-            if held.all():
+            if held.all():  # every joint held, each with v = 0 (the impact's invariant): nothing moves
                 return state
+            seg = remaining
+            leaving = ~held & (((state.q >= hi) & (state.v < 0.0)) | ((state.q <= lo) & (state.v > 0.0)))
+            if leaving.any() and event < budget:
+                # a joint leaving its stop while pressed back onto it: if it would land within the
+                # step, the segment ends near its apex, where it is off the stop, so that its landing,
+                # in the next segment, is located (a search needs the joint off the stop at the start)
+                a0, _ = self._held_derivative(held, tau)(state.q, state.v, None)
+                out = np.where(state.q >= hi, 1.0, -1.0)
+                alpha, speed = out * a0, -out * state.v
+                apex = np.where(leaving & (alpha > 0.0), speed / np.where(alpha > 0.0, alpha, 1.0), np.inf)
+                if 2.0 * apex.min() < remaining:
+                    seg = float(apex.min())
             deriv, last = recording(self._held_derivative(held, tau))
-            q, v, _ = step_fn(state.q, state.v, None, remaining, deriv)
+            q, v, _ = step_fn(state.q, state.v, None, seg, deriv)
             v = np.where(held, 0.0, v)
-            # distance to the stop being approached: x = q − bound, σ = −sign of the approach
-            toward_hi = state.v > 0.0
+            # distance to the stop being approached: x = q − bound, σ = −sign of the approach; the stop
+            # is the one the segment ends past (a joint rising off a stop may fall back onto it within
+            # the segment), else the one it moves toward
+            toward_hi = np.where(q >= hi, True, np.where(q <= lo, False, np.where(state.v != 0.0, state.v > 0.0,
+                                                                                   q > state.q)))
             bound = np.where(toward_hi, hi, lo)
             direction = np.where(toward_hi, -1.0, 1.0)
-            moving = ~held & np.isfinite(bound) & (state.v != 0.0)
+            moving = ~held & np.isfinite(bound) & ((state.v != 0.0) | (q != state.q))
             x0, x1 = state.q - np.where(moving, bound, 0.0), q - np.where(moving, bound, 0.0)
             t = -1.0
             if event < budget and np.any(moving & (direction * x1 <= 0.0)):
-                t = crossing_start(x0, x1, state.v, v, direction, ~moving, remaining, E)
-            s = remaining
+                t = crossing_start(x0, x1, state.v, v, direction, ~moving, seg, E)
+            s = seg
             contact = -1
             if t > 0.0:
                 while t > 0.0:
@@ -380,13 +507,16 @@ class Plant:
                 contact = int(E[E_JOINT])
             elif not np.any(moving & (direction * x1 <= 0.0)) and not np.any((q > hi) | (q < lo)):
                 state.q, state.v = q, v
-                return state
+                if seg == remaining:
+                    return state
+                remaining = remaining - seg  # the apex: on to the landing
+                continue
             # contact(s) at s: every joint at or past its stop is put on it and hit
             state.q, state.v = q, v
-            self._impact(state, contact, bool(toward_hi[contact]) if contact >= 0 else False)
-            remaining = remaining - s
-            if contact < 0 or remaining <= 0.0:
+            self._impact(state, contact, bool(toward_hi[contact]) if contact >= 0 else False, tau, h)
+            if (contact < 0 and seg == remaining) or remaining - s <= 0.0:
                 return state
+            remaining = remaining - s
         return state  # pragma: no cover
 
     def _held_derivative(self, held: np.ndarray, tau: np.ndarray):
@@ -401,29 +531,74 @@ class Plant:
             return a, None
         return deriv
 
-    def _impact(self, state: PlantState, contact: int = -1, upper: bool = False) -> None:
-        """Joints at or past a stop (and ``contact``, located on its ``upper`` or lower stop): q on
-        the stop, and moving outward, the impulse Δq̇ = M⁻¹ e_j λ that leaves q̇_j = −e·q̇_j (one
-        joint at a time); a joint left at rest there is held."""
+    def _impact(self, state: PlantState, contact: int = -1, upper: bool = False, tau: np.ndarray | None = None,
+                h: float = 0.0) -> None:
+        """Resolve the contacts of the joints at or past a stop (``contact``, located on its ``upper``
+        or lower stop, and the joints held there) by one simultaneous impulse (:func:`stop_impulse`).
+
+        The located contact rebounds with restitution e, and a held joint the impulse would pull
+        off its stop leaves it with the velocity the impulse gives it, unless the contact would
+        come back and settle within one step of length ``h`` under the net force ``tau`` (the
+        resting threshold below; ``h`` = 0: the bare impulse, no threshold); a
+        joint found strictly past its stop (contact not located) lands plastically. Afterwards
+        every contact joint either moves inward (released, ``stuck`` False) or rests on its stop
+        with v = 0 exactly (held): a held joint never keeps a velocity.
+
+        Notes
+        -----
+        Resting threshold: a contact leaving its stop at speed r (r = e·w⁻ after a rebound) with
+        an outward acceleration α > 0 (the net force pressing it on the stop, the resting joints
+        held) returns after 2r/α and, bouncing at r, e·r, e²·r, …, comes to rest after
+        2r / ((1 − e) α) in all, as an event-driven solution does. When that is ≤ h it is brought
+        to rest now (w⁺ = 0, :func:`stop_impulse`'s ``settle``): it rests at most h early, the
+        skipped bounces rising at most α h² (1 − e)² / 8 off the stop, and no energy is gained.
+        When a step's event budget runs out first (several bounces a step, e near 1), the next
+        landing is unlocated and plastic: at most h/(1 − e) early, bounces below α h²/8 skipped.
+        Measured on a pendulum pressed on its stop (1 ms, tests/test_stops.py): held from 0.697,
+        1.581, 4.883, 10.336 s against the event-driven 0.6972, 1.5811, 4.8842, 10.3389 s for
+        e = 0.2, 0.5, 0.8, 0.9.
+        Without it the bounces outnumber a step's event budget and an O(h) velocity and energy
+        error is left at every step end (1.6e-3 rad/s at 1 kHz on a pendulum pressed on its stop).
+        """
         lo, hi, e = self._stop_lo, self._stop_hi, self.restitution
+        tau = np.zeros(self.n_joints) if tau is None else tau
         q, v = state.q.copy(), state.v.copy()
         over, under = q >= hi, q <= lo
+        unlocated = (q > hi) | (q < lo)
         if contact >= 0:
             over[contact], under[contact] = upper, not upper
+            unlocated[contact] = False
         q = np.where(over, hi, np.where(under, lo, q))
-        hit = (over & (v > 0.0)) | (under & (v < 0.0))
-        if hit.any():
-            minv = pin.computeMinverse(self._model, self._data, q)
-            minv = np.triu(minv) + np.triu(minv, 1).T
-            for j in np.flatnonzero(hit):
-                vj = v[j]
-                if (over[j] and vj > 0.0) or (under[j] and vj < 0.0):
-                    v = v - (1.0 + e) * vj / minv[j, j] * minv[:, j]
-                    v[j] = -e * vj
-        rest = (over | under) & ((over & (v >= 0.0)) | (under & (v <= 0.0)))
-        v = np.where(rest, 0.0, v)
-        state.q, state.v = q, v
-        state.stuck = state.stuck | rest
+        at = np.flatnonzero(over | under)
+        if at.size == 0:
+            state.q = q
+            return
+        outward = np.where(over[at], 1.0, -1.0)
+        rest_e = np.where(unlocated[at], 0.0, e)
+        minv = pin.computeMinverse(self._model, self._data, q)
+        minv = np.triu(minv) + np.triu(minv, 1).T
+        v_new, rest = stop_impulse(minv, v, at, outward, rest_e)
+        settle = np.zeros(at.size, bool)
+        for _ in range(at.size if h > 0.0 else 0):
+            # the resting threshold: a contact leaving its stop at a speed it would come back from,
+            # bounces included, within one step comes to rest
+            w_out = outward * v_new[at]
+            leaving = ~rest & (w_out < 0.0) & (rest_e < 1.0)
+            if not leaving.any():
+                break
+            held_now = np.zeros(self.n_joints, bool)
+            held_now[at[rest]] = True
+            a, _ = constrained_acceleration(self._model, self._data, q, np.where(held_now, 0.0, v_new), tau,
+                                            np.flatnonzero(~held_now), np.flatnonzero(held_now))
+            alpha = outward * a[at]
+            new = leaving & ~settle & (alpha > 0.0) & (-2.0 * w_out <= (1.0 - rest_e) * alpha * h)
+            if not new.any():
+                break
+            settle |= new
+            v_new, rest = stop_impulse(minv, v, at, outward, rest_e, settle)
+        stuck = state.stuck.copy()
+        stuck[at] = rest
+        state.q, state.v, state.stuck = q, v_new, stuck
 
     def _tustin_step(self, state: PlantState, tau: np.ndarray, h: float, step_fn):
         """:meth:`step` with stick–slip: segments between the zero crossings inside the step."""
