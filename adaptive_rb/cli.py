@@ -13,22 +13,42 @@
 PRESET may also be any robot (an example-robot-data name or a URDF path): it then runs on the
 default preset that ``init`` writes (a plant and reference derived from the URDF, model-scaled gains).
 
-Tables and ``--json`` go to stdout; progress and notes go to stderr. Exit codes:
-0 success (a degraded run warns on stderr), 1 a failed check, a diverged run, or a
-degraded one with ``--strict``, 2 a usage error (unknown preset, controller or
-``--set`` key, bad value, an output path that cannot be written), with the message on
-stderr, 130 after Ctrl-C and 143 after SIGTERM (what had finished is written first).
+Tables and ``--json`` go to stdout; progress and notes go to stderr. Exit codes
+(docs/exit_codes.md), the first that applies:
+
+- 130 after Ctrl-C, 143 after SIGTERM (what had finished is written and printed first);
+- 141 stdout was closed (a broken pipe, e.g. ``| head``): the files were written first;
+- 74 an output file (``--save``, ``--csv``, ``--html``, ``--plot``, ``--pareto``) could not be
+  written after the run (a full disk, a file-size limit, a folder gone): the others are
+  written, the table or JSON printed, and the error named on stderr;
+- 2 a usage error (unknown preset, controller or ``--set`` key, bad value, an output path that
+  cannot be written, checked before the run), with the message on stderr;
+- 1 a failed check, a diverged run, a run whose controller raised an exception or called
+  ``sys.exit()`` (status "error"), or a degraded one with ``--strict``;
+- 0 success (a degraded run warns on stderr).
+
+Text from a file (joint, body and preset names, messages built from them) is printed through
+:func:`adaptive_rb._text.printable`: control characters escaped, one line each.
 """
 from __future__ import annotations
 
 import argparse
 import contextlib
 import json
+import os
 import sys
 import time
-from typing import Sequence
+import warnings
+from typing import Callable, Sequence
 
-__all__ = ["main", "build_parser"]
+from ._text import printable
+
+__all__ = ["main", "build_parser", "EXIT_WRITE", "EXIT_PIPE"]
+
+#: An output file could not be written after the run (sysexits.h EX_IOERR).
+EXIT_WRITE = 74
+#: stdout was closed before the table or JSON was printed (128 + SIGPIPE, as a shell reports it).
+EXIT_PIPE = 141
 
 
 class UsageError(Exception):
@@ -36,7 +56,49 @@ class UsageError(Exception):
 
 
 def _err(*args) -> None:
-    print(*args, file=sys.stderr, flush=True)
+    """A note or error on stderr, one line: text from files (names, messages) has its control
+    characters escaped (:func:`adaptive_rb._text.printable`)."""
+    print(*(printable(a) for a in args), file=sys.stderr, flush=True)
+
+
+class _Outputs:
+    """The files a command writes after its run: each is attempted, a failure is reported and
+    remembered, never fatal, so that the table or JSON is still printed.
+
+    ``report`` (option → ``{"path", "written", "error"}``) goes into the JSON as ``"outputs"``;
+    ``code`` is :data:`EXIT_WRITE` after a failed write; after Ctrl-C (or SIGTERM) inside a write
+    that file is not written (:mod:`adaptive_rb._atomic` leaves the old one), the remaining ones are
+    skipped and ``interrupted`` is set.
+    """
+
+    def __init__(self) -> None:
+        self.report: dict[str, dict] = {}
+        self.code = 0
+        self.interrupted = False
+
+    def write(self, option: str, path, fn: Callable[[], object]) -> bool:
+        """Call ``fn()`` (which writes ``path``); return whether it was written."""
+        entry = {"path": str(path), "written": False, "error": None}
+        self.report[option] = entry
+        if self.interrupted:
+            entry["error"] = "not attempted: interrupted"
+            return False
+        try:
+            fn()
+        except KeyboardInterrupt:
+            self.interrupted = True
+            entry["error"] = "interrupted while writing"
+            _err(f"interrupted while writing {option} {path}: not written (the remaining outputs are skipped)")
+            return False
+        except (OSError, ValueError) as exc:
+            self.code = EXIT_WRITE
+            entry["error"] = f"{type(exc).__name__}: {exc}"
+            _err(f"error: {option} {path} was not written ({type(exc).__name__}: {exc}); the results are still "
+                 f"printed")
+            return False
+        entry["written"] = True
+        _err(f"wrote {option} {path}")
+        return True
 
 
 # ----------------------------------------------------------------------- check
@@ -48,7 +110,7 @@ def _cmd_check(args) -> int:
     try:
         robot = load_robot(args.robot)
     except ModelError as exc:  # physically invalid numbers: a failed check, not a usage error
-        print(f"{args.robot}: physical consistency FAILED at load: {exc}")
+        print(printable(f"{args.robot}: physical consistency FAILED at load: {exc}"))
         return 1
     except (ValueError, FileNotFoundError, TypeError) as exc:
         raise UsageError(str(exc)) from None
@@ -56,7 +118,7 @@ def _cmd_check(args) -> int:
         raise UsageError(f"--samples must be >= 1; got {args.samples}")
     t0 = time.perf_counter()
     res = check_dynamics(robot, samples=args.samples, seed=args.seed)
-    print(f"{robot.name}: nv = {robot.nv}, {res.samples} random states (seed {args.seed}), "
+    print(f"{printable(robot.name)}: nv = {robot.nv}, {res.samples} random states (seed {args.seed}), "
           f"{time.perf_counter() - t0:.2f} s")
     rows = [("skew", "max|N + Nᵀ|, N = Ṁ − 2C", res.skew),
             ("power", "|q̇ᵀ (Ṁ − 2C) q̇|", res.power),
@@ -65,17 +127,17 @@ def _cmd_check(args) -> int:
     for key, what, val in rows:
         print(f"  {key:<10} {val:10.3e}   {what} (relative)")
     phys = check_physical(robot, samples=args.samples, seed=args.seed)
-    massless = f"; massless: {', '.join(phys.massless)}" if phys.massless else ""
+    massless = f"; massless: {printable(', '.join(phys.massless))}" if phys.massless else ""
     print(f"  {'mass':<10} {phys.min_mass:10.3e}   smallest of {phys.bodies} moving bodies, kg (must be >= 0"
           f"{massless})")
     print(f"  {'inertia':<10} {'ok' if not phys.inertia else 'FAILED':>10}   positive semidefinite, triangle "
           f"inequality, at every body")
     for msg in phys.inertia:
-        print(f"    {msg}")
+        print(f"    {printable(msg)}")
     print(f"  {'M(q)':<10} {phys.mass_matrix_eig:10.3e}   smallest eigenvalue of D^-1/2 M D^-1/2 "
           f"(must be > {MASS_MATRIX_EIGEN_FLOOR:.0e})")
     if phys.mass_matrix:
-        print(f"    {phys.mass_matrix}")
+        print(f"    {printable(phys.mass_matrix)}")
     ok = res.ok and phys.ok
     print(f"worst residual {res.worst:.3e}, tolerance {res.tolerance:.0e}, physical consistency "
           f"{'ok' if phys.ok else 'FAILED'}: {'ok' if ok else 'FAILED'}")
@@ -91,9 +153,9 @@ def _cmd_robots(args) -> int:
     for name in preset_names():
         try:
             p = load_preset(name)
-            print(f"  {name:<14} n = {p.n_joints:<2} {p.description}")
+            print(f"  {printable(name):<14} n = {p.n_joints:<2} {printable(p.description)}")
         except Exception as exc:  # a broken preset must not hide the others
-            print(f"  {name:<14} cannot load: {exc}")
+            print(f"  {printable(name):<14} cannot load: {printable(exc)}")
     from example_robot_data import robots_loader
 
     loaders = robots_loader.ROBOTS
@@ -110,7 +172,7 @@ def _cmd_robots(args) -> int:
                 r = load_example_robot(name)
                 print(f"  {name:<26} n = {r.nv}")
             except Exception as exc:
-                print(f"  {name:<26} does not load: {str(exc).splitlines()[0][:100]}")
+                print(f"  {name:<26} does not load: {printable(str(exc).splitlines()[0][:100])}")
         _err(f"(loaded {len(fixed)} robots in {time.perf_counter() - t0:.1f} s; --no-load lists them by flag)")
     print("example-robot-data, floating base (load with lock_joints=['root_joint']):")
     print("  " + ", ".join(floating))
@@ -166,14 +228,18 @@ def _warn_unhealthy(outcomes) -> None:
             _err(f"warning: {name} is degraded: " + "; ".join(o.reasons))
 
 
-def _exit_code(statuses, strict: bool) -> int:
+def _exit_code(statuses, strict: bool, write: int = 0) -> int:
     """0 healthy (or degraded without --strict), 1 a diverged, failed or (with --strict) degraded run,
-    128 + the signal number when interrupted (130 for Ctrl-C, 143 for SIGTERM)."""
+    ``write`` (:data:`EXIT_WRITE`) when an output could not be written, 128 + the signal number when
+    interrupted (130 for Ctrl-C, 143 for SIGTERM); an interruption first, then a failed write, then
+    the runs."""
     from ._interrupt import exit_code, terminated
 
     statuses = list(statuses)
     if "interrupted" in statuses or terminated():
         return exit_code()
+    if write:
+        return write
     bad = {"diverged", "error"} | ({"degraded"} if strict else set())
     return 1 if any(s in bad for s in statuses) else 0
 
@@ -196,36 +262,43 @@ def _cmd_run(args) -> int:
     comp = Comparison(preset, {name: outcome}, list(args.set or ()))
     res = outcome.result
     transient = outcome.metrics["transient"] if outcome.metrics else preset.simulation["transient"]
-    if args.save:
-        res.save(args.save)
-        _err(f"saved the log to {args.save}")
-    if args.csv:
-        res.to_csv(args.csv)
-        _err(f"wrote {args.csv}")
-    if args.plot:
-        from .plots import plot_run
-
+    out = _Outputs()
+    if res.n_steps == 0 and (args.save or args.csv or args.plot or args.html):
+        _err("the run logged no step: no file is written")
+    elif args.save or args.csv or args.plot or args.html:
         from .experiments import joint_units
 
-        plot_run(res, args.plot, plant=outcome.plant, transient=transient, units=joint_units(preset.build_robot()))
-        _err(f"wrote {args.plot}")
-    if args.html or args.meshcat:
+        if args.save:
+            out.write("--save", args.save, lambda: res.save(args.save))
+        if args.csv:
+            out.write("--csv", args.csv, lambda: res.to_csv(args.csv))
+        if args.plot:
+            from .plots import plot_run
+
+            out.write("--plot", args.plot, lambda: plot_run(res, args.plot, plant=outcome.plant, transient=transient,
+                                                            units=joint_units(preset.build_robot())))
+        if args.html:
+            from . import visualize
+
+            out.write("--html", args.html,
+                      lambda: visualize.export_html(res, preset.build_robot(), args.html, transient=transient))
+    if args.json:
+        _emit_json({**comp.to_dict("run"), "outputs": out.report})
+    else:
+        print(format_table(comp))
+    if out.interrupted:
+        from ._interrupt import exit_code
+
+        return exit_code()
+    if args.meshcat:
         from . import visualize
 
         robot = preset.build_robot()
-        if args.html:
-            visualize.export_html(res, robot, args.html, transient=transient)
-            _err(f"wrote {args.html}")
-    if args.json:
-        _emit_json(comp.to_dict("run"))
-    else:
-        print(format_table(comp))
-    if args.meshcat:
         with contextlib.redirect_stdout(sys.stderr):
             replay = visualize.live(res, robot)
         _err(f"meshcat: {replay.url} (Ctrl-C to quit)")
         replay.serve_forever()
-    return _exit_code([outcome.status], args.strict)
+    return _exit_code([outcome.status], args.strict, out.code)
 
 
 def _first_controller(preset) -> str:
@@ -278,6 +351,7 @@ def _cmd_compare(args) -> int:
          + (f", each first tuned to {args.budget or 'the least error'} ({args.trials} trials, nominal + "
             f"{args.plants} plants, {args.tune_duration:g} s runs)" if args.fair else ""))
     report = None
+    out = _Outputs()
     try:
         if args.fair:
             from .tuning import fair_compare
@@ -300,8 +374,8 @@ def _cmd_compare(args) -> int:
             from .plots import save_figure
             from .tuning import plot_pareto
 
-            save_figure(plot_pareto(report, units=joint_units(preset.build_robot())), args.pareto, what="--pareto")
-            _err(f"wrote {args.pareto}")
+            out.write("--pareto", args.pareto, lambda: save_figure(
+                plot_pareto(report, units=joint_units(preset.build_robot())), args.pareto, what="--pareto"))
     _warn_unhealthy(comp.outcomes)
     if comp.not_run:
         _err(f"interrupted: not run: {', '.join(comp.not_run)}")
@@ -311,18 +385,23 @@ def _cmd_compare(args) -> int:
         from .experiments import PAPER_RESULTS, joint_units
 
         paper = PAPER_RESULTS.get(preset.name, {}).get("rms_error")
-        plot_comparison({n: o.result for n, o in comp.outcomes.items()}, args.plot,
-                        transient=preset.simulation["transient"], units=joint_units(preset.build_robot()),
-                        title=f"{preset.name}: every controller on the same plant and reference", paper=paper)
-        _err(f"wrote {args.plot}")
+        logged = {n: o.result for n, o in comp.outcomes.items() if o.result.n_steps}
+        out.write("--plot", args.plot, lambda: plot_comparison(
+            logged, args.plot, transient=preset.simulation["transient"], units=joint_units(preset.build_robot()),
+            title=f"{printable(preset.name)}: every controller on the same plant and reference", paper=paper))
     if args.json:
         payload = comp.to_dict("compare")
         if report is not None:
             payload["fair"] = {name: r.summary() for name, r in report.items()}
+        payload["outputs"] = out.report
         _emit_json(payload)
     else:
         print(format_table(comp))
-    return _exit_code([o.status for o in comp.outcomes.values()], args.strict)
+    if out.interrupted:
+        from ._interrupt import exit_code
+
+        return exit_code()
+    return _exit_code([o.status for o in comp.outcomes.values()], args.strict, out.code)
 
 
 # ------------------------------------------------------------------------ init
@@ -449,15 +528,44 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    show = warnings.showwarning
+    warnings.showwarning = _show_warning
     with terminate_as_interrupt():
         try:
-            return int(args.func(args) or 0)
+            code = int(args.func(args) or 0)
+            sys.stdout.flush()  # a closed pipe shows here, not at exit
+            return code
         except UsageError as exc:
             _err(f"adaptive-rb {args.command}: error: {exc}")
             return 2
         except KeyboardInterrupt:
             _err("interrupted")
             return exit_code()
+        except BrokenPipeError:
+            _silence_stdout()
+            _err(f"adaptive-rb {args.command}: stdout was closed (broken pipe); the files were written before it")
+            return EXIT_PIPE
+        finally:
+            warnings.showwarning = show
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """Python's warning display with the message's control characters escaped (names from files)."""
+    stream = sys.stderr if file is None else file
+    try:
+        stream.write(warnings.formatwarning(printable(message), category, filename, lineno, line))
+    except OSError:
+        pass
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush does not fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -21,6 +21,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from ._text import printable
 from .controllers import CONTROLLER_NAMES
 from .log import SimResult
 from .metrics import degradations, summarize
@@ -91,6 +92,10 @@ JSON_SCHEMA = """\
       "gains_in_use": {KEY: value} | null, # the SI gains that ran (the preset's table, or the model-scaled
                                       # values where it leaves them to the model; flat keys, arrays as
                                       # lists, inf as null); null for a user controller without them
+      "failure": null | {"t": s, "joint": int | null, "joint_name": str | null, "kind": str},
+                                      # where a "diverged" or "error" run stopped: the time, the joint
+                                      # (null when the failure names none, e.g. an exception in the
+                                      # controller) and the kind ("diverged" or the exception's type)
       "transient": s,                 # the transient actually used (0 if a diverged run ended before it)
       "steps": int,                   # control steps logged
       "wall_time": s
@@ -105,7 +110,9 @@ JSON_SCHEMA = """\
 Every figure that is undefined (a 0/0 ratio, a non-finite value) is null.
 
 A diverged run keeps its partial metrics (over the steps logged before it
-diverged) with status "diverged"; a run with no logged step has null metrics.
+diverged) with status "diverged"; so does a run whose controller (or reference, or
+disturbance) raised an exception or called sys.exit(), with status "error"; a run with
+no logged step has null metrics.
 """
 
 
@@ -131,6 +138,9 @@ class RunOutcome:
         The plant it ran on.
     reasons : list of str
         Why a finished run is "degraded" (:func:`adaptive_rb.metrics.degradations`).
+    failure : dict or None
+        Where a "diverged" or "error" run stopped: ``{"t": s, "joint": int or None, "joint_name":
+        str or None, "kind": "diverged" or the exception's type name}``.
     """
 
     controller: str
@@ -141,6 +151,7 @@ class RunOutcome:
     wall_time: float = 0.0
     plant: Any = field(default=None, repr=False)
     reasons: list[str] = field(default_factory=list)
+    failure: dict | None = None
 
 
 @dataclass
@@ -179,7 +190,7 @@ class Comparison:
                 **{k: m.get(k) for k in ("rms_error", "max_error", "control_effort", "chattering",
                                          "funnel_violations", "transient", "steps")},
                 "rms_ratio": ratios[name], "wall_time": o.wall_time, "reasons": list(o.reasons),
-                "gains_in_use": o.result.meta.get("gains_in_use"),
+                "gains_in_use": o.result.meta.get("gains_in_use"), "failure": o.failure,
             }
             if o.metrics is None:
                 ctrls[name]["steps"] = o.result.n_steps
@@ -309,16 +320,31 @@ def run_controller(preset: Preset, name: str, progress: bool | None = None) -> R
     """Simulate controller ``name`` with the preset's gains, plant, reference and settings.
 
     A divergence is not raised: the outcome has status "diverged" and metrics over
-    the logged steps (after the transient when the run got past it, else from t = 0).
+    the logged steps (after the transient when the run got past it, else from t = 0). Nor is an
+    exception that user code (the controller's ``reset`` or ``update``, the reference, the
+    disturbance) raised during the run, ``SystemExit`` included: the outcome has status "error",
+    the partial log and its metrics, and ``failure`` says when. An error before the run (a bad gain
+    or setting) is raised.
     """
     sim = preset.simulation
     plant = preset.build_plant()
     t0 = time.perf_counter()
     message = ""
+    failure = None
     try:
         res = preset.simulate(name, plant=plant, progress=progress)
     except SimulationDiverged as exc:
         res, message = exc.result, str(exc)
+        joint = exc.joint if exc.joint >= 0 else None
+        failure = {"t": float(exc.t), "joint": joint, "kind": "diverged",
+                   "joint_name": None if joint is None else str(plant.robot.joint_names[joint])}
+    except Exception as exc:  # raised inside the run: it carries the log so far (simulate's keep_log)
+        res = getattr(exc, "result", None)
+        if not isinstance(res, SimResult):
+            raise
+        message = res.meta.get("message") or f"{type(exc).__name__}: {exc}"
+        failure = {"t": res.n_steps * float(sim["control_dt"]), "joint": None, "joint_name": None,
+                   "kind": type(exc).__name__}
     wall = time.perf_counter() - t0
     status = res.status
     message = message or res.meta.get("message", "")
@@ -329,7 +355,7 @@ def run_controller(preset: Preset, name: str, progress: bool | None = None) -> R
         reasons = degradations(res, metrics["transient"], saturation=sat, effort=plant.robot.limits.effort)
         if reasons:
             status, message = "degraded", "; ".join(reasons)
-    return RunOutcome(name, res, metrics, status, message, wall, plant, reasons)
+    return RunOutcome(name, res, metrics, status, message, wall, plant, reasons, failure)
 
 
 def _metrics(res: SimResult, transient: float) -> dict | None:
@@ -385,7 +411,9 @@ def format_table(comparison: Comparison) -> str:
     Columns: RMS in SI and in mm/mrad, max error in mm/mrad, RMS ratio to the
     adaptive controller, control effort (RMS of u), chattering (total variation of
     u per second), steps outside the funnel, and for the paper's two experiments
-    the paper's RMS and ratio beside ours.
+    the paper's RMS and ratio beside ours. Every name and message from a file (joint names,
+    the preset's name, a failure's text) is shown through :func:`adaptive_rb._text.printable`:
+    one line each, control characters escaped.
     """
     p = comparison.preset
     robot = p.build_robot()
@@ -402,7 +430,7 @@ def format_table(comparison: Comparison) -> str:
         m = o.metrics
         for j, jname in enumerate(robot.joint_names):
             u = units[j]
-            row = [name if j == 0 else "", jname]
+            row = [printable(name) if j == 0 else "", printable(jname)]
             if m is None:
                 row += ["—"] * 7
             else:
@@ -421,7 +449,7 @@ def format_table(comparison: Comparison) -> str:
     widths = [max(len(r[c]) for r in rows) for c in range(len(head))]
     used = sorted({o.metrics["transient"] for o in comparison.outcomes.values() if o.metrics})
     window = ", ".join(f"{t:g}" for t in used) if used else f"{sim['transient']:g}"
-    lines = [f"{p.name}: tracking error for t >= {window} s of {sim['duration']:g} s "
+    lines = [f"{printable(p.name)}: tracking error for t >= {window} s of {sim['duration']:g} s "
              f"(T = {1e3 * sim['control_dt']:g} ms); ratio = RMS / RMS of '{REFERENCE_CONTROLLER}'"]
     for i, r in enumerate(rows):
         lines.append("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
@@ -431,7 +459,7 @@ def format_table(comparison: Comparison) -> str:
         lines.append(f"paper: {paper['source']}")
     for name, o in comparison.outcomes.items():
         if o.status != "ok":
-            lines.append(f"{name}: {o.status}: {o.message}")
+            lines.append(printable(f"{name}: {o.status}: {o.message}"))
     if comparison.not_run:
-        lines.append(f"interrupted: not run: {', '.join(comparison.not_run)}")
+        lines.append(printable(f"interrupted: not run: {', '.join(comparison.not_run)}"))
     return "\n".join(lines)

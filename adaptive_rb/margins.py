@@ -363,7 +363,11 @@ def add_subparser(subparsers) -> Any:
 
 
 def main(args) -> int:
-    """Entry point of ``adaptive-rb margins``: 0 ok, 2 a usage error."""
+    """Entry point of ``adaptive-rb margins``: 0 ok, 2 a usage error, 74 when ``--plot`` could not be written
+    (the table or JSON is still printed)."""
+    from ._text import printable
+    from .cli import _Outputs
+
     try:
         if args.plot:
             from ._atomic import check_output_path
@@ -375,13 +379,17 @@ def main(args) -> int:
                         workers=args.workers,
                         progress=lambda c: print(f"margins: {c} done", file=sys.stderr, flush=True))
     except (ValueError, FileNotFoundError) as exc:
-        print(f"adaptive-rb margins: error: {exc}", file=sys.stderr)
+        print(printable(f"adaptive-rb margins: error: {exc}"), file=sys.stderr)
         return 2
-    if args.plot:
-        plot_margins(study, args.plot)
+    out = _Outputs()
+    if args.plot and out.write("--plot", args.plot, lambda: plot_margins(study, args.plot)):
         study["plot"] = str(args.plot)
     if args.json:
         print(json.dumps(study))
     else:
         print(table(study))
-    return 0
+    if out.interrupted:
+        from ._interrupt import exit_code
+
+        return exit_code()
+    return out.code

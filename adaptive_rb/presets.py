@@ -603,7 +603,7 @@ class Preset:
         """
         from .simulate import simulate
 
-        from .simulate import SimulationDiverged
+        from .log import SimResult
 
         sim = self.simulation
         plant = plant if plant is not None else self.build_plant()
@@ -618,8 +618,9 @@ class Preset:
                            control_dt=sim["control_dt"], substeps=sim["substeps"], integrator=sim["integrator"],
                            q0=sim.get("q0"), v0=sim.get("v0"), progress=progress, controller_name=controller,
                            compiled=compiled)
-        except SimulationDiverged as exc:
-            exc.result.meta.update(config)
+        except Exception as exc:  # a divergence or an error of user code carries the log so far: and its config
+            if isinstance(getattr(exc, "result", None), SimResult):
+                exc.result.meta.update(config)
             raise
         res.meta.update(config)  # the full configuration travels with the log (and its .npz)
         return res

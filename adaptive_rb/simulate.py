@@ -9,6 +9,7 @@ import pinocchio as pin
 
 from . import _kernels
 from . import nonlinearities as _nl
+from ._text import printable
 from ._validate import positive_scalar, state_vector
 from .integrators import INTEGRATORS
 from .log import SimResult
@@ -16,7 +17,7 @@ from .nonlinearities import Disturbance, LuGreFriction
 from .plant import Plant, PlantState
 from .reference import Reference, Trajectory
 
-__all__ = ["simulate", "SimulationDiverged", "compiled_loop_applies"]
+__all__ = ["simulate", "SimulationDiverged", "ExitInsideRun", "compiled_loop_applies", "command_array"]
 
 
 class SimulationDiverged(RuntimeError):
@@ -33,6 +34,45 @@ class SimulationDiverged(RuntimeError):
     def __init__(self, message: str, result: SimResult, t: float, joint: int):
         super().__init__(message)
         self.result, self.t, self.joint = result, t, joint
+
+
+class ExitInsideRun(RuntimeError):
+    """``SystemExit`` raised by user code (controller, reference, disturbance) during a run.
+
+    A run is not a process: ``sys.exit()`` inside ``update`` ends the run as a failure (status
+    "error", the log so far on ``.result``), never the program with exit status 0 and no output.
+    The original ``SystemExit`` is the ``__cause__``.
+    """
+
+
+#: dtype kinds a command may have: real numbers (float, signed and unsigned int). Complex, str,
+#: bytes, bool, object, datetime and structured commands are refused by name.
+COMMAND_KINDS = "fiu"
+
+
+def command_array(u, t: float, owner: str = "controller") -> np.ndarray:
+    """``u`` as a float64 array, or TypeError naming its dtype unless it holds real numbers.
+
+    Parameters
+    ----------
+    u : array_like
+        What ``update`` returned.
+    t : float
+        s, for the message.
+    owner : str
+        Who returned it, for the message.
+
+    Raises
+    ------
+    TypeError
+        ``u``'s dtype kind is not one of :data:`COMMAND_KINDS` (``np.asarray(u, dtype=float)`` would
+        drop an imaginary part with a warning, or parse strings, silently).
+    """
+    a = np.asarray(u)
+    if a.dtype.kind not in COMMAND_KINDS:
+        raise TypeError(f"{owner} returned a command of dtype {a.dtype} at t = {t:.6g} s; a command must hold "
+                        f"real numbers (float or int), got {np.array2string(a.ravel()[:4], threshold=4)}")
+    return np.asarray(a, dtype=float)
 
 
 def divergence_bounds(robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -135,7 +175,6 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
     ref0 = reference(0.0)
     q = state_vector("q0", ref0.q if q0 is None else q0, n, robot=plant.robot.name).copy()
     v = state_vector("v0", np.zeros(n) if v0 is None else v0, n, robot=plant.robot.name).copy()
-    controller.reset()
     run = _Run(plant, controller, reference, int(round(duration / control_dt)), control_dt, substeps, integrator,
                {"robot": plant.robot.name, "joint_names": plant.robot.joint_names, "control_dt": control_dt,
                 "substeps": substeps, "integrator": integrator, "duration": duration,
@@ -145,7 +184,7 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
     if progress:
         from tqdm import tqdm
 
-        run.bar = tqdm(total=run.N, unit="step", desc=f"{plant.robot.name}", leave=False, file=sys.stderr)
+        run.bar = tqdm(total=run.N, unit="step", desc=printable(plant.robot.name), leave=False, file=sys.stderr)
     return run.drive(run.compiled_loop if compiled else run.python_loop, plant.initial_state(q, v))
 
 
@@ -285,12 +324,19 @@ class _Run:
     # ------------------------------------------------------------ loops
     def drive(self, loop, state: PlantState) -> SimResult:
         """Run ``loop(state)`` (which sets ``self.k`` at each step) and return the log, also after Ctrl-C;
-        an error from user code carries the log so far."""
+        an error from user code (``reset()`` included) carries the log so far, and so does a
+        ``SystemExit``, raised again as :class:`ExitInsideRun`."""
         self.k = 0
         try:
+            self.controller.reset()
             loop(state)
         except KeyboardInterrupt:
             return self.interrupted(self.k)
+        except SystemExit as exit_:
+            exc = ExitInsideRun(f"SystemExit({exit_.code!r}) raised inside the run (by the controller, the "
+                                f"reference or the disturbance); a run that calls sys.exit() failed")
+            self.keep_log(exc, self.k)
+            raise exc from exit_
         except Exception as exc:
             self.keep_log(exc, self.k)
             raise
@@ -352,9 +398,12 @@ class _Run:
                 if vel_noise:
                     vm = vm + sensor.velocity_noise * rng.standard_normal(n)
             # ---------------------------------------------------- control
-            u = update(t, qm, vm, ref)
+            # fresh copies: a controller that edits its inputs changes neither the plant nor the log
+            u = update(t, np.array(qm, dtype=float), np.array(vm, dtype=float),
+                       Reference(np.array(ref.q, dtype=float), np.array(ref.v, dtype=float),
+                                 np.array(ref.a, dtype=float)))
             if type(u) is not np.ndarray or u.dtype != np.float64:
-                u = np.asarray(u, dtype=float)
+                u = command_array(u, t)
             if u.shape != (n,) or not np.isfinite(u).all():
                 self.bad_command(u, t, k)
             tau_applied = actuate(u)
@@ -458,14 +507,13 @@ class _Run:
         for k, (qm, vm, qd, vd, ad) in enumerate(zip(log_qm, log_vm, log_qd, log_vd, log_ad)):
             self.k = k
             t = k * control_dt
-            if presampled:
-                ref = new(Reference, (qd, vd, ad))
-            else:
+            if not presampled:
                 ref = reference(t)
                 qd[:], vd[:], ad[:] = ref.q, ref.v, ref.a
-            u = update(t, qm, vm, ref)
+            # fresh copies of the log's rows: a controller that edits its inputs cannot change the log
+            u = update(t, qm.copy(), vm.copy(), new(Reference, (qd.copy(), vd.copy(), ad.copy())))
             if type(u) is not np.ndarray or u.dtype != f8 or not u.flags.c_contiguous:
-                u = np.asarray(u, dtype=float)
+                u = command_array(u, t)
                 if u.ndim:  # the kernels' entry points take C-contiguous vectors (a 0-d u is refused below)
                     u = np.ascontiguousarray(u)
             if u.shape != (n,):

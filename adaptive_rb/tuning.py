@@ -777,8 +777,13 @@ def _cached_tune(p: Preset, controller: str, budget: Budget | None, cache_dir: P
     if path is not None:
         from ._atomic import write_json
 
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_json(path, result.to_dict(), what="tuning cache entry", allow_nan=False)
+        try:  # the cache only saves time: a result it cannot keep is still returned
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_json(path, result.to_dict(), what="tuning cache entry", allow_nan=False)
+        except (OSError, ValueError) as exc:
+            warnings.warn(f"tuning cache: the entry {path} was not written ({type(exc).__name__}: {exc}); the "
+                          f"tuned gains are used all the same and are tuned again next time", RuntimeWarning,
+                          stacklevel=2)
     return result
 
 
@@ -946,7 +951,12 @@ def _arguments(p) -> None:
 
 def main(args) -> int:
     """Entry point of ``adaptive-rb tune``: 0 when the best is feasible, 1 when no trial met the budget, 2 a usage
-    error, 128 + the signal number after Ctrl-C or SIGTERM."""
+    error, 74 when ``-o`` could not be written (the summary is still printed), 128 + the signal number after
+    Ctrl-C or SIGTERM."""
+    from ._atomic import write_text
+    from ._text import printable
+    from .cli import _Outputs
+
     try:
         if args.output:
             from ._atomic import check_output_path
@@ -957,20 +967,20 @@ def main(args) -> int:
                       plants=args.plants, perturb=args.perturb, seed=args.seed, duration=args.duration,
                       transient=args.transient, progress=True)
     except (ValueError, FileNotFoundError) as exc:
-        print(f"adaptive-rb tune: error: {exc}", file=sys.stderr)
+        print(printable(f"adaptive-rb tune: error: {exc}"), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         from ._interrupt import exit_code
 
         print("adaptive-rb tune: interrupted", file=sys.stderr)
         return exit_code()
-    if args.output:
-        from ._atomic import write_text
-
-        write_text(args.output, result.to_toml(), what="-o")
+    out = _Outputs()
+    if args.output and out.write("-o", args.output, lambda: write_text(args.output, result.to_toml(), what="-o")):
+        pass
     summary = result.summary()
-    if args.output:
+    if args.output and out.report["-o"]["written"]:
         summary["output"] = str(args.output)
+    summary["outputs"] = out.report
     if args.json:
         json.dump(summary, sys.stdout, allow_nan=False)
         sys.stdout.write("\n")
@@ -981,9 +991,13 @@ def main(args) -> int:
         print(f"  worst RMS {b.score:.4g} per joint {[f'{x:.4g}' for x in summary['rms_error_worst'] or []]}")
         print(f"  {result.achieved_text()}")
         print("  " + result.to_toml().split("\n[", 1)[-1].replace("\n", "\n  ").join(["[", ""]))
-        if args.output:
+        if args.output and out.report["-o"]["written"]:
             print(f"  written: {args.output}")
-    return 0 if result.status != "infeasible" else 1
+    if out.interrupted:
+        from ._interrupt import exit_code
+
+        return exit_code()
+    return out.code or (0 if result.status != "infeasible" else 1)
 
 
 if __name__ == "__main__":  # pragma: no cover

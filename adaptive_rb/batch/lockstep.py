@@ -12,7 +12,8 @@ import numpy as np
 
 from .. import nonlinearities as _nl
 from .._validate import positive_scalar
-from ..simulate import divergence_bounds, step_settings
+from ..reference import Reference
+from ..simulate import command_array, divergence_bounds, step_settings
 from .dynamics import BatchDynamics
 from .plants import BatchPlant
 from .result import BatchResult
@@ -39,6 +40,15 @@ def _outside_counts(ctrls, slices, B: int, n: int) -> np.ndarray:
         if cnt is not None:
             out[sl] = np.broadcast_to(cnt, (sl.stop - sl.start, n))
     return out
+
+
+def _fresh(ref: Reference) -> Reference:
+    """A copy of ``ref`` whose arrays the controller may edit."""
+    return Reference(np.array(ref.q, dtype=float), np.array(ref.v, dtype=float), np.array(ref.a, dtype=float))
+
+
+def _owner(i: int, controller) -> str:
+    return f"simulate_batch: controller {i} ({type(controller).__name__})"
 
 
 def _bad_shape(i: int, controller, shape: tuple, runs: int, n: int, t: float):
@@ -201,14 +211,16 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
             if t >= transient and count_start is None:
                 count_start = _outside_counts(ctrls, slices, B, n)
             # ---------------------------------------------------- control
+            # each controller gets fresh copies: one that edits its inputs changes neither the plants,
+            # nor the metrics, nor another group's inputs
             if len(ctrls) == 1:
-                u = np.asarray(ctrls[0].update(t, qm, vm, ref), dtype=float)
+                u = command_array(ctrls[0].update(t, qm.copy(), vm.copy(), _fresh(ref)), t, _owner(0, ctrls[0]))
                 if u.shape != (B, n):
                     _bad_shape(0, ctrls[0], u.shape, B, n, t)
             else:
                 u = np.empty((B, n))
                 for i, (c, sl) in enumerate(zip(ctrls, slices)):
-                    u_c = np.asarray(c.update(t, qm[sl], vm[sl], ref), dtype=float)
+                    u_c = command_array(c.update(t, qm[sl].copy(), vm[sl].copy(), _fresh(ref)), t, _owner(i, c))
                     if u_c.shape != (sl.stop - sl.start, n):  # never broadcast one command over a group
                         _bad_shape(i, c, u_c.shape, sl.stop - sl.start, n, t)
                     u[sl] = u_c

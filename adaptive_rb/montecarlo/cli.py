@@ -42,9 +42,14 @@ def _arguments(p) -> None:
 def main(args) -> int:
     """Entry point of ``adaptive-rb montecarlo``; returns the exit status.
 
-    0 when no plant diverged, 1 when one did, 2 a usage error, 128 + the signal number after
-    Ctrl-C or SIGTERM (the plants finished by then are reported).
+    0 when no plant diverged, 1 when one did, 2 a usage error, 74 when ``--plot`` could not be
+    written (the report is still printed), 128 + the signal number after Ctrl-C or SIGTERM (the
+    plants finished by then are reported; a second Ctrl-C while they are reported is noted, not
+    obeyed: :func:`adaptive_rb._interrupt.defer_further`).
     """
+    from .._text import printable
+    from ..cli import _Outputs
+
     try:
         if args.plot:
             from .._atomic import check_output_path
@@ -59,17 +64,18 @@ def main(args) -> int:
                           progress=lambda done, total: print(f"montecarlo: chunk {done}/{total} finished",
                                                              file=sys.stderr, flush=True))
     except (ValueError, FileNotFoundError) as exc:
-        print(f"adaptive-rb montecarlo: error: {exc}", file=sys.stderr)
+        print(printable(f"adaptive-rb montecarlo: error: {exc}"), file=sys.stderr)
         return 2
     from .._interrupt import exit_code
 
     summary = study.summary()
     s = study.settings
-    if args.plot and s["runs_completed"]:
-        plot_study(study, args.plot)
+    out = _Outputs()
+    if args.plot and s["runs_completed"] and out.write("--plot", args.plot, lambda: plot_study(study, args.plot)):
         summary["plot"] = str(args.plot)
+    summary["outputs"] = out.report
     diverged = sum(st["failures"]["diverged"] for st in study.stats.values())
-    code = exit_code() if s["interrupted"] else (1 if diverged else 0)
+    code = exit_code() if s["interrupted"] or out.interrupted else (out.code or (1 if diverged else 0))
     if s["interrupted"]:
         print(f"adaptive-rb montecarlo: interrupted: {s['runs_completed']} of {s['runs']} plants finished; "
               f"reporting those", file=sys.stderr)
@@ -79,16 +85,16 @@ def main(args) -> int:
         json.dump(_jsonable(summary), sys.stdout, allow_nan=False)
         sys.stdout.write("\n")
         return code
-    print(f"{study.preset}: {s['runs_completed']} plants (perturb {study.draws.perturb:g}, seed {s['seed']}), "
-          f"{s['duration']:g} s, {s['integrator']}; RMS error per joint ({', '.join(study.joint_names)})")
+    print(f"{printable(study.preset)}: {s['runs_completed']} plants (perturb {study.draws.perturb:g}, seed {s['seed']}), "
+          f"{s['duration']:g} s, {s['integrator']}; RMS error per joint ({printable(', '.join(study.joint_names))})")
     fmt = lambda xs: "[" + ", ".join("   n/a  " if x is None else f"{x:.3e}" for x in xs) + "]"  # noqa: E731
     for name, st in study.stats.items():
         f = st["failures"]
-        print(f"  {name:<18} median {fmt(st['rms_median'])}  p95 {fmt(st['rms_p95'])}  worst {fmt(st['rms_worst'])}"
+        print(f"  {printable(name):<18} median {fmt(st['rms_median'])}  p95 {fmt(st['rms_p95'])}  worst {fmt(st['rms_worst'])}"
               f"  failures {f['total']} (diverged {f['diverged']}, left the funnel {f['left_funnel']})")
         for f in st["failed_plants"]:
             when = "" if f["time"] is None else f" at t = {f['time']:.6g} s"
-            print(f"    plant {f['plant']}: {f['kind']}{when}: {f['message']}")
+            print(f"    plant {f['plant']}: {f['kind']}{when}: {printable(f['message'])}")
     if "plot" in summary:
         print(f"  plot: {summary['plot']}")
     return code

@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
+from .._interrupt import defer_further
+
 if TYPE_CHECKING:
     from ..presets import Preset
     from .draws import PlantDraws
@@ -87,6 +89,7 @@ def execute(tasks: list[dict], scheduler: str | None, workers: int | None,
                 if progress is not None:
                     progress(len(results), len(tasks))
         except KeyboardInterrupt:
+            defer_further()  # a second Ctrl-C must not cut the report of what finished short
             return results, True
         return results, False
     from dask.distributed import Client, LocalCluster
@@ -110,6 +113,7 @@ def execute(tasks: list[dict], scheduler: str | None, workers: int | None,
         try:
             results = client.gather(futures)
         except KeyboardInterrupt:
+            defer_further()  # a second Ctrl-C must not cut the report of what finished short
             interrupted = True
             results = [f.result() for f in futures if f.status == "finished"]
     finally:
