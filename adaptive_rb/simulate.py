@@ -152,9 +152,22 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
         NaN/inf, or q or v far outside the robot's limits; ``.result`` keeps the log so far.
     ValueError
         A command of a shape other than (n,), with the log of the steps before it as ``.result``.
+    TypeError
+        A command that is not real numbers (complex, str, bool, object: :func:`command_array`),
+        with the log of the steps before it as ``.result``.
+    ExitInsideRun
+        ``SystemExit`` raised by the controller, the reference or the disturbance (the log so
+        far as ``.result``, ``meta["status"]`` "error").
     Exception
-        Whatever the controller, the reference or the disturbance raised mid-run, with the log
-        of the steps before it as ``.result`` (``meta["status"]`` "error").
+        Whatever the controller (``reset()`` or ``update``), the reference or the disturbance
+        raised mid-run, with the log of the steps before it as ``.result`` (``meta["status"]``
+        "error").
+
+    Notes
+    -----
+    ``update`` receives fresh float64 copies of the measured ``q``, ``v`` and of the reference's
+    arrays at every step (:mod:`adaptive_rb.controllers.base`): editing them in place changes
+    neither the plant nor the log.
     """
     n = plant.n_joints
     duration = positive_scalar("simulate.duration", duration)

@@ -9,6 +9,41 @@ A controller is any object with
   :class:`~adaptive_rb.reference.Reference`;
 - ``diagnostics``: a dict of arrays describing the last update (logged by the
   simulator every control step); shapes fixed after the first update.
+
+What the simulators guarantee and require
+-----------------------------------------
+- **Inputs are copies.** :func:`adaptive_rb.simulate`, its compiled loop and
+  :func:`adaptive_rb.batch.simulate_batch` pass ``update`` fresh, writable float64
+  copies of ``q``, ``v``, ``ref.q``, ``ref.v`` and ``ref.a`` at every call: a controller
+  that edits them in place changes only its own copy, never the plant, the log, the
+  metrics or another group's inputs (copies rather than read-only views, so that
+  compiled controllers keep the argument types they were compiled for). A controller
+  must still not rely on editing them: :func:`check_controller` refuses one that does.
+- **The command holds real numbers**, shape ``(n,)`` (``(B, n)`` in a batch): a command
+  of dtype complex, str, bytes, bool or object is refused by name (TypeError), never
+  cast; NaN or inf ends the run as diverged.
+- **Failures keep the log.** An exception raised by ``reset()`` or ``update`` (and
+  ``SystemExit``, raised again as :class:`adaptive_rb.simulate.ExitInsideRun`) ends the
+  run with ``meta["status"] = "error"`` and the log of the steps before it on the
+  exception's ``.result``; ``adaptive-rb run``/``compare`` report it with its time and
+  save the partial log. ``KeyboardInterrupt`` ends it as "interrupted" (the log so far
+  is returned).
+
+The batched contract
+--------------------
+:func:`adaptive_rb.batch.simulate_batch` (``montecarlo``, ``tune``, ``margins``) runs
+B plants in lockstep. It calls ``reset(batch=B_c)`` once before the first step, where
+``B_c`` is the number of consecutive runs the controller drives (all B, or its group's
+size when one controller per group is given), and then, every control step,
+``update(t, q, v, ref)`` with ``q``, ``v`` of shape ``(B_c, n)`` (the rows of its runs) and
+``ref`` one shared :class:`~adaptive_rb.reference.Reference` of shape ``(n,)`` arrays
+(broadcast over the rows). It must return ``(B_c, n)``: row r is run r's command; any
+other shape is refused, never broadcast. Rows of runs that have diverged keep receiving
+their last finite position and zero velocity, and their commands are ignored. A
+controller that only supports single runs may accept ``reset()`` without ``batch``;
+then only :func:`adaptive_rb.simulate` can run it. The built-in controllers accept
+``reset(batch=None)``: ``batch=B`` fixes the batch size, ``None`` lets the first
+``update`` fix it.
 """
 from __future__ import annotations
 
