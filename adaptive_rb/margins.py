@@ -387,7 +387,7 @@ def main(args) -> int:
     if args.json:
         print(json.dumps(study))
     else:
-        print(table(study))
+        print("\n".join(printable(line) for line in table(study).splitlines()))  # names from files: one line each
     if out.interrupted:
         from ._interrupt import exit_code
 

@@ -17,7 +17,8 @@ from .nonlinearities import Disturbance, LuGreFriction
 from .plant import Plant, PlantState
 from .reference import Reference, Trajectory
 
-__all__ = ["simulate", "SimulationDiverged", "ExitInsideRun", "compiled_loop_applies", "command_array"]
+__all__ = ["simulate", "SimulationDiverged", "ExitInsideRun", "compiled_loop_applies", "command_array",
+           "shares_inputs"]
 
 
 class SimulationDiverged(RuntimeError):
@@ -48,6 +49,18 @@ class ExitInsideRun(RuntimeError):
 #: dtype kinds a command may have: real numbers (float, signed and unsigned int). Complex, str,
 #: bytes, bool, object, datetime and structured commands are refused by name.
 COMMAND_KINDS = "fiu"
+
+
+def shares_inputs(controller) -> bool:
+    """Whether the loops may hand ``controller`` the log's own rows rather than copies: only a
+    controller of adaptive_rb itself (its class and its ``update`` defined in the package, which
+    :func:`~adaptive_rb.controllers.check_controller` holds to leaving its inputs untouched, tested
+    for every built-in controller). Any other one, a subclass overriding ``update`` or defined
+    elsewhere included, gets fresh copies (5 small arrays a step, about 1 µs)."""
+    cls = type(controller)
+    update = getattr(cls, "update", None)
+    return (cls.__module__ or "").startswith("adaptive_rb.") and \
+        (getattr(update, "__module__", "") or "").startswith("adaptive_rb.")
 
 
 def command_array(u, t: float, owner: str = "controller") -> np.ndarray:
@@ -167,7 +180,8 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
     -----
     ``update`` receives fresh float64 copies of the measured ``q``, ``v`` and of the reference's
     arrays at every step (:mod:`adaptive_rb.controllers.base`): editing them in place changes
-    neither the plant nor the log.
+    neither the plant nor the log. Only adaptive_rb's own controllers get the log's rows
+    (:func:`shares_inputs`).
     """
     n = plant.n_joints
     duration = positive_scalar("simulate.duration", duration)
@@ -386,6 +400,7 @@ class _Run:
         actuate, step = plant.actuate, plant.step
         sensed = plant.sensed if getattr(plant, "unmodelled", False) else None  # a motor-side encoder
         update = self.controller.update
+        shared = shares_inputs(self.controller)
         bar = self.bar
 
         for k in range(N):
@@ -411,10 +426,12 @@ class _Run:
                 if vel_noise:
                     vm = vm + sensor.velocity_noise * rng.standard_normal(n)
             # ---------------------------------------------------- control
-            # fresh copies: a controller that edits its inputs changes neither the plant nor the log
-            u = update(t, np.array(qm, dtype=float), np.array(vm, dtype=float),
-                       Reference(np.array(ref.q, dtype=float), np.array(ref.v, dtype=float),
-                                 np.array(ref.a, dtype=float)))
+            if shared:
+                u = update(t, qm, vm, ref)
+            else:  # fresh copies: a controller that edits its inputs changes neither the plant nor the log
+                u = update(t, np.array(qm, dtype=float), np.array(vm, dtype=float),
+                           Reference(np.array(ref.q, dtype=float), np.array(ref.v, dtype=float),
+                                     np.array(ref.a, dtype=float)))
             if type(u) is not np.ndarray or u.dtype != np.float64:
                 u = command_array(u, t)
             if u.shape != (n,) or not np.isfinite(u).all():
@@ -503,6 +520,7 @@ class _Run:
             r = reference.sample(self.t_log)
             log_qd[:], log_vd[:], log_ad[:] = r.q, r.v, r.a
         update = self.controller.update
+        shared = shares_inputs(self.controller)
         f8 = np.dtype(np.float64)
         bar = self.bar
         # the kernels of the common step, bound to their argument types (all arrays here are C-contiguous
@@ -520,11 +538,15 @@ class _Run:
         for k, (qm, vm, qd, vd, ad) in enumerate(zip(log_qm, log_vm, log_qd, log_vd, log_ad)):
             self.k = k
             t = k * control_dt
-            if not presampled:
+            if presampled:
+                ref = new(Reference, (qd, vd, ad))
+            else:
                 ref = reference(t)
                 qd[:], vd[:], ad[:] = ref.q, ref.v, ref.a
-            # fresh copies of the log's rows: a controller that edits its inputs cannot change the log
-            u = update(t, qm.copy(), vm.copy(), new(Reference, (qd.copy(), vd.copy(), ad.copy())))
+            if shared:
+                u = update(t, qm, vm, ref)
+            else:  # fresh copies of the log's rows: a controller that edits its inputs cannot change the log
+                u = update(t, qm.copy(), vm.copy(), new(Reference, (qd.copy(), vd.copy(), ad.copy())))
             if type(u) is not np.ndarray or u.dtype != f8 or not u.flags.c_contiguous:
                 u = command_array(u, t)
                 if u.ndim:  # the kernels' entry points take C-contiguous vectors (a 0-d u is refused below)

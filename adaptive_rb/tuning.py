@@ -986,11 +986,12 @@ def main(args) -> int:
         sys.stdout.write("\n")
     else:
         b = result.best
-        print(f"{result.preset} {result.controller}: {len(result.trials)} trials, nominal + "
+        print(f"{printable(result.preset)} {printable(result.controller)}: {len(result.trials)} trials, nominal + "
               f"{result.settings['plants']} plants; status {result.status}")
         print(f"  worst RMS {b.score:.4g} per joint {[f'{x:.4g}' for x in summary['rms_error_worst'] or []]}")
         print(f"  {result.achieved_text()}")
-        print("  " + result.to_toml().split("\n[", 1)[-1].replace("\n", "\n  ").join(["[", ""]))
+        block = result.to_toml().split("\n[", 1)[-1].join(["[", ""])
+        print("\n".join("  " + printable(line) for line in block.splitlines()))
         if args.output and out.report["-o"]["written"]:
             print(f"  written: {args.output}")
     if out.interrupted:

@@ -130,6 +130,29 @@ def test_a_batched_controller_editing_its_inputs_changes_nothing(user_module):
     np.testing.assert_array_equal(dirty.trace["q_d"], clean.trace["q_d"])
 
 
+def test_only_adaptive_rbs_own_controllers_share_the_logs_rows(user_module):
+    import importlib
+
+    from adaptive_rb.controllers import CONTROLLER_NAMES
+    from adaptive_rb.controllers.pd import PDController as PD
+    from adaptive_rb.simulate import shares_inputs
+
+    p = _short()
+    for name in CONTROLLER_NAMES:  # each passes check_controller (inputs untouched) in test_controllers.py
+        assert shares_inputs(p.build_controller(name)), name
+
+    class Edits(PD):
+        def update(self, t, q, v, ref):
+            q[:] = 0.0
+            return super().update(t, q, v, ref)
+
+    class Plain(PD):  # a subclass defined outside the package: its other methods may be anything
+        pass
+
+    assert not shares_inputs(Edits(2, 1e-3)) and not shares_inputs(Plain(2, 1e-3))
+    assert not shares_inputs(importlib.import_module(user_module).Clean(2, 1e-3))
+
+
 def test_the_batched_contract_reset_batch_is_the_group_size():
     """What base.py documents: reset(batch=B_c) once, then update with (B_c, n) rows and an (n,) reference."""
     from adaptive_rb.batch import BatchPlant, simulate_batch
@@ -371,7 +394,7 @@ def test_montecarlo_reports_after_a_second_ctrl_c(monkeypatch, capsys, tmp_path)
     out = capsys.readouterr()
     assert rc == 130, out.err
     s = json.loads(out.out)
-    assert s["settings"]["interrupted"] is True and s["settings"]["runs_completed"] == 2
+    assert s["interrupted"] is True and s["runs_completed"] == 2
     assert s["outputs"]["--plot"]["written"] is True
     assert "interrupted again: reporting what finished" in out.err
     assert signal.getsignal(signal.SIGINT) == before
@@ -517,8 +540,10 @@ def test_load_accepts_integer_arrays_as_float(tmp_path):
 
 
 def test_load_refuses_what_inflates_beyond_the_limit_before_reading(tmp_path):
-    path = _log(3000).save(tmp_path / "run.npz")  # 13 arrays of 3000 x 2 float64: about 0.6 MB inflated
-    assert SimResult.load(path).n_steps == 3000
+    zeros = {name: np.zeros((3000, 2)) for name in _ARRAYS[1:]}
+    # 13 arrays of 3000 x 2 float64 (t one column): about 0.65 MB inflated, a few kB compressed
+    path = _log(3000, **zeros).save(tmp_path / "run.npz")
+    assert path.stat().st_size < 100_000 and SimResult.load(path).n_steps == 3000
     with pytest.raises(ValueError, match=r"run.npz: its arrays inflate to 0.6\d* MB .*over the limit of 0.1 MB "
                                          r"\(SimResult.load max_bytes\)"):
         SimResult.load(path, max_bytes=100_000)

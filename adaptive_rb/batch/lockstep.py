@@ -13,7 +13,7 @@ import numpy as np
 from .. import nonlinearities as _nl
 from .._validate import positive_scalar
 from ..reference import Reference
-from ..simulate import command_array, divergence_bounds, step_settings
+from ..simulate import command_array, divergence_bounds, shares_inputs, step_settings
 from .dynamics import BatchDynamics
 from .plants import BatchPlant
 from .result import BatchResult
@@ -131,6 +131,7 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
     z = np.zeros((B, n)) if plant.friction == "lugre" else None
     for c, sl in zip(ctrls, slices):
         c.reset(batch=sl.stop - sl.start)
+    shared = [shares_inputs(c) for c in ctrls]
     dyn = BatchDynamics(plant)
     lo, hi, vmax = divergence_bounds(plant.robot)
     h = control_dt / substeps
@@ -211,16 +212,20 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
             if t >= transient and count_start is None:
                 count_start = _outside_counts(ctrls, slices, B, n)
             # ---------------------------------------------------- control
-            # each controller gets fresh copies: one that edits its inputs changes neither the plants,
-            # nor the metrics, nor another group's inputs
+            # a controller not of adaptive_rb gets fresh copies: one that edits its inputs changes neither
+            # the plants, nor the metrics, nor another group's inputs
             if len(ctrls) == 1:
-                u = command_array(ctrls[0].update(t, qm.copy(), vm.copy(), _fresh(ref)), t, _owner(0, ctrls[0]))
+                c = ctrls[0]
+                u_c = c.update(t, qm, vm, ref) if shared[0] else c.update(t, qm.copy(), vm.copy(), _fresh(ref))
+                u = command_array(u_c, t, _owner(0, c))
                 if u.shape != (B, n):
                     _bad_shape(0, ctrls[0], u.shape, B, n, t)
             else:
                 u = np.empty((B, n))
                 for i, (c, sl) in enumerate(zip(ctrls, slices)):
-                    u_c = command_array(c.update(t, qm[sl].copy(), vm[sl].copy(), _fresh(ref)), t, _owner(i, c))
+                    u_c = c.update(t, qm[sl], vm[sl], ref) if shared[i] else \
+                        c.update(t, qm[sl].copy(), vm[sl].copy(), _fresh(ref))
+                    u_c = command_array(u_c, t, _owner(i, c))
                     if u_c.shape != (sl.stop - sl.start, n):  # never broadcast one command over a group
                         _bad_shape(i, c, u_c.shape, sl.stop - sl.start, n, t)
                     u[sl] = u_c

@@ -13,12 +13,15 @@ A controller is any object with
 What the simulators guarantee and require
 -----------------------------------------
 - **Inputs are copies.** :func:`adaptive_rb.simulate`, its compiled loop and
-  :func:`adaptive_rb.batch.simulate_batch` pass ``update`` fresh, writable float64
-  copies of ``q``, ``v``, ``ref.q``, ``ref.v`` and ``ref.a`` at every call: a controller
-  that edits them in place changes only its own copy, never the plant, the log, the
-  metrics or another group's inputs (copies rather than read-only views, so that
-  compiled controllers keep the argument types they were compiled for). A controller
-  must still not rely on editing them: :func:`check_controller` refuses one that does.
+  :func:`adaptive_rb.batch.simulate_batch` pass the ``update`` of any controller not
+  defined in adaptive_rb (``module:Class``, ``register``, a subclass overriding
+  ``update``) fresh, writable float64 copies of ``q``, ``v``, ``ref.q``, ``ref.v`` and
+  ``ref.a`` at every call: editing them in place changes only its own copy, never the
+  plant, the log, the metrics or another group's inputs. Copies rather than read-only
+  views, so that a compiled controller keeps the argument types it was compiled for and
+  an in-place edit that was harmless before does not now fail. The built-in controllers,
+  which :func:`check_controller` holds to leaving their inputs untouched (tested for each),
+  get the log's rows (:func:`adaptive_rb.simulate.shares_inputs`).
 - **The command holds real numbers**, shape ``(n,)`` (``(B, n)`` in a batch): a command
   of dtype complex, str, bytes, bool or object is refused by name (TypeError), never
   cast; NaN or inf ends the run as diverged.
