@@ -103,6 +103,9 @@ JSON_SCHEMA = """\
   },
   "interrupted": bool,                # Ctrl-C or SIGTERM ended the command (what finished is here)
   "not_run": [str, ...],              # controllers a comparison did not reach before it was interrupted
+  "outputs": {OPTION: {"path": str, "written": bool, "error": str | null}},
+                                      # the files asked for (--save, --csv, --plot, --html, --pareto):
+                                      # whether each was written after the run, and why not (exit 74)
   "paper": null | {"source": str, "joints": [str, ...],
                    "rms_error": {NAME: [n floats]}, "ratio": {NAME: [n floats]}}
 }

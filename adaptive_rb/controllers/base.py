@@ -10,16 +10,16 @@ A controller is any object with
 - ``diagnostics``: a dict of arrays describing the last update (logged by the
   simulator every control step); shapes fixed after the first update.
 
-What the simulators guarantee and require
------------------------------------------
+**What the simulators guarantee and require.**
+
 - **Inputs are copies.** :func:`adaptive_rb.simulate`, its compiled loop and
   :func:`adaptive_rb.batch.simulate_batch` pass the ``update`` of any controller not
   defined in adaptive_rb (``module:Class``, ``register``, a subclass overriding
   ``update``) fresh, writable float64 copies of ``q``, ``v``, ``ref.q``, ``ref.v`` and
   ``ref.a`` at every call: editing them in place changes only its own copy, never the
   plant, the log, the metrics or another group's inputs. Copies rather than read-only
-  views, so that a compiled controller keeps the argument types it was compiled for and
-  an in-place edit that was harmless before does not now fail. The built-in controllers,
+  views: a compiled controller keeps the argument types it was compiled for, and one that
+  uses its inputs as scratch space keeps working. The built-in controllers,
   which :func:`check_controller` holds to leaving their inputs untouched (tested for each),
   get the log's rows (:func:`adaptive_rb.simulate.shares_inputs`).
 - **The command holds real numbers**, shape ``(n,)`` (``(B, n)`` in a batch): a command
@@ -32,9 +32,8 @@ What the simulators guarantee and require
   save the partial log. ``KeyboardInterrupt`` ends it as "interrupted" (the log so far
   is returned).
 
-The batched contract
---------------------
-:func:`adaptive_rb.batch.simulate_batch` (``montecarlo``, ``tune``, ``margins``) runs
+**The batched contract.**
+:func:`adaptive_rb.batch.simulate_batch` (``montecarlo``, ``tune``) runs
 B plants in lockstep. It calls ``reset(batch=B_c)`` once before the first step, where
 ``B_c`` is the number of consecutive runs the controller drives (all B, or its group's
 size when one controller per group is given), and then, every control step,
