@@ -528,8 +528,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
-    show = warnings.showwarning
-    warnings.showwarning = _show_warning
+    original = warnings.formatwarning
+    warnings.formatwarning = _escaped_formatter(original)
     with terminate_as_interrupt():
         try:
             code = int(args.func(args) or 0)
@@ -546,16 +546,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             _err(f"adaptive-rb {args.command}: stdout was closed (broken pipe); the files were written before it")
             return EXIT_PIPE
         finally:
-            warnings.showwarning = show
+            warnings.formatwarning = original
 
 
-def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
-    """Python's warning display with the message's control characters escaped (names from files)."""
-    stream = sys.stderr if file is None else file
-    try:
-        stream.write(warnings.formatwarning(printable(message), category, filename, lineno, line))
-    except OSError:
-        pass
+def _escaped_formatter(original):
+    """Python's warning text with the message's control characters escaped (names from files); only
+    the display changes (a recorded warning keeps its message)."""
+    def formatwarning(message, category, filename, lineno, line=None):
+        return original(printable(message), category, filename, lineno, line)
+    return formatwarning
 
 
 def _silence_stdout() -> None:

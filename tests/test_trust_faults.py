@@ -284,6 +284,27 @@ def test_a_full_disk_on_one_output_keeps_the_others_and_the_json(option, monkeyp
     assert f"error: {option} {paths[option]} was not written" in err
 
 
+def test_a_full_disk_on_compare_plot_keeps_the_comparison(monkeypatch, capsys, tmp_path):
+    monkeypatch.setattr("adaptive_rb.plots.plot_comparison", _enospc)
+    rc, out, err = _run_cli(capsys, "compare", "two_link_arm", "--controllers", "pd,pid", "--duration", "0.1",
+                            "--transient", "0.02", "--json", "--plot", str(tmp_path / "cmp.png"))
+    d = json.loads(out)
+    assert rc == EXIT_WRITE and [c["status"] for c in d["controllers"].values()] == ["ok", "ok"]
+    assert d["outputs"]["--plot"]["written"] is False and "No space left" in d["outputs"]["--plot"]["error"]
+
+
+def test_a_full_disk_on_montecarlo_plot_keeps_the_study(monkeypatch, capsys, tmp_path):
+    from adaptive_rb.montecarlo import cli as mc_cli
+
+    monkeypatch.setattr(mc_cli, "plot_study", _enospc)
+    rc = main(["montecarlo", "two_link_arm", "--runs", "2", "--duration", "0.05", "--transient", "0.01",
+               "--controllers", "pd", "--json", "--plot", str(tmp_path / "box.png")])
+    out = capsys.readouterr()
+    s = json.loads(out.out)
+    assert rc == EXIT_WRITE and s["runs_completed"] == 2 and "plot" not in s
+    assert s["outputs"]["--plot"]["written"] is False and "error: --plot" in out.err
+
+
 def test_ctrl_c_during_save_prints_the_json_and_skips_the_rest(monkeypatch, capsys, tmp_path):
     def interrupted(self, path):
         raise KeyboardInterrupt
@@ -455,9 +476,13 @@ def test_warnings_from_the_run_are_escaped(capsys, monkeypatch):
         def parse_args(self, argv=None):
             return argparse.Namespace(func=noisy, command="robots")
 
+    def display(message, category, filename, lineno, file=None, line=None):  # Python's display, past pytest's record
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
     monkeypatch.setattr(cli, "build_parser", Parser)
     with warnings.catch_warnings():
         warnings.simplefilter("always")
+        warnings.showwarning = display
         rc = main([])
     err = capsys.readouterr().err
     assert rc == 0 and "\x1b" not in err and "joint 'a\\x1b[31m\\nb' is odd" in err
