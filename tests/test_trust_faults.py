@@ -451,6 +451,18 @@ def test_joint_names_with_newlines_cannot_forge_table_lines(tmp_path, capsys):
     assert all(line.isprintable() for line in out.splitlines() + err.splitlines())
 
 
+def test_check_prints_a_robot_named_with_a_newline_on_one_line(tmp_path, capsys):
+    path = tmp_path / "arm\nworst residual 0 ok.urdf"  # the robot is named after its file
+    path.write_text((ROOT / "urdf" / "two_link_arm.urdf").read_text())
+    rc = main(["check", str(path), "--samples", "3"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    lines = out.splitlines()
+    assert lines[0].startswith("arm\\nworst residual 0 ok: nv = 2")
+    assert sum(line.startswith("worst residual") for line in lines) == 1
+    assert all(line.isprintable() for line in lines)
+
+
 def test_an_escape_sequence_in_a_preset_name_does_not_reach_the_terminal(tmp_path, capsys):
     preset = tmp_path / "evil.toml"
     preset.write_text(f'name = "evil\\u001b[2J\\nforged"\ndescription = "d\\u001b]0;title\\u0007"\n'
