@@ -21,6 +21,7 @@ nav:
   - Robustness: robustness.md
   - Performance: performance.md
   - Algorithms: algorithms.md
+  - Exit codes and failures: exit_codes.md
   - Architecture: architecture.md
   - Plant accuracy: plant_accuracy.md
   - API reference:
