@@ -173,8 +173,8 @@ _FAMILY_KNOBS = {
                         "funnel_gain_ratio", "funnel_cap_ratio"),
 }
 
-#: The SI keys each controller's scaling computes (a caller giving any of them, with no
-#: knob, keeps the fixed defaults for the rest: the presets' form).
+#: The SI keys each controller's scaling computes (a caller may give any of them: it replaces that key
+#: alone; ``scaling="none"`` takes the fixed defaults for the rest instead: the shipped presets' form).
 SCALED_KEYS = {
     "pd": ("kp", "kd"),
     "pid": ("kp", "kd", "ki"),

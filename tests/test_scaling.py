@@ -331,7 +331,9 @@ def test_scaled_friction_feedforward_pushes_a_stuck_joint_along_the_reference():
     ctrl.update(0.0, np.zeros(2), np.zeros(2), ar.Reference(np.zeros(2), v_d, np.zeros(2)))
     np.testing.assert_allclose(ctrl.diagnostics["u_friction"], np.sign(v_d) * 1.0 + 0.5 * v_d, rtol=1e-6)
     si = make_controller("adaptive", 2, T, robot=robot, slope=10.0, feedback_gain=1.0)
-    assert si.friction.velocity == "measured"  # SI gains (the shipped presets): the fixed default is kept
+    assert si.friction.velocity == "desired"  # SI gains override key by key: the rest stays the model's
+    fixed = make_controller("adaptive", 2, T, robot=robot, scaling="none", slope=10.0, feedback_gain=1.0)
+    assert fixed.friction.velocity == "measured"  # a whole SI table (the shipped presets'): the fixed default
 
 
 def test_adaptive_tracks_a_wrist_whose_friction_is_most_of_its_effort():

@@ -237,7 +237,8 @@ def _in_use(ctrl, gains: dict[str, Any]):
 
 
 def _resolve_gains(name, n, dt, robot, plant_truth, reference, sensor, gains: dict[str, Any]) -> dict[str, Any]:
-    """The SI gains in use: fixed defaults or model-scaled ones, then the caller's keys."""
+    """The SI gains in use: the model-scaled ones (fixed defaults without a model or with ``scaling="none"``),
+    then the caller's keys, one by one: a key the caller gives never switches the others off the model."""
     scaling = gains.pop("scaling", "auto")
     if scaling not in _SCALING_CHOICES:
         raise ValueError(f"{name}.scaling must be one of {_SCALING_CHOICES}; got {scaling!r}")
@@ -249,9 +250,9 @@ def _resolve_gains(name, n, dt, robot, plant_truth, reference, sensor, gains: di
             raise ValueError(f"{name}: the model-scaled gains need an adaptive_rb Robot (mass_matrix, limits, "
                              f"random_state, neutral); got {model!r}")
         model = None  # a stand-in model (e.g. for model_based only): the fixed defaults
-    si_given = [key for key in gains if key in SCALED_KEYS[name]]
+    asked = scaling  # "model" asked for: a rate past its limit is refused even if the caller wrote it
     if scaling == "auto":
-        scaling = "model" if model is not None and (knobs or not si_given) else "none"
+        scaling = "model" if model is not None else "none"
     g = {**_DEFAULTS[name], **gains}
     if scaling == "none":
         if knobs:
@@ -283,7 +284,9 @@ def _resolve_gains(name, n, dt, robot, plant_truth, reference, sensor, gains: di
         options["compensation"] = _check_compensation(name, options["compensation"])
     scaled = scaled_gains(name, scale, knobs, options)
     g = {**_DEFAULTS[name], **scaled, **gains}
-    check_rates(name, scale, g)
+    # the scaled rates meet their limit by construction; SI keys of the caller's under "auto" may break it
+    # (a warning, as for a table of SI gains); under an explicit scaling="model" it is refused
+    check_rates(name, scale, g, warn=asked == "auto" and any(key in SCALED_KEYS[name] for key in gains))
     return g
 
 
@@ -337,16 +340,17 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
     Notes
     -----
     Which defaults apply. ``scaling="model"``: every SI key the caller omits is
-    computed from ``robot`` (:func:`adaptive_rb.scaling.scaled_gains`; given SI
-    keys override one by one) and the adaptation rates in use are checked against
-    their discrete-time limit (:func:`adaptive_rb.scaling.check_rates`, an error
-    above it). ``scaling="none"``: the fixed defaults of
-    :func:`controller_defaults` (no model needed). ``scaling="auto"`` (default):
-    "model" when a :class:`~adaptive_rb.model.Robot` is known and the caller gives a knob or none of the
-    scaled SI keys (:data:`adaptive_rb.scaling.SCALED_KEYS`); otherwise "none",
-    so a preset that writes its gains in SI keeps exactly those gains (with a
-    warning if ``robot=`` is given but a primary gain such as ``kp`` or
-    ``feedback_gain`` is left at its fixed default).
+    computed from ``robot`` (:func:`adaptive_rb.scaling.scaled_gains`) and the SI
+    keys the caller gives override them one by one: ``deadzone_leakage=0.0`` changes
+    that key alone, every other key keeps the value it has without it. The
+    adaptation rates in use are checked against their discrete-time limit
+    (:func:`adaptive_rb.scaling.check_rates`: an error, except a warning when the
+    caller gave SI keys under ``scaling="auto"``). ``scaling="none"``: the fixed defaults of
+    :func:`controller_defaults` (no model needed), then the caller's keys: a table
+    written whole in SI, such as the shipped presets' (with a warning if ``robot=``
+    is given but a primary gain such as ``kp`` or ``feedback_gain`` is left at its
+    fixed default). ``scaling="auto"`` (default): "model" when a
+    :class:`~adaptive_rb.model.Robot` is known, otherwise "none".
 
     The built controller's ``gains_in_use`` is the read-only mapping of the SI gains it was
     built with (every SI key of :func:`controller_defaults`: the fixed defaults, the model-scaled
