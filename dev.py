@@ -1,12 +1,17 @@
 #!/usr/bin/env python3
 """Quickstart driver that needs nothing but Python 3.
 
-    python3 dev.py demo    # build .venv, install adaptive_rb, reproduce the paper's XY-table table
+    python3 dev.py demo    # build .venv, install adaptive_rb, reproduce the paper's XY-table table (12 controllers)
     python3 dev.py test    # build .venv, install adaptive_rb (a regular install), run the test suite
     python3 dev.py bench   # the benchmark command (benchmarks/run.py)
     python3 dev.py study   # the README's funnel and compensation figures (benchmarks/funnel_study.py)
     python3 dev.py docs    # the documentation site (mkdocs, API reference from the docstrings) into site/,
                            # warnings as errors; `docs serve` serves it on localhost
+    python3 dev.py run ARGS  # the command line, `adaptive-rb ARGS`, from .venv (e.g. `run compare ur10`)
+
+`adaptive-rb` itself is installed in .venv/bin, which is not on the PATH: activate the
+environment (`. .venv/bin/activate`; Windows: `.venv\\Scripts\\activate`) to type `adaptive-rb ...`,
+or call `.venv/bin/adaptive-rb ...` or `python3 dev.py run ...`.
 
 The first call creates ``.venv`` beside this file and installs the package with
 its test and plot extras from PyPI; later calls reinstall only the package.
@@ -25,6 +30,8 @@ BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
 PY = BIN / ("python.exe" if os.name == "nt" else "python")
 STAMP = VENV / ".installed"
 EXTRAS = {"docs": "docs", "bench": "bench"}
+DEMO_CONTROLLERS = ("pd,pid,model_based,sliding_mode,adaptive_no_comp,adaptive,robust_adaptive,adaptive_gain_matched,"
+                    "dob,adrc,passivity_adaptive,passivity_robust_adaptive")
 
 
 def sh(*cmd, **kw) -> None:
@@ -32,20 +39,30 @@ def sh(*cmd, **kw) -> None:
     subprocess.run([str(c) for c in cmd], check=True, **kw)
 
 
+def phase(text: str) -> None:
+    print(f"[dev.py] {text}", file=sys.stderr, flush=True)
+
+
 def ensure_env() -> None:
     if not PY.exists():
+        phase(f"1/3 creating the virtual environment {VENV}")
         venv.EnvBuilder(with_pip=True).create(VENV)
     if not STAMP.exists() or STAMP.stat().st_mtime < (ROOT / "pyproject.toml").stat().st_mtime:
+        phase("2/3 upgrading pip")
         sh(PY, "-m", "pip", "install", "-q", "--upgrade", "pip")
-        sh(PY, "-m", "pip", "install", "-q", f"{ROOT}[test,plot]")
+        phase("3/3 installing adaptive_rb and its dependencies from PyPI (pinocchio, numba, ...: a few minutes "
+              "the first time; pip reports each package)")
+        sh(PY, "-m", "pip", "install", "--progress-bar", "off", f"{ROOT}[test,plot]")
         STAMP.touch()
+        phase(f"installed; `adaptive-rb` is in {BIN}, not on the PATH: `. {VENV.relative_to(ROOT)}/bin/activate` "
+              f"to use it by name, or `python3 dev.py run ARGS`")
     else:  # the dependencies are in place: refresh adaptive_rb itself (a regular, non-editable install)
         sh(PY, "-m", "pip", "install", "-q", "--no-deps", "--force-reinstall", str(ROOT))
 
 
 def main(argv: list[str]) -> int:
     task = argv[0] if argv else "help"
-    if task not in ("demo", "test", "bench", "study", "docs"):
+    if task not in ("demo", "test", "bench", "study", "docs", "run"):
         print(__doc__)
         return 0 if task == "help" else 2
     ensure_env()
@@ -55,8 +72,11 @@ def main(argv: list[str]) -> int:
             sh(PY, "-m", "pip", "install", "-q", f"{ROOT}[{EXTRAS[task]}]")
             stamp.touch()
     try:
+        if task == "run":  # the command line as `adaptive-rb ARGS` would run it, without activating .venv
+            return subprocess.run([str(BIN / "adaptive-rb"), *argv[1:]]).returncode
         if task == "demo":
-            sh(BIN / "adaptive-rb", "compare", "xy_table", *argv[1:])
+            # the README's Table 2 command: all twelve controllers (a later --controllers of the caller's wins)
+            sh(BIN / "adaptive-rb", "compare", "xy_table", "--controllers", DEMO_CONTROLLERS, *argv[1:])
         elif task == "test":
             # from tests/, so the installed package (not the checkout) is what gets imported
             sh(PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", *argv[1:], cwd=ROOT / "tests")

@@ -4,12 +4,13 @@
 
     adaptive-rb check ROBOT [--samples N] [--seed S]
     adaptive-rb robots [--no-load]
-    adaptive-rb run PRESET [--controller NAME] [--duration T] [--set KEY=VALUE ...] [--json]
-                    [--plot FILE.png] [--save FILE.npz] [--csv FILE.csv] [--meshcat] [--html FILE.html]
-    adaptive-rb compare PRESET [--controllers a,b,...] [--duration T] [--set KEY=VALUE ...] [--json]
-                        [--plot FILE.png]
+    adaptive-rb run PRESET [--controller NAME] [--duration T] [--gains FILE.toml] [--set KEY=VALUE]...
+                    [--json] [--plot FILE.png] [--save FILE.npz] [--csv FILE.csv] [--meshcat] [--html FILE.html]
+    adaptive-rb compare PRESET [--controllers a,b,...] [--duration T] [--gains FILE.toml] [--set KEY=VALUE]...
+                        [--json] [--plot FILE.png]
     adaptive-rb init ROBOT [--lock JOINT ...] [-o FILE.toml]
 
+``--set KEY=VALUE`` takes one key and value; repeat the flag for more.
 PRESET may also be any robot (an example-robot-data name or a URDF path): it then runs on the
 default preset that ``init`` writes (a plant and reference derived from the URDF, model-scaled gains).
 
@@ -120,18 +121,51 @@ def _cmd_robots(args) -> int:
 # ------------------------------------------------------------------- run/compare
 def _prepare(args):
     from .experiments import prepare
+    from .presets import is_preset
 
     try:
-        return prepare(args.preset, args.set or (), args.duration, args.transient, args.lock)
+        base, lock = args.preset, args.lock
+        if not is_preset(base):
+            base, lock = _default_preset(args.preset, args.lock), None
+        if getattr(args, "gains", None):  # a tuned table file replaces the preset's tables, before --set
+            from .tuned import with_gains_file
+
+            base, lock = with_gains_file(prepare(base, (), None, None, lock), args.gains), None
+        return prepare(base, args.set or (), args.duration, args.transient, lock)
     except (ValueError, FileNotFoundError) as exc:
         raise UsageError(str(exc)) from None
 
 
+def _default_preset(robot: str, lock):
+    """The default preset of a robot without one (``defaults.preset_for_robot``), its assumptions printed."""
+    from pathlib import Path
+
+    from .defaults import derive_defaults
+    from .presets import _validated
+
+    d = derive_defaults(robot, lock)
+    _err(f"{robot}: no preset, so every value below is an assumption (`adaptive-rb init {robot} -o FILE.toml` "
+         f"writes them, commented, for you to edit):")
+    for line in d.assumptions():
+        _err(f"  {line}")
+    return _validated(d.data["name"], Path(f"<default preset of {robot}>"), d.data)
+
+
 def _progress(name, outcome) -> None:
+    from ._units import positions
+    from .experiments import joint_units
+
     m = outcome.metrics
-    rms = "—" if m is None else ", ".join(f"{x:.3e}" for x in m["rms_error"])
+    robot = getattr(outcome.plant, "robot", None)
+    units = joint_units(robot) if robot is not None else []
+    if m is None:
+        rms = "[—]"
+    elif len(units) == len(m["rms_error"]):
+        rms = positions(m["rms_error"], units)
+    else:  # a log without its joint units: SI, said so
+        rms = "[" + ", ".join(f"{x:.3e}" for x in m["rms_error"]) + "] (SI: m or rad)"
     _err(f"  {name:<22} {outcome.status:<9} {outcome.result.n_steps} steps in {outcome.wall_time:.1f} s; "
-         f"RMS [{rms}]")
+         f"RMS {rms}")
 
 
 def _emit_json(payload: dict) -> None:
@@ -247,7 +281,7 @@ def _check_controller(name: str) -> None:
 
 
 def _cmd_compare(args) -> int:
-    from .experiments import compare, format_table, joint_units, parse_controllers
+    from .experiments import compare, format_recommendation, format_table, joint_units, parse_controllers
 
     _check_outputs(args)
     preset = _prepare(args)
@@ -322,6 +356,8 @@ def _cmd_compare(args) -> int:
         _emit_json(payload)
     else:
         print(format_table(comp))
+        if len(comp.outcomes) > 1:
+            print(format_recommendation(comp))
     return _exit_code([o.status for o in comp.outcomes.values()], args.strict)
 
 
@@ -330,7 +366,7 @@ def _cmd_init(args) -> int:
     from pathlib import Path
 
     from ._atomic import check_output_path, write_text
-    from .defaults import derive_defaults, preset_toml
+    from .defaults import derive_defaults, override_hint, preset_toml, relative_source
     from .presets import _validated
 
     if args.output:
@@ -342,7 +378,11 @@ def _cmd_init(args) -> int:
             raise UsageError(f"--output {args.output!r} exists; pass --force to overwrite it")
     try:
         d = derive_defaults(args.robot, args.lock)
-        _validated(d.data["name"], Path(args.output or f"<default preset of {args.robot}>").resolve(), d.data)
+        target = Path(args.output or f"<default preset of {args.robot}>").resolve()
+        if args.output:  # a URDF path relative to the preset file: the pair moves (and commits) together
+            d.data["robot"]["source"] = relative_source(d.data["robot"]["source"], target)
+        preset = _validated(d.data["name"], target, d.data)
+        d.comments["controllers"] = override_hint(preset)
     except (ValueError, FileNotFoundError) as exc:
         raise UsageError(str(exc)) from None
     text = preset_toml(d.data, header="\n".join(d.notes), comments=d.comments)
@@ -384,7 +424,11 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--transient", type=float,
                        help="s excluded from the metrics (default: the preset's simulation.transient)")
         p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                       help="override a preset value (TOML literal), e.g. plant.friction.coulomb=[12,8]; repeatable")
+                       help="override one preset value (a TOML literal), e.g. --set plant.friction.coulomb=[12,8]; "
+                            "one KEY=VALUE per --set: repeat the flag for more")
+        p.add_argument("--gains", metavar="FILE.toml",
+                       help="[controllers.NAME] tables (what `adaptive-rb tune -o FILE.toml` writes) in place of "
+                            "the preset's; applied before --set")
         p.add_argument("--json", action="store_true", help="print one JSON object on stdout (schema: see --help)")
         p.add_argument("--plot", metavar="FILE.png", help="write a figure")
         p.add_argument("--no-progress", dest="progress", action="store_false",
@@ -413,7 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "pd, pid, model_based, sliding_mode, adaptive_no_comp, adaptive, robust_adaptive; "
                         "with --fair: every registered controller)")
     fair = p.add_argument_group("fair comparison: every controller first tuned by the same tuner to the same budget "
-                                "(adaptive_rb.tuning; cached under ~/.cache/adaptive_rb/tuning)")
+                                "(adaptive_rb.tuning; cached under $ADAPTIVE_RB_CACHE_DIR, else ~/.cache/adaptive_rb/tuning)")
     fair.add_argument("--fair", action="store_true", help="tune each controller before comparing")
     fair.add_argument("--budget", metavar="KIND=X", help="chattering=X (N/s or N·m/s) or effort=X (N or N·m) per "
                       "joint; default: robust_adaptive's chattering at the preset's gains (the funnel's claim: "
@@ -443,13 +487,29 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as one line ``warning: MESSAGE`` on stderr (no source path or line: the message names the key)."""
+    text = " ".join(str(message).split())
+    print(f"warning: {text}", file=sys.stderr if file is None else file, flush=True)
+
+
+@contextlib.contextmanager
+def _one_line_warnings():
+    """Inside: warnings print as :func:`_show_warning`; the previous ``warnings.showwarning`` is restored."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        yield
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``adaptive-rb``; returns the exit code."""
     from ._interrupt import exit_code, terminate_as_interrupt
 
     parser = build_parser()
     args = parser.parse_args(argv)
-    with terminate_as_interrupt():
+    with terminate_as_interrupt(), _one_line_warnings():
         try:
             return int(args.func(args) or 0)
         except UsageError as exc:

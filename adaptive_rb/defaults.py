@@ -82,6 +82,39 @@ class Defaults:
     amplitude_scale: float = 1.0
     predicted_lag: float = 0.0
 
+    def assumptions(self) -> list[str]:
+        """The assumptions of this default preset, one line each: reference, friction, deadzone, saturation,
+        encoder and armature with their values and the rule behind each (the comments ``init`` writes),
+        then the notes. ``run``/``compare`` on a robot without a preset print them on stderr."""
+        d, c = self.data, self.comments
+        plant, ref = d["plant"], d["reference"]
+
+        def vals(x) -> str:
+            return _fmt(x) if isinstance(x, (list, tuple, np.ndarray)) else f"{x:.4g}"
+
+        lines = [f"reference: {ref['kind']} q_d = offset + A sin(w t), offset {vals(ref['offset'])} "
+                 f"({c['reference.offset']}), A {vals(ref['amplitude'])} ({c['reference.amplitude']}), "
+                 f"w {vals(ref['frequency'])} rad/s"]
+        fr = plant.get("friction")
+        if fr:
+            lines.append(f"friction: {fr['model']}, Coulomb {vals(fr['coulomb'])} ({c['plant.friction.coulomb']}), "
+                         f"static {vals(fr['static'])} ({c['plant.friction.static']}), viscous "
+                         f"{vals(fr['viscous'])} ({c['plant.friction.viscous']})")
+        dz = plant.get("deadzone")
+        if dz:
+            lines.append(f"deadzone: right {vals(dz['right'])} ({c['plant.deadzone.right']}), left {vals(dz['left'])}")
+        sat = plant.get("saturation")
+        lines.append(f"saturation: {vals(sat['limit'])} ({c['plant.saturation.limit']})" if sat else
+                     "saturation: none (the URDF gives no effort limit)")
+        sensor = plant.get("sensor", {})
+        lines.append(f"encoder: resolution {vals(sensor.get('resolution', 0.0))} "
+                     f"({c['plant.sensor.resolution']}), velocity {sensor.get('velocity', 'true')}")
+        arm = d["robot"].get("armature")
+        if arm is not None:
+            lines.append(f"armature: {vals(arm)} ({c['robot.armature']})")
+        lines.append("gains: none written, so every controller takes gains scaled from the model")
+        return lines + list(self.notes[3:])  # after the header's three lines (what the file is)
+
     def toml(self) -> str:
         """The preset as commented TOML (:func:`preset_toml` with these notes and comments)."""
         header = "\n".join(textwrap.fill(n, 100, subsequent_indent="  ") for n in self.notes)
@@ -469,7 +502,7 @@ def _which(robot: Robot, mask, yes: str, no: str) -> str:
 def _comments(robot, friction_urdf, damping_urdf, has_armature, has_limit, unit, per_s) -> dict[str, str]:
     u = "N·m" if set(unit) == {"N·m"} else "N·m or N"
     return {
-        "robot.source": "example-robot-data name or absolute URDF path",
+        "robot.source": "example-robot-data name or URDF path (relative to this file, or absolute)",
         "robot.lock_joints": "fixed at the reference posture; finger/gripper joints by default",
         "robot.armature": ("the model's own" if has_armature else
                            "reflected rotor inertia = effort scale x 1e-3 s^2 (none in the URDF), kg·m² or kg"),
@@ -490,9 +523,36 @@ def _comments(robot, friction_urdf, damping_urdf, has_armature, has_limit, unit,
         "reference.frequency": "w_k = 0.5 (1 + 0.13 k) rad/s, staggered across joints",
         "simulation.transient": "s excluded from the metrics; q0 defaults to the reference at t = 0",
         "simulation.v0": "the reference's velocity at t = 0 (the run starts on the reference)",
-        "controllers": "no gains: each controller takes gains scaled from the model; add keys to override "
-                       "(a term's in its own table: [controllers.robust_adaptive.funnel] final = 0.01)",
+        "controllers": "no gains: each controller takes gains scaled from the model; a key you add replaces "
+                       "that gain alone, the others stay scaled (a term's in its own table: "
+                       "[controllers.robust_adaptive.funnel] final = ...)",
     }
+
+
+def relative_source(source: str, preset_path: str | os.PathLike) -> str:
+    """``robot.source`` as the preset file at ``preset_path`` should write it: a URDF path relative to the
+    file's folder (so the two move together), an example-robot-data name unchanged; absolute when no
+    relative path exists (another drive)."""
+    if not os.path.isabs(source):
+        return source
+    try:
+        return Path(os.path.relpath(source, Path(preset_path).resolve().parent)).as_posix()
+    except ValueError:  # Windows: a different drive
+        return source
+
+
+def override_hint(preset) -> str:
+    """The comment above a default preset's ``[controllers]``: how to override a gain, with an example value
+    derived from the robot's own scale (the model-scaled funnel width ε_∞ of robust_adaptive, halved)."""
+    base = ("no gains: each controller takes gains scaled from the model; a key you add replaces that gain "
+            "alone, the others stay scaled")
+    try:
+        eps = np.asarray(preset.build_controller("robust_adaptive").gains_in_use["funnel_final"], dtype=float)
+    except (KeyError, ValueError, AttributeError):
+        return base
+    example = "[" + ", ".join(f"{v:.3g}" for v in 0.5 * eps) + "]"
+    return (f"{base} (a term's in its own table: [controllers.robust_adaptive.funnel] final = {example} halves "
+            f"the model's funnel width ε_∞, m/s or rad/s)")
 
 
 # --------------------------------------------------------------------------- TOML

@@ -21,6 +21,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from ._units import effort, position, rate
 from .controllers import CONTROLLER_NAMES
 from .log import SimResult
 from .metrics import degradations, summarize
@@ -96,6 +97,10 @@ JSON_SCHEMA = """\
       "wall_time": s
     }, ...
   },
+  "recommendation": null | {          # compare only (Comparison.recommendation): among the "ok" runs, the
+      "controller": str | null,       # least worst-joint RMS error / RMS reference motion (null: none ok)
+      "worst_share": float, "joint": str,
+      "ranking": [{"controller", "status", "worst_share", "joint"}, ...]},
   "interrupted": bool,                # Ctrl-C or SIGTERM ended the command (what finished is here)
   "not_run": [str, ...],              # controllers a comparison did not reach before it was interrupted
   "paper": null | {"source": str, "joints": [str, ...],
@@ -166,6 +171,39 @@ class Comparison:
                     out[name] = (np.asarray(o.metrics["rms_error"]) / ref_rms).tolist()
         return out
 
+    def recommendation(self) -> dict | None:
+        """The controller this comparison recommends for its robot, from its own runs (the stated study).
+
+        Rule: among the runs with status "ok" (healthy: no funnel exit, no saturation beyond 1 % of
+        the steps, |u| within the effort limits, not diverged), the least worst-joint RMS error as a
+        share of that joint's reference motion (:func:`adaptive_rb.metrics.tracking_share`: a share,
+        so prismatic and revolute joints compare). None when no run has a log.
+
+        Returns
+        -------
+        dict or None
+            ``controller`` (None when no run is healthy), ``worst_share``, ``joint``, and ``ranking``:
+            per controller run, ``{"controller", "status", "worst_share", "joint"}``, healthy ones first,
+            each group by worst share.
+        """
+        from .metrics import tracking_share
+
+        rows = []
+        for name, o in self.outcomes.items():
+            if o.metrics is None or not o.result.n_steps:
+                continue
+            share = tracking_share(o.result, o.metrics["transient"])
+            j = int(np.nanargmax(share)) if np.any(np.isfinite(share)) else 0
+            worst = float(share[j]) if np.isfinite(share[j]) else float("inf")
+            names = o.result.meta.get("joint_names") or [str(i) for i in range(o.result.n_joints)]
+            rows.append({"controller": name, "status": o.status, "worst_share": worst, "joint": names[j]})
+        if not rows:
+            return None
+        rows.sort(key=lambda r: (r["status"] != "ok", r["worst_share"]))
+        best = rows[0] if rows[0]["status"] == "ok" else None
+        return {"controller": best and best["controller"], "worst_share": best and best["worst_share"],
+                "joint": best and best["joint"], "ranking": rows}
+
     def to_dict(self, command: str = "compare") -> dict[str, Any]:
         """The JSON object of :data:`JSON_SCHEMA`."""
         p = self.preset
@@ -196,6 +234,7 @@ class Comparison:
             "units": joint_units(robot), "reference_controller": REFERENCE_CONTROLLER, "controllers": ctrls,
             "interrupted": any(o.status == "interrupted" for o in self.outcomes.values()),
             "not_run": list(self.not_run), "paper": PAPER_RESULTS.get(p.name),
+            "recommendation": self.recommendation() if command == "compare" else None,
         })
 
 
@@ -369,8 +408,6 @@ def joint_units(robot) -> list[str]:
 
 
 # --------------------------------------------------------------------- tables
-_MILLI = {"m": "mm", "rad": "mrad"}
-_EFFORT = {"m": "N", "rad": "N·m"}
 
 
 def _fmt(x, spec: str) -> str:
@@ -379,12 +416,30 @@ def _fmt(x, spec: str) -> str:
     return format(x, spec)
 
 
+def format_recommendation(comparison: Comparison) -> str:
+    """The recommendation of :meth:`Comparison.recommendation` as text, with its rule and its ranking."""
+    rec = comparison.recommendation()
+    if rec is None:
+        return "recommendation: none (no run logged a step)"
+    rank = ", ".join(f"{r['controller']} {100 * r['worst_share']:.3g} %" + ("" if r["status"] == "ok" else
+                                                                          f" ({r['status']})")
+                     for r in rec["ranking"])
+    sim = comparison.preset.simulation
+    rule = (f"rule: status ok (healthy), then the least worst-joint RMS error as a share of that joint's RMS "
+            f"reference motion, on this comparison's runs ({sim['duration']:g} s, transient {sim['transient']:g} s)")
+    if rec["controller"] is None:
+        return f"recommendation for {comparison.preset.name}: none of these ran healthy ({rule}). Ranking: {rank}"
+    return (f"recommendation for {comparison.preset.name}: {rec['controller']} (worst joint {rec['joint']!r}: "
+            f"{100 * rec['worst_share']:.3g} % of its motion; {rule}). Ranking: {rank}")
+
+
 def format_table(comparison: Comparison) -> str:
     """The paper-style table: per controller and joint, RMS and max error after the transient.
 
-    Columns: RMS in SI and in mm/mrad, max error in mm/mrad, RMS ratio to the
-    adaptive controller, control effort (RMS of u), chattering (total variation of
-    u per second), steps outside the funnel, and for the paper's two experiments
+    Columns: RMS in SI, RMS and max error with the prefix their magnitude needs (µm, mm, m or
+    µrad, mrad, rad; 3 significant figures, :func:`adaptive_rb._units.position`), RMS ratio to the
+    adaptive controller, control effort (RMS of u, N or N·m), chattering (total variation of
+    u per second, N/s or N·m/s), steps outside the funnel, and for the paper's two experiments
     the paper's RMS and ratio beside ours.
     """
     p = comparison.preset
@@ -393,7 +448,7 @@ def format_table(comparison: Comparison) -> str:
     sim = p.simulation
     paper = PAPER_RESULTS.get(p.name)
     ratios = comparison.ratios()
-    head = ["controller", "joint", "RMS [SI]", "RMS [mm|mrad]", "max [mm|mrad]", "ratio", "effort", "chatter/s",
+    head = ["controller", "joint", "RMS [SI]", "RMS", "max", "ratio", "effort", "chattering",
             "funnel out", "status"]
     if paper:
         head[-1:-1] = ["paper RMS", "paper ratio"]
@@ -407,14 +462,14 @@ def format_table(comparison: Comparison) -> str:
                 row += ["—"] * 7
             else:
                 r = ratios[name][j] if ratios[name] is not None else None
-                row += [f"{m['rms_error'][j]:.3e} {u}", f"{1e3 * m['rms_error'][j]:.4f} {_MILLI[u]}",
-                        f"{1e3 * m['max_error'][j]:.4f} {_MILLI[u]}", _fmt(r, ".2f"),
-                        f"{m['control_effort'][j]:.4g} {_EFFORT[u]}", f"{m['chattering'][j]:.4g}",
+                row += [f"{m['rms_error'][j]:.3e} {u}", position(m['rms_error'][j], u),
+                        position(m['max_error'][j], u), _fmt(r, ".2f"),
+                        effort(m['control_effort'][j], u), rate(m['chattering'][j], u),
                         str(m["funnel_violations"][j])]
             if paper:
                 prms = paper["rms_error"].get(name)
                 prat = paper["ratio"].get(name)
-                row += [f"{1e3 * prms[j]:.3f} {_MILLI[u]}" if prms and j < len(prms) else "",
+                row += [position(prms[j], u) if prms and j < len(prms) else "",
                         f"{prat[j]:.2f}" if prat and j < len(prat) else ""]
             row.append(o.status if j == 0 else "")
             rows.append(row)

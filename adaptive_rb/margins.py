@@ -283,9 +283,11 @@ def margins(preset: str, controllers: Sequence[str] | None = None, *, overrides:
                 results[futures[fut]] = fut.result()
                 if progress:
                     progress(futures[fut])
+    from .experiments import joint_units
+
     sim = p.simulation
     return {
-        "preset": p.name, "joint_names": p.build_robot().joint_names,
+        "preset": p.name, "joint_names": p.build_robot().joint_names, "units": joint_units(p.build_robot()),
         "settings": {**cfg, "control_dt": sim["control_dt"], "substeps": sim["substeps"],
                      "integrator": sim["integrator"],
                      "criterion": f"status ok, no step outside the funnel after {transient:g} s, every joint's RMS "
@@ -300,7 +302,9 @@ def margins(preset: str, controllers: Sequence[str] | None = None, *, overrides:
 
 
 def table(study: dict) -> str:
-    """The margins as a Markdown table (delay in ms and control periods, resonance in Hz)."""
+    """The margins as a Markdown table (delay in ms and control periods, resonance in Hz, RMS with its unit)."""
+    from ._units import position
+
     T = study["settings"]["control_dt"]
     rows = ["| controller | delay margin (ms) | (periods) | lowest resonance (Hz) | nominal RMS |",
             "|---|---|---|---|---|"]
@@ -314,7 +318,10 @@ def table(study: dict) -> str:
             continue
         ds = ("≥ " if d["bound"] == "at_least" else "") + f"{1e3 * d['margin_s']:.3g}"
         fs = {"at_most": "≤ ", "above_range": "> "}.get(f["bound"], "") + f"{f['margin_hz']:.3g}"
-        rms = ", ".join(f"{x:.3g}" for x in r["nominal"]["rms_error"])
+        units = study.get("units") or []
+        rms = ", ".join(position(x, u) for x, u in zip(r["nominal"]["rms_error"], units)) \
+            if len(units) == len(r["nominal"]["rms_error"]) else \
+            ", ".join(f"{x:.3g}" for x in r["nominal"]["rms_error"]) + " (SI: m or rad)"
         rows.append(f"| {name} | {ds} | {d['margin_s'] / T:.3g} | {fs} | {rms} |")
     return "\n".join(rows)
 

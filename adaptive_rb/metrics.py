@@ -28,6 +28,21 @@ def rms_error(res: SimResult, transient: float = 0.0) -> np.ndarray:
     return np.sqrt(np.mean(e * e, axis=0))
 
 
+def reference_motion(res: SimResult, transient: float = 0.0) -> np.ndarray:
+    """RMS of q_d about its mean per joint over t ≥ transient, shape (n,), m or rad: the motion to track
+    (A/√2 for a sinusoid of amplitude A over whole periods; 0 for a joint held still)."""
+    qd = res.q_d[_window(res, transient)]
+    return np.sqrt(np.mean((qd - qd.mean(axis=0)) ** 2, axis=0))
+
+
+def tracking_share(res: SimResult, transient: float = 0.0) -> np.ndarray:
+    """RMS error over the reference's RMS motion per joint (:func:`reference_motion`), shape (n,), dimensionless:
+    about 0 tracks, about 1 or more stood still (NaN on a joint the reference holds still)."""
+    motion = reference_motion(res, transient)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(motion > 0, rms_error(res, transient) / motion, np.nan)
+
+
 def max_error(res: SimResult, transient: float = 0.0) -> np.ndarray:
     """max |e| per joint over t ≥ transient, shape (n,)."""
     return np.max(np.abs(res.error[_window(res, transient)]), axis=0)

@@ -41,12 +41,15 @@ class Sinusoid(Trajectory):
 
     Parameters
     ----------
-    amplitude : array_like, shape (n,)
+    amplitude : float or array_like, shape (n,)
         m or rad.
     frequency : float or array_like, shape (n,)
         Angular frequency ω, rad/s.
     phase, offset : float or array_like, shape (n,)
         rad; m or rad.
+
+    n is the length of the first of them that is an array (scalars broadcast to it; 1 when all are
+    scalars); an array of another length is refused.
     """
 
     amplitude: ArrayLike
@@ -55,8 +58,12 @@ class Sinusoid(Trajectory):
     offset: ArrayLike = 0.0
 
     def __post_init__(self):
-        amp = np.atleast_1d(np.asarray(self.amplitude, dtype=float))
-        n = amp.shape[0]
+        # n from the first per-joint array among amplitude, frequency, phase, offset (a scalar broadcasts:
+        # amplitude=0.3 with a 6-joint offset is 6 joints); per_joint refuses arrays of another length
+        lengths = [np.size(x) for x in (self.amplitude, self.frequency, self.phase, self.offset)
+                   if np.ndim(x) >= 1 and np.size(x) != 1]
+        n = lengths[0] if lengths else 1
+        amp = np.asarray(self.amplitude, dtype=float)
         object.__setattr__(self, "n_joints", n)
         object.__setattr__(self, "amplitude", per_joint("Sinusoid.amplitude", amp, n))
         object.__setattr__(self, "frequency", per_joint("Sinusoid.frequency", self.frequency, n, rule=">= 0"))

@@ -22,8 +22,11 @@ Per trial, over the P = 1 + N plants and the n joints, after the transient::
     score      = max_(p, j) RMS e_(p, j)                        (minimised; m or rad)
     achieved_j = max_p  C_(p, j)     C = chattering or effort  (N/s, N·m/s; N, N·m)
     constraint = max_j achieved_j / X_j − 1 ≤ 0                 (X = the budget)
+    health     = max(max_(p, j) S_(p, j) / 0.01, max_(p, j) |u|_(p, j) / τ_max,j) − 1 ≤ 0
 
-A diverged run makes its trial infeasible (score inf). The best trial is the feasible
+(S the fraction of the steps with the command at the saturation limit, τ_max the effort limits:
+the rules under which a run's status is "degraded", :func:`adaptive_rb.metrics.degradations`,
+so that a tuned table runs "ok"). A diverged run makes its trial infeasible (score inf). The best trial is the feasible
 one of least score; without a feasible trial, the one of least constraint, marked
 ``"infeasible"``. A feasible best is ``"bound"`` when its largest achieved_j / X_j is
 at least 0.9 (within 10 % of the budget), else ``"slack"``: the budget did not limit
@@ -44,6 +47,7 @@ import copy
 import hashlib
 import json
 import math
+import os
 import sys
 import warnings
 from dataclasses import dataclass, field
@@ -61,10 +65,14 @@ if TYPE_CHECKING:  # heavy imports (Pinocchio, matplotlib) wait until used
 
 __all__ = ["Budget", "Trial", "TuningResult", "tune", "fair_compare", "plot_pareto", "search_space", "with_tuned",
            "reference_budget",
-           "code_version", "cache_key", "add_subparser", "main", "BUDGET_KINDS", "DEFAULT_CACHE_DIR"]
+           "code_version", "cache_key", "add_subparser", "main", "BUDGET_KINDS", "DEFAULT_CACHE_DIR", "CACHE_ENV",
+           "default_cache_dir"]
 
 BUDGET_KINDS = ("chattering", "effort")
+#: Where the tuning results are cached without $ADAPTIVE_RB_CACHE_DIR (:func:`default_cache_dir`).
 DEFAULT_CACHE_DIR = Path("~/.cache/adaptive_rb/tuning")
+#: The environment variable that moves the tuning cache (the test suite points it at a temporary folder).
+CACHE_ENV = "ADAPTIVE_RB_CACHE_DIR"
 #: A feasible best whose achieved/budget is at least this is "bound" (within 10 % of the budget).
 BOUND_FRACTION = 0.9
 #: Score and constraint told to the sampler for a trial that could not be built or diverged.
@@ -286,20 +294,25 @@ def _build(preset: Preset, name: str, table: dict, plant):
 
 # ------------------------------------------------------------ evaluation
 class _Metered:
-    """A controller that also totals |u_(k+1) − u_k| over t ≥ transient (as metrics.chattering does)."""
+    """A controller that also totals |u_(k+1) − u_k| over t ≥ transient (as metrics.chattering does), and the
+    health figures of :func:`adaptive_rb.metrics.degradations` there: the steps with |u| at the saturation
+    limit and the peak |u|."""
 
-    def __init__(self, ctrl, transient: float):
+    def __init__(self, ctrl, transient: float, saturation=None):
         self._ctrl = ctrl
         self._transient = float(transient)
+        self._saturation = saturation  # (n,) N or N·m, or None
         self.tv = None
         self.steps = 0
         self._prev = None
+        self.saturated = None  # steps with |u| >= the limit, per run and joint
+        self.peak = None       # max |u|, per run and joint
 
     def __getattr__(self, item):
         return getattr(self._ctrl, item)
 
     def reset(self, *args, **kwargs):
-        self.tv, self.steps, self._prev = None, 0, None
+        self.tv, self.steps, self._prev, self.saturated, self.peak = None, 0, None, None, None
         return self._ctrl.reset(*args, **kwargs)
 
     def update(self, t, q, v, ref):
@@ -308,8 +321,12 @@ class _Metered:
             ua = np.array(u, dtype=float)
             if self._prev is None:
                 self.tv = np.zeros_like(ua)
+                self.saturated, self.peak = np.zeros_like(ua), np.zeros_like(ua)
             else:
                 self.tv += np.abs(ua - self._prev)
+            if self._saturation is not None:
+                self.saturated += np.abs(ua) >= self._saturation
+            self.peak = np.maximum(self.peak, np.abs(ua))
             self._prev = ua
             self.steps += 1
         return u
@@ -319,6 +336,13 @@ class _Metered:
         if self.tv is None or self.steps < 2:
             return np.zeros_like(self._prev) if self._prev is not None else np.zeros(0)
         return self.tv / (self.steps * dt)
+
+    def health(self) -> tuple[np.ndarray, np.ndarray]:
+        """(fraction of the steps after the transient with |u| at the saturation limit, peak |u| there), each
+        per run and joint; zeros before any step."""
+        if self.peak is None:
+            return np.zeros(0), np.zeros(0)
+        return self.saturated / max(self.steps, 1), self.peak
 
 
 def _plants(preset: Preset, plants: int, perturb: float, seed: int) -> PlantDraws:
@@ -345,10 +369,13 @@ def _simulate(preset: Preset, name: str, tables: list[dict], draws: PlantDraws, 
         raise ValueError(f"preset {str(preset.path)!r}: plant.delay, plant.current_loop and plant.transmission are "
                          f"not supported by batched tuning; unset them")
     out: list[dict | None] = [None] * len(tables)
+    saturation = None if nominal.saturation is None else np.broadcast_to(
+        np.asarray(nominal.saturation.limit, dtype=float), (preset.n_joints,))
+    effort = np.asarray(nominal.robot.limits.effort, dtype=float)
     ctrls, where = [], []
     for i, table in enumerate(tables):
         try:
-            ctrls.append(_Metered(_build(preset, name, table, nominal), sim["transient"]))
+            ctrls.append(_Metered(_build(preset, name, table, nominal), sim["transient"], saturation))
             where.append(i)
         except (ValueError, TypeError) as exc:
             out[i] = {"error": str(exc)}
@@ -363,7 +390,9 @@ def _simulate(preset: Preset, name: str, tables: list[dict], draws: PlantDraws, 
         dt = float(preset.simulation["control_dt"])
         for c, (i, ctrl) in enumerate(zip(where, ctrls)):
             sl = slice(c * P, (c + 1) * P)
+            saturated, peak = ctrl.health()
             out[i] = {"rms_error": res.rms_error[sl], "chattering": ctrl.chattering(dt),
+                      "saturated": saturated, "over_effort": peak / effort,
                       "control_effort": res.control_effort[sl], "diverged": int(res.diverged[sl].sum()),
                       "funnel_violations": int((res.funnel_violations[sl].sum(axis=1) > 0).sum()),
                       "messages": [m for m in res.messages[sl] if m]}
@@ -397,6 +426,12 @@ class Trial:
         Plants that diverged / left the funnel after the transient.
     error : str
         Why it could not be built or diverged ("" otherwise).
+    saturated : float
+        The largest fraction, over plants and joints, of the steps after the transient with the
+        command at the saturation limit (a run's status is "degraded" above
+        :data:`adaptive_rb.metrics.SATURATION_TOLERANCE`).
+    over_effort : float
+        max |u| / effort limit over plants, joints and the steps after the transient (> 1: degraded).
     """
 
     number: int
@@ -411,16 +446,27 @@ class Trial:
     diverged: int = 0
     funnel_violations: int = 0
     error: str = ""
+    saturated: float = 0.0
+    over_effort: float = 0.0
+
+    @property
+    def healthy(self) -> bool:
+        """The health rules of a run's status (:func:`adaptive_rb.metrics.degradations`) on every plant: no more
+        than SATURATION_TOLERANCE of the steps at the saturation limit, |u| within the effort limits."""
+        from .metrics import SATURATION_TOLERANCE
+
+        return self.saturated <= SATURATION_TOLERANCE and self.over_effort <= 1.0
 
     @property
     def feasible(self) -> bool:
-        return math.isfinite(self.score) and self.ratio <= 1.0
+        """Finite, within the budget and healthy: what the tuner may return as its best."""
+        return math.isfinite(self.score) and self.ratio <= 1.0 and self.healthy
 
     def to_dict(self) -> dict:
         """JSON-ready (NaN and inf, inside arrays too, as None)."""
         return _clean({k: getattr(self, k) for k in ("number", "params", "table", "rms_error", "chattering",
                                                         "control_effort", "score", "achieved", "ratio", "diverged",
-                                                        "funnel_violations", "error")})
+                                                        "funnel_violations", "error", "saturated", "over_effort")})
 
     @classmethod
     def from_dict(cls, d: dict) -> "Trial":
@@ -428,7 +474,8 @@ class Trial:
         inf = lambda x: float("inf") if x is None else float(x)  # noqa: E731
         return cls(int(d["number"]), dict(d["params"]), dict(d["table"]), arr(d["rms_error"]), arr(d["chattering"]),
                    arr(d["control_effort"]), inf(d["score"]), arr(d["achieved"]), inf(d["ratio"]),
-                   int(d["diverged"]), int(d["funnel_violations"]), str(d["error"]))
+                   int(d["diverged"]), int(d["funnel_violations"]), str(d["error"]),
+                   float(d.get("saturated", 0.0)), inf(d.get("over_effort", 0.0)))
 
 
 @dataclass
@@ -466,6 +513,7 @@ class TuningResult:
     evaluations: int = 0
     cached: bool = False
     key: str = ""
+    units: list = field(default_factory=list)  # "m" | "rad" per joint (empty: unknown, figures in SI)
 
     @property
     def table(self) -> dict:
@@ -482,20 +530,37 @@ class TuningResult:
                   f"{self.settings['trials']} trials, {self.settings['plants']} perturbed plants (perturb "
                   f"{self.settings['perturb']:g}) + nominal, seed {self.settings['seed']}, "
                   f"{self.settings['duration']:g} s runs (transient {self.settings['transient']:g} s)\n"
-                  f"worst RMS {b.score:.6g}; achieved {self.achieved_text()}")
+                  f"worst RMS {b.score:.6g}; achieved {self.achieved_text()}\n"
+                  f"apply: adaptive-rb run PRESET --controller {self.controller} --gains THIS_FILE.toml "
+                  f"(or compare PRESET --gains THIS_FILE.toml)")
         return preset_toml({"controllers": {self.controller: _toml_ready(self.table)}}, header=header)
 
     def achieved_text(self) -> str:
+        """``chattering 812.3 N/s, 40.1 N/s (budget ...)``: the budget's metric per joint, with units."""
+        from ._units import EFFORT
+
         kind = self.budget.kind if self.budget else "chattering"
-        return f"{kind} " + ", ".join(f"{x:.6g}" for x in self.best.achieved) + \
-            (f" (budget {', '.join(f'{x:.6g}' for x in self.budget.value)})" if self.budget else "")
+        per = "/s" if kind == "chattering" else ""
+        unit = [f" {EFFORT[u]}{per}" for u in self.units] if len(self.units) == len(self.joint_names) else \
+            [f" (SI: N{per} or N·m{per})" if i == len(self.joint_names) - 1 else "" for i in range(len(self.joint_names))]
+        text = lambda xs: ", ".join(f"{x:.6g}{u}" for x, u in zip(xs, unit))  # noqa: E731
+        return f"{kind} {text(self.best.achieved)}" + (f" (budget {text(self.budget.value)})" if self.budget else "")
+
+    def rms_text(self) -> str:
+        """The best trial's worst RMS error per joint over the plants, with units (µm, mrad, ...)."""
+        from ._units import position
+
+        worst = _worst(self.best.rms_error) or []
+        if len(self.units) != len(worst):
+            return "[" + ", ".join(f"{x:.4g}" for x in worst) + "] (SI: m or rad)"
+        return "[" + ", ".join(position(x, u) for x, u in zip(worst, self.units)) + "]"
 
     def summary(self) -> dict:
         """JSON-ready: budget, achieved, status, the tuned table, and every trial's (RMS, chattering) per joint."""
         b = self.best
         return _clean({
             "preset": self.preset, "controller": self.controller, "joint_names": self.joint_names,
-            "budget": None if self.budget is None else {"kind": self.budget.kind, "value": list(self.budget.value)},
+            "units": self.units, "budget": None if self.budget is None else {"kind": self.budget.kind, "value": list(self.budget.value)},
             "achieved": b.achieved, "achieved_ratio": b.ratio, "status": self.status, "score": b.score,
             "rms_error_worst": _worst(b.rms_error), "chattering_worst": _worst(b.chattering),
             "effort_worst": _worst(b.control_effort), "table": self.table, "settings": self.settings,
@@ -513,7 +578,7 @@ class TuningResult:
         return {"preset": self.preset, "controller": self.controller, "joint_names": list(self.joint_names),
                 "budget": None if self.budget is None else {"kind": self.budget.kind, "value": list(self.budget.value)},
                 "settings": self.settings, "trials": [t.to_dict() for t in self.trials],
-                "best": self.trials.index(self.best), "status": self.status, "key": self.key,
+                "best": self.trials.index(self.best), "status": self.status, "key": self.key, "units": self.units,
                 "reference": None if self.reference is None else self.reference.to_dict()}
 
     @classmethod
@@ -522,7 +587,7 @@ class TuningResult:
         budget = None if d["budget"] is None else Budget(d["budget"]["kind"], tuple(d["budget"]["value"]))
         ref = None if d.get("reference") is None else Trial.from_dict(d["reference"])
         return cls(d["preset"], d["controller"], list(d["joint_names"]), budget, dict(d["settings"]), trials,
-                   trials[int(d["best"])], d["status"], ref, 0, True, d.get("key", ""))
+                   trials[int(d["best"])], d["status"], ref, 0, True, d.get("key", ""), list(d.get("units", [])))
 
 
 def _clean(obj):
@@ -572,16 +637,31 @@ def _trial(number: int, params: dict, table: dict, metrics: dict, budget: np.nda
     achieved = np.max(metric, axis=0) if metric.size else np.full(n, np.nan)
     if math.isfinite(score):
         ratio = float(np.max(achieved / budget)) if budget is not None else 0.0
+    saturated = float(np.max(metrics["saturated"])) if np.size(metrics.get("saturated", [])) else 0.0
+    over = np.asarray(metrics.get("over_effort", []), dtype=float)
+    over_effort = float(np.max(over)) if over.size else 0.0  # an inf limit gives 0; NaN (a diverged run) counts
+    if over.size and not np.all(np.isfinite(over) | np.isnan(over)):
+        over_effort = float("inf")
     return Trial(number, params, table, rms, chat, eff, score, achieved, ratio, div, metrics["funnel_violations"],
-                 "; ".join(metrics["messages"][:1]))
+                 "; ".join(metrics["messages"][:1]), saturated, over_effort)
 
 
 def _status(best: Trial, budget: Budget | None) -> str:
+    if not best.healthy or not math.isfinite(best.score):
+        return "infeasible"  # no trial ran healthy (saturation, effort) on every plant
     if budget is None:
         return "unconstrained"
     if not best.feasible:
         return "infeasible"
     return "bound" if best.ratio >= BOUND_FRACTION else "slack"
+
+
+def _health_constraint(trial: Trial) -> float:
+    """≤ 0 when the trial is healthy: max(saturated / SATURATION_TOLERANCE, max |u| / effort) − 1 (capped)."""
+    from .metrics import SATURATION_TOLERANCE
+
+    value = max(trial.saturated / SATURATION_TOLERANCE, trial.over_effort) - 1.0
+    return min(value, _PENALTY) if math.isfinite(value) else _PENALTY
 
 
 def _pick(trials: Sequence[Trial]) -> Trial:
@@ -696,6 +776,7 @@ def tune(preset: str | Path | Preset, controller: str, budget: Budget | str | No
                 # constrained TPE reads the trial's constraints: feasible when <= 0
                 t.set_constraint("budget", min(tr.ratio - 1.0, _PENALTY) if X is not None else
                                  (0.0 if math.isfinite(tr.score) else _PENALTY))
+                t.set_constraint("health", _health_constraint(tr))
                 score = tr.score if math.isfinite(tr.score) else _PENALTY
                 study.tell(t, math.log10(score) if 0 < score < _PENALTY else score)
             done += k
@@ -709,8 +790,10 @@ def tune(preset: str | Path | Preset, controller: str, budget: Budget | str | No
             bar.close()
     best = _pick(results)
     robot = p.build_robot()
+    from .experiments import joint_units
+
     return TuningResult(p.name, controller, list(robot.joint_names), budget, settings, results, best,
-                        _status(best, budget), reference, EVALUATIONS - start)
+                        _status(best, budget), reference, EVALUATIONS - start, units=joint_units(robot))
 
 
 def _is_preset(obj) -> bool:
@@ -758,6 +841,13 @@ def cache_key(preset: Preset, controller: str, budget: Budget | None, settings: 
     return hashlib.sha256(json.dumps(_jsonable(payload), sort_keys=True).encode()).hexdigest()
 
 
+def default_cache_dir() -> Path:
+    """The tuning cache's folder, read at each call: ``$ADAPTIVE_RB_CACHE_DIR`` when set and not empty
+    (``~`` expanded), else :data:`DEFAULT_CACHE_DIR` (``~/.cache/adaptive_rb/tuning``)."""
+    value = os.environ.get(CACHE_ENV, "")
+    return Path(value).expanduser() if value.strip() else DEFAULT_CACHE_DIR.expanduser()
+
+
 def _cached_tune(p: Preset, controller: str, budget: Budget | None, cache_dir: Path | None, **kw) -> TuningResult:
     settings, _ = _settings(p, kw["trials"], kw["batch"], kw["plants"], kw["perturb"], kw["seed"], kw["duration"],
                             kw["transient"])
@@ -795,7 +885,7 @@ def with_tuned(preset: Preset, tables: dict[str, dict]) -> Preset:
 
 
 def fair_compare(preset: str | Path | Preset, controllers: Sequence[str], budget: Budget | str | None, plants: int = 4,
-                 perturb: float = 0.3, seed: int = 0, cache_dir: str | Path | None = DEFAULT_CACHE_DIR, *,
+                 perturb: float = 0.3, seed: int = 0, cache_dir: str | Path | None = "default", *,
                  trials: int = 48, batch: int = 8, duration: float | None = None, transient: float | None = None,
                  compare_duration: float | None = None, compare_transient: float | None = None,
                  progress: bool | None = None) -> tuple[Comparison, dict[str, TuningResult]]:
@@ -811,7 +901,8 @@ def fair_compare(preset: str | Path | Preset, controllers: Sequence[str], budget
         As in :func:`tune` (duration and transient: the tuning runs').
     cache_dir : path, optional
         Tuning results are kept there under a hash of the preset data, the controller, the
-        budget, the tuning settings and :func:`code_version`; None: no cache.
+        budget, the tuning settings and :func:`code_version`; None: no cache; ``"default"``:
+        :func:`default_cache_dir` (``$ADAPTIVE_RB_CACHE_DIR``, else ``~/.cache/adaptive_rb/tuning``).
     compare_duration, compare_transient : float, optional
         s of the comparison runs on the nominal plant and of their transient (default: the
         preset's).
@@ -819,7 +910,9 @@ def fair_compare(preset: str | Path | Preset, controllers: Sequence[str], budget
     Returns
     -------
     comparison : Comparison
-        :func:`adaptive_rb.experiments.compare` on the preset with the tuned tables.
+        :func:`adaptive_rb.experiments.compare` on the preset with the tuned tables; a run whose
+        tuning was infeasible, or with a joint that did not track (:data:`adaptive_rb.tuned.MOTIONLESS_SHARE`), is
+        "degraded" with the reason, never "ok".
     report : dict of str to TuningResult
         Per controller: the budget, the achieved value (``best.achieved``, worst over the
         tuning plants), ``status`` ("bound" within 10 % of the budget, "slack" below it at its
@@ -833,6 +926,8 @@ def fair_compare(preset: str | Path | Preset, controllers: Sequence[str], budget
         budget = Budget.parse(budget)
     if budget is not None:
         budget.per_joint(p.n_joints)
+    if isinstance(cache_dir, str) and cache_dir == "default":
+        cache_dir = default_cache_dir()
     report: dict[str, TuningResult] = {}
     for name in names:
         report[name] = _cached_tune(p, name, budget, None if cache_dir is None else Path(cache_dir),
@@ -841,7 +936,12 @@ def fair_compare(preset: str | Path | Preset, controllers: Sequence[str], budget
     tuned = with_tuned(p, {name: r.table for name, r in report.items()})
     if compare_duration is not None or compare_transient is not None:
         tuned = prepare(tuned, duration=compare_duration, transient=compare_transient)
-    return compare(tuned, names, bar=False), report
+    comp = compare(tuned, names, bar=False)
+    from .tuned import mark_unfit
+
+    for name, outcome in comp.outcomes.items():
+        mark_unfit(outcome, report.get(name), float(tuned.simulation["transient"]))
+    return comp, report
 
 
 # ------------------------------------------------------------------- plot
@@ -978,7 +1078,7 @@ def main(args) -> int:
         b = result.best
         print(f"{result.preset} {result.controller}: {len(result.trials)} trials, nominal + "
               f"{result.settings['plants']} plants; status {result.status}")
-        print(f"  worst RMS {b.score:.4g} per joint {[f'{x:.4g}' for x in summary['rms_error_worst'] or []]}")
+        print(f"  worst RMS per joint over the plants {result.rms_text()}")
         print(f"  {result.achieved_text()}")
         print("  " + result.to_toml().split("\n[", 1)[-1].replace("\n", "\n  ").join(["[", ""]))
         if args.output:

@@ -229,7 +229,8 @@ def test_hard_stops_turn_a_swing_past_the_limits_into_physics(capsys, tmp_path):
     urdf = data_dir("urdf") / "two_link_arm.urdf"
     base = (f'name = "swing"\n[robot]\nsource = "{urdf}"\n[plant.friction]\nmodel = "none"\n'
             '[reference]\nkind = "hold"\ngoal = [0.0, 0.0]\n'
-            '[simulation]\nduration = 2.0\ntransient = 0.5\nq0 = [1.0, -1.0]\n[controllers.pd]\nkp = 0.0\nkd = 0.0\n')
+            '[simulation]\nduration = 2.0\ntransient = 0.5\nq0 = [1.0, -1.0]\n[controllers.pd]\nkp = 0.0\nkd = 0.0\n'
+            'gravity_compensation = false\n')  # free: the scaled PD would hold it up against gravity
     free, stopped = tmp_path / "free.toml", tmp_path / "stopped.toml"
     free.write_text(base)
     stopped.write_text(base + "[plant.stops]\nrestitution = 0.5\n")

@@ -5,6 +5,7 @@ import argparse
 import math
 import tomllib
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -200,7 +201,7 @@ def test_compare_fair_defaults_to_robust_adaptives_chattering_at_the_presets_gai
     from adaptive_rb.cli import main
     from adaptive_rb.metrics import chattering
 
-    monkeypatch.setattr(tuning, "DEFAULT_CACHE_DIR", tmp_path)
+    monkeypatch.setenv(tuning.CACHE_ENV, str(tmp_path))
     budget = tuning.reference_budget(arm, "robust_adaptive", 0.5, 0.1)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -213,3 +214,21 @@ def test_compare_fair_defaults_to_robust_adaptives_chattering_at_the_presets_gai
     out = json.loads(capsys.readouterr().out)
     assert code in (0, 1)
     assert out["fair"]["pd"]["budget"] == {"kind": "chattering", "value": list(budget.value)}
+
+
+def test_the_cache_folder_follows_the_environment(tmp_path, monkeypatch):
+    """$ADAPTIVE_RB_CACHE_DIR moves the cache at call time (a module constant bound as a default did not)."""
+    monkeypatch.setenv(tuning.CACHE_ENV, str(tmp_path / "c"))
+    assert tuning.default_cache_dir() == tmp_path / "c"
+    monkeypatch.delenv(tuning.CACHE_ENV)
+    assert tuning.default_cache_dir() == Path("~/.cache/adaptive_rb/tuning").expanduser()
+
+
+def test_a_write_under_home_fails_the_test():
+    """The suite's guard (conftest): the library's writer refuses a path under HOME outside the tmp folders."""
+    from adaptive_rb._atomic import write_text
+
+    target = Path.home() / ".cache" / "adaptive_rb" / "guard-probe.txt"
+    with pytest.raises(AssertionError, match="under HOME"):
+        write_text(target, "x")
+    assert not target.exists()

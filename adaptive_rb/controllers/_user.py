@@ -23,7 +23,14 @@ import os
 import sys
 from typing import Any, Callable, Mapping
 
-__all__ = ["register", "registered", "is_user", "resolve", "make_user", "user_parameters"]
+__all__ = ["register", "registered", "is_user", "resolve", "make_user", "user_parameters", "ContractError"]
+
+class ContractError(TypeError, ValueError):
+    """A user controller that does not meet the controller contract (a missing attribute or method).
+
+    A TypeError (the object is of the wrong kind) and a ValueError, so that every front door that
+    reports a bad controller or gain in one line (the CLI: exit code 2) reports this one too."""
+
 
 _REGISTRY: dict[str, tuple[Callable, dict[str, Any], bool]] = {}
 _RESERVED = ("n_joints", "dt", "robot", "plant_truth", "reference", "sensor")
@@ -138,7 +145,7 @@ def make_user(name: str, n_joints: int, dt: float, robot=None, plant_truth=None,
     ctrl = factory(n_joints, dt, **extra, **gains)
     missing = [a for a in _CONTRACT if not hasattr(ctrl, a)]
     if missing:
-        raise TypeError(f"controller {name!r} ({type(ctrl).__name__}) lacks {', '.join(missing)} of the controller "
+        raise ContractError(f"controller {name!r} ({type(ctrl).__name__}) lacks {', '.join(missing)} of the controller "
                         f"contract (n_joints, dt, reset(), update(t, q, v, ref) -> u, diagnostics)")
     if int(getattr(ctrl, "n_joints")) != int(n_joints) or float(getattr(ctrl, "dt")) != float(dt):
         raise ValueError(f"controller {name!r} was built with n_joints = {n_joints}, dt = {dt} but reports "

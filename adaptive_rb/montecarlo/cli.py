@@ -8,7 +8,10 @@ from typing import Any
 from .plot import plot_study
 from .study import DEFAULT_CONTROLLERS, run_study
 
-__all__ = ["add_subparser", "main"]
+__all__ = ["add_subparser", "main", "JSON_SCHEMA"]
+
+#: The ``schema`` key of ``adaptive-rb montecarlo --json`` (bumped when a key changes meaning).
+JSON_SCHEMA = "adaptive_rb.montecarlo/1"
 
 
 def add_subparser(subparsers) -> Any:
@@ -30,6 +33,9 @@ def _arguments(p) -> None:
     p.add_argument("--duration", type=float, default=None, help="s (default: the preset's)")
     p.add_argument("--transient", type=float, default=None, help="s excluded from the metrics (default: the preset's)")
     p.add_argument("--integrator", default=None, help="rk4 or euler (default: the preset's)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override one preset value (a TOML literal), as for run and compare, e.g. --set "
+                        "controllers.adaptive.deadzone.leakage=0; one KEY=VALUE per --set: repeat the flag for more")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--plot", default=None, metavar="FILE.png", help="box plot of the RMS distributions")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -53,7 +59,10 @@ def main(args) -> int:
             check_output_path(args.plot, FIGURE_SUFFIXES, what="--plot")
         if not 0 <= args.perturb < 1:
             raise ValueError(f"--perturb must be in [0, 1); got {args.perturb!r}")
-        study = run_study(args.preset, [c.strip() for c in args.controllers.split(",") if c.strip()], args.runs,
+        from ..experiments import prepare
+
+        preset = prepare(args.preset, args.set or ())
+        study = run_study(preset, [c.strip() for c in args.controllers.split(",") if c.strip()], args.runs,
                           args.perturb, args.seed, args.duration, scheduler=args.scheduler, chunks=args.chunks,
                           workers=args.workers, integrator=args.integrator, transient=args.transient,
                           progress=lambda done, total: print(f"montecarlo: chunk {done}/{total} finished",
@@ -63,7 +72,7 @@ def main(args) -> int:
         return 2
     from .._interrupt import exit_code
 
-    summary = study.summary()
+    summary = {"schema": JSON_SCHEMA, **study.summary(), "overrides": list(args.set or ())}
     s = study.settings
     if args.plot and s["runs_completed"]:
         plot_study(study, args.plot)
@@ -79,9 +88,14 @@ def main(args) -> int:
         json.dump(_jsonable(summary), sys.stdout, allow_nan=False)
         sys.stdout.write("\n")
         return code
+    from .._units import position
+    from ..experiments import joint_units
+
+    units = joint_units(preset.build_robot())
     print(f"{study.preset}: {s['runs_completed']} plants (perturb {study.draws.perturb:g}, seed {s['seed']}), "
           f"{s['duration']:g} s, {s['integrator']}; RMS error per joint ({', '.join(study.joint_names)})")
-    fmt = lambda xs: "[" + ", ".join("   n/a  " if x is None else f"{x:.3e}" for x in xs) + "]"  # noqa: E731
+    fmt = lambda xs: "[" + ", ".join("n/a" if x is None else position(x, u)  # noqa: E731
+                                     for x, u in zip(xs, units)) + "]"
     for name, st in study.stats.items():
         f = st["failures"]
         print(f"  {name:<18} median {fmt(st['rms_median'])}  p95 {fmt(st['rms_p95'])}  worst {fmt(st['rms_worst'])}"
