@@ -14,12 +14,16 @@ theme:
 nav:
   - Home: index.md
   - Tuning guide: tuning.md
+  - Which controller for my robot: which_controller.md
   - Fair comparison: fair_comparison.md
   - Architecture: architecture.md
   - API reference:
       - Robots and presets: api/model.md
       - Plant and simulation: api/simulation.md
       - Controllers and terms: api/controllers.md
+      - "Gains: scaling and tuning": api/tuning.md
+      - Regressor and payload: api/regressor.md
+      - Margins and unmodelled effects: api/margins.md
       - Studies and output: api/studies.md
 markdown_extensions:
   - admonition

@@ -48,8 +48,10 @@ class Sinusoid(Trajectory):
     phase, offset : float or array_like, shape (n,)
         rad; m or rad.
 
-    n is the length of the first of them that is an array (scalars broadcast to it; 1 when all are
-    scalars); an array of another length is refused.
+    Notes
+    -----
+    The number of joints is the length of the first of these that is an array (scalars broadcast
+    to it, one joint when all are scalars); an array of another length is refused.
     """
 
     amplitude: ArrayLike
