@@ -530,7 +530,7 @@ class TuningResult:
                   f"{self.settings['trials']} trials, {self.settings['plants']} perturbed plants (perturb "
                   f"{self.settings['perturb']:g}) + nominal, seed {self.settings['seed']}, "
                   f"{self.settings['duration']:g} s runs (transient {self.settings['transient']:g} s)\n"
-                  f"worst RMS {b.score:.6g}; achieved {self.achieved_text()}\n"
+                  f"worst RMS per joint {self.rms_text()}; achieved {self.achieved_text()}\n"
                   f"apply: adaptive-rb run PRESET --controller {self.controller} --gains THIS_FILE.toml "
                   f"(or compare PRESET --gains THIS_FILE.toml)")
         return preset_toml({"controllers": {self.controller: _toml_ready(self.table)}}, header=header)
