@@ -17,6 +17,7 @@ nav:
   - Output and guarantees: output.md
   - Tuning guide: tuning.md
   - Results: results.md
+  - Which controller for my robot: which_controller.md
   - Fair comparison: fair_comparison.md
   - Robustness: robustness.md
   - Performance: performance.md
@@ -28,6 +29,9 @@ nav:
       - Robots and presets: api/model.md
       - Plant and simulation: api/simulation.md
       - Controllers and terms: api/controllers.md
+      - "Gains: scaling and tuning": api/tuning.md
+      - Regressor and payload: api/regressor.md
+      - Margins and unmodelled effects: api/margins.md
       - Studies and output: api/studies.md
 markdown_extensions:
   - admonition
