@@ -568,7 +568,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
     """A warning as one line ``warning: MESSAGE`` on stderr (no source path or line: the message names the key)."""
-    text = printable(" ".join(str(message).split()))  # names from files: control characters escaped
+    text = printable(str(message))  # one line: names from files have their control characters escaped
     print(f"warning: {text}", file=sys.stderr if file is None else file, flush=True)
 
 

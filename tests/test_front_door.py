@@ -129,7 +129,7 @@ def test_warnings_print_as_one_line_without_source_paths(tmp_path, monkeypatch, 
     rc, _, err = run_cli(capsys, "run", "xy_table", "--controller", "nc_loud:Loud", "--duration", "0.1",
                          "--transient", "0.05")
     assert rc in (0, 1)
-    assert "warning: nc_loud: this gain is odd" in err.splitlines()
+    assert "warning: nc_loud: this gain is\\nodd" in err.splitlines()  # one line: the newline shown escaped
     assert "nc_loud.py" not in err and "warnings.warn" not in err
 
 
