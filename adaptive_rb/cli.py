@@ -354,6 +354,46 @@ def _cmd_init(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------- allowed imports
+#: The commands that load a preset, so take --allow-import.
+_LOADS_PRESET = ("run", "compare", "montecarlo", "tune", "margins")
+
+
+def add_allow_import(p) -> None:
+    """``--allow-import MODULE`` (repeatable) on a command that loads a preset."""
+    p.add_argument("--allow-import", action="append", default=None, metavar="MODULE",
+                   help="let the preset's [controllers.\"MODULE:Class\"] tables import MODULE (a preset never "
+                        "runs code without it); a module named by --controller(s) is allowed already; repeatable")
+
+
+def allowed_modules(args) -> list[str]:
+    """The modules the command line allows a preset to import: ``--allow-import`` and those of the
+    ``module:Class`` names given with ``--controller`` / ``--controllers`` (the user's own say)."""
+    modules = list(getattr(args, "allow_import", None) or ())
+    for attr in ("controller", "controllers"):
+        value = getattr(args, attr, None)
+        if isinstance(value, str):
+            modules += [m for m in (c.strip().partition(":")[0] for c in value.split(",") if ":" in c)
+                        if m and all(part.isidentifier() for part in m.split("."))]  # else resolve refuses it
+    return modules
+
+
+@contextlib.contextmanager
+def allowing(args):
+    """The block runs with :func:`allowed_modules` allowed; a malformed module name is a usage error."""
+    from .controllers import allowing_imports
+
+    try:
+        scope = allowing_imports(allowed_modules(args))
+        scope.__enter__()
+    except ValueError as exc:
+        raise UsageError(f"--allow-import: {exc}") from None
+    try:
+        yield
+    finally:
+        scope.__exit__(None, None, None)
+
+
 # ---------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     from .experiments import JSON_SCHEMA
@@ -440,6 +480,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_tune(sub)
     from .margins import add_subparser as add_margins  # adaptive-rb margins PRESET|ROBOT ...
     add_margins(sub)
+    for command in _LOADS_PRESET:
+        if not any(a.dest == "allow_import" for a in sub.choices[command]._actions):
+            add_allow_import(sub.choices[command])
     return parser
 
 
@@ -451,7 +494,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     with terminate_as_interrupt():
         try:
-            return int(args.func(args) or 0)
+            with allowing(args):
+                return int(args.func(args) or 0)
         except UsageError as exc:
             _err(f"adaptive-rb {args.command}: error: {exc}")
             return 2

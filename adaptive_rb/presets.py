@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import json
 import math
 import os
 import re
@@ -654,8 +655,10 @@ class Preset:
                     raise ValueError(f"--set {key!r}: {'.'.join(parts[:i + 1])} is a gain, not a table")
                 elif spec[0] == "table":  # controllers.NAME
                     from .controllers import check_name
+                    from .controllers._user import check_preset_import
 
                     try:
+                        check_preset_import(part, f"[controllers.{json.dumps(part)}]")
                         check_name(part)
                     except ValueError as exc:
                         raise ValueError(f"--set {key!r}: {exc}") from None
@@ -817,6 +820,10 @@ def _validated(name: str, path: Path, data: dict, robot: Robot | None = None) ->
     """Check every key and value of ``data`` and build the robot: errors name the file and the key."""
     with _owned_by(path):
         _check_table("", dict(data), SCHEMA, None)
+    from .controllers._user import check_preset_import
+
+    for cname in data.get("controllers", {}):  # before anything is built or imported
+        check_preset_import(cname, f"preset {str(path)!r}: [controllers.{json.dumps(cname)}]")
     p = Preset(name, path, data, 0, robot)
     robot = p.build_robot() if robot is None else robot
     p._robot = robot

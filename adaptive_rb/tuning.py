@@ -989,6 +989,11 @@ def main(args) -> int:
 if __name__ == "__main__":  # pragma: no cover
     import argparse
 
+    from .cli import add_allow_import, allowing
+
     parser = argparse.ArgumentParser(prog="adaptive-rb tune")
     _arguments(parser)
-    sys.exit(main(parser.parse_args()))
+    add_allow_import(parser)
+    args = parser.parse_args()
+    with allowing(args):
+        sys.exit(main(args))

@@ -28,9 +28,9 @@ __all__ = ["Controller", "check_controller", "PDController", "PIDController", "M
            "SlidingModeController", "SlidingLawController", "AdaptiveController", "RobustAdaptiveController",
            "AdaptiveState", "CONTROLLER_NAMES", "make_controller", "controller_parameters", "controller_defaults",
            "Parameter", "DisturbanceObserverController", "ADRCController", "register", "registered",
-           "controller_names", "check_name"]
+           "controller_names", "check_name", "allow_import", "allowing_imports"]
 
-from ._user import is_user, make_user, register, registered, user_parameters
+from ._user import allow_import, allowing_imports, is_user, make_user, register, registered, user_parameters
 from ._user import resolve as _resolve_user
 
 CONTROLLER_NAMES = ("pd", "pid", "model_based", "sliding_mode", "adaptive_no_comp", "adaptive", "robust_adaptive",

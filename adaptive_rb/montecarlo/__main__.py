@@ -2,8 +2,16 @@
 import argparse
 import sys
 
+from ..cli import UsageError, allowing
 from .cli import _arguments, main
 
 parser = argparse.ArgumentParser(prog="adaptive-rb montecarlo")
 _arguments(parser)
-sys.exit(main(parser.parse_args()))
+args = parser.parse_args()
+try:
+    with allowing(args):
+        code = main(args)
+except UsageError as exc:
+    print(f"adaptive-rb montecarlo: error: {exc}", file=sys.stderr)
+    code = 2
+sys.exit(code)

@@ -36,6 +36,9 @@ def _arguments(p) -> None:
                    help="Dask scheduler address, or 'local' for a LocalCluster")
     p.add_argument("--workers", type=int, default=None, help="LocalCluster workers (implies Dask)")
     p.add_argument("--chunks", type=int, default=None, help="chunks the runs are split into")
+    from ..cli import add_allow_import
+
+    add_allow_import(p)
     p.set_defaults(func=main)
 
 
