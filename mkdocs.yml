@@ -16,6 +16,7 @@ nav:
   - Tuning guide: tuning.md
   - Fair comparison: fair_comparison.md
   - Architecture: architecture.md
+  - Inputs and limits: limits.md
   - API reference:
       - Robots and presets: api/model.md
       - Plant and simulation: api/simulation.md

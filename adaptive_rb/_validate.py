@@ -15,12 +15,68 @@ def _fmt(value: object) -> str:
     return repr(value)
 
 
+def has_bool(value: object) -> bool:
+    """Whether ``value`` is, or holds, a bool (``true`` in a TOML file): NumPy would take it as 1.0 or 0.0."""
+    if isinstance(value, (bool, np.bool_)):
+        return True
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind == "b" or (value.dtype.kind == "O" and any(has_bool(v) for v in value.flat))
+    if isinstance(value, (list, tuple)):
+        return any(has_bool(v) for v in value)
+    return False
+
+
+def number(owner: str, value: object) -> float:
+    """``value`` as a float; a bool, a string or anything else that is not a real number is refused."""
+    if has_bool(value) or isinstance(value, (str, bytes)):
+        raise ValueError(f"{owner} must be a number, not {'a bool' if has_bool(value) else 'a string'}; "
+                         f"got {value!r}")
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{owner} must be a number; got {value!r:.80}") from None
+
+
+def _real(value: object) -> bool:
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def _numeric(value: object) -> bool:
+    """A real number, or a (nested, non-empty) list or array of them; never a bool or a string."""
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind in "iuf"
+    if isinstance(value, (list, tuple)):
+        return len(value) > 0 and all(_numeric(v) for v in value)
+    return _real(value)
+
+
+def like_default(owner: str, value: object, default: object) -> None:
+    """Refuse a gain of another kind than its default: a number (or per-joint numbers), a bool or a string.
+
+    ``kp = true`` where the default is 100.0 would be 1.0 to NumPy; ``"3"`` would fail mid-run. A default
+    of None (or of another kind) leaves the value to the owner's own checks.
+    """
+    if _numeric(default):
+        ok, kind = _numeric(value), "a number or a list of numbers (not a bool or a string)"
+    elif isinstance(default, (bool, np.bool_)):
+        ok, kind = isinstance(value, (bool, np.bool_)), "true or false"
+    elif isinstance(default, str):
+        ok, kind = isinstance(value, str) or _numeric(value), "a string"  # a str option may also take a number
+    else:
+        return
+    if not ok:
+        raise ValueError(f"{owner} must be {kind}, like its default {default!r}; got {value!r:.80}")
+
+
 def joint_array(owner: str, value: ArrayLike, n: int, columns: int | None = None) -> np.ndarray:
     """``value`` as a new float array of shape ``(n,)`` or ``(n, columns)``, values unchecked.
 
     A scalar is broadcast to every joint (with ``columns``, so is a length-``columns`` vector);
-    anything else must have the shape already.
+    anything else must have the shape already. A bool (or an array holding one) is refused:
+    ``coulomb = true`` is a mistake, never 1.0.
     """
+    if has_bool(value):
+        raise ValueError(f"{owner} must be numeric, not a bool (true/false); got {value!r}")
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError):
@@ -61,10 +117,7 @@ def per_joint(owner: str, value: ArrayLike, n: int, *, rule: str | None = None,
 
 
 def positive_scalar(owner: str, value: float, *, strict: bool = True) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{owner} must be a number; got {value!r}") from None
+    x = number(owner, value)
     if not np.isfinite(x) or (x <= 0 if strict else x < 0):
         raise ValueError(f"{owner} must be {'> 0' if strict else '>= 0'}; got {value!r}")
     return x

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from ._limits import MAX_SAMPLES, check_count, check_seed
 from .model import Robot, body_inertia_problems, mass_matrix_problem
 
 __all__ = ["skew_residual", "DynamicsCheck", "check_dynamics", "DEFAULT_TOLERANCE", "PhysicalCheck",
@@ -60,9 +61,8 @@ def check_dynamics(robot: Robot, samples: int = 100, seed: int = 0,
     Checks, at each (q, q̇): Ṁ − 2C skew (Ṁ from RNEA derivatives, independent of
     C), q̇ᵀ(Ṁ − 2C)q̇ = 0, C q̇ + G = RNEA(q, q̇, 0), and M = Mᵀ.
     """
-    if int(samples) < 1:
-        raise ValueError(f"check_dynamics.samples must be >= 1; got {samples!r}")
-    rng = np.random.default_rng(seed)
+    samples = check_count("check_dynamics.samples (check --samples)", samples, MAX_SAMPLES, why="random states")
+    rng = np.random.default_rng(check_seed("check_dynamics.seed (check --seed)", seed))
     worst = dict(skew=0.0, power=0.0, rnea=0.0, symmetric=0.0)
     for _ in range(int(samples)):
         q, v = robot.random_state(rng)
@@ -119,8 +119,8 @@ def check_physical(robot: Robot, samples: int = 100, seed: int = 0) -> PhysicalC
     """Masses >= 0, inertias positive semidefinite with the triangle inequality at every
     moving body, and M(q) positive definite at ``samples`` random states inside the limits.
     """
-    if int(samples) < 1:
-        raise ValueError(f"check_physical.samples must be >= 1; got {samples!r}")
+    samples = check_count("check_physical.samples (check --samples)", samples, MAX_SAMPLES, why="random states")
+    seed = check_seed("check_physical.seed (check --seed)", seed)
     model = robot.model
     errors, doubtful = body_inertia_problems(model)
     masses = [float(model.inertias[i].mass) for i in range(1, model.njoints)]

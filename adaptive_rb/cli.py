@@ -43,8 +43,14 @@ def _err(*args) -> None:
 def _cmd_check(args) -> int:
     from .checks import check_dynamics, check_physical
     from .model import MASS_MATRIX_EIGEN_FLOOR, ModelError
+    from ._limits import MAX_SAMPLES, check_count, check_seed
     from .presets import load_robot
 
+    try:  # the counts first: a bad one is refused before the robot loads
+        check_count("--samples", args.samples, MAX_SAMPLES, why="random states")
+        check_seed("--seed", args.seed)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     try:
         robot = load_robot(args.robot)
     except ModelError as exc:  # physically invalid numbers: a failed check, not a usage error
@@ -52,8 +58,6 @@ def _cmd_check(args) -> int:
         return 1
     except (ValueError, FileNotFoundError, TypeError) as exc:
         raise UsageError(str(exc)) from None
-    if args.samples < 1:
-        raise UsageError(f"--samples must be >= 1; got {args.samples}")
     t0 = time.perf_counter()
     res = check_dynamics(robot, samples=args.samples, seed=args.seed)
     print(f"{robot.name}: nv = {robot.nv}, {res.samples} random states (seed {args.seed}), "
@@ -345,6 +349,9 @@ def _cmd_init(args) -> int:
         _validated(d.data["name"], Path(args.output or f"<default preset of {args.robot}>").resolve(), d.data)
     except (ValueError, FileNotFoundError) as exc:
         raise UsageError(str(exc)) from None
+    for note in d.notes:  # a name that is also a shipped preset: say which robot this is
+        if "shipped preset" in note:
+            _err(f"note: {note}")
     text = preset_toml(d.data, header="\n".join(d.notes), comments=d.comments)
     if args.output:
         write_text(args.output, text, what="--output")

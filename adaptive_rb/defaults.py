@@ -203,6 +203,21 @@ def _resolve(source: str | os.PathLike) -> tuple[str, bool]:
     raise unknown_name("robot", src, preset_names() + sorted(erd.ROBOTS))
 
 
+def _name_meaning(source, src: str, erd_name: bool) -> list[str]:
+    """The note saying which robot a name that is also a shipped preset's meant (one name, one meaning said)."""
+    from .presets import preset_names
+
+    name = os.fspath(source)
+    if name not in preset_names():
+        return []
+    if erd_name:
+        return [f"{name!r} is also a shipped preset (robots/{name}.toml, what `adaptive-rb run {name}` runs, with "
+                f"its own armature, plant, reference and gains); this file is derived from example-robot-data's "
+                f"{name!r} model instead."]
+    return [f"{name!r} is a shipped preset (robots/{name}.toml); this file is derived from its robot.source "
+            f"{src!r}, not copied from it."]
+
+
 def _auto_lock(names: Sequence[str]) -> list[str]:
     """Finger and gripper joints, unless they are all the robot has (finger_edu is one finger)."""
     auto = [j for j in names if "finger" in j.lower() or "gripper" in j.lower()]
@@ -286,6 +301,7 @@ def derive_defaults(source: str | os.PathLike, lock_joints: Sequence[str] | None
     """:func:`default_preset` with what was chosen and why (see its Notes for every rule)."""
     src, erd_name = _resolve(source)
     robot, locked, q0 = _load(src, erd_name, lock_joints)
+    chose = _name_meaning(source, src, erd_name)
     n, prismatic = robot.nv, _prismatic(robot)
     unit, per_s = np.where(prismatic, "N", "N·m"), np.where(prismatic, "m/s", "rad/s")
     lim = robot.limits
@@ -296,6 +312,7 @@ def derive_defaults(source: str | os.PathLike, lock_joints: Sequence[str] | None
     notes = [f"Default preset for {src!r} ({n} joints), written by adaptive_rb.defaults: every value is an",
              "assumption from the URDF (rules in adaptive_rb.defaults.default_preset); edit freely.",
              "No controller gains: pd, pid, adaptive and robust_adaptive take gains scaled from the model."]
+    notes += chose
     if locked:
         notes.append(f"Locked {locked} ({'finger/gripper joints, by default' if lock_joints is None else 'as asked'}).")
     if degenerate.any():

@@ -136,7 +136,10 @@ def _bisect(passes: Callable[[float], bool], lo: float, hi: float, steps: int, l
 
 def _controller_margins(task: dict) -> dict:
     """Nominal run, delay margin and resonance margin of one controller (runs in a worker process)."""
-    preset = _load(task["preset"], task["overrides"])
+    from .controllers import allowing_imports
+
+    with allowing_imports(task.get("allow_import", ())):
+        preset = _load(task["preset"], task["overrides"])
     name, cfg = task["controller"], task["settings"]
     sim = preset.simulation
     T, transient, duration = sim["control_dt"], cfg["transient"], cfg["duration"]
@@ -250,8 +253,11 @@ def margins(preset: str, controllers: Sequence[str] | None = None, *, overrides:
         raise ValueError(f"margins.damping_ratio must be >= 0; got {damping_ratio!r}")
     if not rms_factor >= 1:
         raise ValueError(f"margins.rms_factor must be >= 1; got {rms_factor!r}")
-    if int(workers) != workers or workers < 1:
-        raise ValueError(f"margins.workers must be an integer >= 1; got {workers!r}")
+    from ._limits import cores, check_workers
+
+    # the default (2) is capped at the cores; a number asked for beyond them is refused
+    workers = min(DEFAULTS["workers"], cores()) if workers == DEFAULTS["workers"] else \
+        check_workers("margins.workers (--workers)", workers)
     transient = float(p.simulation["transient"])
     if duration is None:
         duration = max(DEFAULTS["duration"], transient + 2.0)
@@ -261,11 +267,18 @@ def margins(preset: str, controllers: Sequence[str] | None = None, *, overrides:
     if p.section("plant", "delay") or p.section("plant", "transmission") or p.section("plant", "current_loop"):
         raise ValueError(f"preset {str(p.path)!r}: plant.delay / plant.transmission / plant.current_loop are set; "
                          f"the margins study adds them itself, on the rigid plant: unset them")
+    if "stops" in p.section("plant"):  # the study's plants carry a drive, which the hard stops do not support
+        raise ValueError(f"preset {str(p.path)!r}: plant.stops is set; the margins study adds a delay and a "
+                         f"transmission to the plant, which are not modelled with hard stops (the study would "
+                         f"run without them): remove [plant.stops]")
     cfg = {"duration": float(duration), "transient": transient, "steps": int(steps),
            "max_delay_periods": float(max_delay_periods), "min_resonance": float(min_resonance),
            "max_resonance": float(max_resonance), "damping_ratio": float(damping_ratio),
            "rms_factor": float(rms_factor), "encoder": encoder}
-    tasks = [{"preset": preset, "overrides": list(overrides), "controller": c, "settings": cfg} for c in names]
+    from .controllers._user import _ALLOWED
+
+    tasks = [{"preset": preset, "overrides": list(overrides), "controller": c, "settings": cfg,
+              "allow_import": sorted(_ALLOWED)} for c in names]  # a spawned worker loads the preset again
     results: dict[str, dict] = {}
     if workers == 1 or len(tasks) == 1:
         for t in tasks:

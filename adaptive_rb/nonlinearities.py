@@ -28,7 +28,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ._jit import law, njit
-from ._validate import per_joint
+from ._limits import check_seed
+from ._validate import number, per_joint
 
 __all__ = ["TustinFriction", "LuGreFriction", "Deadzone", "Saturation", "Sensor", "Disturbance",
            "stribeck", "tustin", "lugre_z_dot", "breakaway", "breakaway_rows", "saturate", "deadzone", "quantize",
@@ -472,8 +473,9 @@ class Sensor:
         _set(self, "velocity_noise", per_joint("Sensor.velocity_noise", self.velocity_noise, n, rule=">= 0"))
         if self.velocity not in ("true", "difference"):
             raise ValueError(f"Sensor.velocity must be 'true' or 'difference'; got {self.velocity!r}")
-        if not float(self.velocity_cutoff) > 0:
+        if not number("Sensor.velocity_cutoff", self.velocity_cutoff) > 0:
             raise ValueError(f"Sensor.velocity_cutoff must be > 0 rad/s; got {self.velocity_cutoff!r}")
+        _set(self, "seed", check_seed("Sensor.seed", self.seed))
 
     @property
     def ideal(self) -> bool:

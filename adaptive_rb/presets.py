@@ -47,7 +47,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from ._validate import unknown_name
+from ._limits import MAX_SUBSTEPS, check_count, check_memory, check_run
+from ._validate import has_bool, unknown_name
 from .model import Robot, data_dir, load_example_robot
 from .model import load_robot as _load_model
 
@@ -347,9 +348,17 @@ def _check_table(where: str, table: dict, schema: dict, n: int | None) -> None:
             raise ValueError(f"{path} must be a finite number; got {value!r}")
         elif kind in ("vec", "mat"):
             _check_array(path, value, n, kind)
+        elif kind in ("vec3", "vec6"):  # the shape is the builder's (with_payload) to check
+            _check_array(path, value, None, kind)
+        elif kind not in ("table", "str", "strlist", "int", "float"):  # an allow-list: a new kind must be handled
+            raise TypeError(f"SCHEMA kind {kind!r} of {path} has no check")
 
 
 def _check_array(path: str, value, n: int | None, kind: str) -> None:
+    if has_bool(value):
+        raise ValueError(f"{path} must be numeric, not a bool (true/false); got {value!r}")
+    if isinstance(value, str) or (isinstance(value, list) and any(isinstance(v, (str, dict)) for v in value)):
+        raise ValueError(f"{path} must be a number or a list of numbers; got {value!r}")
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -488,14 +497,18 @@ class Preset:
         sen = self.section("plant", "sensor")
         dist = self.section("plant", "disturbance")
         stops = self.section("plant", "stops")
-        if stops and friction is not None:
+        stopped = "stops" in self.section("plant")  # an empty [plant.stops] table turns them on, with e = 0
+        if stopped and friction is not None:
             raise ValueError("plant.stops needs plant.friction.model = 'none' (hard stops with stick-slip friction "
                              "are not modelled)")
+        if stopped and not np.any(np.isfinite(robot.limits.lower) | np.isfinite(robot.limits.upper)):
+            raise ValueError(f"plant.stops: the robot has no finite position limit in its URDF, so hard stops would "
+                             f"never act; remove [plant.stops] or give the joints limits")
         plant = Plant(robot, friction=friction,
                       deadzone=Deadzone(n_joints=n, **{"right": 0.0, "left": 0.0, **dz}) if dz else None,
                       saturation=Saturation(n_joints=n, **sat) if sat else None,
                       sensor=Sensor(n_joints=n, **sen), disturbance=Disturbance(n_joints=n, **dist),
-                      joint_limits="stop" if stops else "none", restitution=stops.get("restitution", 0.0),
+                      joint_limits="stop" if stopped else "none", restitution=stops.get("restitution", 0.0),
                       **self._unmodelled(n))
         if plant.drive is not None:  # refuse a resonance the plant step cannot resolve now, not at the first step
             sim, q0 = self.simulation, self.simulation.get("q0")
@@ -746,21 +759,6 @@ def _plain(obj):
     return obj
 
 
-def _available_memory() -> float:
-    """Bytes of memory available to a new allocation (MemAvailable), or inf when unknown."""
-    try:
-        with open("/proc/meminfo") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    return float(line.split()[1]) * 1024.0
-    except OSError:
-        pass
-    try:
-        return float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):
-        return math.inf
-
-
 def _check_simulation(p: Preset, robot: Robot) -> None:
     """The simulation settings' values (types and lengths are checked by the schema)."""
     from .integrators import INTEGRATORS
@@ -775,17 +773,36 @@ def _check_simulation(p: Preset, robot: Robot) -> None:
     if not 0 <= transient < duration:
         raise ValueError(f"{where}.transient must be >= 0 and shorter than simulation.duration ({duration:g} s), "
                          f"or no sample is left for the metrics; got {transient!r}")
-    if int(sim["substeps"]) != sim["substeps"] or sim["substeps"] < 1:
-        raise ValueError(f"{where}.substeps must be an integer >= 1; got {sim['substeps']!r}")
+    substeps = check_count(f"{where}.substeps", sim["substeps"], MAX_SUBSTEPS,
+                           why="plant steps per control period")
     if sim["integrator"] not in INTEGRATORS:
         raise ValueError(f"{where}.integrator must be one of {sorted(INTEGRATORS)}; got {sim['integrator']!r}")
-    steps = int(round(duration / dt))
-    need = steps * robot.nv * _LOG_FLOATS_PER_JOINT * 8.0
-    free = _available_memory()
-    if need > 0.5 * free:
-        raise ValueError(f"{where}.duration = {duration:g} s at control_dt = {dt:g} s is {steps} steps; the log "
-                         f"would take about {need / 2**30:.3g} GiB of the {free / 2**30:.3g} GiB available "
-                         f"(limit: half of it). Shorten the run or lengthen control_dt")
+    steps = check_run(where, duration, dt, substeps)
+    check_memory(f"{where}.duration = {duration:g} s at control_dt = {dt:g} s is {steps} steps; the log",
+                 steps * robot.nv * _LOG_FLOATS_PER_JOINT * 8.0, "Shorten the run or lengthen control_dt")
+    delay = p.section("plant", "delay").get("time")
+    if delay is not None and np.any(np.asarray(delay, float) >= duration):  # the command would never arrive
+        raise ValueError(f"preset {str(p.path)!r}: plant.delay.time must be shorter than simulation.duration "
+                         f"({duration:g} s), or no command reaches the plant within the run; got {delay!r}")
+    ref = p.section("reference")
+    omega = ref.get("frequencies" if ref.get("kind") == "multisine" else "frequency")
+    if omega is not None and np.any(np.asarray(omega, float) >= math.pi / dt):  # aliased: the loop sees another signal
+        key = "reference.frequencies" if ref.get("kind") == "multisine" else "reference.frequency"
+        raise ValueError(f"preset {str(p.path)!r}: {key} must be below the control loop's Nyquist rate π / "
+                         f"control_dt = {math.pi / dt:.6g} rad/s, or the sampled loop sees another signal; got "
+                         f"{omega!r}")
+    bandwidth = p.section("plant", "current_loop").get("bandwidth")
+    if bandwidth is not None:  # a loop slower than the run never passes the command: not a current loop
+        f_c = np.broadcast_to(np.asarray(bandwidth, float), (robot.nv,))
+        floor = 1.0 / (2.0 * math.pi * duration)
+        slow = np.flatnonzero(f_c < floor)
+        if slow.size:
+            j = int(slow[0])
+            raise ValueError(f"preset {str(p.path)!r}: plant.current_loop.bandwidth = {f_c[j]:g} Hz at joint "
+                             f"{robot.joint_names[j]!r} has a time constant 1/(2π f_c) longer than "
+                             f"simulation.duration ({duration:g} s): the command would not reach the joint within "
+                             f"the run. It must be >= 1/(2π duration) = {floor:.3g} Hz (inf: an ideal loop; no "
+                             f"[plant.current_loop] table: ideal on every joint)")
     lo, hi = robot.limits.lower, robot.limits.upper
     q0 = sim.get("q0")
     q_start = p.build_reference()(0.0).q if q0 is None else np.broadcast_to(np.asarray(q0, float), (robot.nv,))

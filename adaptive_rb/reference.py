@@ -62,6 +62,7 @@ class Sinusoid(Trajectory):
         object.__setattr__(self, "frequency", per_joint("Sinusoid.frequency", self.frequency, n, rule=">= 0"))
         object.__setattr__(self, "phase", per_joint("Sinusoid.phase", self.phase, n))
         object.__setattr__(self, "offset", per_joint("Sinusoid.offset", self.offset, n))
+        _finite_peaks("Sinusoid", np.abs(self.amplitude), self.frequency)
 
     def __call__(self, t: float) -> Reference:
         w = self.frequency
@@ -75,6 +76,17 @@ class Sinusoid(Trajectory):
         arg = w * t + self.phase
         s, c = np.sin(arg), np.cos(arg)
         return Reference(self.offset + self.amplitude * s, self.amplitude * w * c, -self.amplitude * w * w * s)
+
+
+def _finite_peaks(owner: str, amplitude: np.ndarray, frequency: np.ndarray, key: str = "frequency") -> None:
+    """Refuse a reference whose peak velocity A ω or acceleration A ω² overflows (naming the joint)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        bad = ~(np.isfinite(amplitude * frequency) & np.isfinite(amplitude * frequency ** 2))
+    if np.any(bad):
+        j = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{owner}.{key} at joint {j} makes the reference's peak acceleration amplitude · "
+                         f"frequency² overflow (not a finite number); got {np.asarray(frequency)[j]:g} rad/s with "
+                         f"amplitude {amplitude[j]:g}")
 
 
 @dataclass(frozen=True)
@@ -104,6 +116,10 @@ class MultiSine(Trajectory):
                            per_joint("MultiSine.frequencies", self.frequencies, n, columns=k, rule=">= 0"))
         object.__setattr__(self, "phases", per_joint("MultiSine.phases", self.phases, n, columns=k))
         object.__setattr__(self, "offset", per_joint("MultiSine.offset", self.offset, n))
+        with np.errstate(over="ignore", invalid="ignore"):
+            w_peak = np.sqrt((np.abs(self.amplitudes) * self.frequencies ** 2).sum(1) /
+                             np.maximum(np.abs(self.amplitudes).sum(1), 1e-300))
+        _finite_peaks("MultiSine", np.abs(self.amplitudes).sum(1), w_peak, key="frequencies")
 
     def __call__(self, t: float) -> Reference:
         w, A = self.frequencies, self.amplitudes

@@ -191,8 +191,17 @@ class _Run:
 
     def start_diagnostics(self) -> None:
         """Allocate the diagnostics log from the first update's (packed) diagnostics."""
+        from ._limits import check_memory
+
         N, ctrl = self.N, self.controller
         packed = self.packed_fn() if self.packed_fn is not None and self.unpack is not None else None
+        shapes = ([np.shape(a) for a in packed] if packed is not None else
+                  {key: np.shape(np.asarray(val, dtype=float)) for key, val in ctrl.diagnostics.items()})
+        per_step = sum(int(np.prod(s)) for s in (shapes if packed is not None else shapes.values()))
+        big = "" if packed is not None or not shapes else max(shapes, key=lambda k: int(np.prod(shapes[k])))
+        largest = f", {big!r} of shape {shapes[big]}" if big else ""
+        check_memory(f"the controller's diagnostics ({per_step} numbers a step{largest}) logged at {N} steps",
+                     8.0 * N * per_step, "Log fewer or smaller diagnostics, or shorten the run")
         if packed is not None:
             self.packed_logs = [np.full((N,) + np.shape(a), np.nan) for a in packed]
         else:
@@ -222,7 +231,13 @@ class _Run:
         else:
             diags = self.diags
             for key, val in self.controller.diagnostics.items():
-                diags[key][k] = val
+                try:
+                    diags[key][k] = val
+                except (ValueError, KeyError):  # a diagnostic must keep its key and shape from the first step
+                    want = diags[key].shape[1:] if key in diags else "absent at the first step"
+                    raise ValueError(f"controller diagnostics[{key!r}] has shape {np.shape(val)} at step {k}, "
+                                     f"but {want} at the first: a diagnostic keeps its key and shape "
+                                     f"(the log is allocated for it)") from None
 
     # ------------------------------------------------------------ failures
     def bad_command(self, u: np.ndarray, t: float, k: int):

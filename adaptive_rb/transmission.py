@@ -44,6 +44,7 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from ._kernels import tustin_sliding
+from ._limits import MAX_DELAY_PERIODS
 from ._validate import per_joint, positive_scalar
 from .integrators import INTEGRATORS
 
@@ -83,6 +84,10 @@ class InputDelay:
         _set(self, "time", per_joint("InputDelay.time", self.time, self.n_joints, rule=">= 0"))
         _set(self, "control_period", positive_scalar("InputDelay.control_period", self.control_period))
         ratio = self.time / self.control_period
+        if np.any(ratio > MAX_DELAY_PERIODS):  # its buffer holds one command per period
+            raise ValueError(f"InputDelay.time must be at most {MAX_DELAY_PERIODS:.0e} control periods "
+                             f"({MAX_DELAY_PERIODS * self.control_period:g} s at T = {self.control_period:g} s); "
+                             f"got {np.array2string(self.time, separator=', ', threshold=12)}")
         whole = np.floor(ratio + 1e-9)
         _set(self, "periods", whole.astype(int))
         _set(self, "fraction", np.where(ratio - whole < 1e-9, 0.0, ratio - whole))
@@ -248,7 +253,8 @@ class Drive:
         self.omega = current_loop.omega if current_loop is not None else np.full(n, np.inf)
         self.ideal_loop = bool(np.all(np.isinf(self.omega)))
         depth = int(delay.periods.max()) + 2 if delay is not None else 1
-        self._history = np.zeros((depth, n))
+        self._history = np.zeros((depth, n))  # a ring: row (head + k) % depth is the command k periods ago
+        self._head = 0
         self._applied = np.zeros(n)
         self._elapsed = 0.0   # time since the last command, s
         self._commands = 0
@@ -258,6 +264,7 @@ class Drive:
     # ------------------------------------------------------------ commands
     def reset(self) -> None:
         self._history[:] = 0.0
+        self._head = 0
         self._applied = np.zeros(self.n)
         self._elapsed, self._commands = 0.0, 0
 
@@ -269,8 +276,8 @@ class Drive:
             raise ValueError(f"InputDelay.control_period = {d.control_period:g} s, but the loop's control period "
                              f"is {self._elapsed:g} s (the plant steps between two commands); build the delay "
                              f"with the loop's control_dt")
-        self._history = np.roll(self._history, 1, axis=0)
-        self._history[0] = applied
+        self._head = (self._head - 1) % len(self._history)  # O(n) a period, whatever the delay's length
+        self._history[self._head] = applied
         self._applied = np.array(applied, dtype=float)
         self._elapsed = 0.0
         self._commands += 1
@@ -279,7 +286,7 @@ class Drive:
         """(length, command) pieces of the step [elapsed, elapsed + h]: the delayed ZOH's switching points."""
         d, t0 = self.delay, self._elapsed
         if d is None:
-            return [(h, self._history[0])]
+            return [(h, self._history[self._head])]
         T = d.control_period
         if t0 + h > T * (1 + 1e-9):
             raise ValueError(f"InputDelay.control_period = {d.control_period:g} s, but the plant stepped "
@@ -292,7 +299,7 @@ class Drive:
         for a, b in zip(edges[:-1], edges[1:]):
             mid = 0.5 * (a + b)
             lag = d.periods + (mid < switch)
-            out.append((b - a, self._history[lag, rows]))
+            out.append((b - a, self._history[(self._head + lag) % len(self._history), rows]))
         return out
 
     # ------------------------------------------------------------ state
@@ -367,7 +374,9 @@ class Drive:
             decay = np.exp(-w * s)  # exact first-order response to a constant command over the segment
             if self.transmission is None:
                 with np.errstate(invalid="ignore", divide="ignore"):
-                    mean = np.where(np.isinf(w), cmd, cmd + (torque - cmd) * np.where(w * s > 0, (1.0 - decay)
+                    # (1 − e^{−ωs})/(ωs) by expm1: 1 − e^{−x} is 0.0 for x < 1e-16, which made a very slow
+                    # loop pass the command at once, as an ideal one does
+                    mean = np.where(np.isinf(w), cmd, cmd + (torque - cmd) * np.where(w * s > 0, -np.expm1(-w * s)
                                                                                      / (w * s), 1.0))
                 inner, f = self.rigid.step(state, mean - disturbance, s, integrator)
                 state.q, state.v, state.z, state.stuck, state.direction = (inner.q, inner.v, inner.z, inner.stuck,

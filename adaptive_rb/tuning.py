@@ -603,9 +603,15 @@ def _check_int(owner: str, value, low: int) -> int:
 def _settings(preset: Preset, trials, batch, plants, perturb, seed, duration, transient) -> tuple[dict, dict]:
     from .montecarlo.execution import sim_settings as _sim_settings
 
+    from ._limits import MAX_RUNS, check_seed
+
     trials = _check_int("tune.trials", trials, 1)
     batch = _check_int("tune.batch", batch, 1)
     plants = _check_int("tune.plants", plants, 0)
+    if trials * (plants + 1) > MAX_RUNS:  # every trial runs on the nominal plant and each perturbed one
+        raise ValueError(f"tune.trials x (tune.plants + 1) (--trials, --plants) = {trials} x {plants + 1} runs; at "
+                         f"most {MAX_RUNS:.0e}, the limit of a Monte-Carlo study")
+    seed = check_seed("tune.seed (--seed)", seed)
     if not (isinstance(perturb, (int, float)) and 0.0 <= perturb < 1.0):
         raise ValueError(f"tune.perturb must be in [0, 1); got {perturb!r}")
     sim = _sim_settings(preset, duration, None, None, transient)

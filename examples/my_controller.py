@@ -11,7 +11,9 @@ ref) -> u`` gets the measured q, v (shape (n,), or (B, n) in the batched simulat
 reference ``ref = Reference(q, v, a)`` and returns the command u of the same shape (N or N·m);
 ``diagnostics`` maps names to arrays logged at every step (may be empty). The keyword
 parameters with defaults are the gains a preset's ``[controllers."my_controller:SaturatedPD"]``
-table or ``--set`` may set.
+table or ``--set`` may set. A preset never imports code on its own: a preset with that table runs
+with ``--allow-import my_controller`` (or ``--controller my_controller:SaturatedPD``), or after
+``register`` from Python (docs/limits.md).
 """
 import numpy as np
 

@@ -11,7 +11,7 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
-from .._validate import unknown_name
+from .._validate import has_bool, like_default, unknown_name
 from ..scaling import KNOBS, SCALED_KEYS, check_rates, knob_keys, model_scale, scaled_gains
 from ..terms import (BoundAdaptation, DeadzoneInverse, FiniteTimeTerm, FrictionCompensator, FunnelBoundary,
                      FunnelCompensator)
@@ -369,6 +369,8 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
             close = difflib.get_close_matches(key, list(params), n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise ValueError(f"controller {name!r} has no gain {key!r}{hint} Valid keys: {', '.join(sorted(params))}")
+        if has_bool(gains[key]) and not isinstance(params[key].default, (bool, np.bool_)):
+            like_default(f"{name}.{key}", gains[key], params[key].default)  # true where a number belongs
     if name in BASELINE_NAMES:
         return build_baseline(name, n_joints, dt, robot, plant_truth, reference, sensor, dict(gains))
     if name in PASSIVITY_NAMES:

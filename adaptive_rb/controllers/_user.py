@@ -31,7 +31,7 @@ import os
 import sys
 from typing import Any, Callable, Iterable, Iterator, Mapping
 
-import numpy as np
+from .._validate import like_default
 
 __all__ = ["register", "registered", "is_user", "resolve", "make_user", "user_parameters", "allow_import",
            "allowing_imports", "import_allowed", "check_preset_import"]
@@ -161,34 +161,12 @@ class ControllerContractError(TypeError, ValueError):
     """
 
 
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
-
-
-def _numeric(value) -> bool:
-    """A number, or a (nested) list or array of numbers; never a bool or a string."""
-    if isinstance(value, np.ndarray):
-        return value.dtype.kind in "iuf"
-    if isinstance(value, (list, tuple)):
-        return len(value) > 0 and all(_numeric(v) for v in value)
-    return _is_number(value)
-
-
 def _check_gain_type(name: str, key: str, value, default) -> None:
-    """A gain must have its default's kind: a number (or per-joint numbers), a bool or a string."""
-    if default is None:
-        return
-    if _is_number(default) or isinstance(default, (np.ndarray, list, tuple)) and _numeric(default):
-        ok, kind = _numeric(value), "a number or a list of numbers (not a bool or a string)"
-    elif isinstance(default, (bool, np.bool_)):
-        ok, kind = isinstance(value, (bool, np.bool_)), "true or false"
-    elif isinstance(default, str):
-        ok, kind = isinstance(value, str), "a string"
-    else:
-        return
-    if not ok:
-        raise ControllerContractError(f"controller {name!r}: gain {key!r} must be {kind}, like its default "
-                                      f"{default!r}; got {value!r}")
+    """A gain must have its default's kind (:func:`adaptive_rb._validate.like_default`)."""
+    try:
+        like_default(f"controller {name!r}: gain {key!r}", value, default)
+    except ValueError as exc:
+        raise ControllerContractError(str(exc)) from None
 
 
 def allow_import(*modules: str) -> None:

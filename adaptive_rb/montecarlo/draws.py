@@ -176,14 +176,19 @@ def draw_plants(preset: str | Preset, runs: int, perturb: float = 0.3, seed: int
     -------
     PlantDraws
     """
-    if isinstance(runs, bool) or not isinstance(runs, (int, np.integer)) or runs < 1:
-        raise ValueError(f"draw_plants.runs must be an integer >= 1; got {runs!r}")
+    from .._limits import MAX_RUNS, check_count, check_memory, check_seed
+
+    runs = check_count("draw_plants.runs (--runs)", runs, MAX_RUNS, why="plants of one study")
+    seed = check_seed("draw_plants.seed (--seed)", seed)
     p = float(perturb)
     if not 0.0 <= p < 1.0:
         raise ValueError(f"draw_plants.perturb must be in [0, 1); got {perturb!r}")
     preset = as_preset(preset)
     nominal = preset.build_plant()
     R, n = int(runs), nominal.n_joints
+    # the draws (8 arrays of (R, n)) and, per controller, the per-run figures of merit (about 4 of (R, n))
+    check_memory(f"draw_plants.runs (--runs) = {R} plants of {n} joints", 8.0 * R * (2 + 12 * n) * 2,
+                 "Run fewer plants per study (studies of different seeds can be pooled)")
     rng = np.random.default_rng(seed)
     lo, hi = 1.0 - p, 1.0 + p
     # fixed draw order: every array is drawn in full, whatever the plant has

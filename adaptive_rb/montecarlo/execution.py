@@ -129,6 +129,10 @@ def sim_settings(preset: Preset, duration, integrator, substeps, transient) -> d
     if not 0 <= out["transient"] < out["duration"]:
         raise ValueError(f"the transient ({out['transient']:g} s) must be >= 0 and shorter than the duration "
                          f"({out['duration']:g} s), or no sample is left for the metrics")
+    from .._limits import MAX_SUBSTEPS, check_count, check_run
+
+    out["substeps"] = check_count("substeps", out["substeps"], MAX_SUBSTEPS, why="plant steps per control period")
+    check_run("the study (--duration)", out["duration"], sim["control_dt"], out["substeps"])
     for key in ("q0", "v0"):
         if key in sim:
             out[key] = np.asarray(sim[key], dtype=float)

@@ -134,9 +134,15 @@ def run_study(preset: str | Preset, controllers: Sequence[str] = DEFAULT_CONTROL
     controllers = [controllers] if isinstance(controllers, str) else list(controllers)
     if not controllers:
         raise ValueError("run_study.controllers must name at least one controller")
-    for key, value in (("runs", runs), ("workers", workers), ("chunks", chunks)):
-        if value is not None and (isinstance(value, bool) or int(value) != value or value < 1):
-            raise ValueError(f"run_study.{key} (--{key}) must be an integer >= 1; got {value!r}")
+    from .._limits import MAX_RUNS, check_count, check_seed, check_workers
+
+    runs = check_count("run_study.runs (--runs)", runs, MAX_RUNS, why="plants of one study")
+    if chunks is not None:
+        chunks = check_count("run_study.chunks (--chunks)", chunks, runs, why="at most one chunk per plant")
+    if workers is not None:
+        workers = check_workers("run_study.workers (--workers)", workers, scheduler=scheduler,
+                                hint="; a --scheduler ADDRESS runs on that cluster's own workers")
+    seed = check_seed("run_study.seed (--seed)", seed)
     gains = gains or {}
     specs = [(name, dict(gains.get(name, {}))) for name in controllers]
     for name, g in specs:  # fail early on an unknown name or gain

@@ -56,7 +56,9 @@ def gain_sets(grid: dict[str, Sequence] | None = None, ranges: dict[str, tuple[f
         keys = list(grid)
         sets += [dict(zip(keys, combo)) for combo in itertools.product(*(grid[k] for k in keys))]
     if ranges and samples:
-        rng = np.random.default_rng(seed)
+        from .._limits import check_seed
+
+        rng = np.random.default_rng(check_seed("gain_sets.seed", seed))
         for _ in range(int(samples)):
             s = {}
             for k, (lo, hi) in ranges.items():
