@@ -105,13 +105,14 @@ def check_workers(what: str, value, *, scheduler: str | None = None, hint: str =
     return n
 
 
-def check_run(where: str, duration: float, control_dt: float, substeps: int) -> int:
+def check_run(where: str, duration: float, control_dt: float, substeps: int, key: str | None = None) -> int:
     """The control steps of a run (duration / control_dt), refused beyond :data:`MAX_CONTROL_STEPS` or
-    :data:`MAX_PLANT_STEPS` plant steps. ``where`` names the settings (``preset 'x.toml': simulation``)."""
+    :data:`MAX_PLANT_STEPS` plant steps. ``where`` names the settings (``preset 'x.toml': simulation``),
+    ``key`` the duration's option or key (default ``where.duration``)."""
     ratio = float(duration) / float(control_dt)  # a float first: 1e308 s is refused here, not an int overflow
     if not ratio <= MAX_CONTROL_STEPS:
-        raise ValueError(f"{where}.duration = {duration:g} s at control_dt = {control_dt:g} s is {ratio:.3g} control "
-                         f"steps; at most {MAX_CONTROL_STEPS:.0e} (duration / control_dt)")
+        raise ValueError(f"{key or where + '.duration'} = {duration:g} s at control_dt = {control_dt:g} s is "
+                         f"{ratio:.3g} control steps; at most {MAX_CONTROL_STEPS:.0e} (duration / control_dt)")
     steps = int(round(ratio))
     if steps * int(substeps) > MAX_PLANT_STEPS:
         raise ValueError(f"{where}: duration / control_dt x substeps = {steps} x {substeps} = "

@@ -242,8 +242,10 @@ def margins(preset: str, controllers: Sequence[str] | None = None, *, overrides:
             from ._validate import unknown_name
 
             raise unknown_name("controller", c, CONTROLLER_NAMES)
-    if int(steps) != steps or steps < 1:
-        raise ValueError(f"margins.steps must be an integer >= 1; got {steps!r}")
+    from ._limits import check_count, check_run
+
+    steps = check_count("margins.steps (--steps)", steps, 52, why="bisections: 2^-52 of the range is a double's "
+                                                                  "resolution")
     if not 0 < min_resonance < max_resonance:
         raise ValueError(f"margins needs 0 < min_resonance < max_resonance (Hz); got {min_resonance!r}, "
                          f"{max_resonance!r}")
@@ -263,6 +265,10 @@ def margins(preset: str, controllers: Sequence[str] | None = None, *, overrides:
         duration = max(DEFAULTS["duration"], transient + 2.0)
     if not duration > transient:
         raise ValueError(f"margins.duration must exceed the preset's transient ({transient:g} s); got {duration!r}")
+    sim = p.simulation  # the resonance probes step the plant ceil(20 f_r h) times finer
+    check_run("margins", duration, sim["control_dt"],
+              sim["substeps"] * max(1, math.ceil(20.0 * max_resonance * sim["control_dt"] / sim["substeps"])),
+              key="margins.duration (--duration)")
     encoder = p.section("plant", "transmission").get("encoder", "motor")
     if p.section("plant", "delay") or p.section("plant", "transmission") or p.section("plant", "current_loop"):
         raise ValueError(f"preset {str(p.path)!r}: plant.delay / plant.transmission / plant.current_loop are set; "

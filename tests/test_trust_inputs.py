@@ -164,7 +164,8 @@ def test_allow_import_runs_the_preset_and_its_gain_takes_effect(tmp_path, capsys
         rc, out, err = run_cli(capsys, "run", path, "--allow-import", "trust_user_ctrl", *args)
         assert rc in (0, 1), err
         rms[path] = max(json.loads(out)["controllers"]["trust_user_ctrl:GoodPD"]["rms_error"])
-    # kp 1e5 N/m (kd T / m ~ 0.2: stable sampled) against 1 N/m on a ~9 kg axis, 5 rad/s sinusoids: the stiff gains track far better
+    # kp 1e5 N/m (kd T / m ~ 0.2: stable sampled) against 1 N/m on a ~9 kg axis, 5 rad/s sinusoids:
+    # the stiff gains track far better
     assert rms[stiff] < 0.1 * rms[soft]
 
 
@@ -314,6 +315,8 @@ REFUSED = [  # argv after the preset, the needles of the one-line error
     (["montecarlo", "--runs", "4", "--chunks", "5"], ["--chunks", "[1, 4]"]),
     (["montecarlo", "--runs", "2", "--workers", "1000"], ["--workers", "CPU cores", "1000"]),
     (["margins", "--workers", "1000"], ["--workers", "CPU cores", "1000"]),
+    (["margins", "--steps", "1000"], ["--steps", "[1, 52]", "1000"]),
+    (["margins", "--duration", "1e308"], ["--duration", "at most 1e+08"]),
     (["tune", "--controller", "pd", "--seed", "-1"], ["--seed", "-1"]),
     (["tune", "--controller", "pd", "--trials", "1000000000"], ["--trials", "at most 1e+06", "1000000000"]),
     (["montecarlo", "--runs", "2", "--duration", "1e308"], ["--duration", "at most 1e+08"]),
@@ -437,7 +440,7 @@ def test_a_very_slow_current_loop_is_not_an_ideal_one(xy_table):
 
 
 def test_a_current_loop_slower_than_the_run_is_refused(bare_preset):
-    with pytest.raises(ValueError, match=r"plant.current_loop.bandwidth = 1e-300 Hz at joint 'x' .*>= 1/\(2π duration\)"):
+    with pytest.raises(ValueError, match=r"bandwidth = 1e-300 Hz at joint 'x' .*>= 1/\(2π duration\)"):
         bare_preset.with_overrides({"plant.current_loop.bandwidth": 1e-300})
     with pytest.raises(ValueError, match=r"plant.current_loop.bandwidth = 1 Hz at joint 'y'"):
         bare_preset.with_overrides({"plant.current_loop.bandwidth": [1000.0, 1.0]})

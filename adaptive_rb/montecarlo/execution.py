@@ -132,7 +132,7 @@ def sim_settings(preset: Preset, duration, integrator, substeps, transient) -> d
     from .._limits import MAX_SUBSTEPS, check_count, check_run
 
     out["substeps"] = check_count("substeps", out["substeps"], MAX_SUBSTEPS, why="plant steps per control period")
-    check_run("the study (--duration)", out["duration"], sim["control_dt"], out["substeps"])
+    check_run("the study", out["duration"], sim["control_dt"], out["substeps"], key="the study's duration (--duration)")
     for key in ("q0", "v0"):
         if key in sim:
             out[key] = np.asarray(sim[key], dtype=float)
