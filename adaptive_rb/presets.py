@@ -777,9 +777,11 @@ def _check_simulation(p: Preset, robot: Robot) -> None:
                            why="plant steps per control period")
     if sim["integrator"] not in INTEGRATORS:
         raise ValueError(f"{where}.integrator must be one of {sorted(INTEGRATORS)}; got {sim['integrator']!r}")
-    steps = check_run(where, duration, dt, substeps)
-    check_memory(f"{where}.duration = {duration:g} s at control_dt = {dt:g} s is {steps} steps; the log",
-                 steps * robot.nv * _LOG_FLOATS_PER_JOINT * 8.0, "Shorten the run or lengthen control_dt")
+    ratio = duration / dt
+    if math.isfinite(ratio):  # the memory first: it is the bound a long run meets on this machine
+        check_memory(f"{where}.duration = {duration:g} s at control_dt = {dt:g} s is {ratio:.6g} steps; the log",
+                     ratio * robot.nv * _LOG_FLOATS_PER_JOINT * 8.0, "Shorten the run or lengthen control_dt")
+    check_run(where, duration, dt, substeps)
     delay = p.section("plant", "delay").get("time")
     if delay is not None and np.any(np.asarray(delay, float) >= duration):  # the command would never arrive
         raise ValueError(f"preset {str(p.path)!r}: plant.delay.time must be shorter than simulation.duration "

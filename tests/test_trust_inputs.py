@@ -298,7 +298,7 @@ REFUSED = [  # argv after the preset, the needles of the one-line error
     (["run", "--set", f"simulation.substeps={2**63 - 1}"], ["simulation.substeps", str(2**63 - 1)]),
     (["run", "--set", "simulation.substeps=0"], ["simulation.substeps", "[1, 1000]"]),
     (["run", "--set", "simulation.control_dt=1e-9", "--set", "simulation.substeps=1000", "--duration", "10"],
-     ["control steps", "at most 1e+08"]),
+     ["simulation.duration", "1e+10 steps", "GiB"]),  # the log's memory binds first on any machine
     (["run", "--set", "simulation.substeps=1000", "--duration", "2000"], ["plant steps", "at most 1e+09"]),
     (["run", "--set", "plant.delay.time=1e300"], ["plant.delay.time", "at most 1e+06 control periods", "1.e+300"]),
     (["run", "--set", "plant.delay.time=1e5"], ["plant.delay.time", "at most 1e+06 control periods"]),
