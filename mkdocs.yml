@@ -25,6 +25,7 @@ nav:
   - Exit codes and failures: exit_codes.md
   - Architecture: architecture.md
   - Plant accuracy: plant_accuracy.md
+  - Inputs and limits: limits.md
   - API reference:
       - Robots and presets: api/model.md
       - Plant and simulation: api/simulation.md

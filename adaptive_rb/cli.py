@@ -106,8 +106,14 @@ class _Outputs:
 def _cmd_check(args) -> int:
     from .checks import check_dynamics, check_physical
     from .model import MASS_MATRIX_EIGEN_FLOOR, ModelError
+    from ._limits import MAX_SAMPLES, check_count, check_seed
     from .presets import load_robot
 
+    try:  # the counts first: a bad one is refused before the robot loads
+        check_count("--samples", args.samples, MAX_SAMPLES, why="random states")
+        check_seed("--seed", args.seed)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     try:
         robot = load_robot(args.robot)
     except ModelError as exc:  # physically invalid numbers: a failed check, not a usage error
@@ -115,8 +121,6 @@ def _cmd_check(args) -> int:
         return 1
     except (ValueError, FileNotFoundError, TypeError) as exc:
         raise UsageError(str(exc)) from None
-    if args.samples < 1:
-        raise UsageError(f"--samples must be >= 1; got {args.samples}")
     t0 = time.perf_counter()
     res = check_dynamics(robot, samples=args.samples, seed=args.seed)
     print(f"{printable(robot.name)}: nv = {robot.nv}, {res.samples} random states (seed {args.seed}), "
@@ -464,6 +468,9 @@ def _cmd_init(args) -> int:
         d.comments["controllers"] = override_hint(preset)
     except (ValueError, FileNotFoundError) as exc:
         raise UsageError(str(exc)) from None
+    for note in d.notes:  # a name that is also a shipped preset: say which robot this is
+        if "shipped preset" in note:
+            _err(f"note: {note}")
     text = preset_toml(d.data, header="\n".join(d.notes), comments=d.comments)
     if args.output:
         write_text(args.output, text, what="--output")
@@ -471,6 +478,46 @@ def _cmd_init(args) -> int:
     else:
         sys.stdout.write(text)
     return 0
+
+
+# ------------------------------------------------------------- allowed imports
+#: The commands that load a preset, so take --allow-import.
+_LOADS_PRESET = ("run", "compare", "montecarlo", "tune", "margins")
+
+
+def add_allow_import(p) -> None:
+    """``--allow-import MODULE`` (repeatable) on a command that loads a preset."""
+    p.add_argument("--allow-import", action="append", default=None, metavar="MODULE",
+                   help="let the preset's [controllers.\"MODULE:Class\"] tables import MODULE (a preset never "
+                        "runs code without it); a module named by --controller(s) is allowed already; repeatable")
+
+
+def allowed_modules(args) -> list[str]:
+    """The modules the command line allows a preset to import: ``--allow-import`` and those of the
+    ``module:Class`` names given with ``--controller`` / ``--controllers`` (the user's own say)."""
+    modules = list(getattr(args, "allow_import", None) or ())
+    for attr in ("controller", "controllers"):
+        value = getattr(args, attr, None)
+        if isinstance(value, str):
+            modules += [m for m in (c.strip().partition(":")[0] for c in value.split(",") if ":" in c)
+                        if m and all(part.isidentifier() for part in m.split("."))]  # else resolve refuses it
+    return modules
+
+
+@contextlib.contextmanager
+def allowing(args):
+    """The block runs with :func:`allowed_modules` allowed; a malformed module name is a usage error."""
+    from .controllers import allowing_imports
+
+    try:
+        scope = allowing_imports(allowed_modules(args))
+        scope.__enter__()
+    except ValueError as exc:
+        raise UsageError(f"--allow-import: {exc}") from None
+    try:
+        yield
+    finally:
+        scope.__exit__(None, None, None)
 
 
 # ---------------------------------------------------------------------- parser
@@ -563,6 +610,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_tune(sub)
     from .margins import add_subparser as add_margins  # adaptive-rb margins PRESET|ROBOT ...
     add_margins(sub)
+    for command in _LOADS_PRESET:
+        if not any(a.dest == "allow_import" for a in sub.choices[command]._actions):
+            add_allow_import(sub.choices[command])
     return parser
 
 
@@ -589,7 +639,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     with terminate_as_interrupt(), _one_line_warnings():
         try:
-            code = int(args.func(args) or 0)
+            with allowing(args):
+                code = int(args.func(args) or 0)
             sys.stdout.flush()  # a closed pipe shows here, not at exit
             return code
         except UsageError as exc:
