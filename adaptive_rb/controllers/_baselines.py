@@ -1,9 +1,11 @@
-"""Registry entries of the servo baselines ``dob``, ``adrc`` and ``adaptive_gain_matched``.
+"""Registry entries of the servo baselines ``dob``, ``adrc``, ``adaptive_gain_matched`` and ``eso_compensated``.
 
 :func:`adaptive_rb.controllers.make_controller` hands these names to :func:`build_baseline`.
 The model-scaled default of the observers' nominal inertia is J_n,i = M̄_i = max M_ii(q)
 (:func:`adaptive_rb.scaling.model_scale`, over the reference's postures when one is given);
-their bandwidths default to fractions of 1/T (:mod:`.dob`, :mod:`.adrc`).
+their bandwidths default to fractions of 1/T (:mod:`.dob`, :mod:`.adrc`). ``eso_compensated`` (ADRC with the
+paper's friction and deadzone terms, :mod:`.eso_compensated`) takes ADRC's and scales its terms'
+gains in :func:`~.eso_compensated.eso_compensated_gains`.
 """
 from __future__ import annotations
 
@@ -15,16 +17,19 @@ import numpy as np
 from ..scaling import knob_keys
 from .adrc import ADRCController
 from .dob import DisturbanceObserverController
+from .eso_compensated import (ESO_COMPENSATED_DEFAULTS, ESO_COMPENSATED_INFO, ESOCompensatedController,
+                              eso_compensated_gains)
 from .gain_matched import gain_matched_gains
 
 __all__ = ["BASELINE_NAMES", "BASELINE_DEFAULTS", "BASELINE_INFO", "baseline_knob_keys", "build_baseline"]
 
-BASELINE_NAMES = ("dob", "adrc", "adaptive_gain_matched")
+BASELINE_NAMES = ("dob", "adrc", "adaptive_gain_matched", "eso_compensated")
 
 # key -> fixed default (no model). None bandwidths: from T (0.05/T; ω_Q = 0.2/T, ω_o = 0.25/T).
 BASELINE_DEFAULTS: dict[str, dict[str, Any]] = {
     "dob": {"nominal_inertia": 1.0, "control_bandwidth": None, "observer_bandwidth": None, "damping": 1.0},
     "adrc": {"nominal_inertia": 1.0, "control_bandwidth": None, "observer_bandwidth": None},
+    "eso_compensated": ESO_COMPENSATED_DEFAULTS,
 }
 
 BASELINE_INFO: dict[str, tuple[str, str]] = {
@@ -33,6 +38,7 @@ BASELINE_INFO: dict[str, tuple[str, str]] = {
     "observer_bandwidth": ("rad/s", "ω_Q of the Q-filter (dob, None: 0.2/T, 0: off) or ω_o of the ESO (adrc, "
                                     "None: 0.25/T)"),
     "damping": ("1", "ζ of the outer loop"),
+    **ESO_COMPENSATED_INFO,
 }
 
 _SCALING_CHOICES = ("auto", "model", "none")
@@ -41,7 +47,7 @@ _ROBOT_ATTRS = ("nv", "mass_matrix", "limits", "random_state", "neutral")
 
 def baseline_knob_keys(name: str) -> tuple[str, ...]:
     """The dimensionless keys of controller ``name`` (none for dob and adrc; robust_adaptive's for the matched law)."""
-    if name in ("dob", "adrc"):
+    if name in ("dob", "adrc", "eso_compensated"):
         return ()
     return knob_keys("robust_adaptive" if name == "adaptive_gain_matched" else name)
 
@@ -93,7 +99,7 @@ def build_baseline(name: str, n: int, dt: float, robot, plant_truth, reference, 
         # new Γ against the model (a warning, as for any SI table; the scaled robust_adaptive gains passed)
         return make_controller("adaptive", n, dt, robot, plant_truth, reference=reference, sensor=sensor,
                                scaling="none", **g)
-    scaling = gains.pop("scaling", "auto")
+    scaling = requested = gains.pop("scaling", "auto")
     if scaling not in _SCALING_CHOICES:
         raise ValueError(f"{name}.scaling must be one of {_SCALING_CHOICES}; got {scaling!r}")
     if model is not None and not all(hasattr(model, a) for a in _ROBOT_ATTRS):
@@ -116,5 +122,15 @@ def build_baseline(name: str, n: int, dt: float, robot, plant_truth, reference, 
         warnings.warn(f"{name}: robot= is given with scaling='none', so nominal_inertia takes the fixed default "
                       f"{BASELINE_DEFAULTS[name]['nominal_inertia']}, not the model's M̄; pass scaling='model' to "
                       f"scale it", RuntimeWarning, stacklevel=3)
+    if name == "eso_compensated":
+        from ..scaling import model_scale
+
+        # the terms' rates and bounds need v̄ and τ_max: from the model whenever there is one, unless 'none'
+        scale = model_scale(model, dt, reference=reference) if model is not None and requested != "none" else None
+        if scale is not None and scale.n_joints != n:
+            raise ValueError(f"{name}: robot {getattr(model, 'name', model)!r} has nv = {scale.n_joints}, "
+                             f"but n_joints = {n}")
+        g = eso_compensated_gains(g, n, dt, scale)
+        return _in_use(ESOCompensatedController(n, dt, **g), g)
     cls = DisturbanceObserverController if name == "dob" else ADRCController
     return _in_use(cls(n, dt, **g), g)

@@ -10,7 +10,7 @@ from ..terms._common import check_n_joints
 from ._inputs import check_batch, read_inputs
 from .dob import DOB_CONTROL_RATIO, MAX_CONTROL_BANDWIDTH_T, check_bandwidth
 
-__all__ = ["ADRCController", "ADRC_OBSERVER_RATIO", "eso_gains"]
+__all__ = ["ADRCController", "ADRC_OBSERVER_RATIO", "eso_gains", "eso_correct", "eso_predict", "adrc_command"]
 
 #: Default observer bandwidth ω_o = ADRC_OBSERVER_RATIO / T (5 ω_c at the default ω_c = 0.05/T).
 ADRC_OBSERVER_RATIO = 0.25
@@ -36,6 +36,41 @@ def eso_gains(observer_bandwidth: ArrayLike, dt: float) -> np.ndarray:
     """
     b = np.exp(-np.asarray(observer_bandwidth, dtype=float) * dt)
     return np.stack([1.0 - b ** 3, 1.5 * (1.0 - b) ** 2 * (1.0 + b) / dt, (1.0 - b) ** 3 / dt ** 2], axis=-1)
+
+
+def eso_correct(z: tuple[np.ndarray, np.ndarray, np.ndarray] | None, q: np.ndarray,
+                L: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The current estimate ẑ_k = z̄_k + L (q_k − z̄_(1,k)); ẑ = [q, 0, 0] when ``z`` (the prediction) is None.
+
+    Parameters
+    ----------
+    z : tuple of 3 ndarray, shape like ``q``, or None
+        The prediction z̄_k (:func:`eso_predict`): m or rad, m/s or rad/s, m/s² or rad/s².
+    q : ndarray, shape (n,) or (B, n)
+        The measured position q_k.
+    L : ndarray, shape (n, 3)
+        :func:`eso_gains`.
+    """
+    if z is None:  # first step: the position measured, velocity and disturbance unknown
+        return q.copy(), np.zeros(q.shape), np.zeros(q.shape)
+    z1, z2, z3 = z
+    r = q - z1
+    return z1 + L[:, 0] * r, z2 + L[:, 1] * r, z3 + L[:, 2] * r
+
+
+def eso_predict(z1: np.ndarray, z2: np.ndarray, z3: np.ndarray, u: np.ndarray, b0: np.ndarray,
+                dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The prediction z̄_(k+1) = Φ ẑ_k + Γ u_k of the ZOH integrator chain (the class Notes), shape like ``z1``.
+
+    ``u`` is the command the observer's model q̈ = b_0 u + f is told of (N or N·m); ``b0`` = 1/J_n.
+    """
+    acc = z3 + b0 * u
+    return z1 + dt * z2 + 0.5 * dt * dt * acc, z2 + dt * acc, z3
+
+
+def adrc_command(q_d, v_d, a_d, z1, z2, z3, kp, kd, b0):
+    """u = (k_p (q_d − z_1) + k_d (q̇_d − z_2) + q̈_d − z_3) / b_0, N or N·m, shape of the broadcast inputs."""
+    return (kp * (q_d - z1) + kd * (v_d - z2) + a_d - z3) / b0
 
 
 class ADRCController:
@@ -129,18 +164,10 @@ class ADRCController:
         """The command u, shape like ``q``, N or N·m (``v`` is checked but not used)."""
         q, v, q_d, v_d, a_d = read_inputs(self._owner, self.n_joints, self._shape, t, q, v, ref)
         self._shape = q.shape
-        L = self._L
-        if self._z is None:  # first step: the position measured, velocity and disturbance unknown
-            z1, z2, z3 = q.copy(), np.zeros(q.shape), np.zeros(q.shape)
-        else:
-            z1, z2, z3 = self._z
-            r = q - z1
-            z1, z2, z3 = z1 + L[:, 0] * r, z2 + L[:, 1] * r, z3 + L[:, 2] * r
+        z1, z2, z3 = eso_correct(self._z, q, self._L)
         b0 = self._b0
-        u = (self._kp * (q_d - z1) + self._kd * (v_d - z2) + a_d - z3) / b0
-        T = self.dt
-        acc = z3 + b0 * u
-        self._z = (z1 + T * z2 + 0.5 * T * T * acc, z2 + T * acc, z3)
+        u = adrc_command(q_d, v_d, a_d, z1, z2, z3, self._kp, self._kd, b0)
+        self._z = eso_predict(z1, z2, z3, u, b0, self.dt)
         self._diag = {"e": q - q_d, "z1": z1, "z2": z2, "z3": z3, "disturbance_estimate": -z3 / b0, "u": u}
         return u
 

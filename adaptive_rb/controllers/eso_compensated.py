@@ -1,0 +1,317 @@
+"""ESO-based ADRC composed with the paper's friction and deadzone terms, in desired-compensation form.
+
+The registry name is ``eso_compensated``; :func:`adaptive_rb.controllers.make_controller` builds it through
+:func:`adaptive_rb.controllers._baselines.build_baseline`, which resolves the nominal inertia as for ``adrc``
+and hands the remaining model-scaled defaults to :func:`eso_compensated_gains`.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._validate import per_joint, positive_scalar
+from ..reference import Reference
+from ..scaling import DEADZONE_CAP
+from ..terms._common import box_step, check_n_joints, leaky_rate, upper_limit
+from ..terms.deadzone import deadzone_command, deadzone_side
+from ..terms.friction import friction_regressor, friction_torque
+from ._inputs import check_batch, read_inputs
+from .adrc import (ADRC_OBSERVER_RATIO, MAX_OBSERVER_BANDWIDTH_T, adrc_command, eso_correct, eso_gains,
+                   eso_predict)
+from .dob import DOB_CONTROL_RATIO, MAX_CONTROL_BANDWIDTH_T, check_bandwidth
+
+__all__ = ["ESOCompensatedController", "ESO_TERMS", "ESO_COMPENSATED_DEFAULTS", "ESO_COMPENSATED_INFO",
+           "eso_compensated_gains", "STRIBECK_SLOPE", "ADAPTATION_RATIO", "LEAKAGE_RATIO", "DAMPING_RATIO"]
+
+#: The terms this controller may compose with its ESO core (an allow-list; any subset, in any order).
+ESO_TERMS = ("friction", "deadzone", "stribeck")
+
+#: max over v of −d/dv [e^(−(v/v_s)²)] · v_s = √(2/e) ≈ 0.858, at v = v_s/√2: the Tustin curve's steepest
+#: negative slope is STRIBECK_SLOPE (F_s − F_c)/v_s − F_v.
+STRIBECK_SLOPE = math.sqrt(2.0 / math.e)
+
+#: Default adaptation bandwidth of all the estimates of a joint together, as a fraction of ω_c.
+ADAPTATION_RATIO = 0.05
+#: Default leakage σ_j = LEAKAGE_RATIO ψ̄_j² of each estimate (a relative bias of about 1 %).
+LEAKAGE_RATIO = 0.01
+#: Default cap of the Stribeck damping term: k_s ≤ DAMPING_RATIO J_n / T.
+DAMPING_RATIO = 0.25
+
+#: Fixed defaults (no model); None: model-scaled (:func:`eso_compensated_gains`), or from T for the bandwidths.
+ESO_COMPENSATED_DEFAULTS: dict[str, Any] = {
+    "nominal_inertia": 1.0, "control_bandwidth": None, "observer_bandwidth": None, "terms": ESO_TERMS,
+    "stribeck_velocity": 0.01, "friction_initial": None, "friction_rate": 0.0, "friction_leakage": None,
+    "friction_damping_limit": None, "deadzone_rate": 0.0, "deadzone_initial_right": 0.0,
+    "deadzone_initial_left": 0.0, "deadzone_limit": None,
+}
+
+#: key -> (unit, meaning) of the keys no other controller has.
+ESO_COMPENSATED_INFO: dict[str, tuple[str, str]] = {
+    "terms": ("-", f"the terms composed with the ESO core: a subset of {ESO_TERMS}"),
+    "friction_rate": ("1/s per regressor unit²", "Γ_f of the observer-driven friction update θ̂̇_f = Γ_f (φ_f r − σ_f θ̂_f) "
+                                                 "(length 3 or (n, 3); 0, the default: fixed at friction_initial)"),
+    "friction_damping_limit": ("N·s/m or N·m·s/rad", "k̄_s: the cap of the Stribeck damping gain k_s (None: 0.25 J_n/T)"),
+    "deadzone_rate": ("1/s", "[γ_r, γ_l] of the observer-driven width update (0, the default: fixed widths)"),
+}
+
+
+def _column(value, n: int, cols: int, owner: str, rule: str) -> np.ndarray:
+    return per_joint(owner, value, n, rule=rule, columns=cols)
+
+
+class ESOCompensatedController:
+    """Linear ADRC plus desired-compensation friction and deadzone feed-forward adapted from the observer.
+
+    Parameters
+    ----------
+    n_joints : int
+    dt : float
+        Control period T, s.
+    nominal_inertia : float or ndarray, shape (n,)
+        J_n > 0, kg or kg·m²; b_0 = 1/J_n.
+    control_bandwidth, observer_bandwidth : float or ndarray, shape (n,), optional
+        ω_c (ω_c T ≤ 0.25, default 0.05/T) and ω_o (ω_o T ≤ 1, default 0.25/T), rad/s, as for
+        :class:`~adaptive_rb.controllers.adrc.ADRCController`.
+    terms : sequence of str
+        A subset of :data:`ESO_TERMS`: ``"friction"`` (F̂_f at q̇_d), ``"deadzone"`` (D̂⁻¹ on the side of the
+        desired demand), ``"stribeck"`` (the damping term; needs ``"friction"``). Empty: plain ADRC.
+    stribeck_velocity : float or ndarray, shape (n,)
+        v_s > 0 of the friction regressor, m/s or rad/s (known, not adapted).
+    friction_initial : float or ndarray, shape (3,) or (n, 3)
+        θ̂_f(0) = [F̂_c, F̂_s, F̂_v] ≥ 0 (N or N·m, N or N·m, N·s/m or N·m·s/rad).
+    friction_rate : float or ndarray, shape (3,) or (n, 3)
+        Γ_f ≥ 0 (1/s per regressor unit²: 1/s, 1/s, 1/(s·(m/s)²)); 0 freezes θ̂_f at its initial value.
+    friction_leakage : float or ndarray, shape (3,) or (n, 3)
+        σ_f ≥ 0, in regressor units².
+    friction_damping_limit : float or ndarray, shape (n,)
+        k̄_s ≥ 0, N·s/m or N·m·s/rad: the cap of the Stribeck damping gain k_s.
+    deadzone_rate : float or ndarray, shape (2,) or (n, 2)
+        [γ_r, γ_l] ≥ 0, 1/s (0 freezes the widths).
+    deadzone_initial_right, deadzone_initial_left : float or ndarray, shape (n,)
+        d̂_r(0) ≥ 0 ≥ d̂_l(0), N or N·m.
+    deadzone_limit : float or ndarray, shape (2,) or (n, 2)
+        [d̄_r, d̄_l] > 0 (inf: none), N or N·m: the projection d̂_r ≤ d̄_r, d̂_l ≥ −d̄_l.
+
+    Notes
+    -----
+    *Core.* The ESO and the control law of :class:`~adaptive_rb.controllers.adrc.ADRCController` (Gao 2003,
+    bandwidth parameterisation; the current discrete ESO of Miklosovic, Radke & Gao 2006), called through the
+    same functions (:func:`~adaptive_rb.controllers.adrc.eso_correct`, ``adrc_command``, ``eso_predict``):
+
+        u_0 = J_n (k_p (q_d − ẑ_1) + k_d (q̇_d − ẑ_2) + q̈_d − ẑ_3),   k_p = ω_c², k_d = 2 ω_c.
+
+    *Desired compensation* (Yao 1997, desired compensation ARC; Hu, Yao & Wang 2011 for the deadzone): the
+    friction feed-forward is the paper's F̂_f = θ̂_fᵀ φ_f (eq. 7, :func:`~adaptive_rb.terms.friction.friction_regressor`,
+    ``friction_torque``) evaluated at the *reference* velocity q̇_d, and the deadzone inverse
+    (:func:`~adaptive_rb.terms.deadzone.deadzone_command`, eqs. 3–4) takes its side p from the sign of the
+    desired demand u_ff = J_n (q̈_d − ẑ_3) + F̂_f (the feed-forward and the observer's disturbance estimate,
+    without the feedback on the noisy ẑ_1, ẑ_2). Both regressors are exogenous: neither depends on the sign of
+    the feedback (the control review's cause of the deadzone law's bias).
+
+    *Indirect adaptation from the observer.* The ESO is told only of u_0 + u_s (the feedback and the damping
+    term), not of the compensation, so ẑ_3 estimates what the compensation leaves: r = −ẑ_3 / b_0 (N or N·m,
+    the sign of a force opposing the command) ≈ F_f(q̇) + τ_dist + D-loss − F̂_f − d̂. The estimates follow the
+    gradient of ½ r² with the regressors (a prediction-error law, Slotine & Li's composite/indirect form):
+
+        θ̂̇_f = Γ_f ⊙ (φ_f(q̇_d) r − σ_f ⊙ θ̂_f),   θ̂_f ≥ 0
+        d̂̇_r = γ_r (p r − σ d̂_r),  d̂̇_l = γ_l ((1 − p) r − σ d̂_l),   0 ≤ d̂_r ≤ d̄_r, −d̄_l ≤ d̂_l ≤ 0
+
+    (σ-modified rates :func:`~adaptive_rb.terms._common.leaky_rate`, Euler step and box projection
+    ``box_step``). The ESO keeps rejecting whatever the terms miss, so the terms only move the work from the
+    observer's lag to a feed-forward that is on time at each reversal. Adaptation is slow against the
+    observer (default Σ Γ ψ̄² = 0.05 ω_c per joint), so r is the observer's settled estimate.
+
+    *Stribeck damping* (observer-aware friction term). The Tustin curve's negative slope near zero speed,
+    up to STRIBECK_SLOPE (F_s − F_c)/v_s − F_v, is negative damping; ADRC loses once it exceeds the loop's
+    damping 2 ω_c J_n (control review, turn 3). The term adds the first-order correction of F̂_f from q̇_d to the
+    observer's velocity ẑ_2, at the estimated steepest slope:
+
+        u_s = −k_s (ẑ_2 − q̇_d),   k_s = min(k̄_s, max(0, STRIBECK_SLOPE (F̂_s − F̂_c)/v_s − F̂_v)),
+
+    and the ESO is told of it (else ẑ_3 would cancel it within ω_o). Smooth in ẑ_2 (no sgn at the estimated
+    velocity); k̄_s = 0.25 J_n/T by default keeps the added velocity loop at k_s T/J_n ≤ 0.25.
+
+    u = u_0 + u_s + F̂_f + (D̂⁻¹(u_ff) − u_ff). ``update`` accepts ``(n,)`` or ``(B, n)`` inputs. Diagnostics
+    ``e``, ``z1``, ``z2``, ``z3``, ``disturbance_estimate`` (r), ``friction_torque`` (F̂_f),
+    ``friction_coulomb``, ``friction_static``, ``friction_viscous`` (θ̂_f), ``stribeck_damping`` (k_s),
+    ``deadzone_right``, ``deadzone_left``, ``u``.
+    """
+
+    _owner = "ESOCompensatedController"
+
+    def __init__(self, n_joints: int, dt: float, nominal_inertia: ArrayLike,
+                 control_bandwidth: ArrayLike | None = None, observer_bandwidth: ArrayLike | None = None,
+                 terms=ESO_TERMS, stribeck_velocity: ArrayLike = 0.01, friction_initial: ArrayLike = 0.0,
+                 friction_rate: ArrayLike = 0.0, friction_leakage: ArrayLike = 0.0,
+                 friction_damping_limit: ArrayLike = 0.0, deadzone_rate: ArrayLike = 0.0,
+                 deadzone_initial_right: ArrayLike = 0.0, deadzone_initial_left: ArrayLike = 0.0,
+                 deadzone_limit: ArrayLike = np.inf):
+        owner = self._owner
+        n = self.n_joints = check_n_joints(owner, n_joints)
+        T = self.dt = positive_scalar(f"{owner}.dt", dt)
+        self.nominal_inertia = per_joint(f"{owner}.nominal_inertia", nominal_inertia, n, rule="> 0")
+        wc = DOB_CONTROL_RATIO / T if control_bandwidth is None else control_bandwidth
+        self.control_bandwidth = check_bandwidth(
+            f"{owner}.control_bandwidth", wc, n, T, limit=MAX_CONTROL_BANDWIDTH_T, allow_zero=False,
+            why="the sampled PD z̈ = −ω_c² z − 2ω_c ż is unstable at ω_c T = 1")
+        wo = ADRC_OBSERVER_RATIO / T if observer_bandwidth is None else observer_bandwidth
+        self.observer_bandwidth = check_bandwidth(
+            f"{owner}.observer_bandwidth", wo, n, T, limit=MAX_OBSERVER_BANDWIDTH_T, allow_zero=False,
+            why="the observer must stay well below the Nyquist rate π/T")
+        self.terms = check_terms(f"{owner}.terms", terms)
+        self.stribeck_velocity = per_joint(f"{owner}.stribeck_velocity", stribeck_velocity, n, rule="> 0")
+        self.friction_initial = _column(friction_initial, n, 3, f"{owner}.friction_initial", ">= 0")
+        self.friction_rate = _column(friction_rate, n, 3, f"{owner}.friction_rate", ">= 0")
+        self.friction_leakage = _column(friction_leakage, n, 3, f"{owner}.friction_leakage", ">= 0")
+        self.friction_damping_limit = per_joint(f"{owner}.friction_damping_limit", friction_damping_limit, n,
+                                                rule=">= 0")
+        self.deadzone_rate = _column(deadzone_rate, n, 2, f"{owner}.deadzone_rate", ">= 0")
+        self.deadzone_initial_right = per_joint(f"{owner}.deadzone_initial_right", deadzone_initial_right, n,
+                                                rule=">= 0")
+        self.deadzone_initial_left = per_joint(f"{owner}.deadzone_initial_left", deadzone_initial_left, n,
+                                               rule="<= 0")
+        self.deadzone_limit = upper_limit(f"{owner}.deadzone_limit", deadzone_limit, n, columns=2)
+        for side, col, init in (("right", 0, self.deadzone_initial_right), ("left", 1, -self.deadzone_initial_left)):
+            if np.any(init > self.deadzone_limit[:, col]):
+                i = int(np.argmax(init - self.deadzone_limit[:, col]))
+                raise ValueError(f"{owner}.deadzone_initial_{side} must be within deadzone_limit; got "
+                                 f"|{init[i]:.6g}| > {self.deadzone_limit[i, col]:.6g} at joint {i}")
+        self._b0 = 1.0 / self.nominal_inertia
+        self._L = eso_gains(self.observer_bandwidth, T)
+        self._kp = self.control_bandwidth ** 2
+        self._kd = 2.0 * self.control_bandwidth
+        self._loop_damping = self._kd * self.nominal_inertia  # 2 ω_c J_n, N·s/m
+        self._inv_vs = 1.0 / self.stribeck_velocity
+        self._f_leak = self.friction_rate * self.friction_leakage
+        self._dz_leak = self.deadzone_rate * LEAKAGE_RATIO  # the deadzone regressor p is 0 or 1: ψ̄ = 1
+        self._dz_lower = np.stack([np.zeros(n), -self.deadzone_limit[:, 1]], axis=-1)
+        self._dz_upper = np.stack([self.deadzone_limit[:, 0], np.zeros(n)], axis=-1)
+        self._friction, self._deadzone = "friction" in self.terms, "deadzone" in self.terms
+        self._stribeck = "stribeck" in self.terms
+        self.reset()
+
+    @property
+    def observer_gains(self) -> np.ndarray:
+        """L = [l_1, l_2, l_3] per joint, shape (n, 3) (:func:`~adaptive_rb.controllers.adrc.eso_gains`)."""
+        return self._L
+
+    def reset(self, batch: int | None = None) -> None:
+        """Back to ẑ = [q, 0, 0] at the next update and the initial estimates; ``batch=B`` fixes the batch size."""
+        b = check_batch(self._owner, batch)
+        self._shape = None if b is None else b + (self.n_joints,)
+        self._z: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._theta: np.ndarray | None = None
+        self._dz: np.ndarray | None = None
+        self._diag: dict[str, np.ndarray] = {}
+
+    def update(self, t: float, q: np.ndarray, v: np.ndarray, ref: Reference) -> np.ndarray:
+        """The command u, shape like ``q``, N or N·m (``v`` is checked but not used)."""
+        q, v, q_d, v_d, a_d = read_inputs(self._owner, self.n_joints, self._shape, t, q, v, ref)
+        self._shape = q.shape
+        batch = q.shape[:-1]
+        if self._theta is None:
+            self._theta = np.broadcast_to(self.friction_initial, batch + self.friction_initial.shape).copy()
+            d0 = np.stack([self.deadzone_initial_right, self.deadzone_initial_left], axis=-1)
+            self._dz = np.broadcast_to(d0, batch + d0.shape).copy()
+        theta, dz = self._theta, self._dz
+        z1, z2, z3 = eso_correct(self._z, q, self._L)
+        b0, Jn = self._b0, self.nominal_inertia
+        u0 = adrc_command(q_d, v_d, a_d, z1, z2, z3, self._kp, self._kd, b0)
+        r = -z3 / b0  # what the compensation leaves, as a force opposing the command
+        v_d = np.broadcast_to(v_d, q.shape)
+        zero = np.zeros(q.shape)
+        f_hat, k_s, u_s, u_dz = zero, zero, zero, zero
+        if self._friction:
+            phi = np.stack(friction_regressor.py_func(v_d, self._inv_vs), axis=-1)
+            f_hat = friction_torque.py_func(theta[..., 0], theta[..., 1], theta[..., 2], phi[..., 0], phi[..., 1],
+                                            phi[..., 2])
+        if self._stribeck:  # the damping the loop lacks at the estimated steepest Stribeck slope, on ẑ_2
+            slope = STRIBECK_SLOPE * (theta[..., 1] - theta[..., 0]) * self._inv_vs - theta[..., 2]
+            k_s = np.minimum(np.maximum(slope - self._loop_damping, 0.0), self.friction_damping_limit)
+            u_s = -k_s * (z2 - v_d)
+        if self._deadzone:
+            u_ff = Jn * (a_d - z3) + f_hat
+            u_dz = deadzone_command.py_func(u_ff, dz[..., 0], dz[..., 1]) - u_ff
+            side = deadzone_side.py_func(u_ff)
+        u = u0 + u_s + f_hat + u_dz
+        T = self.dt
+        self._z = eso_predict(z1, z2, z3, u0 + u_s, b0, T)
+        if self._friction:
+            rate = leaky_rate.py_func(phi * r[..., None], theta, self.friction_rate, self._f_leak)
+            self._theta = box_step.py_func(theta, rate, T, 0.0, np.inf)
+        if self._deadzone:
+            drive = np.stack([side * r, (1.0 - side) * r], axis=-1)
+            rate = leaky_rate.py_func(drive, dz, self.deadzone_rate, self._dz_leak)
+            self._dz = box_step.py_func(dz, rate, T, self._dz_lower, self._dz_upper)
+        self._diag = {"e": q - q_d, "z1": z1, "z2": z2, "z3": z3, "disturbance_estimate": r, "friction_torque": f_hat,
+                      "friction_coulomb": theta[..., 0], "friction_static": theta[..., 1],
+                      "friction_viscous": theta[..., 2], "stribeck_damping": k_s, "deadzone_right": dz[..., 0],
+                      "deadzone_left": dz[..., 1], "u": u}
+        return u
+
+    @property
+    def diagnostics(self) -> dict[str, np.ndarray]:
+        return self._diag
+
+
+def check_terms(owner: str, value) -> tuple[str, ...]:
+    """``value`` as a tuple of :data:`ESO_TERMS` (a string is one term); refused with owner, rule and value."""
+    items = (value,) if isinstance(value, str) else tuple(value)
+    bad = [item for item in items if item not in ESO_TERMS]
+    if bad or len(set(items)) != len(items):
+        raise ValueError(f"{owner} must be a subset of {ESO_TERMS} without repeats; got {value!r}")
+    return items
+
+
+def eso_compensated_gains(g: dict[str, Any], n: int, dt: float, scale) -> dict[str, Any]:
+    """Fill the model-scaled defaults (the None entries) of an ``eso_compensated`` table.
+
+    Parameters
+    ----------
+    g : dict
+        The table with ``nominal_inertia`` resolved (J_n, shape (n,)).
+    n : int
+    dt : float
+        T, s.
+    scale : ModelScale or None
+        :func:`adaptive_rb.scaling.model_scale` of the robot (with the reference when one is given); None: no
+        model (v̄ = 1 and no effort limit).
+
+    Returns
+    -------
+    dict
+        ``g`` with every None default resolved.
+
+    Notes
+    -----
+    θ̂_f(0) = [F_c, F_c, b] from the model (the URDF's ``<dynamics friction damping>``, zeros where it has none:
+    no Stribeck drop is known, so the damping term is off until a table gives F̂_s > F̂_c); the leakage
+    σ_j = LEAKAGE_RATIO ψ̄_j² with ψ̄ = [1, 1, v̄] (v̄ the reference's largest |q̇_d|, else min(velocity limit, 1));
+    k̄_s = DAMPING_RATIO J_n / T; d̄ = DEADZONE_CAP τ_max (inf without an effort limit). The adaptation rates default
+    to 0 (fixed, datasheet compensation): adapted from the observer's residual, the friction and deadzone
+    estimates also fit gravity and the disturbance (module docs, docs/eso_compensated.md); a rate such as
+    Γ_f,j = ADAPTATION_RATIO ω_c / (4 ψ̄_j²) turns the adaptation on.
+    """
+    g = dict(g)
+    T = float(dt)
+    Jn = np.broadcast_to(np.asarray(g["nominal_inertia"], dtype=float), (n,))
+    if scale is not None:
+        vbar, effort = scale.speed_scale(), np.asarray(scale.effort, dtype=float)
+    else:
+        vbar, effort = np.ones(n), np.full(n, np.inf)
+    psi = np.stack([np.ones(n), np.ones(n), vbar], axis=-1)
+    if g.get("friction_initial") is None:  # the model's (URDF) friction: Coulomb = static (no drop known), damping
+        fc = np.zeros(n) if scale is None or scale.friction is None else np.asarray(scale.friction, dtype=float)
+        b = np.zeros(n) if scale is None or scale.damping is None else np.asarray(scale.damping, dtype=float)
+        g["friction_initial"] = np.stack([fc, fc, b], axis=-1)
+    if g.get("friction_leakage") is None:
+        g["friction_leakage"] = LEAKAGE_RATIO * psi ** 2
+    if g.get("friction_damping_limit") is None:
+        g["friction_damping_limit"] = DAMPING_RATIO * Jn / T
+    if g.get("deadzone_limit") is None:
+        g["deadzone_limit"] = np.repeat((DEADZONE_CAP * effort)[:, None], 2, axis=1)
+    return g
+

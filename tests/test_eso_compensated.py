@@ -1,0 +1,166 @@
+"""eso_compensated: ADRC's ESO composed with desired-compensation friction and deadzone terms and a damping term.
+
+Checked on its defining properties: with no terms it is ADRC bit for bit; its observer (fed the feedback only)
+tracks a known constant disturbance, and what the observer and the adapted deadzone term hold together equals
+it; on a 1-dof plant whose Stribeck slope exceeds ADRC's loop damping it tracks better than ADRC at the same
+bandwidths; it is named in a preset table (term tables included) and on the command line; bad values are refused
+naming owner, rule and value; batched inputs give the rows of single runs.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import adaptive_rb as ar
+from adaptive_rb.cli import main
+from adaptive_rb.controllers import check_controller, make_controller
+from adaptive_rb.controllers.eso_compensated import ESOCompensatedController, STRIBECK_SLOPE
+from adaptive_rb.metrics import chattering, rms_error
+from adaptive_rb.presets import load_preset
+from adaptive_rb.reference import Hold, Reference, Sinusoid
+
+MASS = 10.0  # kg
+SLIDER = f"""<robot name="slider"><link name="base"/>
+<joint name="x" type="prismatic"><parent link="base"/><child link="cart"/><axis xyz="1 0 0"/>
+<limit lower="-1" upper="1" effort="1e4" velocity="10"/></joint>
+<link name="cart"><inertial><mass value="{MASS}"/>
+<inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link></robot>"""
+T = 1e-3
+
+
+@pytest.fixture(scope="module")
+def slider():
+    return ar.load_robot(SLIDER)
+
+
+def test_contract_and_gains_in_use(slider):
+    ctrl = make_controller("eso_compensated", 1, T, robot=slider, reference=Sinusoid([1e-3], [1.0]))
+    check_controller(ctrl)
+    g = ctrl.gains_in_use
+    assert isinstance(ctrl, ESOCompensatedController)
+    np.testing.assert_allclose(g["nominal_inertia"], [MASS])
+    # model-scaled: the cap k̄_s = 0.25 J_n/T; the URDF declares no friction, so θ̂_f(0) = 0 (and k_s = 0); fixed rates
+    np.testing.assert_allclose(g["friction_damping_limit"], [0.25 * MASS / T])
+    np.testing.assert_allclose(g["friction_initial"], [[0.0, 0.0, 0.0]])
+    assert g["friction_rate"] == 0.0 and g["deadzone_rate"] == 0.0
+    np.testing.assert_allclose(g["deadzone_limit"], [[1e3, 1e3]])  # 0.1 × the 1e4 N effort limit
+
+
+def test_without_terms_it_is_adrc_bit_for_bit(slider):
+    plant = ar.Plant(slider, friction=ar.TustinFriction([5.0], [8.0], [10.0], [1e-3], 1),
+                     sensor=ar.Sensor(1, resolution=1e-7), disturbance=ar.Disturbance(1, step=20.0, step_time=0.1))
+    ref = Sinusoid([2e-3], [2.0])
+    a = ar.simulate(plant, make_controller("adrc", 1, T, robot=slider), ref, 0.5, progress=False)
+    b = ar.simulate(plant, make_controller("eso_compensated", 1, T, robot=slider, terms=[]), ref, 0.5,
+                    progress=False)
+    np.testing.assert_array_equal(a.u, b.u)
+
+
+def test_observer_and_deadzone_term_hold_a_constant_disturbance(slider):
+    F = 50.0  # N, from t = 0.2 s; the reference holds, so the friction regressor is 0 and only the deadzone term adapts
+    plant = ar.Plant(slider, disturbance=ar.Disturbance(1, step=F, step_time=0.2))
+    plain = ar.simulate(plant, make_controller("eso_compensated", 1, T, robot=slider, terms=[]), Hold([0.0]), 1.0,
+                        progress=False)
+    # ω_o = 250 rad/s: the triple pole's step response is within 1e-4 of F after 12/ω_o = 48 ms
+    np.testing.assert_allclose(plain.diagnostics["disturbance_estimate"][-1], [F], rtol=1e-4)
+    assert abs(plain.q[-1, 0]) < 1e-9
+    comp = ar.simulate(plant, make_controller("eso_compensated", 1, T, robot=slider, deadzone_rate=[[5.0, 5.0]]),
+                       Hold([0.0]), 2.0, progress=False)
+    d = comp.diagnostics
+    dz = d["deadzone_right"][-1, 0]
+    # d̂̇_r = γ (r − σ d̂_r) with r ≈ F − d̂_r: d̂_r → F/(1 + σ), σ = 0.01, at the rate γ (1 + σ) = 5.05/s (1.8 s: 1e-4)
+    np.testing.assert_allclose(dz, F / 1.01, rtol=1e-3)
+    # the observer keeps what the term does not hold: together they are F (the observer's lag: 1e-3 F)
+    np.testing.assert_allclose(d["disturbance_estimate"][-1, 0] + dz, F, rtol=1e-3)
+    # the width still creeps (rate 5/s): a slow ramp of what the observer holds; 1e-6 m is 2000x below the F/K_p = 2 mm
+    # the same step leaves without an observer (K_p = J_n ω_c² = 2.5e4 N/m)
+    assert abs(comp.q[-1, 0]) < 1e-6
+
+
+FRICTION = [[10.0, 13.0, 20.0]]  # F_c, F_s (N), F_v (N·s/m); v_s = 1 mm/s
+
+
+def _stribeck_run(robot, name, **gains):
+    # F_s − F_c = 3 N at v_s = 1 mm/s: steepest negative slope 0.858 · 3/1e-3 − 20 = 2553 N·s/m, above ADRC's
+    # loop damping 2 ω_c J_n = 2 · 50 · 10 = 1000 N·s/m at its default ω_c = 0.05/T
+    (fc, fs, fv), = FRICTION
+    plant = ar.Plant(robot, friction=ar.TustinFriction([fc], [fs], [fv], [1e-3], 1),
+                     sensor=ar.Sensor(1, resolution=1e-7))
+    ref = Sinusoid([2e-3], [0.5])
+    ctrl = make_controller(name, 1, T, robot=robot, reference=ref, **gains)
+    res = ar.simulate(plant, ctrl, ref, 10.0, progress=False)
+    return rms_error(res, transient=2.0)[0], chattering(res, 2.0)[0], ctrl
+
+
+@pytest.mark.slow
+def test_beats_adrc_where_the_stribeck_slope_exceeds_its_damping(slider):
+    rms_adrc, chat_adrc, _ = _stribeck_run(slider, "adrc")
+    rms_eso, chat_eso, ctrl = _stribeck_run(slider, "eso_compensated", stribeck_velocity=1e-3, friction_initial=FRICTION)
+    k_s = ctrl.diagnostics["stribeck_damping"]
+    np.testing.assert_allclose(k_s, [STRIBECK_SLOPE * 3.0 / 1e-3 - 20.0 - 2 * 50.0 * MASS])  # the damping it lacks
+    # the margin asked: 0.75x ADRC's RMS at most 1.5x its chattering
+    assert rms_eso < 0.75 * rms_adrc, (rms_eso, rms_adrc)
+    assert chat_eso < 1.5 * chat_adrc, (chat_eso, chat_adrc)
+
+
+def test_named_in_a_preset_with_term_tables_and_refused_when_wrong(tmp_path):
+    shipped = load_preset("xy_table")
+    g = shipped.gains("eso_compensated")  # [controllers.eso_compensated.friction] initial -> friction_initial
+    assert g["friction_initial"] == [[20.0, 30.0, 150.0], [10.0, 15.0, 80.0]] and g["stribeck_velocity"] == 1e-3
+    ctrl = shipped.build_controller("eso_compensated")
+    assert ctrl.terms == ("friction", "deadzone", "stribeck")
+    np.testing.assert_allclose(ctrl.deadzone_initial_right, [6.0, 3.0])
+    urdf = (shipped.path.parent / "../urdf/xy_table.urdf").resolve()
+    text = shipped.path.read_text().replace('source = "../urdf/xy_table.urdf"', f'source = "{urdf}"')
+    text = text.replace("[controllers.eso_compensated]\n",
+                        '[controllers.eso_compensated]\nterms = ["friction", "stribeck"]\n'
+                        "friction_damping_limit = [5000.0, 2500.0]\n")
+    path = tmp_path / "xy_eso.toml"
+    path.write_text(text)
+    ctrl = load_preset(path).build_controller("eso_compensated")
+    assert ctrl.terms == ("friction", "stribeck")
+    np.testing.assert_allclose(ctrl.friction_damping_limit, [5000.0, 2500.0])
+    path.write_text(text.replace('terms = ["friction", "stribeck"]', 'terms = ["friction", "funnel"]'))
+    with pytest.raises(ValueError, match=r"terms must be a subset of \('friction', 'deadzone', 'stribeck'\).*funnel"):
+        load_preset(path)
+
+
+def test_refusals_name_owner_rule_and_value(slider):
+    with pytest.raises(ValueError, match=r"ESOCompensatedController.friction_damping_limit must be >= 0"):
+        make_controller("eso_compensated", 1, T, robot=slider, friction_damping_limit=-1.0)
+    with pytest.raises(ValueError, match=r"ESOCompensatedController.terms .*without repeats; got \['friction', 'friction'\]"):
+        make_controller("eso_compensated", 1, T, robot=slider, terms=["friction", "friction"])
+    with pytest.raises(ValueError, match=r"has no gain 'friction_adaptation_rate'"):
+        make_controller("eso_compensated", 1, T, robot=slider, friction_adaptation_rate=1.0)
+    with pytest.raises(ValueError, match=r"observer_bandwidth must be <= 1/T"):
+        make_controller("eso_compensated", 1, T, robot=slider, observer_bandwidth=2e3)
+
+
+def test_batched_rows_are_single_runs(slider):
+    rng = np.random.default_rng(3)
+    B, steps = 3, 40
+    gains = dict(stribeck_velocity=1e-3, friction_initial=FRICTION, friction_rate=[2.0, 2.0, 0.0],
+                 deadzone_rate=[3.0, 3.0], deadzone_initial_right=1.0, deadzone_initial_left=-0.5)
+    batch = make_controller("eso_compensated", 1, T, robot=slider, **gains)
+    singles = [make_controller("eso_compensated", 1, T, robot=slider, **gains) for _ in range(B)]
+    batch.reset(batch=B)
+    for k in range(steps):
+        q, v = rng.normal(scale=1e-3, size=(B, 1)), rng.normal(scale=1e-3, size=(B, 1))
+        ref = Reference(*(rng.normal(scale=1e-3, size=1) for _ in range(3)))
+        u = batch.update(k * T, q, v, ref)
+        rows = [c.update(k * T, q[i], v[i], ref) for i, c in enumerate(singles)]
+        np.testing.assert_allclose(u, np.stack(rows), rtol=0, atol=1e-12)
+
+
+def test_compare_names_it_on_the_command_line(capsys):
+    rc = main(["compare", "xy_table", "--controllers", "adrc,eso_compensated", "--duration", "0.3",
+               "--transient", "0.1", "--json"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    payload = json.loads(out)
+    assert list(payload["controllers"]) == ["adrc", "eso_compensated"]
+    entry = payload["controllers"]["eso_compensated"]
+    assert entry["status"] == "ok"
+    assert entry["gains_in_use"]["terms"] == ["friction", "deadzone", "stribeck"]
