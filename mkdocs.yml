@@ -18,6 +18,7 @@ nav:
   - Tuning guide: tuning.md
   - Results: results.md
   - Fair comparison: fair_comparison.md
+  - ESO composition: eso_compensated.md
   - Robustness: robustness.md
   - Performance: performance.md
   - Algorithms: algorithms.md

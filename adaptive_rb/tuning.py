@@ -172,7 +172,8 @@ def _knobs_of(name: str) -> list[str]:
 
 _KNOB_RANGES = {"feedback_ratio": (0.02, 0.9), "finite_time_ratio": (1e-3, 1.0), "noise_margin": (1.5, 100.0),
                 "funnel_gain_ratio": (0.01, 2.0), "funnel_cap_ratio": (0.05, 1.0)}
-_SI_KEYS = {"dob": ("control_bandwidth", "observer_bandwidth"), "adrc": ("control_bandwidth", "observer_bandwidth")}
+_SI_KEYS = {"dob": ("control_bandwidth", "observer_bandwidth"), "adrc": ("control_bandwidth", "observer_bandwidth"),
+            "eso_compensated": ("control_bandwidth", "observer_bandwidth", "friction_damping_limit")}
 _SI_SPAN = 10.0
 
 
