@@ -164,3 +164,22 @@ def test_compare_names_it_on_the_command_line(capsys):
     entry = payload["controllers"]["eso_compensated"]
     assert entry["status"] == "ok"
     assert entry["gains_in_use"]["terms"] == ["friction", "deadzone", "stribeck"]
+
+
+def test_the_batch_runs_it_as_single_runs():
+    from adaptive_rb.batch import BatchPlant, simulate_batch
+
+    p = load_preset("xy_table")
+    nominal = p.build_plant()
+    plants = [ar.Plant(nominal.robot, friction=ar.TustinFriction(nominal.friction.coulomb * s, nominal.friction.static * s,
+                                                                   nominal.friction.viscous, nominal.friction.stribeck_velocity, 2),
+                       deadzone=nominal.deadzone, saturation=nominal.saturation, sensor=None,
+                       disturbance=nominal.disturbance) for s in (0.8, 1.2)]
+    # the ideal sensor: abaInParallel and pin.aba differ by ~1e-14, which an encoder could turn into one count
+    ref = p.build_reference()
+    res = simulate_batch(BatchPlant.from_plants(plants), p.build_controller("eso_compensated", plant=nominal), ref,
+                         0.3, integrator="rk4", record=True)
+    for k in range(2):
+        single = ar.simulate(plants[k], p.build_controller("eso_compensated", plant=nominal), ref, 0.3,
+                             integrator="rk4", progress=False)
+        np.testing.assert_allclose(res.trace["u"][:, k], single.u, rtol=0, atol=1e-9 * np.abs(single.u).max())

@@ -63,7 +63,7 @@ def _column(value, n: int, cols: int, owner: str, rule: str) -> np.ndarray:
 
 
 class ESOCompensatedController:
-    """Linear ADRC plus desired-compensation friction and deadzone feed-forward adapted from the observer.
+    """Linear ADRC plus desired-compensation friction and deadzone feed-forward and a Stribeck damping term.
 
     Parameters
     ----------
@@ -77,19 +77,20 @@ class ESOCompensatedController:
         :class:`~adaptive_rb.controllers.adrc.ADRCController`.
     terms : sequence of str
         A subset of :data:`ESO_TERMS`: ``"friction"`` (F̂_f at q̇_d), ``"deadzone"`` (D̂⁻¹ on the side of the
-        desired demand), ``"stribeck"`` (the damping term; needs ``"friction"``). Empty: plain ADRC.
+        desired demand), ``"stribeck"`` (the damping term; its slope comes from θ̂_f). Empty: ADRC bit for bit.
     stribeck_velocity : float or ndarray, shape (n,)
         v_s > 0 of the friction regressor, m/s or rad/s (known, not adapted).
     friction_initial : float or ndarray, shape (3,) or (n, 3)
         θ̂_f(0) = [F̂_c, F̂_s, F̂_v] ≥ 0 (N or N·m, N or N·m, N·s/m or N·m·s/rad).
     friction_rate : float or ndarray, shape (3,) or (n, 3)
-        Γ_f ≥ 0 (1/s per regressor unit²: 1/s, 1/s, 1/(s·(m/s)²)); 0 freezes θ̂_f at its initial value.
+        Γ_f ≥ 0 (1/s per regressor unit²: 1/s, 1/s, 1/(s·(m/s)²)); 0 (the default) keeps θ̂_f at its initial
+        value.
     friction_leakage : float or ndarray, shape (3,) or (n, 3)
         σ_f ≥ 0, in regressor units².
     friction_damping_limit : float or ndarray, shape (n,)
         k̄_s ≥ 0, N·s/m or N·m·s/rad: the cap of the Stribeck damping gain k_s.
     deadzone_rate : float or ndarray, shape (2,) or (n, 2)
-        [γ_r, γ_l] ≥ 0, 1/s (0 freezes the widths).
+        [γ_r, γ_l] ≥ 0, 1/s (0, the default, keeps the initial widths).
     deadzone_initial_right, deadzone_initial_left : float or ndarray, shape (n,)
         d̂_r(0) ≥ 0 ≥ d̂_l(0), N or N·m.
     deadzone_limit : float or ndarray, shape (2,) or (n, 2)
@@ -111,7 +112,7 @@ class ESOCompensatedController:
     without the feedback on the noisy ẑ_1, ẑ_2). Both regressors are exogenous: neither depends on the sign of
     the feedback (the control review's cause of the deadzone law's bias).
 
-    *Indirect adaptation from the observer.* The ESO is told only of u_0 + u_s (the feedback and the damping
+    *Indirect adaptation from the observer* (off unless a rate is > 0). The ESO is told only of u_0 + u_s (the feedback and the damping
     term), not of the compensation, so ẑ_3 estimates what the compensation leaves: r = −ẑ_3 / b_0 (N or N·m,
     the sign of a force opposing the command) ≈ F_f(q̇) + τ_dist + D-loss − F̂_f − d̂. The estimates follow the
     gradient of ½ r² with the regressors (a prediction-error law, Slotine & Li's composite/indirect form):
@@ -121,15 +122,19 @@ class ESOCompensatedController:
 
     (σ-modified rates :func:`~adaptive_rb.terms._common.leaky_rate`, Euler step and box projection
     ``box_step``). The ESO keeps rejecting whatever the terms miss, so the terms only move the work from the
-    observer's lag to a feed-forward that is on time at each reversal. Adaptation is slow against the
-    observer (default Σ Γ ψ̄² = 0.05 ω_c per joint), so r is the observer's settled estimate.
+    observer's lag to a feed-forward that is on time at each reversal. The residual holds gravity, the
+    disturbance and the deadzone as well as friction, and sgn(q̇_d) is both the Coulomb column and (almost
+    always) the deadzone side: measured at Σ Γ ψ̄² = 0.05 ω_c per joint, the friction estimates fit the
+    two-link arm's gravity and the XY deadzone widths took its friction (docs/eso_compensated.md), hence the
+    default rates of 0 (datasheet compensation).
 
     *Stribeck damping* (observer-aware friction term). The Tustin curve's negative slope near zero speed,
     up to STRIBECK_SLOPE (F_s − F_c)/v_s − F_v, is negative damping; ADRC loses once it exceeds the loop's
-    damping 2 ω_c J_n (control review, turn 3). The term adds the first-order correction of F̂_f from q̇_d to the
-    observer's velocity ẑ_2, at the estimated steepest slope:
+    damping 2 ω_c J_n (control review, turn 3). The term adds, on the observer's velocity ẑ_2, the damping the
+    loop lacks at the estimated steepest slope (the first-order correction of F̂_f from q̇_d to ẑ_2 where the
+    slope is steepest, less what the PD already damps):
 
-        u_s = −k_s (ẑ_2 − q̇_d),   k_s = min(k̄_s, max(0, STRIBECK_SLOPE (F̂_s − F̂_c)/v_s − F̂_v)),
+        u_s = −k_s (ẑ_2 − q̇_d),   k_s = min(k̄_s, max(0, STRIBECK_SLOPE (F̂_s − F̂_c)/v_s − F̂_v − 2 ω_c J_n)),
 
     and the ESO is told of it (else ẑ_3 would cancel it within ω_o). Smooth in ẑ_2 (no sgn at the estimated
     velocity); k̄_s = 0.25 J_n/T by default keeps the added velocity loop at k_s T/J_n ≤ 0.25.
