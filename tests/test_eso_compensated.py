@@ -183,3 +183,20 @@ def test_the_batch_runs_it_as_single_runs():
         single = ar.simulate(plants[k], p.build_controller("eso_compensated", plant=nominal), ref, 0.3,
                              integrator="rk4", progress=False)
         np.testing.assert_allclose(res.trace["u"][:, k], single.u, rtol=0, atol=1e-9 * np.abs(single.u).max())
+
+
+def test_defaults_on_a_robot_whose_urdf_declares_friction_are_adrc():
+    # the URDF's friction is not fed forward by default: 1 N·m at q̇_d on a 1.3e-4 kg·m² joint whose plant has no
+    # friction gave 0.26 rad RMS (ADRC: 5e-6 rad); with the defaults the composition is ADRC, command for command
+    urdf = """<robot name="wrist"><link name="base"/>
+<joint name="w" type="revolute"><parent link="base"/><child link="l"/><axis xyz="0 0 1"/>
+<limit lower="-3" upper="3" effort="5" velocity="10"/><dynamics friction="1.0" damping="1.0"/></joint>
+<link name="l"><inertial><mass value="0.1"/><inertia ixx="1e-4" iyy="1e-4" izz="1.3e-4" ixy="0" ixz="0" iyz="0"/>
+</inertial></link></robot>"""
+    robot = ar.load_robot(urdf)
+    ref = Sinusoid([0.2], [2.0])
+    plant = ar.Plant(robot, sensor=ar.Sensor(1, resolution=6.28e-5, velocity="difference", velocity_cutoff=300.0))
+    a = ar.simulate(plant, make_controller("adrc", 1, T, robot=robot, reference=ref), ref, 0.5, progress=False)
+    b = ar.simulate(plant, make_controller("eso_compensated", 1, T, robot=robot, reference=ref), ref, 0.5,
+                    progress=False)
+    np.testing.assert_array_equal(a.u, b.u)

@@ -43,7 +43,7 @@ DAMPING_RATIO = 0.25
 #: Fixed defaults (no model); None: model-scaled (:func:`eso_compensated_gains`), or from T for the bandwidths.
 ESO_COMPENSATED_DEFAULTS: dict[str, Any] = {
     "nominal_inertia": 1.0, "control_bandwidth": None, "observer_bandwidth": None, "terms": ESO_TERMS,
-    "stribeck_velocity": 0.01, "friction_initial": None, "friction_rate": 0.0, "friction_leakage": None,
+    "stribeck_velocity": 0.01, "friction_initial": 0.0, "friction_rate": 0.0, "friction_leakage": None,
     "friction_damping_limit": None, "deadzone_rate": 0.0, "deadzone_initial_right": 0.0,
     "deadzone_initial_left": 0.0, "deadzone_limit": None,
 }
@@ -292,8 +292,9 @@ def eso_compensated_gains(g: dict[str, Any], n: int, dt: float, scale) -> dict[s
 
     Notes
     -----
-    θ̂_f(0) = [F_c, F_c, b] from the model (the URDF's ``<dynamics friction damping>``, zeros where it has none:
-    no Stribeck drop is known, so the damping term is off until a table gives F̂_s > F̂_c); the leakage
+    θ̂_f(0) stays 0 (a fixed default, not the URDF's ``<dynamics friction damping>``: a 1 N·m URDF friction fed
+    forward at q̇_d on a 1.3e-4 kg·m² joint whose plant has none gave 0.26 rad RMS against ADRC's 5e-6 rad), so
+    the defaults are ADRC until a table gives the datasheet friction and deadzone; the leakage
     σ_j = LEAKAGE_RATIO ψ̄_j² with ψ̄ = [1, 1, v̄] (v̄ the reference's largest |q̇_d|, else min(velocity limit, 1));
     k̄_s = DAMPING_RATIO J_n / T; d̄ = DEADZONE_CAP τ_max (inf without an effort limit). The adaptation rates default
     to 0 (fixed, datasheet compensation): adapted from the observer's residual, the friction and deadzone
@@ -308,10 +309,6 @@ def eso_compensated_gains(g: dict[str, Any], n: int, dt: float, scale) -> dict[s
     else:
         vbar, effort = np.ones(n), np.full(n, np.inf)
     psi = np.stack([np.ones(n), np.ones(n), vbar], axis=-1)
-    if g.get("friction_initial") is None:  # the model's (URDF) friction: Coulomb = static (no drop known), damping
-        fc = np.zeros(n) if scale is None or scale.friction is None else np.asarray(scale.friction, dtype=float)
-        b = np.zeros(n) if scale is None or scale.damping is None else np.asarray(scale.damping, dtype=float)
-        g["friction_initial"] = np.stack([fc, fc, b], axis=-1)
     if g.get("friction_leakage") is None:
         g["friction_leakage"] = LEAKAGE_RATIO * psi ** 2
     if g.get("friction_damping_limit") is None:
