@@ -19,6 +19,7 @@ nav:
   - Results: results.md
   - Which controller for my robot: which_controller.md
   - Fair comparison: fair_comparison.md
+  - ESO composition: eso_compensated.md
   - Robustness: robustness.md
   - Performance: performance.md
   - Algorithms: algorithms.md
