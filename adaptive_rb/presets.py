@@ -564,12 +564,20 @@ class Preset:
             controller = GAINS_FROM[controller]
         return _extended(ctrls, controller, self.path)
 
-    def build_controller(self, name: str, robot: Robot | None = None, plant=None, **overrides):
-        """Controller ``name`` with this preset's gains (``overrides`` win)."""
+    def build_controller(self, name: str, robot: Robot | None = None, plant=None, *, table: dict | None = None,
+                         **overrides):
+        """Controller ``name`` with this preset's gains (``overrides`` win).
+
+        The one builder of a preset's controllers: ``run``, ``compare``, Monte-Carlo, margins and the
+        tuner (:func:`adaptive_rb.tuning.tune`, whose candidates are whole tables) all call it, so the same
+        table gives the same SI gains (``gains_in_use``) everywhere: the same model (the nominal plant's
+        robot, or the preset's robot without the payload), the same sensor and the same reference.
+        ``table``, if given, replaces ``[controllers.NAME]`` whole (``overrides`` still win).
+        """
         from .controllers import make_controller
 
         plant = plant or self.build_plant(robot)
-        gains = {**self.gains(name), **overrides}
+        gains = {**(self.gains(name) if table is None else dict(table)), **overrides}
         model = plant.robot if not self.section("plant", "payload") else (robot or self.build_robot())
         return make_controller(name, self.n_joints, self.simulation["control_dt"], robot=model,
                                plant_truth=plant, reference=self.build_reference(), **gains)

@@ -40,7 +40,7 @@ The low-pass on a differenced velocity is ignored (the bound is conservative).
     Γ   = κ_Γ m / T                        (feedback_ratio, 0.3; refused unless 0 < κ_Γ < 1)
     ε_∞ = k_ε ν_s                          (noise_margin, 10; refused unless k_ε > 1)
           ν_s = 0 (true velocity, no noise): 0.05 max|q̇_d| with a reference, else Λ·10⁻⁴·range;
-          then ε_∞ ≥ 2δ (below)
+          then ε_∞ ≥ 2δ (below) and ε_∞ ≥ 1.5 Δd T/((κ_Γ + κ_cap) m) (robust_adaptive; *Funnel width*)
     δ   = max(ε_∞ / k_ε, D T / (0.3 m))    (the tanh layer: at the noise floor, and wide enough that a
           robust term of the size of the demand D (below) has slope D/δ ≤ 0.3 m/T:
           a narrower layer makes −K̂φ tanh(s/δ) a sampled relay)
@@ -52,11 +52,28 @@ The low-pass on a differenced velocity is ignored (the bound is conservative).
     a   = Λ / 2                            (funnel decay rate)
     PD:  k_p = ω² m, k_d = 2 ω m, gravity_compensation on          (critically damped at ω = bandwidth, default 0.05/T, ω T ≤ 0.25)
     PID: k_p = 3 ω² m, k_d = 3 ω m, k_i = μ ω³ m (a triple pole at −ω on a decoupled joint; μ below)
-    K̄   = min((1 − κ_Γ) m δ/T, 2 τ_max) / (4 ψ̄_j) per column of K̂ (bound_limit: the projection 0 ≤ K̂ ≤ K̄;
-          τ_max the effort limit): at the regressor's scale the robust term's slope K̂φ/δ keeps
-          (Γ + K̂φ/δ) T/m ≤ 1 (no sampled relay), and it never exceeds 2 τ_max
+    L   = min(max(S − κ_Γ − κ_ρ, 0.05) m δ/T, 2 τ_max)  (bound_torque_limit: u = −min(K̂·φ, L) sgn s at run
+          time; S = 0.75 the slope budget, κ_ρ = 0 without a funnel; τ_max the effort limit): the robust
+          term's slope L/δ keeps (Γ + ρ̂(0)/ε_∞ + L/δ) T/m ≤ S on any reference (*Input delay*)
+    K̄   = L / (4 ψ̄_j) per column of K̂ (bound_limit: the projection 0 ≤ K̂ ≤ K̄): the same sum at the
+          design reference's regressor scale
+    k̄   = κ_cap m/T                        (funnel_gain_limit: min(ρ̂/(F − |s|), k̄) at run time, whatever ρ̂)
     d̄   = 0.1 τ_max                        (deadzone_limit: d̂_r ≤ d̄, d̂_l ≥ −d̄; inf without an effort limit)
     φ_f at q̇_d                             (friction_velocity = "desired"; see *Friction* below)
+
+*Input delay.* A sampled loop s_(k+1) = s_k − a s_(k−D) with D whole periods of input delay is stable
+iff a < 2 sin(π/(2(2D + 1))): 2, 1, 0.62 for D = 0, 1, 2. Before the run-time bound L the centre slope
+could reach 1 + κ_ρ m/T (κ_Γ + K̄'s sum): on the RRR arm of tests/test_scaling.py with 1.5 periods of
+delay robust_adaptive left its funnel 5 154 times in 3 s (59 % of the steps saturated). With S = 0.75
+it stays inside (worst joint 0.52 mrad, at 0.53 without delay), and the per-column K̄ alone (sized at the
+design reference) did not bound the sum on a faster reference (a tuned XY table: 135 µm, 99.8 % saturated).
+
+*Funnel width.* Sampled and gain-capped (Γ + ρ̂/gap ≤ (κ_Γ + κ_cap) m/T), the loop cannot hold s below
+s* = Δd T/((κ_Γ + κ_cap) m) after a jump Δd of the disturbance that the compensators have not yet
+removed; a funnel narrower than s* is left at every such jump (panda_payload joint 1: s* = 5.2 mrad/s for
+its 1.2 N·m stiction, ε_∞ = 4.16 mrad/s, 113 steps outside). Δd = 2 F_c is the model's Coulomb step at a
+reversal (:meth:`ModelScale.friction_jump`; the URDF's ``<dynamics friction>``, zero when it declares
+none, since the plant's truth is not the controller's), and ε_∞ ≥ 1.5 s*.
 
 *Slowest mode.* μ = min_q λ_min(M(q)⁻¹ diag(m)) ∈ (0, 1] (:attr:`ModelScale.mode_ratio`): with per-joint
 gains ∝ m every mode of M⁻¹Γ runs at least μ times slower than a decoupled joint (z1 0.03, panda 0.16,
@@ -181,16 +198,22 @@ SCALED_KEYS = {
     "model_based": ("slope", "feedback_gain", "boundary_layer"),
     "sliding_mode": ("slope", "feedback_gain", "switching_gain", "boundary_layer"),
     "adaptive_no_comp": ("slope", "feedback_gain", "boundary_layer", "bound_adaptation_rate", "bound_leakage",
-                         "finite_time_gain", "bound_limit"),
+                         "finite_time_gain", "bound_limit", "bound_torque_limit"),
 }
 SCALED_KEYS["adaptive"] = SCALED_KEYS["adaptive_no_comp"] + (
-    "friction_adaptation_rate", "friction_leakage", "deadzone_adaptation_rate", "deadzone_leakage", "deadzone_limit")
+    "friction_adaptation_rate", "friction_leakage", "deadzone_adaptation_rate", "deadzone_leakage", "deadzone_limit",
+    "friction_velocity_scale")
 SCALED_KEYS["robust_adaptive"] = SCALED_KEYS["adaptive"] + (
     "funnel_final", "funnel_decay_rate", "funnel_adaptation_rate", "funnel_leakage", "funnel_initial_gain",
-    "funnel_gap_floor")
+    "funnel_gap_floor", "funnel_gain_limit")
 
 _SAMPLES = 64
 _KAPPA_DELTA = 0.3  # the robust terms' tanh(s/δ) at the demand D has slope ≤ 0.3 m/T
+#: S: the sampled loop's total slope at the centre, (Γ + ρ̂(0)/ε_∞ + L/δ) T/m, that the scaled robust term leaves
+#: (Notes, *Input delay*); ROBUST_FLOOR: the least share of it the robust term keeps, in m/T.
+SLOPE_BUDGET = 0.75
+ROBUST_FLOOR = 0.05
+JUMP_MARGIN = 1.5   # ε_∞ ≥ 1.5 × the |s| a friction jump leaves (Notes, *Funnel width*)
 BOUND_CAP = 0.5     # the four K̂ columns together at most min((1 − κ_Γ) m δ/T, 4 × 0.5 × effort)
 DEADZONE_CAP = 0.1  # d̄ = 0.1 × the effort limit (a drive datasheet's deadzone is a few % of its rating)
 _REFERENCE_HORIZON = 20.0  # s of the reference sampled for postures and speeds
@@ -269,6 +292,12 @@ class ModelScale:
         if self.reference_torque is not None and np.all(np.isfinite(self.reference_torque)):
             demand = np.maximum(demand, self.reference_torque)
         return demand + self.model_friction() + self.max_inertia * slope * self.velocity_noise
+
+    def friction_jump(self) -> np.ndarray:
+        """Δd = 2 F_c: the step of the model's Coulomb friction at a velocity reversal, shape (n,), N or N·m
+        (zeros when the model declares none)."""
+        fc = np.zeros(self.n_joints) if self.friction is None else np.asarray(self.friction, dtype=float)
+        return 2 * np.broadcast_to(fc, (self.n_joints,))
 
     def model_friction(self) -> np.ndarray:
         """F_c + b v̄: the model's nominal friction at the reference's speed, shape (n,), N or N·m."""
@@ -530,22 +559,30 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
     base = (eta_col * m / T ** 2)[:, None]
     out["bound_adaptation_rate"] = base / psi_K ** 2
     out["bound_leakage"] = 2 * drift_leakage(scale, psi_K, kg)
-    # the four columns together: at most the slope the sampled loop allows, (Γ + K̂φ/δ) T/m ≤ 1, and 2 × effort
-    total = np.minimum((1 - kg) * m * delta / T, 4 * BOUND_CAP * scale.effort)
+    # the four columns together: at most the slope budget S left by the linear gains at the centre,
+    # (Γ + ρ̂(0)/ε_∞ + K̂φ/δ) T/m ≤ S (input delay, Notes), and 2 × effort
+    kr = (_knob(name, "funnel_gain_ratio", k["funnel_gain_ratio"], n, lambda x: x > 0, "> 0")
+          if name == "robust_adaptive" else np.zeros(n))
+    total = np.minimum(np.maximum(SLOPE_BUDGET - kg - kr, ROBUST_FLOOR) * m * delta / T, 4 * BOUND_CAP * scale.effort)
     out["bound_limit"] = (total / 4)[:, None] / psi_K
+    out["bound_torque_limit"] = total  # the same sum at run time, whatever φ the reference makes
     if name == "adaptive_no_comp":
         return out
     out["friction_adaptation_rate"] = base / psi_f ** 2
     out["friction_leakage"] = drift_leakage(scale, psi_f, kg)
+    # the viscous rate normalized above the v̄ it is sized at (none where the reference and the noise give v̄ = 0)
+    out["friction_velocity_scale"] = np.where(psi_f[:, 2] > 0, psi_f[:, 2], np.inf)
     out["friction_velocity"] = "desired"  # φ_f at q̇_d: stuck, the measured v = 0 silences φ_f (Notes, *Friction*)
     out["deadzone_adaptation_rate"] = np.repeat(base, 2, axis=1)
     out["deadzone_leakage"] = np.repeat(2 * drift_leakage(scale, np.ones((n, 1)), kg), 2, axis=1)
     out["deadzone_limit"] = np.repeat((DEADZONE_CAP * scale.effort)[:, None], 2, axis=1)  # inf: no effort limit
     if name == "adaptive":
         return out
-    kr = _knob(name, "funnel_gain_ratio", k["funnel_gain_ratio"], n, lambda x: x > 0, "> 0")
     kc = _knob(name, "funnel_cap_ratio", k["funnel_cap_ratio"], n, lambda x: (x > 0) & (kg + x < 2),
                "> 0 with feedback_ratio + funnel_cap_ratio < 2 (the sampled loop's limit ΓT/m + cap T/m < 2)")
+    # ε_∞ no narrower than the |s| a disturbance jump Δd leaves: sampled and gain-capped, the loop holds
+    # s* = Δd T/((κ_Γ + κ_cap) m) after a jump the compensators have not removed yet (Notes, *Funnel width*)
+    eps = np.maximum(eps, JUMP_MARGIN * scale.friction_jump() * T / ((kg + kc) * m))
     eps_used = np.broadcast_to(np.asarray(options.get("funnel_final", eps), dtype=float), (n,))
     rho0 = kr * eps_used * m / T
     rho_used = np.broadcast_to(np.asarray(options.get("funnel_initial_gain", rho0), dtype=float), (n,))
@@ -556,7 +593,8 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
                       f"clipped to ε_∞ and the funnel's gain ρ̂/ε_∞ stays above the cap", RuntimeWarning, stacklevel=3)
     out.update({"funnel_final": eps, "funnel_decay_rate": lam / 2, "funnel_initial_gain": rho0,
                 "funnel_adaptation_rate": eta_col * m / T ** 2 * floor ** 2,
-                "funnel_leakage": 2 * drift_leakage(scale, np.ones(n), kg), "funnel_gap_floor": floor})
+                "funnel_leakage": 2 * drift_leakage(scale, np.ones(n), kg), "funnel_gap_floor": floor,
+                "funnel_gain_limit": kc * m / T})
     return out
 
 

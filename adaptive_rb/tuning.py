@@ -276,12 +276,11 @@ def _table(dims: Sequence[Dimension], values: dict[str, float], preset: Preset, 
 
 
 def _build(preset: Preset, name: str, table: dict, plant):
-    from .controllers import make_controller
-
+    """The controller of a trial's ``table``, built as ``compare`` builds it (:meth:`Preset.build_controller`:
+    the same model, sensor and reference, so the knobs tuned are the SI gains compared)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        return make_controller(name, preset.n_joints, float(preset.simulation["control_dt"]), robot=plant.robot,
-                               plant_truth=plant, **table)
+        return preset.build_controller(name, plant=plant, table=table)
 
 
 # ------------------------------------------------------------ evaluation

@@ -356,3 +356,115 @@ def test_adaptive_tracks_a_wrist_whose_friction_is_most_of_its_effort():
     assert np.all(rms <= 0.05 * amplitude), rms / amplitude
     peak = np.max(np.abs(res.u[late]), axis=0)
     assert np.all(peak <= preset.build_robot().limits.effort), peak
+
+
+@pytest.mark.slow
+def test_gravity_feedforward_removes_the_steady_bias_on_a_gravity_loaded_arm(tmp_path):
+    """On a user's own arm (the RRR arm's default preset), the adaptive laws add the model's G(q_d)
+    (Pinocchio), so the shoulder and elbow carry no steady one-signed error; without it they do."""
+    from adaptive_rb.defaults import preset_for_robot
+
+    path = tmp_path / "rrr.urdf"
+    path.write_text(rrr_urdf())
+    preset = preset_for_robot(str(path))
+    ctrl = preset.build_controller("robust_adaptive")
+    assert ctrl.gains_in_use["feedforward"] == "gravity_desired"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = preset.simulate("robust_adaptive", duration=5.0, progress=False)
+        off = preset.simulate("robust_adaptive", duration=5.0, progress=False, feedforward="none")
+    robot = preset.build_robot()
+    k = [10, 1000, 2500]
+    np.testing.assert_allclose(res.diagnostics["u_model"][k], [robot.gravity(q) for q in res.q_d[k]], rtol=0,
+                               atol=1e-12)  # exactly Pinocchio's G at the reference
+    late = res.t > 1.0
+    for r, bias_bound in ((res, 0.2), (off, None)):
+        e = (r.q - r.q_d)[late][:, 1:]  # the two pitch joints under gravity
+        ratio = np.abs(e.mean(axis=0)) / np.sqrt(np.mean(e ** 2, axis=0))
+        if bias_bound is not None:
+            # measured (5 s): shoulder mean/RMS 0.03 (−0.005 / 0.181 mrad), elbow 0.07; without: 0.74 (0.318 / 0.429)
+            assert np.all(ratio <= bias_bound), ratio
+        else:
+            assert ratio[0] >= 0.5, ratio  # the shoulder's bias without the feed-forward: the test can fail
+    # a horizontal stage has no gravity: 'auto' leaves the paper's law exactly as it was
+    xy = load_xy()
+    assert xy.build_controller("robust_adaptive").gains_in_use["feedforward"] == "none"
+    with pytest.raises(ValueError, match=r"robust_adaptive.feedforward='gravity_desired' needs robot="):
+        make_controller("robust_adaptive", 3, T, feedforward="gravity_desired")
+    with pytest.raises(ValueError, match=r"adaptive.feedforward must be one of .*; got 'gravity'"):
+        make_controller("adaptive", 3, T, feedforward="gravity")
+
+
+def load_xy():
+    from adaptive_rb.presets import load_preset
+
+    return load_preset("xy_table")
+
+
+@pytest.mark.slow
+def test_a_tuned_table_does_not_saturate_on_a_faster_reference_than_it_was_tuned_for():
+    """The study's tuned XY robust_adaptive table, scaled for the preset's 0.4 mm/s sinusoid (as compare builds it),
+    on the review's fast sine (1 mm at 3.1 / 3.7 rad/s, 8-12x the design velocity): no saturated relay cycle."""
+    import json
+
+    from adaptive_rb.metrics import funnel_violations, rms_error
+
+    xy = load_xy()
+    path = Path(__file__).resolve().parent.parent / "docs" / "fair_comparison_xy_table.json"
+    table = json.loads(path.read_text())["presets"]["xy_table"]["tuning"]["robust_adaptive"]["table"]
+    ref = ar.Sinusoid([1e-3, 1e-3], [3.1, 3.7])
+    plant = xy.build_plant()
+    limit = np.asarray(plant.saturation.limit)
+
+    def run(**extra):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            res = ar.simulate(plant, xy.build_controller("robust_adaptive", table={**table, **extra}), ref, 3.0,
+                              progress=False)
+        late = res.t >= 1.0
+        return res, float(np.mean(np.abs(res.u[late]) >= 0.999 * limit))
+
+    res, saturated = run()
+    # measured (3 s): 3.59 / 4.08 µm, 0 % saturated, no exit; the review's re-scaled runs reached 3.55 / 3.96
+    assert saturated <= 0.01 and not np.any(funnel_violations(res, 1.0))
+    assert np.all(rms_error(res, 1.0) <= 5e-6), rms_error(res, 1.0)
+    # without the viscous rate's normalization (the paper's law): F̂_v ran to 2.2e6 N·s/m, 1.37 mm, 90 % saturated
+    _, saturated = run(friction_velocity_scale=np.inf)
+    assert saturated >= 0.5
+
+
+@pytest.mark.slow
+def test_the_scaled_defaults_tolerate_one_and_a_half_periods_of_input_delay_on_a_generic_arm(tmp_path):
+    """robust_adaptive's model-scaled defaults on the RRR arm's default preset with 1.5 T of input delay: inside
+    the funnel, unsaturated, and within 1.3x its own RMS without the delay (the slope budget S, scaling Notes)."""
+    from adaptive_rb.defaults import preset_for_robot
+    from adaptive_rb.metrics import funnel_violations, rms_error
+
+    path = tmp_path / "rrr.urdf"
+    path.write_text(rrr_urdf())
+    preset = preset_for_robot(str(path))
+    T = preset.simulation["control_dt"]
+    delayed = preset.with_overrides([f"plant.delay.time=[{1.5 * T},{1.5 * T},{1.5 * T}]"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        nominal = preset.simulate("robust_adaptive", duration=3.0, progress=False)
+        res = delayed.simulate("robust_adaptive", duration=3.0, progress=False)
+    limit = np.asarray(preset.build_plant().saturation.limit)
+    assert res.status == "ok" and not np.any(funnel_violations(res, 1.0))
+    assert np.mean(np.abs(res.u[res.t >= 1.0]) >= 0.999 * limit) <= 0.01
+    # measured: worst joint 0.515 mrad with the delay, 0.528 without; before the bound: 5 154 steps outside
+    assert np.all(rms_error(res, 1.0) <= 1.3 * rms_error(nominal, 1.0))
+
+
+@pytest.mark.slow
+def test_deadzone_estimate_converges_to_the_widths_with_the_models_desired_compensation():
+    """Noise-free XY, deadzone only, zero leakage: with the model's RNEA(q_d, q̇_d, q̈_d) fed forward, the
+    reference's inertial demand leaves the error and the widths converge (the terms' Notes)."""
+    true_r, true_l = np.array([6.0, 3.0]), np.array([-4.0, -2.0])
+    dz = {"deadzone": ar.Deadzone(right=true_r, left=true_l, n_joints=2)}
+    res = xy_table_run(["deadzone"], dz, 20.0, deadzone_leakage=0.0, scaling="model",
+                       feedforward="inverse_dynamics")
+    d_r, d_l = res.diagnostics["deadzone_right"][-1], res.diagnostics["deadzone_left"][-1]
+    # measured at 20 s: 5.99 / 3.00 N and −4.00 / −2.00 N (within 0.2 %); without the feed-forward 9–23 % high
+    np.testing.assert_allclose(d_r, true_r, rtol=0.1)
+    np.testing.assert_allclose(d_l, true_l, rtol=0.1)

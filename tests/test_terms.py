@@ -349,3 +349,46 @@ def test_terms_broadcast_over_a_batch_row_by_row():
 def test_bad_parameters_are_named(build, match):
     with pytest.raises(ValueError, match=match):
         build()
+
+
+# ------------------------------------------------------ run-time slope bounds
+@pytest.mark.parametrize("seed", range(5))
+def test_robust_and_funnel_terms_are_bounded_at_run_time_whatever_the_regressor(seed):
+    """−min(K̂·φ, L) sgn s and −min(ρ̂/gap, k̄) s: the bounds hold for any φ (a reference 100× faster) and
+    any adapted ρ̂; below them the terms are the paper's, bit for bit."""
+    rng = np.random.default_rng(seed)
+    sig, _ = random_sig(rng, scale=100.0)  # |q̈_r|, |q̇_r| far above any design scale
+    K = rng.uniform(0.5, 2.0, (N, 4))
+    L = rng.uniform(0.1, 1.0, N)
+    capped = BoundAdaptation(N, torque_limit=L, boundary_layer=0.01)
+    free = BoundAdaptation(N, boundary_layer=0.01)
+    u, u_free = capped.torque(K, sig), free.torque(K, sig)
+    assert np.all(np.abs(u) <= L * (1 + 1e-15)), (u, L)
+    assert np.all(np.abs(u_free) > L)  # the regressor is large enough that the bound acts
+    np.testing.assert_array_equal(np.sign(u), np.sign(u_free))
+    big = BoundAdaptation(N, torque_limit=1e12, boundary_layer=0.01)
+    np.testing.assert_array_equal(big.torque(K, sig), u_free)
+    b = FunnelBoundary(N, final=0.5, decay_rate=1.0, initial=1e7)  # every joint inside the funnel
+    k_bar = rng.uniform(1.0, 5.0, N)
+    fun = FunnelCompensator(N, b, 1.0, 0.0, gain_limit=k_bar)
+    rho = rng.uniform(1e9, 1e10, N)  # an adapted gain: ρ̂/gap ≥ 100, far above the cap
+    uu = fun.torque(rho, sig)
+    assert np.all(np.abs(uu) <= k_bar * np.abs(sig.s) * (1 + 1e-15))
+    np.testing.assert_allclose(uu, -k_bar * sig.s, rtol=1e-15)
+
+
+def test_viscous_rate_is_normalized_above_its_speed_scale():
+    """The viscous column's rate is Γ_f,v (v̄/v)² above v̄ (so Γ_f,v v² stays at Γ_f,v v̄²), unchanged below."""
+    surf = SlidingSurface(2, 1.0)
+    z = np.zeros(2)
+    v = np.array([0.5, 8.0])  # below and 4× above v̄ = 2
+    sig = surf(0.0, z, v, z, v, z)
+    sig = sig._replace(s=np.array([0.3, -0.2]))
+    est = np.full((2, 3), 0.5)
+    norm = FrictionCompensator(2, 1.0, 0.0, velocity="desired", velocity_scale=2.0)
+    free = FrictionCompensator(2, 1.0, 0.0, velocity="desired")
+    d, d_free = norm.derivative(est, sig), free.derivative(est, sig)
+    np.testing.assert_array_equal(d[:, :2], d_free[:, :2])
+    np.testing.assert_allclose(d[:, 2], d_free[:, 2] * np.array([1.0, (2.0 / 8.0) ** 2]), rtol=1e-15)
+    with pytest.raises(ValueError, match=r"FrictionCompensator.velocity_scale must be > 0 \(inf: no bound\)"):
+        FrictionCompensator(2, velocity_scale=0.0)

@@ -213,3 +213,45 @@ def test_compare_fair_defaults_to_robust_adaptives_chattering_at_the_presets_gai
     out = json.loads(capsys.readouterr().out)
     assert code in (0, 1)
     assert out["fair"]["pd"]["budget"] == {"kind": "chattering", "value": list(budget.value)}
+
+
+def _same_gains(a, b) -> bool:
+    if set(a) != set(b):
+        return False
+    for key in a:
+        x, y = a[key], b[key]
+        if isinstance(x, (str, bool, type(None))) or isinstance(y, (str, bool, type(None))):
+            if x != y:
+                return False
+        elif isinstance(x, tuple) and x and isinstance(x[0], str):
+            if tuple(x) != tuple(y):
+                return False
+        elif not np.array_equal(np.asarray(x, dtype=float), np.asarray(y, dtype=float)):
+            return False
+    return True
+
+
+@pytest.mark.parametrize("name", ["robust_adaptive", "adaptive_gain_matched", "adrc"])
+def test_a_tuned_table_runs_with_the_same_si_gains_under_tune_and_compare(name):
+    """The study's tuned XY tables: the SI gains the tuner evaluated (tuning._build) are, key by key and bit
+    for bit, those `compare` runs (the tuned tables written into the preset, Preset.build_controller)."""
+    import json
+    from pathlib import Path
+
+    from adaptive_rb.controllers import make_controller
+
+    xy = load_preset("xy_table")
+    path = Path(__file__).resolve().parent.parent / "docs" / "fair_comparison_xy_table.json"
+    table = json.loads(path.read_text())["presets"]["xy_table"]["tuning"][name]["table"]
+    plant = xy.build_plant()
+    tuned = tuning._build(xy, name, table, plant).gains_in_use
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        compared = with_tuned(xy, {name: table}).build_controller(name).gains_in_use
+    assert _same_gains(tuned, compared)
+    if name != "adrc":  # the old build (no reference) gave other gains: δ 0.165 against 1.05e-4 m/s
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            old = make_controller(name, 2, xy.simulation["control_dt"], robot=plant.robot, plant_truth=plant,
+                                  **table).gains_in_use
+        assert not _same_gains(tuned, old)

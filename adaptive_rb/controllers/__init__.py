@@ -14,7 +14,8 @@ import numpy as np
 from .._validate import unknown_name
 from ..scaling import KNOBS, SCALED_KEYS, check_rates, knob_keys, model_scale, scaled_gains
 from ..terms import (BoundAdaptation, DeadzoneInverse, FiniteTimeTerm, FrictionCompensator, FunnelBoundary,
-                     FunnelCompensator)
+                     FunnelCompensator, GravityFeedforward)
+from ..terms.gravity import gravity_free
 from .adaptive import (AdaptiveController, AdaptiveState, RobustAdaptiveController, SlidingLawController,
                        SlidingModeController)
 from ._baselines import BASELINE_DEFAULTS, BASELINE_INFO, BASELINE_NAMES, baseline_knob_keys, build_baseline
@@ -48,15 +49,16 @@ _SLIDING_MODE = {**_SURFACE, "switching_gain": 1.0, "sign": "exact", "boundary_l
                  "deadzone_right": 0.0, "deadzone_left": 0.0}
 _ADAPTIVE_CORE = {**_SURFACE, "sign": "tanh", "boundary_layer": 0.01, "regressor": "global",
                   "bound_adaptation_rate": 1.0, "bound_leakage": 0.01, "bound_initial": 0.0, "bound_limit": np.inf,
-                  "finite_time_gain": 0.5, "finite_time_exponent": 0.5}
+                  "bound_torque_limit": np.inf,
+                  "finite_time_gain": 0.5, "finite_time_exponent": 0.5, "feedforward": "auto"}
 _COMP = {"compensation": COMPENSATIONS,
          "friction_adaptation_rate": 1.0, "friction_leakage": 0.01, "friction_initial": 0.0,
-         "stribeck_velocity": 0.01, "friction_velocity": "measured",
+         "stribeck_velocity": 0.01, "friction_velocity": "measured", "friction_velocity_scale": np.inf,
          "deadzone_adaptation_rate": 1.0, "deadzone_leakage": 0.01,
          "deadzone_initial_right": 0.0, "deadzone_initial_left": 0.0, "deadzone_limit": np.inf}
 _FUNNEL = {"funnel_initial": None, "funnel_final": 0.01, "funnel_decay_rate": 1.0,
            "funnel_adaptation_rate": 1.0, "funnel_leakage": 0.01, "funnel_initial_gain": 0.0,
-           "funnel_gap_floor": None}
+           "funnel_gap_floor": None, "funnel_gain_limit": np.inf}
 
 _DEFAULTS: dict[str, dict[str, Any]] = {
     "pd": _PD,
@@ -85,6 +87,7 @@ _INFO: dict[str, tuple[str, str]] = {
     "sign": ("-", "sgn(s) as 'tanh' (tanh(s/δ)) or 'exact'"),
     "boundary_layer": ("m/s or rad/s", "δ of tanh(s/δ)"),
     "friction_velocity": ("-", "friction regressor at the 'measured' or 'desired' velocity"),
+    "friction_velocity_scale": ("m/s or rad/s", "v̄: above it the viscous rate is Γ_f,v (v̄/v)² (inf: the paper's)"),
     "deadzone_right": ("N or N·m", "fixed deadzone inverse width d_r ≥ 0"),
     "deadzone_left": ("N or N·m", "fixed deadzone inverse width d_l ≤ 0"),
     "regressor": ("-", "'global' (norms over joints, the paper) or 'local' bound regressor"),
@@ -92,6 +95,7 @@ _INFO: dict[str, tuple[str, str]] = {
     "bound_leakage": ("per K̂ column", "σ of K̂"),
     "bound_initial": ("kg, N·s/m, N, N", "K̂(0)"),
     "bound_limit": ("kg, N·s/m, N, N", "K̄: the projection 0 ≤ K̂ ≤ K̄ (inf: none; length 4 or (n, 4))"),
+    "bound_torque_limit": ("N or N·m", "L: the robust term at run time, −min(K̂·φ, L) sgn(s) (inf: none; per joint)"),
     "finite_time_gain": ("N/(m/s)^γ", "β of −β|s|^γ sgn(s)"),
     "finite_time_exponent": ("1", "γ in (0, 1)"),
     "compensation": ("-", "subset of ('friction', 'deadzone')"),
@@ -111,7 +115,12 @@ _INFO: dict[str, tuple[str, str]] = {
     "funnel_leakage": ("(m/s)/N", "σ_ρ"),
     "funnel_initial_gain": ("N or N·m", "ρ̂(0)"),
     "funnel_gap_floor": ("1", "c: the gap max(F − |s|, c ε_∞) (None: the paper's Remark 4); per joint"),
+    "funnel_gain_limit": ("N·s/m or N·m·s/rad", "k̄: the funnel's gain at run time, min(ρ̂/(F − |s|), k̄) (inf: "
+                                                "none; per joint)"),
     "scaling": ("-", "'auto', 'model' (gains from robot=) or 'none' (the fixed defaults)"),
+    "feedforward": ("-", "the model's term in u_d: 'gravity_desired' (G(q_d)), 'gravity_measured' (G(q)), "
+                         "'inverse_dynamics' (RNEA(q_d, q̇_d, q̈_d)), 'none', or 'auto' (G(q_d) when robot= has "
+                         "gravity, else none)"),
     **BASELINE_INFO,
 }
 
@@ -186,14 +195,15 @@ def _adaptive_terms(n: int, g: dict[str, Any], compensation) -> dict[str, Any]:
     terms: dict[str, Any] = {
         "bounds": BoundAdaptation(n, g["bound_adaptation_rate"], g["bound_leakage"], g["bound_initial"],
                                   regressor=g["regressor"], sign=sign, boundary_layer=delta,
-                                  upper_bound=g["bound_limit"]),
+                                  upper_bound=g["bound_limit"], torque_limit=g["bound_torque_limit"]),
         "finite_time": FiniteTimeTerm(n, g["finite_time_gain"], g["finite_time_exponent"], sign=sign,
                                       boundary_layer=delta),
     }
     if "friction" in compensation:
         terms["friction"] = FrictionCompensator(n, g["friction_adaptation_rate"], g["friction_leakage"],
                                                 g["stribeck_velocity"], g["friction_initial"],
-                                                velocity=g["friction_velocity"])
+                                                velocity=g["friction_velocity"],
+                                                velocity_scale=g["friction_velocity_scale"])
     if "deadzone" in compensation:
         terms["deadzone"] = DeadzoneInverse(n, g["deadzone_adaptation_rate"], g["deadzone_leakage"],
                                             g["deadzone_initial_right"], g["deadzone_initial_left"],
@@ -374,7 +384,29 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
     if name in PASSIVITY_NAMES:
         return build_passivity(name, n_joints, dt, robot, plant_truth, reference, sensor, dict(gains))
     g = _resolve_gains(name, n_joints, dt, robot, plant_truth, reference, sensor, dict(gains))
+    if "feedforward" in g:
+        g["feedforward"] = _feedforward(name, g["feedforward"], robot, plant_truth, n_joints)
     return _in_use(_build(name, n_joints, dt, robot, plant_truth, dict(g)), g)
+
+
+FEEDFORWARDS = ("auto", "gravity_desired", "gravity_measured", "inverse_dynamics", "none")
+_AT = {"gravity_desired": "desired", "gravity_measured": "measured", "inverse_dynamics": "inverse_dynamics"}
+
+
+def _feedforward(name: str, value, robot, plant_truth, n: int) -> str:
+    """The ``feedforward`` in use: 'auto' resolved ('gravity_desired' when the model has gravity, else 'none');
+    an explicit gravity feed-forward without a model is refused."""
+    if not isinstance(value, str) or value not in FEEDFORWARDS:
+        raise ValueError(f"{name}.feedforward must be one of {FEEDFORWARDS}; got {value!r}")
+    model = robot if robot is not None else _truth(plant_truth, "robot")
+    usable = (model is not None and all(hasattr(model, a) for a in ("gravity", "nv", "random_state", "neutral"))
+              and getattr(model, "nv", None) == n)
+    if value == "auto":
+        return "gravity_desired" if usable and not gravity_free(model) else "none"
+    if value != "none" and not usable:
+        raise ValueError(f"{name}.feedforward={value!r} needs robot= (an adaptive_rb Robot with {n} joints, whose "
+                         f"G(q) Pinocchio computes); got {model!r}")
+    return value
 
 
 def _build(name: str, n: int, dt: float, robot, plant_truth, g: dict[str, Any]):
@@ -395,15 +427,19 @@ def _build(name: str, n: int, dt: float, robot, plant_truth, g: dict[str, Any]):
                                     friction_velocity=g["friction_velocity"])
     if name == "sliding_mode":
         return SlidingModeController(n, dt, **g)
+    ff = g.get("feedforward", "none")
+    gravity = GravityFeedforward(_robot_for(name, robot, plant_truth, required=True), _AT[ff]) if ff != "none" else None
     if name == "adaptive_no_comp":
-        return AdaptiveController(n, dt, g["slope"], g["feedback_gain"], **_adaptive_terms(n, g, ()))
+        return AdaptiveController(n, dt, g["slope"], g["feedback_gain"], gravity=gravity, **_adaptive_terms(n, g, ()))
     compensation = _check_compensation(name, g["compensation"])
     terms = _adaptive_terms(n, g, compensation)
+    terms["gravity"] = gravity
     if name == "adaptive":
         return AdaptiveController(n, dt, g["slope"], g["feedback_gain"], **terms)
     boundary = FunnelBoundary(n, g["funnel_final"], g["funnel_decay_rate"], g["funnel_initial"])
     funnel = FunnelCompensator(n, boundary, g["funnel_adaptation_rate"], g["funnel_leakage"],
-                               g["funnel_initial_gain"], gap_floor=g["funnel_gap_floor"])
+                               g["funnel_initial_gain"], gap_floor=g["funnel_gap_floor"],
+                               gain_limit=g["funnel_gain_limit"])
     return RobustAdaptiveController(n, dt, g["slope"], g["feedback_gain"], funnel=funnel, **terms)
 
 

@@ -14,7 +14,9 @@ Packed layouts (per joint, the last axis):
 - parameters ``P`` (n, N_PARAMS): each term's ``kernel_block()`` at the offsets of :data:`BLOCKS`;
 - estimates ``est`` (…, n, N_EST): K̂ (4), θ̂_f (3), d̂_r, d̂_l, ρ̂, p⁻ (the deadzone side of the
   previous command, :func:`~adaptive_rb.terms.deadzone.deadzone_rates`);
-- signals ``out`` (…, N_SIG, n): the rows of :data:`SIGNALS`.
+- signals ``out`` (…, N_SIG, n): the rows of :data:`SIGNALS`;
+- the model's feed-forward ``ff`` (…, n) (:class:`~adaptive_rb.terms.GravityFeedforward`, computed by
+  Pinocchio outside the kernel; zeros without one), added to u_d before the deadzone inverse.
 """
 from __future__ import annotations
 
@@ -34,7 +36,7 @@ __all__ = ["AVAILABLE", "SIGNALS", "BLOCKS", "EST_K", "EST_THETA", "EST_DR", "ES
 
 #: Rows of the signal block, in order.
 SIGNALS = ("e", "e_dot", "s", "funnel_boundary", "outside_funnel", "u_feedback", "u_bound", "u_friction",
-           "u_finite_time", "u_switching", "u_funnel", "u_d", "u")
+           "u_finite_time", "u_switching", "u_funnel", "u_model", "u_d", "u")
 N_SIG = len(SIGNALS)
 EST_K, EST_THETA, EST_DR, EST_DL, EST_RHO, EST_SIDE, N_EST = slice(0, 4), slice(4, 7), 7, 8, 9, 10, 11
 
@@ -57,12 +59,14 @@ def _offsets() -> tuple[dict[str, int], int]:
 OFFSETS, N_PARAMS = _offsets()
 # the kernels' column constants (numba freezes module globals at compile time)
 _LAM, _GAIN = OFFSETS["surface.slope"], OFFSETS["feedback.gain"]
-_B_RATE, _B_RL, _B_INV, _B_MAX = (OFFSETS[f"bounds.{k}"] for k in ("rate", "rate_leak", "inv_delta", "upper"))
-_F_RATE, _F_RL, _F_INV_VS = (OFFSETS[f"friction.{k}"] for k in ("rate", "rate_leak", "inv_vs"))
+_B_RATE, _B_RL, _B_INV, _B_MAX, _B_LIM = (OFFSETS[f"bounds.{k}"] for k in ("rate", "rate_leak", "inv_delta", "upper",
+                                                                           "limit"))
+_F_RATE, _F_RL, _F_INV_VS, _F_INV_VBAR2 = (OFFSETS[f"friction.{k}"] for k in ("rate", "rate_leak", "inv_vs",
+                                                                               "inv_vbar2"))
 _FT_GAIN, _FT_EXP, _FT_INV = (OFFSETS[f"finite_time.{k}"] for k in ("gain", "exponent", "inv_delta"))
 _SW_GAIN, _SW_INV = (OFFSETS[f"switching.{k}"] for k in ("gain", "inv_delta"))
-_FU_FINAL, _FU_DECAY, _FU_RATE, _FU_RL, _FU_FLOOR, _FU_BELOW = (
-    OFFSETS[f"funnel.{k}"] for k in ("final", "decay", "rate", "rate_leak", "floor", "below"))
+_FU_FINAL, _FU_DECAY, _FU_RATE, _FU_RL, _FU_FLOOR, _FU_BELOW, _FU_LIM = (
+    OFFSETS[f"funnel.{k}"] for k in ("final", "decay", "rate", "rate_leak", "floor", "below", "limit"))
 _DZ_RATE, _DZ_RL, _DZ_MAX = (OFFSETS[f"deadzone.{k}"] for k in ("rate", "rate_leak", "limit"))
 
 # flags
@@ -100,8 +104,8 @@ def friction_row(i, s, w, dt, P, est, est_new, col):
     est_new[i, col] = _tc.box_step(th0, _tc.leaky_rate(-(s * p0), th0, P[i, _F_RATE], P[i, _F_RL]), dt, 0.0, np.inf)
     est_new[i, col + 1] = _tc.box_step(th1, _tc.leaky_rate(-(s * p1), th1, P[i, _F_RATE + 1], P[i, _F_RL + 1]), dt,
                                        0.0, np.inf)
-    est_new[i, col + 2] = _tc.box_step(th2, _tc.leaky_rate(-(s * p2), th2, P[i, _F_RATE + 2], P[i, _F_RL + 2]), dt,
-                                       0.0, np.inf)
+    est_new[i, col + 2] = _tc.box_step(th2, _tc.leaky_rate(-(s * p2), th2, P[i, _F_RATE + 2], P[i, _F_RL + 2])
+                                       * _fr.viscous_normalization(p2, P[i, _F_INV_VBAR2]), dt, 0.0, np.inf)
     return _fr.friction_torque(th0, th1, th2, p0, p1, p2)
 
 
@@ -113,7 +117,7 @@ def funnel_row(i, t, s, abs_s, span, floored, dt, P, rho):
     if floored or outside == 0.0:  # Remark 4: the paper's variant freezes ρ̂ outside
         rho_next = _tc.box_step(rho, _tc.leaky_rate(s * s * inv_gap, rho, P[i, _FU_RATE], P[i, _FU_RL]), dt, 0.0,
                                 np.inf)
-    return F, outside, _fu.funnel_torque(rho, s, inv_gap), rho_next
+    return F, outside, _fu.funnel_torque(rho, s, inv_gap, P[i, _FU_LIM]), rho_next
 
 
 def deadzone_row(i, s, u_d, dt, P, est, est_new, col, side):
@@ -127,7 +131,7 @@ def deadzone_row(i, s, u_d, dt, P, est, est_new, col, side):
     return _dz.deadzone_command(u_d, d_r, d_l)
 
 
-def _row(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, count_new):
+def _row(t, dt, q, v, q_d, v_d, a_d, ff, P, flags, span, est, count, out, est_new, count_new):
     """One plant: write the signals into ``out`` (N_SIG, n), the next estimates into ``est_new``."""
     n = q.shape[0]
     has_b, b_local, b_exact = flags[_HAS_B], flags[_B_LOCAL], flags[_B_EXACT]
@@ -159,7 +163,8 @@ def _row(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, c
                 phi_a = abs(a_d[i] - lam * out[1, i])
                 phi_v = abs(v_d[i] - lam * out[0, i])
             k0, k1, k2, k3 = est[i, 0], est[i, 1], est[i, 2], est[i, 3]
-            u_b = _bd.bound_torque(k0, k1, k2, k3, phi_a, phi_v, _tc.smooth_sign(s, b_exact, P[i, _B_INV]))
+            u_b = _bd.bound_torque(k0, k1, k2, k3, phi_a, phi_v, _tc.smooth_sign(s, b_exact, P[i, _B_INV]),
+                                   P[i, _B_LIM])
             u_d = u_d + u_b
             for j, drive in ((0, abs_s * phi_a), (1, abs_s * phi_v), (2, abs_s), (3, abs_s)):
                 k = est[i, j]
@@ -188,6 +193,7 @@ def _row(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, c
             u_d = u_d + u_u
             if outside > 0.0:
                 count_new[i] = count[i] + 1
+        u_d = u_d + ff[i]
         u = u_d
         if has_dz:
             u = deadzone_row(i, s, u_d, dt, P, est, est_new, EST_DR, EST_SIDE)
@@ -199,8 +205,9 @@ def _row(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, c
         out[8, i] = u_ft
         out[9, i] = u_sw
         out[10, i] = u_u
-        out[11, i] = u_d
-        out[12, i] = u
+        out[11, i] = ff[i]
+        out[12, i] = u_d
+        out[13, i] = u
 
 
 def _finite(q, v, q_d, v_d, a_d):
@@ -210,7 +217,7 @@ def _finite(q, v, q_d, v_d, a_d):
     return acc == 0.0  # x * 0 is NaN exactly when x is NaN or ±inf
 
 
-def _rows(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, count_new):
+def _rows(t, dt, q, v, q_d, v_d, a_d, ff, P, flags, span, est, count, out, est_new, count_new):
     """A batch of plants, row by row (the reference and span arrays have one row per plant)."""
     ok = True
     for r in range(q.shape[0]):
@@ -218,16 +225,16 @@ def _rows(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, 
     if not ok:
         return False
     for r in range(q.shape[0]):
-        _row(t, dt, q[r], v[r], q_d[r], v_d[r], a_d[r], P, flags, span[r], est[r], count[r], out[r],
+        _row(t, dt, q[r], v[r], q_d[r], v_d[r], a_d[r], ff[r], P, flags, span[r], est[r], count[r], out[r],
              est_new[r], count_new[r])
     return True
 
 
-def _one(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, count_new):
+def _one(t, dt, q, v, q_d, v_d, a_d, ff, P, flags, span, est, count, out, est_new, count_new):
     """One plant; False (nothing written) if an input holds NaN or inf."""
     if not _finite(q, v, q_d, v_d, a_d):
         return False
-    _row(t, dt, q, v, q_d, v_d, a_d, P, flags, span, est, count, out, est_new, count_new)
+    _row(t, dt, q, v, q_d, v_d, a_d, ff, P, flags, span, est, count, out, est_new, count_new)
     return True
 
 

@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 from .._validate import positive_scalar
 from ..reference import Reference
 from ..terms import (BoundAdaptation, DeadzoneInverse, Feedback, FiniteTimeTerm, FrictionCompensator,
-                     FunnelCompensator, SlidingSurface, SwitchingTerm)
+                     FunnelCompensator, GravityFeedforward, SlidingSurface, SwitchingTerm)
 from . import _fused
 from ._inputs import batch_of, check_batch, frozen, read_inputs
 
@@ -84,6 +84,8 @@ class SlidingLawController:
         −u_u, eqs. (35), (42).
     deadzone : DeadzoneInverse, optional
         u = D̂⁻¹(u_d), eqs. (3)–(4), (29)–(30).
+    gravity : GravityFeedforward, optional
+        +G(q_d) (or G(q)) from the model, in u_d before the deadzone inverse.
 
     Notes
     -----
@@ -95,8 +97,8 @@ class SlidingLawController:
     ``e, e_dot, s, bound_estimate (…, n, 4), friction_estimate (…, n, 3),
     deadzone_right, deadzone_left, funnel_gain, funnel_boundary, outside_funnel
     (0/1), outside_count (cumulative), u_feedback, u_bound, u_friction,
-    u_finite_time, u_switching, u_funnel, u_d, u``. Each ``u_*`` is that term's
-    contribution, so u_d is their sum (``u_funnel`` = −u_u).
+    u_finite_time, u_switching, u_funnel, u_model, u_d, u``. Each ``u_*`` is that term's
+    contribution, so u_d is their sum (``u_funnel`` = −u_u; ``u_model`` the gravity feed-forward).
     """
 
     _owner = "SlidingLawController"
@@ -104,7 +106,8 @@ class SlidingLawController:
     def __init__(self, n_joints: int, dt: float, slope: ArrayLike = 10.0, feedback_gain: ArrayLike = 10.0, *,
                  bounds: BoundAdaptation | None = None, friction: FrictionCompensator | None = None,
                  finite_time: FiniteTimeTerm | None = None, switching: SwitchingTerm | None = None,
-                 funnel: FunnelCompensator | None = None, deadzone: DeadzoneInverse | None = None):
+                 funnel: FunnelCompensator | None = None, deadzone: DeadzoneInverse | None = None,
+                 gravity: GravityFeedforward | None = None):
         owner = self._owner
         self.surface = SlidingSurface(n_joints, slope)
         n = self.n_joints = self.surface.n_joints
@@ -112,7 +115,8 @@ class SlidingLawController:
         self.feedback = Feedback(n, feedback_gain)
         kinds = (("bounds", bounds, BoundAdaptation), ("friction", friction, FrictionCompensator),
                  ("finite_time", finite_time, FiniteTimeTerm), ("switching", switching, SwitchingTerm),
-                 ("funnel", funnel, FunnelCompensator), ("deadzone", deadzone, DeadzoneInverse))
+                 ("funnel", funnel, FunnelCompensator), ("deadzone", deadzone, DeadzoneInverse),
+                 ("gravity", gravity, GravityFeedforward))
         for name, term, cls in kinds:
             if term is None:
                 continue
@@ -122,6 +126,7 @@ class SlidingLawController:
                 raise ValueError(f"{owner}.{name} must have n_joints = {n}; got {term.n_joints}")
         self.bounds, self.friction, self.finite_time = bounds, friction, finite_time
         self.switching, self.funnel, self.deadzone = switching, funnel, deadzone
+        self.gravity = gravity
         self._fused_on = _fused.AVAILABLE
         #: Number of updates the compiled kernel ran since construction (tests check the kernel did run).
         self.fused_calls = 0
@@ -290,19 +295,27 @@ class SlidingLawController:
             return self._update_fused(t, q, v, q_d, v_d, a_d)
         return self._update_terms(t, q, v, q_d, v_d, a_d)
 
+    def _feedforward(self, q, q_d, v_d, a_d) -> np.ndarray:
+        """The model's feed-forward u_g, shape of the state (zeros without a gravity term)."""
+        if self.gravity is None:
+            return self._zeros
+        return self.gravity.torque(q, q_d, v_d, a_d)
+
     def _update_fused(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
         """The whole law in one compiled call (:mod:`._fused`); same u and estimates as the terms."""
         shape, est, count = self._shape, self._est, self._count
         self.fused_calls += 1
+        ff = self._feedforward(q, q_d, v_d, a_d)
         out = np.empty(shape[:-1] + (_fused.N_SIG, shape[-1]))
         est_new = np.empty_like(est)
         count_new = np.empty_like(count)
         if len(shape) == 1:
-            ok = _fused.run_row(float(t), self.dt, q, v, q_d, v_d, a_d, self._P, self._flags, self._span, est,
+            ok = _fused.run_row(float(t), self.dt, q, v, q_d, v_d, a_d, ff, self._P, self._flags, self._span, est,
                                 count, out, est_new, count_new)
         else:
             q, v, q_d, v_d, a_d = (np.ascontiguousarray(np.broadcast_to(a, shape)) for a in (q, v, q_d, v_d, a_d))
-            ok = _fused.run_rows(float(t), self.dt, q, v, q_d, v_d, a_d, self._P, self._flags, self._span, est,
+            ff = np.ascontiguousarray(np.broadcast_to(ff, shape))
+            ok = _fused.run_rows(float(t), self.dt, q, v, q_d, v_d, a_d, ff, self._P, self._flags, self._span, est,
                                  count, out, est_new, count_new)
         if not ok:  # NaN or inf somewhere: the full check names the input, joint and t
             read_inputs(self._owner, self.n_joints, shape, t, q, v, Reference(q_d, v_d, a_d))
@@ -354,9 +367,11 @@ class SlidingLawController:
             u_u = F = zeros
             outside = zeros
             count = self._count
+        u_g = self._feedforward(q, q_d, v_d, a_d)
+        u_d = u_d + u_g
         u = deadzone.command(dz, u_d) if deadzone is not None else u_d
 
-        signals = (sig.e, sig.e_dot, sig.s, F, outside, u_fb, u_b, u_f, u_ft, u_sw, u_u, u_d, u)
+        signals = (sig.e, sig.e_dot, sig.s, F, outside, u_fb, u_b, u_f, u_ft, u_sw, u_u, u_g, u_d, u)
         out = np.stack([np.broadcast_to(np.asarray(a, dtype=float), sig.s.shape) for a in signals], axis=-2)
         # explicit Euler over one control period, then projection
         est_new = est.copy()
@@ -393,6 +408,8 @@ class AdaptiveController(SlidingLawController):
     finite_time : FiniteTimeTerm, optional
     deadzone : DeadzoneInverse, optional
         None: no deadzone inverse.
+    gravity : GravityFeedforward, optional
+        +G(q_d) from the model (beside the paper's terms; None: the paper's model-free law).
 
     See Also
     --------
@@ -403,9 +420,10 @@ class AdaptiveController(SlidingLawController):
 
     def __init__(self, n_joints: int, dt: float, slope: ArrayLike = 10.0, feedback_gain: ArrayLike = 10.0, *,
                  bounds: BoundAdaptation | None = None, friction: FrictionCompensator | None = None,
-                 finite_time: FiniteTimeTerm | None = None, deadzone: DeadzoneInverse | None = None):
+                 finite_time: FiniteTimeTerm | None = None, deadzone: DeadzoneInverse | None = None,
+                 gravity: GravityFeedforward | None = None):
         super().__init__(n_joints, dt, slope, feedback_gain, bounds=bounds, friction=friction,
-                         finite_time=finite_time, deadzone=deadzone)
+                         finite_time=finite_time, deadzone=deadzone, gravity=gravity)
 
 
 class RobustAdaptiveController(SlidingLawController):
@@ -415,7 +433,7 @@ class RobustAdaptiveController(SlidingLawController):
 
     Parameters
     ----------
-    n_joints, dt, slope, feedback_gain, bounds, friction, finite_time, deadzone
+    n_joints, dt, slope, feedback_gain, bounds, friction, finite_time, deadzone, gravity
         As in :class:`AdaptiveController`.
     funnel : FunnelCompensator
         u_u and ρ̂ (eqs. 35, 42, Remark 4). With ``boundary.initial=None``, ε_0
@@ -428,12 +446,12 @@ class RobustAdaptiveController(SlidingLawController):
     def __init__(self, n_joints: int, dt: float, slope: ArrayLike = 10.0, feedback_gain: ArrayLike = 10.0, *,
                  funnel: FunnelCompensator, bounds: BoundAdaptation | None = None,
                  friction: FrictionCompensator | None = None, finite_time: FiniteTimeTerm | None = None,
-                 deadzone: DeadzoneInverse | None = None):
+                 deadzone: DeadzoneInverse | None = None, gravity: GravityFeedforward | None = None):
         if funnel is None:
             raise ValueError("RobustAdaptiveController.funnel must be a FunnelCompensator; got None "
                              "(without it, use AdaptiveController)")
         super().__init__(n_joints, dt, slope, feedback_gain, bounds=bounds, friction=friction,
-                         finite_time=finite_time, funnel=funnel, deadzone=deadzone)
+                         finite_time=finite_time, funnel=funnel, deadzone=deadzone, gravity=gravity)
 
 
 class SlidingModeController(SlidingLawController):

@@ -9,7 +9,7 @@ __all__ = ["gain_matched_gains", "FUNNEL_KEYS"]
 
 #: The robust_adaptive keys the adaptive law does not have (dropped by :func:`gain_matched_gains`).
 FUNNEL_KEYS = ("funnel_initial", "funnel_final", "funnel_decay_rate", "funnel_adaptation_rate", "funnel_leakage",
-               "funnel_initial_gain", "funnel_gap_floor")
+               "funnel_initial_gain", "funnel_gap_floor", "funnel_gain_limit")
 
 _OWNER = "gain_matched_gains"
 

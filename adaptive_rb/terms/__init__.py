@@ -9,7 +9,8 @@ from .deadzone import DeadzoneInverse
 from .feedback import Feedback, FiniteTimeTerm, SwitchingTerm
 from .friction import FrictionCompensator
 from .funnel import FunnelBoundary, FunnelCompensator
+from .gravity import GravityFeedforward
 from .sliding import Sliding, SlidingSurface
 
 __all__ = ["Sliding", "SlidingSurface", "Feedback", "FiniteTimeTerm", "SwitchingTerm", "BoundAdaptation",
-           "FrictionCompensator", "DeadzoneInverse", "FunnelBoundary", "FunnelCompensator"]
+           "FrictionCompensator", "DeadzoneInverse", "FunnelBoundary", "FunnelCompensator", "GravityFeedforward"]

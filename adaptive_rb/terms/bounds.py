@@ -15,9 +15,10 @@ __all__ = ["BoundAdaptation", "bound_torque"]
 
 
 @law
-def bound_torque(k0, k1, k2, k3, phi_a, phi_v, sign_s):
-    """−(K̂ · φ) sgn(s) with φ = [φ_a, φ_v, 1, 1]; ``sign_s`` the term's smooth_sign of s."""
-    return -(k0 * phi_a + k1 * phi_v + k2 + k3) * sign_s
+def bound_torque(k0, k1, k2, k3, phi_a, phi_v, sign_s, limit):
+    """−min(K̂ · φ, L) sgn(s) with φ = [φ_a, φ_v, 1, 1]; ``sign_s`` the term's smooth_sign of s, L the
+    run-time bound on the product (inf: none)."""
+    return -np.minimum(k0 * phi_a + k1 * phi_v + k2 + k3, limit) * sign_s
 
 REGRESSORS = ("global", "local")
 
@@ -46,13 +47,22 @@ class BoundAdaptation:
         δ > 0, m/s or rad/s.
     upper_bound : float or ndarray, shape (4,) or (n, 4)
         K̄_ij > 0, the projection's upper bound (inf, the default: none); ≥ K̂(0).
+    torque_limit : float or ndarray, shape (n,)
+        L_i > 0, N or N·m: the run-time bound on the product, u_i = −min(K̂_i · φ, L_i) sgn(s_i)
+        (inf, the default: none).
 
     Notes
     -----
     Torque (part of eqs. 24, 41) and adaptation law (25)::
 
-        u_i   = −(K̂_i · φ) sgn(s_i)
+        u_i   = −min(K̂_i · φ, L_i) sgn(s_i)
         K̂̇_ij = γ_ij (|s_i| φ_j − σ_ij K̂_ij),   projected onto 0 ≤ K̂ ≤ K̄
+
+    K̄ bounds each column at the design reference's regressor scale ψ̄; on a faster reference φ
+    outgrows ψ̄ and the columns' sum can pass the sampled loop's slope limit (a tuned XY table went
+    into a saturated relay cycle at 8–12× the design velocity). L bounds the sum at run time, whatever
+    the reference: with L = (S − κ_Γ) m δ/T the tanh layer's slope L/δ keeps (Γ + L/δ) T/m ≤ S
+    (:mod:`adaptive_rb.scaling`). Clipping the torque, not K̂, leaves the adaptation law (25) as it is.
 
     The upper bound is a box, so the projection stays the non-expansive clip onto a convex
     set that contains the true bounds (when K̄ is above them); the model-scaled K̄ is in
@@ -70,13 +80,14 @@ class BoundAdaptation:
     sign: str = "tanh"
     boundary_layer: ArrayLike = 0.01
     upper_bound: ArrayLike = np.inf
+    torque_limit: ArrayLike = np.inf
 
-    KERNEL_BLOCK = (("rate", 4), ("rate_leak", 4), ("inv_delta", 1), ("upper", 4))
+    KERNEL_BLOCK = (("rate", 4), ("rate_leak", 4), ("inv_delta", 1), ("upper", 4), ("limit", 1))
 
     def kernel_block(self) -> np.ndarray:
-        """γ (4), γσ (4), 1/δ, K̄ (4), shape (n, 13)."""
-        return np.concatenate([self.adaptation_rate, self._rate_leak, self._inv_delta[:, None], self.upper_bound],
-                              axis=-1)
+        """γ (4), γσ (4), 1/δ, K̄ (4), L, shape (n, 14)."""
+        return np.concatenate([self.adaptation_rate, self._rate_leak, self._inv_delta[:, None], self.upper_bound,
+                               self.torque_limit[:, None]], axis=-1)
 
     def __post_init__(self):
         n = check_n_joints("BoundAdaptation", self.n_joints)
@@ -85,6 +96,7 @@ class BoundAdaptation:
             set_field(self, name, per_joint(f"BoundAdaptation.{name}", getattr(self, name), n,
                                             rule=rule, columns=4))
         set_field(self, "upper_bound", upper_limit("BoundAdaptation.upper_bound", self.upper_bound, n, columns=4))
+        set_field(self, "torque_limit", upper_limit("BoundAdaptation.torque_limit", self.torque_limit, n))
         if np.any(self.initial_estimate > self.upper_bound):
             i, j = np.argwhere(self.initial_estimate > self.upper_bound)[0]
             raise ValueError(f"BoundAdaptation.initial_estimate must be <= upper_bound; got "
@@ -117,7 +129,7 @@ class BoundAdaptation:
         return phi
 
     def torque(self, est: np.ndarray, sig: Sliding, phi: np.ndarray | None = None) -> np.ndarray:
-        """−(K̂_i · φ) sgn(s_i), shape like ``sig.s``, N or N·m.
+        """−min(K̂_i · φ, L_i) sgn(s_i), shape like ``sig.s``, N or N·m.
 
         Parameters
         ----------
@@ -130,7 +142,7 @@ class BoundAdaptation:
         if phi is None:
             phi = self.regressor_of(sig)
         return bound_torque.py_func(est[..., 0], est[..., 1], est[..., 2], est[..., 3], phi[..., 0], phi[..., 1],
-                                    sign_of(sig.s, self._exact, self._inv_delta))
+                                    sign_of(sig.s, self._exact, self._inv_delta), self.torque_limit)
 
     def derivative(self, est: np.ndarray, sig: Sliding, phi: np.ndarray | None = None) -> np.ndarray:
         """K̂̇ = γ ⊙ (|s| φ − σ ⊙ K̂), shape like ``est``."""

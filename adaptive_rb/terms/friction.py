@@ -8,10 +8,10 @@ from numpy.typing import ArrayLike
 
 from .._jit import law
 from .._validate import per_joint
-from ._common import box_step, check_choice, check_n_joints, leaky_rate, set_field
+from ._common import box_step, check_choice, check_n_joints, leaky_rate, set_field, upper_limit
 from .sliding import Sliding
 
-__all__ = ["FrictionCompensator", "friction_regressor", "friction_torque"]
+__all__ = ["FrictionCompensator", "friction_regressor", "friction_torque", "viscous_normalization"]
 
 
 @law
@@ -28,6 +28,12 @@ def friction_regressor(w, inv_vs):
 def friction_torque(th0, th1, th2, p0, p1, p2):
     """F̂_f = θ̂_fᵀ φ_f."""
     return th0 * p0 + th1 * p1 + th2 * p2
+
+@law
+def viscous_normalization(w, inv_vbar2):
+    """1 / max(1, (w/v̄)²): the viscous column's rate factor, so that Γ_f,v w² ≤ Γ_f,v v̄² at any speed."""
+    return 1.0 / np.maximum(1.0, w * w * inv_vbar2)
+
 
 VELOCITIES = ("measured", "desired")
 
@@ -52,6 +58,9 @@ class FrictionCompensator:
     velocity : {"measured", "desired"}
         Evaluate φ_f at the measured q̇ (the paper) or at the desired q̇_d
         (noise-robust, no chattering of sgn(v) around zero speed).
+    velocity_scale : float or ndarray, shape (n,)
+        v̄ > 0, m/s or rad/s: the speed the viscous rate was sized at; above it the viscous column's rate
+        is Γ_f,v (v̄/v)² (a normalized gradient). inf (the default): the paper's unnormalized law.
 
     Notes
     -----
@@ -60,6 +69,13 @@ class FrictionCompensator:
         φ_f,i = [(1 − E) sgn(v_i),  E sgn(v_i),  v_i]
         F̂_f,i = θ̂_f,iᵀ φ_f,i                                         (7)
         θ̂̇_f,i = −Γ_f,i ⊙ (s_i φ_f,i + σ_f,i ⊙ θ̂_f,i),  θ̂_f ≥ 0      (26)–(28)
+
+    with the viscous column's Γ_f,v divided by max(1, (v/v̄)²). The sampled update's loop gain is
+    Γ_f,v φ_v² T²/m (the discrete-time limit of :mod:`adaptive_rb.scaling`, sized at v̄). On a reference
+    faster than the one it was sized for, φ_v = v grows and so does that gain, as v²: a tuned XY table
+    (v̄ ≈ 0.4 mm/s) at 3.7 mm/s drove F̂_v to 2.2e6 N·s/m and the command into saturation (1.4 mm RMS).
+    The normalization (Ioannou & Sun, *Robust Adaptive Control*, 1996, §4.3, the normalized gradient)
+    keeps the gain at its design value at any speed.
 
     The paper prints |s| in (26)–(28); the Lyapunov cancellation of −s θ̃ᵀφ_f
     needs s itself (with |s| the estimates could only grow).
@@ -71,12 +87,14 @@ class FrictionCompensator:
     stribeck_velocity: ArrayLike = 0.01
     initial_estimate: ArrayLike = 0.0
     velocity: str = "measured"
+    velocity_scale: ArrayLike = np.inf
 
-    KERNEL_BLOCK = (("rate", 3), ("rate_leak", 3), ("inv_vs", 1))
+    KERNEL_BLOCK = (("rate", 3), ("rate_leak", 3), ("inv_vs", 1), ("inv_vbar2", 1))
 
     def kernel_block(self) -> np.ndarray:
-        """Γ_f (3), Γ_f σ_f (3), 1/v_s, shape (n, 7)."""
-        return np.concatenate([self.adaptation_rate, self._rate_leak, self._inv_vs[:, None]], axis=-1)
+        """Γ_f (3), Γ_f σ_f (3), 1/v_s, 1/v̄², shape (n, 8)."""
+        return np.concatenate([self.adaptation_rate, self._rate_leak, self._inv_vs[:, None],
+                               self._inv_vbar2[:, None]], axis=-1)
 
     def __post_init__(self):
         n = check_n_joints("FrictionCompensator", self.n_joints)
@@ -91,6 +109,11 @@ class FrictionCompensator:
         inv_vs = 1.0 / vs
         inv_vs.setflags(write=False)
         set_field(self, "_inv_vs", inv_vs)
+        vbar = upper_limit("FrictionCompensator.velocity_scale", self.velocity_scale, n)
+        set_field(self, "velocity_scale", vbar)
+        inv_vbar2 = 1.0 / (vbar * vbar)
+        inv_vbar2.setflags(write=False)
+        set_field(self, "_inv_vbar2", inv_vbar2)
         rate_leak = self.adaptation_rate * self.leakage
         rate_leak.setflags(write=False)
         set_field(self, "_rate_leak", rate_leak)
@@ -115,7 +138,9 @@ class FrictionCompensator:
         """θ̂̇_f = −Γ_f ⊙ (s φ_f + σ_f ⊙ θ̂_f), shape like ``est``."""
         if phi is None:
             phi = self.regressor_of(sig)
-        return leaky_rate.py_func(-(sig.s[..., None] * phi), est, self.adaptation_rate, self._rate_leak)
+        rate = leaky_rate.py_func(-(sig.s[..., None] * phi), est, self.adaptation_rate, self._rate_leak)
+        rate[..., 2] = rate[..., 2] * viscous_normalization.py_func(phi[..., 2], self._inv_vbar2)
+        return rate
 
     def project(self, est: np.ndarray) -> np.ndarray:
         """Clip onto θ̂_f ≥ 0 (returns a new array)."""

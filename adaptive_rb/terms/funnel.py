@@ -8,7 +8,7 @@ from numpy.typing import ArrayLike
 
 from .._jit import law
 from .._validate import _fmt, per_joint
-from ._common import check_n_joints, leaky_rate, set_field
+from ._common import check_n_joints, leaky_rate, set_field, upper_limit
 from .sliding import Sliding
 
 __all__ = ["FunnelBoundary", "FunnelCompensator", "AUTO_INITIAL_MARGIN", "AUTO_INITIAL_FLOOR", "funnel_boundary",
@@ -42,9 +42,10 @@ def funnel_gap(F, abs_s, outside_below, floor, floored):
 
 
 @law
-def funnel_torque(rho, s, inv_gap):
-    """−u_u = −ρ̂ s / (F − |s|) (eq. 35), with ``inv_gap`` from :func:`funnel_gap`."""
-    return -rho * s * inv_gap
+def funnel_torque(rho, s, inv_gap, limit):
+    """−u_u = −min(ρ̂ / (F − |s|), k̄) s (eq. 35 with its gain bounded by k̄ at run time; inf: the paper's),
+    with ``inv_gap`` from :func:`funnel_gap`."""
+    return -np.minimum(rho * inv_gap, limit) * s
 
 
 @dataclass(frozen=True)
@@ -140,6 +141,10 @@ class FunnelCompensator:
         u_u is continuous at the boundary, its gain is at most ρ̂/(c ε_∞) and it
         stays on (and ρ̂ keeps adapting) outside the funnel. The model-scaled
         gains (:mod:`adaptive_rb.scaling`) choose c from a gain cap.
+    gain_limit : float or ndarray, shape (n,)
+        k̄ > 0, N·s/m or N·m·s/rad: the run-time bound on the funnel's gain, u_u = min(ρ̂/(F − |s|), k̄) s
+        (inf, the default: the paper's unbounded gain). The gap floor bounds the gain only while ρ̂ ≤ ρ̂(0);
+        k̄ bounds it whatever ρ̂ has adapted to, so Γ + k̄ stays below the sampled loop's limit.
 
     Notes
     -----
@@ -158,13 +163,15 @@ class FunnelCompensator:
     leakage: ArrayLike = 0.01
     initial_gain: ArrayLike = 0.0
     gap_floor: float | None = None
+    gain_limit: ArrayLike = np.inf
 
-    KERNEL_BLOCK = (("final", 1), ("decay", 1), ("rate", 1), ("rate_leak", 1), ("floor", 1), ("below", 1))
+    KERNEL_BLOCK = (("final", 1), ("decay", 1), ("rate", 1), ("rate_leak", 1), ("floor", 1), ("below", 1),
+                    ("limit", 1))
 
     def kernel_block(self) -> np.ndarray:
-        """ε_∞, a, γ_ρ, γ_ρ σ_ρ, the gap floor, the outside threshold; shape (n, 6)."""
+        """ε_∞, a, γ_ρ, γ_ρ σ_ρ, the gap floor, the outside threshold, k̄; shape (n, 7)."""
         return np.stack([self.boundary.final, self.boundary.decay_rate, self.adaptation_rate, self._rate_leak,
-                         self._floor, self._outside_below], axis=-1)
+                         self._floor, self._outside_below, self.gain_limit], axis=-1)
 
     def __post_init__(self):
         n = check_n_joints("FunnelCompensator", self.n_joints)
@@ -179,6 +186,7 @@ class FunnelCompensator:
         set_field(self, "leakage", per_joint("FunnelCompensator.leakage", self.leakage, n, rule=">= 0"))
         set_field(self, "initial_gain",
                   per_joint("FunnelCompensator.initial_gain", self.initial_gain, n, rule=">= 0"))
+        set_field(self, "gain_limit", upper_limit("FunnelCompensator.gain_limit", self.gain_limit, n))
         if self.gap_floor is not None:
             c = per_joint("FunnelCompensator.gap_floor", self.gap_floor, n, rule="> 0")
             if np.any(c > 1):
@@ -225,9 +233,9 @@ class FunnelCompensator:
 
     def torque(self, est: np.ndarray, sig: Sliding,
                gap: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-        """−u_u = −ρ̂ s / (F − |s|) (0 outside the funnel), shape like ``sig.s``, N or N·m."""
+        """−u_u = −min(ρ̂/(F − |s|), k̄) s (0 outside the funnel), shape like ``sig.s``, N or N·m."""
         inv_gap = (self.gap(sig) if gap is None else gap)[0]
-        return funnel_torque.py_func(est, sig.s, inv_gap)
+        return funnel_torque.py_func(est, sig.s, inv_gap, self.gain_limit)
 
     def derivative(self, est: np.ndarray, sig: Sliding,
                    gap: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
