@@ -24,6 +24,7 @@ nav:
   - Performance: performance.md
   - Algorithms: algorithms.md
   - Exit codes and failures: exit_codes.md
+  - Robot-ready defaults: robot_ready.md
   - Architecture: architecture.md
   - Plant accuracy: plant_accuracy.md
   - Inputs and limits: limits.md
