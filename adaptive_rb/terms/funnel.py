@@ -12,7 +12,7 @@ from ._common import check_n_joints, leaky_rate, set_field
 from .sliding import Sliding
 
 __all__ = ["FunnelBoundary", "FunnelCompensator", "AUTO_INITIAL_MARGIN", "AUTO_INITIAL_FLOOR", "funnel_boundary",
-           "funnel_gap", "funnel_torque"]
+           "funnel_gap", "funnel_initial", "funnel_torque"]
 
 #: ε_0 chosen from the initial state: max(AUTO_INITIAL_MARGIN·|s(0)|, AUTO_INITIAL_FLOOR·ε_∞).
 AUTO_INITIAL_MARGIN = 2.0
@@ -39,6 +39,12 @@ def funnel_gap(F, abs_s, outside_below, floor, floored):
     if floored:
         return 1.0 / np.maximum(gap, floor), outside
     return (1.0 - outside) / np.maximum(gap, floor), outside
+
+
+@law
+def funnel_initial(abs_s0, final):
+    """ε_0 chosen from the first filtered error: max(AUTO_INITIAL_MARGIN |s(0)|, AUTO_INITIAL_FLOOR ε_∞)."""
+    return np.maximum(AUTO_INITIAL_MARGIN * abs_s0, AUTO_INITIAL_FLOOR * final)
 
 
 @law
@@ -104,7 +110,7 @@ class FunnelBoundary:
         """
         if self.initial is not None:
             return self
-        eps0 = np.maximum(AUTO_INITIAL_MARGIN * np.abs(s0), AUTO_INITIAL_FLOOR * self.final)
+        eps0 = funnel_initial.py_func(np.abs(s0), self.final)
         return replace(self, initial=eps0)
 
     def __call__(self, t: float) -> np.ndarray:

@@ -1,0 +1,299 @@
+"""A tuned controller as dependency-free C99: one ``.h``, one ``.c``, fixed n, no allocation.
+
+The update is the fused kernel of :mod:`adaptive_rb.controllers._fused` (``run_row``: the input
+check, the sliding surface, every term's torque and estimate step, the deadzone inverse last)
+translated from its Python source by :mod:`._translate`, with every law it calls. The terms that
+are on and their options are folded into the code (a term that is off is absent); the gains are a
+parameter struct whose fields are the terms' kernel blocks (``KERNEL_BLOCK``), named
+``TERM_COLUMN``, with the tuned values as the initializer; the adaptive state is a struct the
+caller owns. See docs/export.md for the calling convention.
+"""
+from __future__ import annotations
+
+import hashlib
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__ as _VERSION
+from ..controllers import _fused
+from ..controllers.adaptive import SlidingLawController
+from ..terms import funnel as _fu
+from ..terms import sliding as _sl
+from ._translate import C_HELPERS, ArraySpec, Translator
+
+__all__ = ["EXPORTABLE", "NOT_EXPORTABLE", "CExport", "export_c", "check_exportable", "write_export"]
+
+#: Controller names whose built controller is exported (each is a SlidingLawController).
+EXPORTABLE = ("sliding_mode", "adaptive_no_comp", "adaptive", "robust_adaptive", "adaptive_gain_matched")
+
+#: The other registered controllers, and why the export refuses them.
+NOT_EXPORTABLE = {
+    "pd": "not yet exported: its law is numpy in PDController, not a @law function the exporter can read",
+    "pid": "not yet exported: its law is numpy in PIDController, not a @law function the exporter can read",
+    "model_based": "needs the robot's M(q), C(q, q̇), G(q) (Pinocchio) at run time",
+    "dob": "not yet exported: its observer is numpy in DisturbanceObserverController, not @law functions",
+    "adrc": "not yet exported: its observer is numpy in ADRCController, not @law functions",
+    "passivity_adaptive": "Slotine–Li needs Pinocchio's joint-torque regressor Y(q, q̇, q̇_r, q̈_r) at run time",
+    "passivity_robust_adaptive": "Slotine–Li needs Pinocchio's joint-torque regressor Y(q, q̇, q̇_r, q̈_r) at "
+                                 "run time",
+}
+
+_AUTO = -1.0  # span entry of a joint whose ε_0 is chosen at the first update
+
+
+def _first_span(q, v, q_d, v_d, a_d, P, span):
+    """ε_0 − ε_∞ from the first sample where ε_0 is left to s(0) (FunnelBoundary.resolve)."""
+    for i in range(q.shape[0]):
+        e, e_dot, s, v_r, a_r = _sl.sliding_errors(q[i], v[i], q_d[i], v_d[i], a_d[i], P[i, _fused._LAM])
+        final = P[i, _fused._FU_FINAL]
+        span[i] = _fu.funnel_initial(abs(s), final) - final
+
+
+@dataclass(frozen=True)
+class CExport:
+    """The generated C of one controller, and what a binding needs to drive it.
+
+    Attributes
+    ----------
+    prefix : str
+        C identifier prefix (``PREFIX_update``, ``PREFIX_params`` ...).
+    n_joints : int
+    dt : float
+        Control period T the gains were tuned for, s.
+    header, source : str
+        The ``.h`` and ``.c`` text.
+    fields : tuple of (str, tuple of int)
+        The parameter struct's ``double`` fields in order, with their shapes.
+    auto_initial : bool
+        Whether ε_0 is chosen from s(0) at the first update (``funnel.initial`` left to the run).
+    """
+
+    prefix: str
+    n_joints: int
+    dt: float
+    header: str
+    source: str
+    fields: tuple[tuple[str, tuple[int, ...]], ...]
+    auto_initial: bool
+    controller: str
+
+
+def check_exportable(name: str, ctrl=None) -> None:
+    """Raise ``NotImplementedError`` unless controller ``name`` (built as ``ctrl``) is exportable."""
+    if name not in EXPORTABLE:
+        why = NOT_EXPORTABLE.get(name, "not a built-in controller of the exportable allow-list")
+        raise NotImplementedError(f"export: controller {name!r} cannot be exported ({why}); exportable: "
+                                  f"{', '.join(EXPORTABLE)}")
+    if ctrl is not None and not isinstance(ctrl, SlidingLawController):
+        raise NotImplementedError(f"export: controller {name!r} built a {type(ctrl).__name__}, not a "
+                                  f"SlidingLawController; only those are exported")
+
+
+def _identifier(owner: str, value: str) -> str:
+    if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,40}", value or ""):
+        raise ValueError(f"{owner} must be a C identifier (a letter, then letters, digits, _; at most 41); "
+                         f"got {value!r}")
+    return value
+
+
+def _initial_estimates(ctrl: SlidingLawController) -> np.ndarray:
+    """The packed estimates after ``reset()`` (the kernel's layout, :data:`_fused.N_EST` columns)."""
+    ctrl.reset()
+    ctrl._init_state((ctrl.n_joints,))
+    est0 = ctrl._est.copy()
+    ctrl.reset()
+    return est0
+
+
+def _c_array(values: np.ndarray) -> str:
+    from ._translate import _lit
+    if values.ndim == 1:
+        return "{" + ", ".join(_lit(x) for x in values) + "}"
+    return "{" + ", ".join(_c_array(row) for row in values) + "}"
+
+
+def export_c(ctrl: SlidingLawController, *, prefix: str = "arb", controller: str = "controller",
+             robot: str = "robot") -> CExport:
+    """Generate the C99 of ``ctrl`` (a built :class:`SlidingLawController`).
+
+    Parameters
+    ----------
+    ctrl : SlidingLawController
+        The tuned controller; its terms, options, gains, initial estimates and ``dt`` are exported.
+    prefix : str
+        C identifier prefix of every exported name.
+    controller, robot : str
+        Recorded in the header comment.
+
+    Returns
+    -------
+    CExport
+    """
+    if not isinstance(ctrl, SlidingLawController):
+        raise NotImplementedError(f"export: a {type(ctrl).__name__} cannot be exported; only the sliding-variable "
+                                  f"laws (SlidingLawController: {', '.join(EXPORTABLE)})")
+    prefix = _identifier("export.prefix", prefix)
+    n, up = ctrl.n_joints, prefix.upper()
+    P = _fused.pack_parameters(ctrl)
+    flags = tuple(int(f) for f in _fused.pack_flags(ctrl))
+    funnel = ctrl.funnel
+    auto = funnel is not None and not funnel.boundary.resolved
+    span = np.zeros(n) if funnel is None else np.full(n, _AUTO) if auto else np.asarray(funnel.boundary._span)
+    if span.shape != (n,):
+        raise ValueError(f"export: funnel.initial must be one ε_0 per joint, shape ({n},); got {span.shape}")
+
+    # the parameter struct: a named field per declared kernel column of every term that is on
+    fields, columns, values = [], {}, []
+    for attr, cls in _fused.BLOCKS:
+        if getattr(ctrl, attr, None) is None:
+            continue
+        for name, width in cls.KERNEL_BLOCK:
+            col = _fused.OFFSETS[f"{attr}.{name}"]
+            fld = f"{attr}_{name}"
+            for k in range(width):
+                columns[col + k] = (fld, None if width == 1 else k)
+            block = P[:, col:col + width]
+            fields.append((fld, (n,) if width == 1 else (n, width)))
+            values.append(block[:, 0] if width == 1 else block)
+    est0 = _initial_estimates(ctrl)
+    fields += [("funnel_span", (n,)), ("initial_estimate", (n, _fused.N_EST))]
+    values += [span, est0]
+
+    arrays = {name: ArraySpec("double", readonly=True) for name in ("q", "v", "q_d", "v_d", "a_d")}
+    arrays.update(span=ArraySpec("double"), est=ArraySpec("double", f"{up}_N_EST"),
+                  est_new=ArraySpec("double", f"{up}_N_EST"), out=ArraySpec("double", f"{up}_N"),
+                  count=ArraySpec("long long", readonly=True), count_new=ArraySpec("long long"))
+    tr = Translator(prefix, f"{up}_N", arrays, "P", f"{prefix}_params", columns, {"flags": flags})
+    step = tr.function(_fused.run_row)
+    first = tr.function(_first_span) if auto else None
+
+    digest = hashlib.sha256(tr.source().encode()).hexdigest()[:16]
+    sig_defs = "\n".join(f"#define {up}_SIG_{s.upper()} {k}" for k, s in enumerate(_fused.SIGNALS))
+    est_defs = "\n".join([f"#define {up}_EST_K 0          /* K̂, 4 columns */",
+                          f"#define {up}_EST_THETA 4      /* θ̂_f = [F̂_c, F̂_s, F̂_v], 3 columns */",
+                          f"#define {up}_EST_DR {_fused.EST_DR}         /* d̂_r */",
+                          f"#define {up}_EST_DL {_fused.EST_DL}         /* d̂_l */",
+                          f"#define {up}_EST_RHO {_fused.EST_RHO}        /* ρ̂ */",
+                          f"#define {up}_EST_SIDE {_fused.EST_SIDE}      /* p⁻: side of the previous u_d (-1 before the first) */"])
+    widths = {f: "" if len(shape) == 1 else f"[{shape[1]}]" for f, shape in fields}
+    widths["initial_estimate"] = f"[{up}_N_EST]"
+    struct_fields = "\n".join(f"    double {f}[{up}_N]{widths[f]};" for f, _ in fields)
+    terms_on = [attr for attr, _ in _fused.BLOCKS if getattr(ctrl, attr, None) is not None]
+    guard = f"{up}_H"
+    header = f"""\
+/* {prefix}.h: {controller} on {robot}, exported by adaptive_rb {_VERSION} (adaptive-rb export).
+ *
+ * Dependency-free C99, fixed n = {n}, no dynamic allocation, not thread-safe per state.
+ * Terms: {', '.join(terms_on)}; translated law source digest {digest}.
+ * Units: SI (m or rad, m/s or rad/s, m/s^2 or rad/s^2; u in N or N*m); t in s.
+ * Timing: call {prefix}_update once per control period dt = {ctrl.dt!r} s, at t = k dt, with the
+ * measured state sampled at t; hold u until the next call. The estimates it returns were
+ * advanced by one explicit-Euler step of dt (the gains were tuned for this dt).
+ */
+#ifndef {guard}
+#define {guard}
+
+#define {up}_N {n}
+#define {up}_N_EST {_fused.N_EST}
+#define {up}_N_SIG {_fused.N_SIG}
+#define {up}_DT {ctrl.dt!r}
+{est_defs}
+{sig_defs}
+
+/* The gains: each term's per-joint kernel block, named TERM_COLUMN (see docs/export.md). */
+typedef struct {{
+{struct_fields}
+}} {prefix}_params;
+
+/* The adaptive state, owned by the caller. */
+typedef struct {{
+    double est[{up}_N][{up}_N_EST];      /* estimates the next update uses */
+    double est_used[{up}_N][{up}_N_EST]; /* estimates the last update used */
+    double sig[{up}_N_SIG][{up}_N];      /* the last update's signals, rows {up}_SIG_* */
+    long long outside_count[{up}_N];     /* control steps outside the funnel */
+    double span[{up}_N];                 /* eps_0 - eps_inf in use */
+    int started;
+}} {prefix}_state;
+
+/* The tuned gains. */
+extern const {prefix}_params {prefix}_tuned;
+
+/* p = the tuned gains. */
+void {prefix}_init({prefix}_params *p);
+/* Back to the initial estimates of p. */
+void {prefix}_reset(const {prefix}_params *p, {prefix}_state *s);
+/* u (n) for time t (s), measured q, v and the reference q_d, v_d, a_d (each n).
+ * Returns 0, or 1 (nothing written, state untouched) if an input is NaN or infinite. */
+int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const double q[{up}_N],
+                    const double v[{up}_N], const double q_d[{up}_N], const double v_d[{up}_N],
+                    const double a_d[{up}_N], double u[{up}_N]);
+
+#endif
+"""
+    init = ",\n".join(f"    .{f} = {_c_array(np.asarray(val, dtype=float))}" for (f, _), val in zip(fields, values))
+    first_call = (f"""    if (!s->started) {{
+        {first.cname}(q, v, q_d, v_d, a_d, p, s->span);
+    }}
+""" if auto else "")
+    source = f"""\
+/* {prefix}.c: generated by adaptive_rb {_VERSION} from its law definitions; do not edit (re-export). */
+#include <math.h>
+#include <string.h>
+#include "{prefix}.h"
+
+const {prefix}_params {prefix}_tuned = {{
+{init}
+}};
+
+{C_HELPERS}
+{tr.source()}
+void {prefix}_init({prefix}_params *p)
+{{
+    *p = {prefix}_tuned;
+}}
+
+void {prefix}_reset(const {prefix}_params *p, {prefix}_state *s)
+{{
+    memcpy(s->est, p->initial_estimate, sizeof s->est);
+    memcpy(s->est_used, p->initial_estimate, sizeof s->est_used);
+    memset(s->sig, 0, sizeof s->sig);
+    memset(s->outside_count, 0, sizeof s->outside_count);
+    memcpy(s->span, p->funnel_span, sizeof s->span);
+    s->started = 0;
+}}
+
+int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const double q[{up}_N],
+                    const double v[{up}_N], const double q_d[{up}_N], const double v_d[{up}_N],
+                    const double a_d[{up}_N], double u[{up}_N])
+{{
+    double est_new[{up}_N][{up}_N_EST];
+    long long count_new[{up}_N];
+    int i;
+{first_call}    if ({step.cname}(t, {up}_DT, q, v, q_d, v_d, a_d, p, s->span, s->est, s->outside_count, s->sig, est_new,
+             count_new) == 0.0) {{
+        return 1;
+    }}
+    s->started = 1;
+    memcpy(s->est_used, s->est, sizeof s->est);
+    memcpy(s->est, est_new, sizeof s->est);
+    memcpy(s->outside_count, count_new, sizeof s->outside_count);
+    for (i = 0; i < {up}_N; ++i) {{
+        u[i] = s->sig[{up}_SIG_U][i];
+    }}
+    return 0;
+}}
+"""
+    return CExport(prefix, n, ctrl.dt, header, source, tuple(fields), auto, controller)
+
+
+def write_export(exp: CExport, directory: str | Path) -> tuple[Path, Path]:
+    """Write ``PREFIX.h`` and ``PREFIX.c`` into ``directory`` (created if missing); returns their paths."""
+    from .._atomic import write_text
+
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    return (write_text(d / f"{exp.prefix}.h", exp.header, what="export -o"),
+            write_text(d / f"{exp.prefix}.c", exp.source, what="export -o"))
