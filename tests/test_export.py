@@ -1,0 +1,221 @@
+"""The exported C99 is the Python law: compiled with the system cc, replayed and run in the loop.
+
+Every case is generated from the allow-list (``adaptive_rb.export.EXPORTABLE``) on both paper
+plants and the 7-joint Panda. The replay feeds a logged run's measured state and reference,
+step by step, to a fresh Python controller and to the compiled C, and compares the command,
+every signal of the kernel and every adaptive estimate over the whole log. The C is the same
+sequence of IEEE operations as the numba kernel (translated from its source; -std=c99 keeps
+the compiler from contracting a*b+c into an FMA), so the bound 1e-12 relative is loose: the
+runs here agree bit for bit; only libm's exp/tanh/pow against numpy's could differ, in the
+last bit (~1e-16 relative).
+"""
+import functools
+import shutil
+import signal  # noqa: F401  (kept for parity with the serve tests' imports)
+import warnings
+
+import numpy as np
+import pytest
+
+from adaptive_rb.controllers import CONTROLLER_NAMES, check_controller
+from adaptive_rb.export import EXPORTABLE, NOT_EXPORTABLE, CController, check_exportable, export_c
+from adaptive_rb.export._translate import Untranslatable
+from adaptive_rb.presets import load_preset
+from adaptive_rb.reference import Reference
+from adaptive_rb.simulate import simulate
+
+pytestmark = pytest.mark.skipif(shutil.which("cc") is None, reason="needs the system C compiler cc")
+
+RTOL = 1e-12
+PLANTS = ("xy_table", "two_link_arm", "panda")
+
+
+@functools.lru_cache(maxsize=None)
+def _preset(name):
+    return load_preset(name)
+
+
+@functools.lru_cache(maxsize=None)
+def _log(preset, controller):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _preset(preset).simulate(controller, duration=0.4 if preset == "panda" else 1.0, progress=False)
+
+
+def _close(name, a, b, rtol=RTOL):
+    """|a − b| ≤ rtol·|a| elementwise, with the floor rtol·max|a| of that signal for entries near 0."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    scale = max(float(np.max(np.abs(a))), 1e-300)
+    np.testing.assert_allclose(b, a, rtol=rtol, atol=rtol * scale, err_msg=name)
+
+
+def _replay(preset, controller, fused=True, ctrl=None):
+    res = _log(preset, controller)
+    py = ctrl if ctrl is not None else _preset(preset).build_controller(controller)
+    py.fused = fused
+    c = CController(py)
+    py.reset()
+    c.reset()
+    rows = {"u": ([], []), "signals": ([], []), "estimates": ([], []), "count": ([], [])}
+    for k in range(res.n_steps):
+        ref = Reference(res.q_d[k], res.v_d[k], res.a_d[k])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            u_py = py.update(res.t[k], res.q_meas[k], res.v_meas[k], ref)
+        u_c = c.update(res.t[k], res.q_meas[k], res.v_meas[k], ref)
+        sig_py, _, count_py = py.diagnostics_packed()
+        sig_c, _, count_c = c.diagnostics_packed()
+        for key, pair in (("u", (u_py, u_c)), ("signals", (sig_py, sig_c)), ("estimates", (py._est, c.estimates)),
+                          ("count", (count_py, count_c))):
+            rows[key][0].append(np.array(pair[0], dtype=float))
+            rows[key][1].append(np.array(pair[1], dtype=float))
+    return res, {k: (np.array(a), np.array(b)) for k, (a, b) in rows.items()}
+
+
+CASES = [pytest.param(p, c, marks=[pytest.mark.slow] if p == "panda" else []) for p in PLANTS for c in EXPORTABLE]
+
+
+@pytest.mark.parametrize("preset, controller", CASES)
+def test_replayed_log_matches_python_law(preset, controller):
+    res, rows = _replay(preset, controller)
+    assert res.meta["status"] == "ok"
+    np.testing.assert_array_equal(rows["u"][0], res.u)  # the fresh Python controller reproduces the log
+    for key, (py, c) in rows.items():
+        for j in range(py.shape[-1] if key == "estimates" else 1):  # each estimate column on its own scale
+            _close(f"{preset}/{controller}: {key}[..., {j}]", py[..., j] if key == "estimates" else py,
+                   c[..., j] if key == "estimates" else c)
+    # the run exercised the law: the adaptive estimates moved
+    if controller != "sliding_mode":
+        assert np.max(np.abs(rows["estimates"][0][-1] - rows["estimates"][0][0])) > 0
+
+
+@pytest.mark.parametrize("controller", ["robust_adaptive", "adaptive"])
+def test_replay_matches_the_term_by_term_path(controller):
+    """The numpy term path (the fused kernel's reference) agrees with the C to the same bound."""
+    _, rows = _replay("xy_table", controller, fused=False)
+    for key, (py, c) in rows.items():
+        _close(f"terms/{controller}: {key}", py, c)
+
+
+def test_automatic_initial_funnel_is_chosen_in_c_as_in_python():
+    """ε_0 left to the run (every robot's default preset) is chosen from s(0) by the same law."""
+    ctrl = _preset("two_link_arm").build_controller("robust_adaptive", funnel_initial=None)
+    assert not ctrl.funnel.boundary.resolved
+    assert export_c(ctrl).auto_initial
+    _, rows = _replay("two_link_arm", "robust_adaptive", ctrl=ctrl)
+    for key, (py, c) in rows.items():
+        _close(f"auto ε_0: {key}", py, c)
+    # F(0) = ε_0 = max(2|s(0)|, 10 ε_∞): the C's first funnel boundary is that value
+    s0 = rows["signals"][0][0, 2]
+    np.testing.assert_allclose(rows["signals"][1][0, 3], np.maximum(2 * np.abs(s0), 10 * ctrl.funnel.boundary.final),
+                               rtol=1e-15)
+
+
+@pytest.mark.parametrize("preset", ["xy_table", "two_link_arm"])
+@pytest.mark.parametrize("controller", ["robust_adaptive", "adaptive", "sliding_mode"])
+def test_closed_loop_with_the_c_controller_matches_python(preset, controller):
+    p = _preset(preset)
+    sim = p.simulation
+    runs = {}
+    for kind in ("python", "c"):
+        plant = p.build_plant()
+        ctrl = p.build_controller(controller, plant=plant)
+        ctrl = CController(ctrl) if kind == "c" else ctrl
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            runs[kind] = simulate(plant, ctrl, p.build_reference(), 1.0, control_dt=sim["control_dt"],
+                                  substeps=sim["substeps"], integrator=sim["integrator"], q0=sim.get("q0"),
+                                  v0=sim.get("v0"), progress=False)
+    py, c = runs["python"], runs["c"]
+    assert c.meta["status"] == "ok"
+    for key in ("q", "v", "u", "tau"):
+        _close(f"closed loop {key}", getattr(py, key), getattr(c, key), rtol=1e-9)
+    for key in ("bound_estimate", "friction_estimate", "funnel_gain", "deadzone_right", "s"):
+        _close(f"closed loop {key}", py.diagnostics[key], c.diagnostics[key], rtol=1e-9)
+
+
+def test_c_controller_honours_the_contract():
+    ctrl = _preset("xy_table").build_controller("robust_adaptive")
+    c = CController(ctrl)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        check_controller(c)
+    assert set(c.diagnostics) == set(ctrl.unpack_diagnostics(*c.diagnostics_packed()))
+
+
+def test_non_finite_input_is_refused_and_leaves_the_state():
+    c = CController(_preset("xy_table").build_controller("adaptive"))
+    ref = Reference(np.zeros(2), np.zeros(2), np.zeros(2))
+    c.update(0.0, np.array([1e-3, 0.0]), np.zeros(2), ref)
+    before = c.estimates
+    with pytest.raises(ValueError, match="q contains NaN at joint 1"):
+        c.update(1e-3, np.array([0.0, np.nan]), np.zeros(2), ref)
+    # the C itself refuses too (the binding's check bypassed): returns 1, nothing written
+    u = np.full(2, 7.0)
+    assert c._update_c(c._pp, c._sp, 1e-3, np.array([0.0, np.inf]), np.zeros(2), np.zeros(2), np.zeros(2),
+                       np.zeros(2), u) == 1
+    np.testing.assert_array_equal(u, 7.0)
+    np.testing.assert_array_equal(c.estimates, before)
+
+
+def test_allow_list_covers_every_registered_controller_and_refuses_by_name():
+    assert set(EXPORTABLE).isdisjoint(NOT_EXPORTABLE)
+    assert set(EXPORTABLE) | set(NOT_EXPORTABLE) == set(CONTROLLER_NAMES)
+    with pytest.raises(NotImplementedError, match="passivity_adaptive.*Slotine–Li needs Pinocchio"):
+        check_exportable("passivity_adaptive")
+    with pytest.raises(NotImplementedError, match="'model_based'.*M\\(q\\)"):
+        check_exportable("model_based")
+    with pytest.raises(NotImplementedError, match="PDController"):
+        export_c(_preset("xy_table").build_controller("pd"))
+
+
+def test_generated_c_is_specialised_to_the_terms_that_are_on():
+    p = _preset("xy_table")
+    sm = export_c(p.build_controller("sliding_mode"), prefix="sm")
+    ra = export_c(p.build_controller("robust_adaptive"), prefix="ra")
+    assert "funnel_row" not in sm.source and "bound_torque" not in sm.source
+    assert "sm_funnel" not in sm.header and "ra_funnel_row" in ra.source and "double bounds_rate[RA_N][4];" in ra.header
+    assert "malloc" not in ra.source and "#include <stdlib.h>" not in ra.source
+
+
+def _other_stribeck_regressor(w, inv_vs):
+    """A substituted law: the Stribeck column with exp(−|w/v_s|) (a test double, not the shipped law)."""
+    x = abs(w * inv_vs)
+    E = np.exp(-x)
+    sgn_w = np.sign(w)
+    p1 = E * sgn_w
+    return sgn_w - p1, p1, w
+
+
+def test_a_law_replaced_at_its_home_is_the_law_exported(monkeypatch):
+    """The export reads the law's source at its home: a new law there is the C's law, nothing else moves."""
+    from adaptive_rb._jit import law
+    from adaptive_rb.terms import friction as fr
+
+    ctrl = _preset("xy_table").build_controller("adaptive")
+    shipped = export_c(ctrl).source
+    monkeypatch.setattr(fr, "friction_regressor", law(_other_stribeck_regressor))
+    ctrl = _preset("xy_table").build_controller("adaptive")
+    ctrl.fused = False  # the numpy term path reads the law at its home at call time
+    substituted = export_c(ctrl).source
+    assert "exp((-x))" in substituted and "exp((-x))" not in shipped
+    _, rows = _replay("xy_table", "adaptive", fused=False, ctrl=ctrl)
+    for key, (py, c) in rows.items():
+        _close(f"substituted: {key}", py, c)
+    monkeypatch.undo()
+    _, shipped_rows = _replay("xy_table", "adaptive")
+    assert np.max(np.abs(shipped_rows["u"][0] - rows["u"][0])) > 1e-9  # the substitution did change the law
+
+
+def _with_while(x):
+    while x > 0:
+        x = x - 1.0
+    return x
+
+
+def test_a_construct_outside_the_subset_is_refused_naming_the_line():
+    from adaptive_rb.export._translate import Translator
+
+    tr = Translator("t", "T_N", {}, "P", "t_params", {}, {})
+    with pytest.raises(Untranslatable, match=r"_with_while \(line \d+\): While is outside the C subset"):
+        tr.function(_with_while)
