@@ -440,6 +440,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_tune(sub)
     from .margins import add_subparser as add_margins  # adaptive-rb margins PRESET|ROBOT ...
     add_margins(sub)
+    from .export.cli import add_subparser as add_export  # adaptive-rb export PRESET|ROBOT --controller NAME -o DIR
+    add_export(sub)
     return parser
 
 

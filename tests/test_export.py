@@ -219,3 +219,21 @@ def test_a_construct_outside_the_subset_is_refused_naming_the_line():
     tr = Translator("t", "T_N", {}, "P", "t_params", {}, {})
     with pytest.raises(Untranslatable, match=r"_with_while \(line \d+\): While is outside the C subset"):
         tr.function(_with_while)
+
+
+def test_cli_writes_compilable_ascii_c_and_refuses_by_name(tmp_path, capsys):
+    import subprocess
+
+    from adaptive_rb.cli import main
+
+    assert main(["export", "xy_table", "--controller", "sliding_mode", "-o", str(tmp_path / "out"),
+                 "--prefix", "smc"]) == 0
+    h, c = tmp_path / "out" / "smc.h", tmp_path / "out" / "smc.c"
+    for path in (h, c):
+        path.read_text(encoding="ascii")  # plain ASCII: any embedded tool chain reads it
+    proc = subprocess.run(["cc", "-O2", "-std=c99", "-Wall", "-Werror", "-pedantic", "-c", str(c), "-o",
+                           str(tmp_path / "smc.o")], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert main(["export", "xy_table", "--controller", "model_based", "-o", str(tmp_path / "no")]) == 2
+    assert "'model_based' cannot be exported (needs the robot's M(q)" in capsys.readouterr().err
+    assert not (tmp_path / "no").exists()

@@ -581,9 +581,7 @@ class _FunctionWriter:
         decls += [f"    double {self._cname(n)} = 0.0;" for n in locals_ if n not in self.scope.ints]
         if locals_:  # a local the folded flags leave unread is still a use for -Wall
             decls.append("    " + " ".join(f"(void){self._cname(n)};" for n in locals_))
-        doc = (inspect.getdoc(self.py) or "").splitlines()
-        summary = (doc[0] if doc else "").replace("*/", "* /")
-        fn.text = (f"/* {self.where}: {summary} */\n"
+        fn.text = (f"/* {self.where} (translated from its Python source) */\n"
                    f"static inline {ret} {fn.cname}({', '.join(params) or 'void'})\n{{\n"
                    + "\n".join(decls + body) + "\n}\n")
         tr._order.append(fn)

@@ -142,7 +142,7 @@ def export_c(ctrl: SlidingLawController, *, prefix: str = "arb", controller: str
     funnel = ctrl.funnel
     auto = funnel is not None and not funnel.boundary.resolved
     span = np.zeros(n) if funnel is None else np.full(n, _AUTO) if auto else np.asarray(funnel.boundary._span)
-    if span.shape != (n,):
+    if span.shape != (n,):  # a batch of ε_0 (one per plant) has no single export
         raise ValueError(f"export: funnel.initial must be one ε_0 per joint, shape ({n},); got {span.shape}")
 
     # the parameter struct: a named field per declared kernel column of every term that is on
@@ -172,12 +172,12 @@ def export_c(ctrl: SlidingLawController, *, prefix: str = "arb", controller: str
 
     digest = hashlib.sha256(tr.source().encode()).hexdigest()[:16]
     sig_defs = "\n".join(f"#define {up}_SIG_{s.upper()} {k}" for k, s in enumerate(_fused.SIGNALS))
-    est_defs = "\n".join([f"#define {up}_EST_K 0          /* K̂, 4 columns */",
-                          f"#define {up}_EST_THETA 4      /* θ̂_f = [F̂_c, F̂_s, F̂_v], 3 columns */",
-                          f"#define {up}_EST_DR {_fused.EST_DR}         /* d̂_r */",
-                          f"#define {up}_EST_DL {_fused.EST_DL}         /* d̂_l */",
-                          f"#define {up}_EST_RHO {_fused.EST_RHO}        /* ρ̂ */",
-                          f"#define {up}_EST_SIDE {_fused.EST_SIDE}      /* p⁻: side of the previous u_d (-1 before the first) */"])
+    est_defs = "\n".join([f"#define {up}_EST_K {_fused.EST_K.start}          /* bound estimates K_hat, 4 columns */",
+                          f"#define {up}_EST_THETA {_fused.EST_THETA.start}      /* friction theta_f = [Fc, Fs, Fv], 3 columns */",
+                          f"#define {up}_EST_DR {_fused.EST_DR}         /* deadzone right width d_r >= 0 */",
+                          f"#define {up}_EST_DL {_fused.EST_DL}         /* deadzone left width d_l <= 0 */",
+                          f"#define {up}_EST_RHO {_fused.EST_RHO}        /* funnel gain rho */",
+                          f"#define {up}_EST_SIDE {_fused.EST_SIDE}      /* side p of the previous u_d (1, 0; -1 before the first) */"])
     widths = {f: "" if len(shape) == 1 else f"[{shape[1]}]" for f, shape in fields}
     widths["initial_estimate"] = f"[{up}_N_EST]"
     struct_fields = "\n".join(f"    double {f}[{up}_N]{widths[f]};" for f, _ in fields)
