@@ -15,6 +15,7 @@ nav:
   - Home: index.md
   - Tuning guide: tuning.md
   - Fair comparison: fair_comparison.md
+  - To the drive (export, serve): export.md
   - Architecture: architecture.md
   - API reference:
       - Robots and presets: api/model.md
