@@ -442,6 +442,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_margins(sub)
     from .export.cli import add_subparser as add_export  # adaptive-rb export PRESET|ROBOT --controller NAME -o DIR
     add_export(sub)
+    from .serve import add_subparser as add_serve  # adaptive-rb serve PRESET|ROBOT --controller NAME ...
+    add_serve(sub)
     return parser
 
 
