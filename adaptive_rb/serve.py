@@ -108,7 +108,7 @@ def _limits(owner: str, limits, n: int):
 def serve(hardware: Hardware, controller, reference, duration: float, *, rate: float | None = None,
           max_missed: int = 10, max_lost: int = 5, read_timeout: float | None = None,
           position_limits=None, following_error=None, stop_mode: str = "zero", spin: float = 2e-4,
-          first_read_timeout: float = 2.0) -> ServeResult:
+          first_read_timeout: float = 2.0, on_start=None) -> ServeResult:
     """Run ``controller`` against ``hardware`` at a fixed rate for ``duration`` s, stopping safely on a fault.
 
     Parameters
@@ -138,6 +138,8 @@ def serve(hardware: Hardware, controller, reference, duration: float, *, rate: f
         ~50–100 µs).
     first_read_timeout : float
         s to wait for the first state (the link coming up).
+    on_start : callable, optional
+        Called once the link answered, just before cycle 0.
 
     Returns
     -------
@@ -176,6 +178,8 @@ def serve(hardware: Hardware, controller, reference, duration: float, *, rate: f
         controller.reset()
         controller.update(0.0, q, v, Reference(ref.q, ref.v, ref.a))  # warm-up (compiled kernels), then reset
         controller.reset()
+        if on_start is not None:
+            on_start()
         release = clock()  # cycle 0 uses the first state
         while k < steps:
             now = clock()
@@ -288,7 +292,9 @@ def main(args) -> int:
         print(f"serve: {realtime_priority()}", file=sys.stderr)
     try:
         res = serve(hw, ctrl, preset.build_reference(), args.duration, max_missed=args.max_missed,
-                    max_lost=args.max_lost, following_error=args.following_error, stop_mode=args.stop)
+                    max_lost=args.max_lost, following_error=args.following_error, stop_mode=args.stop,
+                    on_start=lambda: print(f"serve: running {args.controller} at {1 / ctrl.dt:g} Hz", file=sys.stderr,
+                                           flush=True))
     finally:
         hw.close()
     import os
