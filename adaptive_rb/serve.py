@@ -172,12 +172,12 @@ def serve(hardware: Hardware, controller, reference, duration: float, *, rate: f
     reason, message = "completed", f"{steps} cycles"
     lost = lost_streak = miss_streak = 0
     k = 0
+    ref = reference(0.0)
+    controller.reset()
+    controller.update(0.0, ref.q, ref.v, Reference(ref.q, ref.v, ref.a))  # warm-up (compiled kernels), then reset
+    controller.reset()
     try:
         q, v = hardware.read(first_read_timeout)
-        ref = reference(0.0)
-        controller.reset()
-        controller.update(0.0, q, v, Reference(ref.q, ref.v, ref.a))  # warm-up (compiled kernels), then reset
-        controller.reset()
         if on_start is not None:
             on_start()
         release = clock()  # cycle 0 uses the first state

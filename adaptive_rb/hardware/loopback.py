@@ -11,7 +11,7 @@ in lockstep with the commands while the loop sleeps, and a run is reproducible w
 loop's timing. ``H`` (hold) or ``Q`` ends the plant: it stays where it is (a brake); ``S`` with
 u = 0 then ``Q`` is the zero-command stop. ``--drop-replies K,...`` loses the state packets of
 those steps (the plant still waits for a command): the dropped-packet case. With no command for
-``--client-timeout`` s the plant ends too, so a dead client leaves no process behind.
+``--client-timeout`` s (30) the plant ends too, so a dead client leaves no process behind.
 """
 from __future__ import annotations
 
@@ -70,7 +70,7 @@ class _Proxy:
                 raise _Ended(kind.decode())
 
 
-def serve_plant(preset_name: str, duration: float, drop=frozenset(), overrides=(), client_timeout: float = 10.0,
+def serve_plant(preset_name: str, duration: float, drop=frozenset(), overrides=(), client_timeout: float = 30.0,
                 out=sys.stdout) -> str:
     """Run the plant server (blocking) until the client ends it or ``duration`` s of plant time pass."""
     import warnings
@@ -85,21 +85,18 @@ def serve_plant(preset_name: str, duration: float, drop=frozenset(), overrides=(
     kwargs = dict(control_dt=dt, substeps=sim["substeps"], integrator=sim["integrator"], q0=sim.get("q0"),
                   v0=sim.get("v0"), progress=False)
 
-    class _Zero:  # warm-up: compile the plant's kernels before the client's clock starts
-        n_joints, diagnostics = n, {}
-
-        def __init__(self):
-            self.dt = dt
-
-        def reset(self):
-            pass
-
-        def update(self, t, q, v, r):
-            return np.zeros(n)
+    # warm-up: a second of the preset's first controller compiles (or loads) every plant kernel the run can
+    # reach (reversals, stick–slip) before the client's clock starts; a kernel compiled mid-run stalls the link
+    from ..experiments import default_controllers
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        simulate(preset.build_plant(), _Zero(), ref, 5 * dt, **kwargs)
+        try:
+            plant = preset.build_plant()
+            warm = preset.build_controller(default_controllers(preset)[0], plant=plant)
+            simulate(plant, warm, ref, min(1.0, duration), **kwargs)
+        except Exception as exc:  # noqa: BLE001 - a warm-up that fails only costs time later
+            print(f"loopback plant: warm-up skipped ({type(exc).__name__}: {exc})", file=sys.stderr)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((_HOST, 0))
     print(f"PORT {sock.getsockname()[1]} N {n} DT {dt!r}", file=out, flush=True)
@@ -120,10 +117,9 @@ def serve_plant(preset_name: str, duration: float, drop=frozenset(), overrides=(
         return str(exc)
     except Exception as exc:  # noqa: BLE001 - a failed plant ends the link (the client sees it as lost)
         cause = exc.__cause__ or exc.__context__
-        if isinstance(exc, _Ended) or isinstance(cause, _Ended):
-            return str(cause or exc)
-        print(f"loopback plant: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return "error"
+        if isinstance(cause, _Ended):
+            return str(cause)
+        return f"ended by {type(exc).__name__}: {str(exc).splitlines()[0]}"
     finally:
         sock.close()
     return "duration"
@@ -139,13 +135,13 @@ def start_plant(preset: str, duration: float, *, drop_replies=(), overrides=(), 
         cmd += ["--drop-replies", ",".join(str(int(k)) for k in drop_replies)]
     for o in overrides:
         cmd += ["--set", o]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the plant's messages (its end, a diverged plant) go to this process's stderr
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
     deadline = time.monotonic() + timeout
     line = proc.stdout.readline()  # blocks until the server prints its port (or exits)
     if not line.startswith("PORT ") or time.monotonic() > deadline:
         proc.kill()
-        err = proc.stderr.read()
-        raise RuntimeError(f"the loopback plant for {preset!r} did not start: {line.strip()!r} {err.strip()[-2000:]}")
+        raise RuntimeError(f"the loopback plant for {preset!r} did not start (its stderr above): {line.strip()!r}")
     parts = line.split()
     return proc, int(parts[1]), int(parts[3]), float(parts[5])
 
@@ -199,8 +195,10 @@ class LoopbackHardware:
         while True:
             left = deadline - time.monotonic()
             if left <= 0:
+                gone = self.process is not None and self.process.poll() is not None
                 raise HardwareTimeout(f"LoopbackHardware: no state after step {self._seq} within "
-                                      f"{timeout * 1e3:.3g} ms")
+                                      f"{timeout * 1e3:.3g} ms" + (f"; the plant process exited with code "
+                                                                  f"{self.process.returncode}" if gone else ""))
             self._sock.settimeout(left)
             try:
                 data = self._sock.recv(65536)
@@ -252,10 +250,15 @@ def _main(argv=None) -> int:
     ap.add_argument("preset")
     ap.add_argument("--duration", type=float, required=True, help="s of plant time at most")
     ap.add_argument("--drop-replies", default="", help="comma-separated steps whose state packet is lost")
-    ap.add_argument("--client-timeout", type=float, default=10.0, help="s without a command that end the plant")
+    ap.add_argument("--client-timeout", type=float, default=30.0, help="s without a command that end the plant")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--realtime", action="store_true", help="SCHED_FIFO (see adaptive_rb.hardware.realtime_priority)")
     args = ap.parse_args(argv)
+    import faulthandler
+    import signal
+
+    if hasattr(signal, "SIGUSR1"):  # kill -USR1 <pid> prints where the plant is (a stalled link's diagnosis)
+        faulthandler.register(signal.SIGUSR1)
     if args.realtime:
         from . import realtime_priority
 
