@@ -10,6 +10,7 @@ caller owns. See docs/export.md for the calling convention.
 """
 from __future__ import annotations
 
+import copy
 import hashlib
 import re
 from dataclasses import dataclass
@@ -100,12 +101,11 @@ def _identifier(owner: str, value: str) -> str:
 
 
 def _initial_estimates(ctrl: SlidingLawController) -> np.ndarray:
-    """The packed estimates after ``reset()`` (the kernel's layout, :data:`_fused.N_EST` columns)."""
-    ctrl.reset()
-    ctrl._init_state((ctrl.n_joints,))
-    est0 = ctrl._est.copy()
-    ctrl.reset()
-    return est0
+    """The packed estimates after ``reset()`` (the kernel's layout, :data:`_fused.N_EST` columns); ``ctrl`` untouched."""
+    fresh = copy.deepcopy(ctrl)
+    fresh.reset()
+    fresh._init_state((fresh.n_joints,))
+    return fresh._est.copy()
 
 
 def _c_array(values: np.ndarray) -> str:
