@@ -102,7 +102,7 @@ def _identifier(owner: str, value: str) -> str:
 
 def _initial_estimates(ctrl: SlidingLawController) -> np.ndarray:
     """The packed estimates after ``reset()`` (the kernel's layout, :data:`_fused.N_EST` columns); ``ctrl`` untouched."""
-    fresh = copy.deepcopy(ctrl)
+    fresh = copy.copy(ctrl)  # reset and _init_state assign new arrays: the original keeps its own
     fresh.reset()
     fresh._init_state((fresh.n_joints,))
     return fresh._est.copy()
