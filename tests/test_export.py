@@ -52,23 +52,38 @@ def _close(name, a, b, rtol=RTOL):
 def _replay(preset, controller, fused=True, ctrl=None):
     res = _log(preset, controller)
     py = ctrl if ctrl is not None else _preset(preset).build_controller(controller)
-    py.fused = fused
+    pid = controller in ("pd", "pid")
+    if not pid:
+        py.fused = fused
     c = CController(py)
     py.reset()
     c.reset()
-    rows = {"u": ([], []), "signals": ([], []), "estimates": ([], []), "count": ([], [])}
+    rows = {}
+
+    def keep(key, a, b):
+        rows.setdefault(key, ([], []))
+        rows[key][0].append(np.array(a, dtype=float))
+        rows[key][1].append(np.array(b, dtype=float))
+
     for k in range(res.n_steps):
         ref = Reference(res.q_d[k], res.v_d[k], res.a_d[k])
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             u_py = py.update(res.t[k], res.q_meas[k], res.v_meas[k], ref)
         u_c = c.update(res.t[k], res.q_meas[k], res.v_meas[k], ref)
+        keep("u", u_py, u_c)
+        if pid:  # every diagnostic, and the integral state (the PID's one estimate)
+            assert set(py.diagnostics) == set(c.diagnostics)
+            for key in py.diagnostics:
+                keep(f"diagnostics.{key}", py.diagnostics[key], c.diagnostics[key])
+            keep("estimates", py._integral if controller == "pid" else np.zeros(py.n_joints),
+                 c.estimates if controller == "pid" else np.zeros(py.n_joints))
+            continue
         sig_py, _, count_py = py.diagnostics_packed()
         sig_c, _, count_c = c.diagnostics_packed()
-        for key, pair in (("u", (u_py, u_c)), ("signals", (sig_py, sig_c)), ("estimates", (py._est, c.estimates)),
-                          ("count", (count_py, count_c))):
-            rows[key][0].append(np.array(pair[0], dtype=float))
-            rows[key][1].append(np.array(pair[1], dtype=float))
+        keep("signals", sig_py, sig_c)
+        keep("estimates", py._est, c.estimates)
+        keep("count", count_py, count_c)
     return res, {k: (np.array(a), np.array(b)) for k, (a, b) in rows.items()}
 
 
@@ -77,15 +92,22 @@ CASES = [pytest.param(p, c, marks=[pytest.mark.slow] if p == "panda" else []) fo
 
 @pytest.mark.parametrize("preset, controller", CASES)
 def test_replayed_log_matches_python_law(preset, controller):
+    if getattr(_preset(preset).build_controller(controller), "robot", None) is not None:
+        # the preset's PD/PID compensates gravity (panda): G(q) needs Pinocchio at run time, refused by name
+        with pytest.raises(NotImplementedError, match="gravity_compensation"):
+            CController(_preset(preset).build_controller(controller))
+        return
     res, rows = _replay(preset, controller)
     assert res.meta["status"] == "ok"
     np.testing.assert_array_equal(rows["u"][0], res.u)  # the fresh Python controller reproduces the log
     for key, (py, c) in rows.items():
-        for j in range(py.shape[-1] if key == "estimates" else 1):  # each estimate column on its own scale
-            _close(f"{preset}/{controller}: {key}[..., {j}]", py[..., j] if key == "estimates" else py,
-                   c[..., j] if key == "estimates" else c)
-    # the run exercised the law: the adaptive estimates moved
-    if controller != "sliding_mode":
+        cols = py.shape[-1] if key == "estimates" and py.ndim == 3 else 0
+        for j in range(cols):  # each estimate column on its own scale
+            _close(f"{preset}/{controller}: {key}[..., {j}]", py[..., j], c[..., j])
+        if not cols:
+            _close(f"{preset}/{controller}: {key}", py, c)
+    # the run exercised the law: the adaptive estimates (the PID's integral) moved
+    if controller not in ("sliding_mode", "pd"):
         assert np.max(np.abs(rows["estimates"][0][-1] - rows["estimates"][0][0])) > 0
 
 
@@ -165,8 +187,10 @@ def test_allow_list_covers_every_registered_controller_and_refuses_by_name():
         check_exportable("passivity_adaptive")
     with pytest.raises(NotImplementedError, match="'model_based'.*M\\(q\\)"):
         check_exportable("model_based")
-    with pytest.raises(NotImplementedError, match="PDController"):
-        export_c(_preset("xy_table").build_controller("pd"))
+    with pytest.raises(NotImplementedError, match="gravity_compensation needs the robot's G\\(q\\)"):
+        export_c(_preset("xy_table").build_controller("pd", gravity_compensation=True))
+    with pytest.raises(NotImplementedError, match="DisturbanceObserverController cannot be exported"):
+        export_c(_preset("xy_table").build_controller("dob"))
 
 
 def test_generated_c_is_specialised_to_the_terms_that_are_on():

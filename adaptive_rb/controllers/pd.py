@@ -4,11 +4,26 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._jit import law
 from .._validate import per_joint, positive_scalar
 from ..reference import Reference
 from ._inputs import check_batch, read_inputs
 
-__all__ = ["PDController", "PIDController"]
+__all__ = ["PDController", "PIDController", "pd_law", "pid_integral"]
+
+
+@law
+def pd_law(q, v, q_d, v_d, kp, kd):
+    """(e, ė, −K_p e − K_d ė) with e = q − q_d, ė = q̇ − q̇_d."""
+    e = q - q_d
+    e_dot = v - v_d
+    return e, e_dot, -kp * e - kd * e_dot
+
+
+@law
+def pid_integral(u, integral, e, dt, ki, limit):
+    """(u − I, the next I = clip(I + T K_i e, −I_max, I_max)): the integral term and its anti-windup step."""
+    return u - integral, np.minimum(np.maximum(integral + dt * ki * e, -limit), limit)
 
 
 def _gravity(robot, q: np.ndarray) -> np.ndarray:
@@ -63,9 +78,7 @@ class PDController:
     def _pd(self, t, q, v, ref):
         q, v, q_d, v_d, _ = read_inputs(self._owner, self.n_joints, self._shape, t, q, v, ref)
         self._shape = q.shape
-        e = q - q_d
-        e_dot = v - v_d
-        u = -self.kp * e - self.kd * e_dot
+        e, e_dot, u = pd_law.py_func(q, v, q_d, v_d, self.kp, self.kd)
         if self.robot is not None:
             u = u + _gravity(self.robot, q)
         return e, e_dot, u
@@ -130,8 +143,6 @@ class PIDController(PDController):
         if self._integral is None:
             self._integral = np.zeros(self._shape)
         integral = self._integral
-        u = u - integral
+        u, self._integral = pid_integral.py_func(u, integral, e, self.dt, self.ki, self.integral_limit)
         self._diag = {"e": e, "e_dot": e_dot, "u_integral": -integral, "u": u}
-        lim = self.integral_limit
-        self._integral = np.clip(integral + self.dt * self.ki * e, -lim, lim)
         return u

@@ -1,5 +1,8 @@
 """A tuned controller as dependency-free C99: one ``.h``, one ``.c``, fixed n, no allocation.
 
+PD/PID (without gravity compensation) are exported from the laws of
+:mod:`adaptive_rb.controllers.pd` in :func:`_pid_row`; the sliding-variable laws as follows.
+
 The update is the fused kernel of :mod:`adaptive_rb.controllers._fused` (``run_row``: the input
 check, the sliding surface, every term's torque and estimate step, the deadzone inverse last)
 translated from its Python source by :mod:`._translate`, with every law it calls. The terms that
@@ -20,20 +23,21 @@ import numpy as np
 
 from .. import __version__ as _VERSION
 from ..controllers import _fused
+from ..controllers import pd as _pdm
 from ..controllers.adaptive import SlidingLawController
+from ..controllers.pd import PDController, PIDController
 from ..terms import funnel as _fu
 from ..terms import sliding as _sl
 from ._translate import C_HELPERS, ArraySpec, Translator
 
 __all__ = ["EXPORTABLE", "NOT_EXPORTABLE", "CExport", "export_c", "check_exportable", "write_export"]
 
-#: Controller names whose built controller is exported (each is a SlidingLawController).
-EXPORTABLE = ("sliding_mode", "adaptive_no_comp", "adaptive", "robust_adaptive", "adaptive_gain_matched")
+#: Controller names whose built controller is exported (a SlidingLawController, or PD/PID without G(q)).
+EXPORTABLE = ("pd", "pid", "sliding_mode", "adaptive_no_comp", "adaptive", "robust_adaptive",
+              "adaptive_gain_matched")
 
 #: The other registered controllers, and why the export refuses them.
 NOT_EXPORTABLE = {
-    "pd": "not yet exported: its law is numpy in PDController, not a @law function the exporter can read",
-    "pid": "not yet exported: its law is numpy in PIDController, not a @law function the exporter can read",
     "model_based": "needs the robot's M(q), C(q, q̇), G(q) (Pinocchio) at run time",
     "dob": "not yet exported: its observer is numpy in DisturbanceObserverController, not @law functions",
     "adrc": "not yet exported: its observer is numpy in ADRCController, not @law functions",
@@ -70,6 +74,9 @@ class CExport:
         The parameter struct's ``double`` fields in order, with their shapes.
     auto_initial : bool
         Whether ε_0 is chosen from s(0) at the first update (``funnel.initial`` left to the run).
+    controller : str
+    family : {"sliding", "pid"}
+        The state and signal layout (``SlidingLawController``'s, or PD/PID's).
     """
 
     prefix: str
@@ -80,6 +87,23 @@ class CExport:
     fields: tuple[tuple[str, tuple[int, ...]], ...]
     auto_initial: bool
     controller: str
+    family: str = "sliding"
+
+
+def _pid_row(dt, q, v, q_d, v_d, P, integral, out, integral_new):
+    """PD/PID at every joint, in PIDController.update's order (PD: K_i = 0, I = 0, so u − I is u)."""
+    for i in range(q.shape[0]):
+        e, e_dot, u_pd = _pdm.pd_law(q[i], v[i], q_d[i], v_d[i], P[i, 0], P[i, 1])
+        u, nxt = _pdm.pid_integral(u_pd, integral[i], e, dt, P[i, 2], P[i, 3])
+        out[0, i] = e
+        out[1, i] = e_dot
+        out[2, i] = -integral[i]
+        out[3, i] = u
+        integral_new[i] = nxt
+
+
+#: The signal rows of the PD/PID export.
+PID_SIGNALS = ("e", "e_dot", "u_integral", "u")
 
 
 def check_exportable(name: str, ctrl=None) -> None:
@@ -88,9 +112,20 @@ def check_exportable(name: str, ctrl=None) -> None:
         why = NOT_EXPORTABLE.get(name, "not a built-in controller of the exportable allow-list")
         raise NotImplementedError(f"export: controller {name!r} cannot be exported ({why}); exportable: "
                                   f"{', '.join(EXPORTABLE)}")
-    if ctrl is not None and not isinstance(ctrl, SlidingLawController):
-        raise NotImplementedError(f"export: controller {name!r} built a {type(ctrl).__name__}, not a "
-                                  f"SlidingLawController; only those are exported")
+    if ctrl is not None:
+        _check_instance(ctrl)
+
+
+def _check_instance(ctrl) -> None:
+    if isinstance(ctrl, SlidingLawController):
+        return
+    if type(ctrl) in (PDController, PIDController):
+        if ctrl.robot is not None:
+            raise NotImplementedError(f"export: a {type(ctrl).__name__} with gravity_compensation needs the robot's "
+                                      f"G(q) (Pinocchio) at run time; export it with gravity_compensation = false")
+        return
+    raise NotImplementedError(f"export: a {type(ctrl).__name__} cannot be exported; only the sliding-variable laws "
+                              f"(SlidingLawController) and PD/PID without gravity compensation ({', '.join(EXPORTABLE)})")
 
 
 def _identifier(owner: str, value: str) -> str:
@@ -132,10 +167,10 @@ def export_c(ctrl: SlidingLawController, *, prefix: str = "arb", controller: str
     -------
     CExport
     """
-    if not isinstance(ctrl, SlidingLawController):
-        raise NotImplementedError(f"export: a {type(ctrl).__name__} cannot be exported; only the sliding-variable "
-                                  f"laws (SlidingLawController: {', '.join(EXPORTABLE)})")
+    _check_instance(ctrl)
     prefix = _identifier("export.prefix", prefix)
+    if not isinstance(ctrl, SlidingLawController):
+        return _export_pid(ctrl, prefix, controller, robot)
     n, up = ctrl.n_joints, prefix.upper()
     P = _fused.pack_parameters(ctrl)
     flags = tuple(int(f) for f in _fused.pack_flags(ctrl))
@@ -287,6 +322,107 @@ int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const
 }}
 """
     return CExport(prefix, n, ctrl.dt, header, source, tuple(fields), auto, controller)
+
+
+def _export_pid(ctrl, prefix: str, controller: str, robot: str) -> CExport:
+    """PD (K_i = 0, no integral) or PID, from :func:`_pid_row` and the laws of :mod:`adaptive_rb.controllers.pd`."""
+    n, up = ctrl.n_joints, prefix.upper()
+    pid = isinstance(ctrl, PIDController)
+    ki = ctrl.ki if pid else np.zeros(n)
+    limit = ctrl.integral_limit if pid else np.full(n, np.inf)
+    fields = (("kp", (n,)), ("kd", (n,)), ("ki", (n,)), ("integral_limit", (n,)))
+    values = (ctrl.kp, ctrl.kd, ki, limit)
+    columns = {k: (f, None) for k, (f, _) in enumerate(fields)}
+    arrays = {name: ArraySpec("double", readonly=True) for name in ("q", "v", "q_d", "v_d")}
+    arrays.update(integral=ArraySpec("double", readonly=True), integral_new=ArraySpec("double"),
+                  out=ArraySpec("double", f"{up}_N"))
+    tr = Translator(prefix, f"{up}_N", arrays, "P", f"{prefix}_params", columns, {})
+    step = tr.function(_pid_row)
+    digest = hashlib.sha256(tr.source().encode()).hexdigest()[:16]
+    sig_defs = "\n".join(f"#define {up}_SIG_{s.upper()} {k}" for k, s in enumerate(PID_SIGNALS))
+    struct_fields = "\n".join(f"    double {f}[{up}_N];" for f, _ in fields)
+    init = ",\n".join(f"    .{f} = {_c_array(np.asarray(val, dtype=float))}" for (f, _), val in zip(fields, values))
+    header = f"""\
+/* {prefix}.h: {controller} on {robot}, exported by adaptive_rb {_VERSION} (adaptive-rb export).
+ *
+ * Dependency-free C99, fixed n = {n}, no dynamic allocation. u = -Kp e - Kd de - I,
+ * I <- clip(I + dt Ki e, +-I_max) after u (anti-windup); translated law source digest {digest}.
+ * Units: SI (m or rad, m/s or rad/s; u in N or N*m); t in s.
+ * Timing: call {prefix}_update once per control period dt = {ctrl.dt!r} s with the state sampled then;
+ * hold u until the next call.
+ */
+#ifndef {up}_H
+#define {up}_H
+
+#define {up}_N {n}
+#define {up}_N_SIG {len(PID_SIGNALS)}
+#define {up}_DT {ctrl.dt!r}
+{sig_defs}
+
+typedef struct {{
+{struct_fields}
+}} {prefix}_params;
+
+typedef struct {{
+    double integral[{up}_N];            /* I, the integral torque the next update subtracts */
+    double sig[{up}_N_SIG][{up}_N];      /* the last update's signals, rows {up}_SIG_* */
+}} {prefix}_state;
+
+extern const {prefix}_params {prefix}_tuned;
+void {prefix}_init({prefix}_params *p);
+void {prefix}_reset(const {prefix}_params *p, {prefix}_state *s);
+/* t is unused by this law (kept for the common calling convention); a_d likewise. */
+int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const double q[{up}_N],
+                    const double v[{up}_N], const double q_d[{up}_N], const double v_d[{up}_N],
+                    const double a_d[{up}_N], double u[{up}_N]);
+
+#endif
+"""
+    source = f"""\
+/* {prefix}.c: generated by adaptive_rb {_VERSION} from its law definitions; do not edit (re-export). */
+#include <math.h>
+#include <string.h>
+#include "{prefix}.h"
+
+const {prefix}_params {prefix}_tuned = {{
+{init}
+}};
+
+{C_HELPERS}
+{tr.source()}
+void {prefix}_init({prefix}_params *p)
+{{
+    *p = {prefix}_tuned;
+}}
+
+void {prefix}_reset(const {prefix}_params *p, {prefix}_state *s)
+{{
+    (void)p;
+    memset(s, 0, sizeof *s);
+}}
+
+int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const double q[{up}_N],
+                    const double v[{up}_N], const double q_d[{up}_N], const double v_d[{up}_N],
+                    const double a_d[{up}_N], double u[{up}_N])
+{{
+    double integral_new[{up}_N];
+    int i;
+    (void)t;
+    (void)a_d;
+    for (i = 0; i < {up}_N; ++i) {{
+        if (!isfinite(q[i]) || !isfinite(v[i]) || !isfinite(q_d[i]) || !isfinite(v_d[i])) {{
+            return 1;
+        }}
+    }}
+    {step.cname}({up}_DT, q, v, q_d, v_d, p, s->integral, s->sig, integral_new);
+    memcpy(s->integral, integral_new, sizeof s->integral);
+    for (i = 0; i < {up}_N; ++i) {{
+        u[i] = s->sig[{up}_SIG_U][i];
+    }}
+    return 0;
+}}
+"""
+    return CExport(prefix, n, ctrl.dt, header, source, fields, False, controller, "pid")
 
 
 def write_export(exp: CExport, directory: str | Path) -> tuple[Path, Path]:

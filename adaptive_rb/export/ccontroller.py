@@ -13,8 +13,9 @@ import numpy as np
 from ..controllers import _fused
 from ..controllers._inputs import read_inputs
 from ..controllers.adaptive import SlidingLawController
+from ..controllers.pd import PIDController
 from ..reference import Reference
-from .c99 import CExport, export_c, write_export
+from .c99 import PID_SIGNALS, CExport, export_c, write_export
 
 __all__ = ["CFLAGS", "compile_export", "CController"]
 
@@ -54,9 +55,12 @@ def _structs(exp: CExport):
         _fields_ = [(name, ctype(shape)) for name, shape in exp.fields]
 
     class State(ctypes.Structure):
-        _fields_ = [("est", ctype((n, _fused.N_EST))), ("est_used", ctype((n, _fused.N_EST))),
-                    ("sig", ctype((_fused.N_SIG, n))), ("outside_count", ctypes.c_longlong * n),
-                    ("span", ctype((n,))), ("started", ctypes.c_int)]
+        if exp.family == "pid":
+            _fields_ = [("integral", ctype((n,))), ("sig", ctype((len(PID_SIGNALS), n)))]
+        else:
+            _fields_ = [("est", ctype((n, _fused.N_EST))), ("est_used", ctype((n, _fused.N_EST))),
+                        ("sig", ctype((_fused.N_SIG, n))), ("outside_count", ctypes.c_longlong * n),
+                        ("span", ctype((n,))), ("started", ctypes.c_int)]
 
     return Params, State
 
@@ -71,8 +75,8 @@ class CController:
 
     Parameters
     ----------
-    ctrl : SlidingLawController
-        The controller to export (its gains, initial estimates and ``dt``).
+    ctrl : SlidingLawController, PDController or PIDController
+        The controller to export (its gains, initial estimates and ``dt``; PD/PID without gravity).
     directory : str or Path, optional
         Where the ``.h``, ``.c`` and ``.so`` go; default a temporary folder removed with the object.
     prefix : str
@@ -100,10 +104,16 @@ class CController:
         upd.restype = ctypes.c_int
         self._lib[f"{p}_init"](ctypes.byref(self._params))
         n = self.n_joints
-        self._est = np.ctypeslib.as_array(self._state.est).reshape(n, _fused.N_EST)
-        self._est_used = np.ctypeslib.as_array(self._state.est_used).reshape(n, _fused.N_EST)
-        self._sig = np.ctypeslib.as_array(self._state.sig).reshape(_fused.N_SIG, n)
-        self._count = np.ctypeslib.as_array(self._state.outside_count)
+        self._pid = self.export.family == "pid"
+        self._has_integral = isinstance(ctrl, PIDController)
+        if self._pid:
+            self._est = np.ctypeslib.as_array(self._state.integral)
+            self._sig = np.ctypeslib.as_array(self._state.sig).reshape(len(PID_SIGNALS), n)
+        else:
+            self._est = np.ctypeslib.as_array(self._state.est).reshape(n, _fused.N_EST)
+            self._est_used = np.ctypeslib.as_array(self._state.est_used).reshape(n, _fused.N_EST)
+            self._sig = np.ctypeslib.as_array(self._state.sig).reshape(_fused.N_SIG, n)
+            self._count = np.ctypeslib.as_array(self._state.outside_count)
         self._pp, self._sp = ctypes.byref(self._params), ctypes.byref(self._state)
         self.reset()
 
@@ -126,17 +136,24 @@ class CController:
         u = np.empty(self.n_joints)
         if self._update_c(self._pp, self._sp, float(t), q, v, q_d, v_d, a_d, u) != 0:
             raise ValueError(f"CController.update: non-finite input at t = {t:.6g} s")
+        if self._pid:
+            sig = self._sig.copy()
+            self._diag = {"e": sig[0], "e_dot": sig[1], **({"u_integral": sig[2]} if self._has_integral else {}),
+                          "u": sig[3]}
+            return u
         self._packed = (self._sig.copy(), self._est_used.copy(), self._count.copy())
         self._diag = None
         return u
 
     @property
     def estimates(self) -> np.ndarray:
-        """The packed estimates the next update uses, shape (n, 11) (a copy; layout of ``_fused``)."""
+        """The state the next update uses (a copy): the packed estimates, shape (n, 11), layout of ``_fused``;
+        for PD/PID the integral torque I, shape (n,)."""
         return self._est.copy()
 
     def diagnostics_packed(self):
-        """``(signals (13, n), estimates used (n, 11), outside_count (n,))`` of the last update, or None."""
+        """``(signals (13, n), estimates used (n, 11), outside_count (n,))`` of the last update, or None
+        (before it, and always for PD/PID)."""
         return self._packed
 
     @property
