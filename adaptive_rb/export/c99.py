@@ -77,6 +77,8 @@ class CExport:
     controller : str
     family : {"sliding", "pid"}
         The state and signal layout (``SlidingLawController``'s, or PD/PID's).
+    parameters : tuple of float
+        The tuned parameter struct's doubles in memory order (the fields flattened, C order).
     """
 
     prefix: str
@@ -88,6 +90,7 @@ class CExport:
     auto_initial: bool
     controller: str
     family: str = "sliding"
+    parameters: tuple = ()
 
 
 def _pid_row(dt, q, v, q_d, v_d, P, integral, out, integral_new):
@@ -321,7 +324,11 @@ int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const
     return 0;
 }}
 """
-    return CExport(prefix, n, ctrl.dt, header, source, tuple(fields), auto, controller)
+    return CExport(prefix, n, ctrl.dt, header, source, tuple(fields), auto, controller, "sliding", _flat(values))
+
+
+def _flat(values) -> tuple:
+    return tuple(float(x) for v in values for x in np.asarray(v, dtype=float).ravel())
 
 
 def _export_pid(ctrl, prefix: str, controller: str, robot: str) -> CExport:
@@ -422,7 +429,7 @@ int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const
     return 0;
 }}
 """
-    return CExport(prefix, n, ctrl.dt, header, source, fields, False, controller, "pid")
+    return CExport(prefix, n, ctrl.dt, header, source, fields, False, controller, "pid", _flat(values))
 
 
 def write_export(exp: CExport, directory: str | Path) -> tuple[Path, Path]:

@@ -24,6 +24,9 @@ def add_subparser(subparsers) -> Any:
     p.add_argument("--prefix", metavar="NAME", help="C identifier prefix and file name (default: CONTROLLER)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a preset value; repeatable")
     p.add_argument("--lock", nargs="+", metavar="JOINT", help="joints to lock (as for run)")
+    p.add_argument("--fmu", action="store_true",
+                   help="write an FMI 2.0 co-simulation FMU, DIR/PREFIX.fmu (needs fmpy: the extra 'fmu'), instead of "
+                        "the .c and .h")
     p.add_argument("--check", action="store_true",
                    help="also compile it with cc -O2 -std=c99 -Wall -Werror and compare 200 steps with Python")
     p.set_defaults(func=main)
@@ -46,8 +49,15 @@ def main(args) -> int:
         preset = prepare(args.preset, args.set or (), None, None, args.lock)
         ctrl = preset.build_controller(args.controller)
         exp = export_c(ctrl, prefix=prefix, controller=args.controller, robot=preset.name)
-        paths = write_export(exp, args.output)
-    except (ValueError, FileNotFoundError, NotImplementedError, OSError) as exc:
+        if args.fmu:
+            from pathlib import Path
+
+            from .fmu import write_fmu
+
+            paths = (write_fmu(exp, Path(args.output) / f"{prefix}.fmu"),)
+        else:
+            paths = write_export(exp, args.output)
+    except (ValueError, FileNotFoundError, NotImplementedError, OSError, RuntimeError) as exc:
         return _fail(str(exc))
     for path in paths:
         print(path)
