@@ -52,7 +52,7 @@ def _close(name, a, b, rtol=RTOL):
 def _replay(preset, controller, fused=True, ctrl=None):
     res = _log(preset, controller)
     py = ctrl if ctrl is not None else _preset(preset).build_controller(controller)
-    pid = controller in ("pd", "pid")
+    pid = controller in ("pd", "pid", "dob")  # one law and one state value per joint
     if not pid:
         py.fused = fused
     c = CController(py)
@@ -76,8 +76,9 @@ def _replay(preset, controller, fused=True, ctrl=None):
             assert set(py.diagnostics) == set(c.diagnostics)
             for key in py.diagnostics:
                 keep(f"diagnostics.{key}", py.diagnostics[key], c.diagnostics[key])
-            keep("estimates", py._integral if controller == "pid" else np.zeros(py.n_joints),
-                 c.estimates if controller == "pid" else np.zeros(py.n_joints))
+            state = {"pid": "_integral", "dob": "_x"}.get(controller)
+            keep("estimates", getattr(py, state) if state else np.zeros(py.n_joints),
+                 c.estimates if state else np.zeros(py.n_joints))
             continue
         sig_py, _, count_py = py.diagnostics_packed()
         sig_c, _, count_c = c.diagnostics_packed()
@@ -189,8 +190,8 @@ def test_allow_list_covers_every_registered_controller_and_refuses_by_name():
         check_exportable("model_based")
     with pytest.raises(NotImplementedError, match="gravity_compensation needs the robot's G\\(q\\)"):
         export_c(_preset("xy_table").build_controller("pd", gravity_compensation=True))
-    with pytest.raises(NotImplementedError, match="DisturbanceObserverController cannot be exported"):
-        export_c(_preset("xy_table").build_controller("dob"))
+    with pytest.raises(NotImplementedError, match="ADRCController cannot be exported"):
+        export_c(_preset("xy_table").build_controller("adrc"))
 
 
 def test_generated_c_is_specialised_to_the_terms_that_are_on():

@@ -4,12 +4,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._jit import law
 from .._validate import per_joint, positive_scalar
 from ..reference import Reference
 from ..terms._common import check_n_joints
 from ._inputs import check_batch, read_inputs
 
-__all__ = ["DisturbanceObserverController", "DOB_CONTROL_RATIO", "DOB_OBSERVER_RATIO", "MAX_CONTROL_BANDWIDTH_T"]
+__all__ = ["DisturbanceObserverController", "dob_law", "DOB_CONTROL_RATIO", "DOB_OBSERVER_RATIO", "MAX_CONTROL_BANDWIDTH_T"]
 
 #: Default control bandwidth ω_c = DOB_CONTROL_RATIO / T (the PD baseline's scaled bandwidth).
 DOB_CONTROL_RATIO = 0.05
@@ -17,6 +18,23 @@ DOB_CONTROL_RATIO = 0.05
 DOB_OBSERVER_RATIO = 0.2
 #: ω_c T above which a bandwidth is refused (the sampled PD departs from its continuous design).
 MAX_CONTROL_BANDWIDTH_T = 0.25
+
+
+@law
+def dob_law(q, v, q_d, v_d, a_d, x, first, inertia, kp, kd, gain, alpha):
+    """(e, ė, u_fb, d̂, u, the next x): PD on J_n and the sampled Q-filter observer (the class Notes).
+
+    ``first``: the first step after a reset, where x = J_n ω' q̇ (d̂ = 0); ``gain`` = J_n ω', ``alpha`` = α.
+    """
+    jv = gain * v
+    if first:
+        x = jv
+    d_hat = x - jv
+    e = q - q_d
+    e_dot = v - v_d
+    u_fb = inertia * a_d - kd * e_dot - kp * e
+    u = u_fb + d_hat
+    return e, e_dot, u_fb, d_hat, u, alpha * x + (1.0 - alpha) * (u + jv)
 
 
 def check_bandwidth(owner: str, value: ArrayLike, n: int, dt: float, *, limit: float, allow_zero: bool,
@@ -123,15 +141,9 @@ class DisturbanceObserverController:
         """The command u, shape like ``q``, N or N·m."""
         q, v, q_d, v_d, a_d = read_inputs(self._owner, self.n_joints, self._shape, t, q, v, ref)
         self._shape = q.shape
-        jv = self._gain * v
-        if self._x is None:  # first step: d̂ = 0
-            self._x = jv.copy()
-        d_hat = self._x - jv
-        e, e_dot = q - q_d, v - v_d
-        u_fb = self.nominal_inertia * a_d - self._kd * e_dot - self._kp * e
-        u = u_fb + d_hat
-        alpha = self._alpha
-        self._x = alpha * self._x + (1.0 - alpha) * (u + jv)
+        first = self._x is None  # first step: d̂ = 0
+        e, e_dot, u_fb, d_hat, u, self._x = dob_law.py_func(q, v, q_d, v_d, a_d, self._x, first, self.nominal_inertia,
+                                                            self._kp, self._kd, self._gain, self._alpha)
         self._diag = {"e": e, "e_dot": e_dot, "u_feedback": u_fb, "disturbance_estimate": d_hat, "u": u}
         return u
 

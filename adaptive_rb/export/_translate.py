@@ -553,6 +553,10 @@ class _FunctionWriter:
             if spec.readonly and name in self.written:
                 self._refuse(self.node, f"a write into the read-only array {name!r}")
             return f"{'const ' if spec.readonly else ''}{spec.ctype} *{c}"
+        if name in self.tr.arrays and name not in self.scope.used:  # unused here: declared as the caller passes it
+            spec = self.tr.arrays[name]
+            return (f"{spec.ctype} {c}[][{spec.row}]" if spec.row
+                    else f"{'const ' if spec.readonly else ''}{spec.ctype} *{c}")
         if name in self.passed_arrays:  # an array only passed on
             if name not in self.tr.arrays:
                 self._refuse(self.node, f"the array {name!r} passed on without a declared type")

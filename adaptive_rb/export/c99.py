@@ -23,7 +23,9 @@ import numpy as np
 
 from .. import __version__ as _VERSION
 from ..controllers import _fused
+from ..controllers import dob as _dobm
 from ..controllers import pd as _pdm
+from ..controllers.dob import DisturbanceObserverController
 from ..controllers.adaptive import SlidingLawController
 from ..controllers.pd import PDController, PIDController
 from ..terms import funnel as _fu
@@ -33,14 +35,13 @@ from ._translate import C_HELPERS, ArraySpec, Translator
 __all__ = ["EXPORTABLE", "NOT_EXPORTABLE", "CExport", "export_c", "check_exportable", "write_export"]
 
 #: Controller names whose built controller is exported (a SlidingLawController, or PD/PID without G(q)).
-EXPORTABLE = ("pd", "pid", "sliding_mode", "adaptive_no_comp", "adaptive", "robust_adaptive",
+EXPORTABLE = ("pd", "pid", "dob", "sliding_mode", "adaptive_no_comp", "adaptive", "robust_adaptive",
               "adaptive_gain_matched")
 
 #: The other registered controllers, and why the export refuses them.
 NOT_EXPORTABLE = {
     "model_based": "needs the robot's M(q), C(q, q̇), G(q) (Pinocchio) at run time",
-    "dob": "not yet exported: its observer is numpy in DisturbanceObserverController, not @law functions",
-    "adrc": "not yet exported: its observer is numpy in ADRCController, not @law functions",
+    "adrc": "not yet exported: its extended state observer is numpy in ADRCController, not a @law function",
     "passivity_adaptive": "Slotine–Li needs Pinocchio's joint-torque regressor Y(q, q̇, q̇_r, q̈_r) at run time",
     "passivity_robust_adaptive": "Slotine–Li needs Pinocchio's joint-torque regressor Y(q, q̇, q̇_r, q̈_r) at "
                                  "run time",
@@ -75,8 +76,8 @@ class CExport:
     auto_initial : bool
         Whether ε_0 is chosen from s(0) at the first update (``funnel.initial`` left to the run).
     controller : str
-    family : {"sliding", "pid"}
-        The state and signal layout (``SlidingLawController``'s, or PD/PID's).
+    family : {"sliding", "pid", "dob"}
+        The state and signal layout (``SlidingLawController``'s, PD/PID's or the DOB's).
     parameters : tuple of float
         The tuned parameter struct's doubles in memory order (the fields flattened, C order).
     """
@@ -93,7 +94,7 @@ class CExport:
     parameters: tuple = ()
 
 
-def _pid_row(dt, q, v, q_d, v_d, P, integral, out, integral_new):
+def _pid_row(dt, q, v, q_d, v_d, a_d, P, integral, first, out, integral_new):
     """PD/PID at every joint, in PIDController.update's order (PD: K_i = 0, I = 0, so u − I is u)."""
     for i in range(q.shape[0]):
         e, e_dot, u_pd = _pdm.pd_law(q[i], v[i], q_d[i], v_d[i], P[i, 0], P[i, 1])
@@ -105,8 +106,22 @@ def _pid_row(dt, q, v, q_d, v_d, P, integral, out, integral_new):
         integral_new[i] = nxt
 
 
-#: The signal rows of the PD/PID export.
+def _dob_row(dt, q, v, q_d, v_d, a_d, P, x, first, out, x_new):
+    """The disturbance observer at every joint (:func:`adaptive_rb.controllers.dob.dob_law`)."""
+    for i in range(q.shape[0]):
+        e, e_dot, u_fb, d_hat, u, nxt = _dobm.dob_law(q[i], v[i], q_d[i], v_d[i], a_d[i], x[i], first, P[i, 0],
+                                                     P[i, 1], P[i, 2], P[i, 3], P[i, 4])
+        out[0, i] = e
+        out[1, i] = e_dot
+        out[2, i] = u_fb
+        out[3, i] = d_hat
+        out[4, i] = u
+        x_new[i] = nxt
+
+
+#: The signal rows of the PD/PID and DOB exports.
 PID_SIGNALS = ("e", "e_dot", "u_integral", "u")
+DOB_SIGNALS = ("e", "e_dot", "u_feedback", "disturbance_estimate", "u")
 
 
 def check_exportable(name: str, ctrl=None) -> None:
@@ -121,6 +136,8 @@ def check_exportable(name: str, ctrl=None) -> None:
 
 def _check_instance(ctrl) -> None:
     if isinstance(ctrl, SlidingLawController):
+        return
+    if type(ctrl) is DisturbanceObserverController:
         return
     if type(ctrl) in (PDController, PIDController):
         if ctrl.robot is not None:
@@ -173,7 +190,7 @@ def export_c(ctrl: SlidingLawController, *, prefix: str = "arb", controller: str
     _check_instance(ctrl)
     prefix = _identifier("export.prefix", prefix)
     if not isinstance(ctrl, SlidingLawController):
-        return _export_pid(ctrl, prefix, controller, robot)
+        return _export_rowwise(ctrl, prefix, controller, robot)
     n, up = ctrl.n_joints, prefix.upper()
     P = _fused.pack_parameters(ctrl)
     flags = tuple(int(f) for f in _fused.pack_flags(ctrl))
@@ -331,29 +348,35 @@ def _flat(values) -> tuple:
     return tuple(float(x) for v in values for x in np.asarray(v, dtype=float).ravel())
 
 
-def _export_pid(ctrl, prefix: str, controller: str, robot: str) -> CExport:
-    """PD (K_i = 0, no integral) or PID, from :func:`_pid_row` and the laws of :mod:`adaptive_rb.controllers.pd`."""
+def _export_rowwise(ctrl, prefix: str, controller: str, robot: str) -> CExport:
+    """PD/PID (:func:`_pid_row`) or the DOB (:func:`_dob_row`): one law per joint, one state value per joint."""
     n, up = ctrl.n_joints, prefix.upper()
-    pid = isinstance(ctrl, PIDController)
-    ki = ctrl.ki if pid else np.zeros(n)
-    limit = ctrl.integral_limit if pid else np.full(n, np.inf)
-    fields = (("kp", (n,)), ("kd", (n,)), ("ki", (n,)), ("integral_limit", (n,)))
-    values = (ctrl.kp, ctrl.kd, ki, limit)
+    if isinstance(ctrl, DisturbanceObserverController):
+        family, row, signals, state = "dob", _dob_row, DOB_SIGNALS, "x"
+        fields = tuple((f, (n,)) for f in ("nominal_inertia", "kp", "kd", "observer_gain", "alpha"))
+        values = (ctrl.nominal_inertia, ctrl._kp, ctrl._kd, ctrl._gain, ctrl._alpha)
+        law_doc = ("u = J_n a_d - Kd de - Kp e + d_hat, d_hat = x - J_n w' v, x <- alpha x + (1 - alpha)(u + J_n w' v)"
+                   " (x = J_n w' v at the first update)")
+    else:
+        pid = isinstance(ctrl, PIDController)
+        family, row, signals, state = "pid", _pid_row, PID_SIGNALS, "integral"
+        fields = (("kp", (n,)), ("kd", (n,)), ("ki", (n,)), ("integral_limit", (n,)))
+        values = (ctrl.kp, ctrl.kd, ctrl.ki if pid else np.zeros(n), ctrl.integral_limit if pid else np.full(n, np.inf))
+        law_doc = "u = -Kp e - Kd de - I, I <- clip(I + dt Ki e, +-I_max) after u (anti-windup)"
     columns = {k: (f, None) for k, (f, _) in enumerate(fields)}
-    arrays = {name: ArraySpec("double", readonly=True) for name in ("q", "v", "q_d", "v_d")}
-    arrays.update(integral=ArraySpec("double", readonly=True), integral_new=ArraySpec("double"),
-                  out=ArraySpec("double", f"{up}_N"))
+    arrays = {name: ArraySpec("double", readonly=True) for name in ("q", "v", "q_d", "v_d", "a_d", state)}
+    arrays.update({f"{state}_new": ArraySpec("double"), "out": ArraySpec("double", f"{up}_N")})
     tr = Translator(prefix, f"{up}_N", arrays, "P", f"{prefix}_params", columns, {})
-    step = tr.function(_pid_row)
+    step = tr.function(row)
     digest = hashlib.sha256(tr.source().encode()).hexdigest()[:16]
-    sig_defs = "\n".join(f"#define {up}_SIG_{s.upper()} {k}" for k, s in enumerate(PID_SIGNALS))
+    sig_defs = "\n".join(f"#define {up}_SIG_{s.upper()} {k}" for k, s in enumerate(signals))
     struct_fields = "\n".join(f"    double {f}[{up}_N];" for f, _ in fields)
     init = ",\n".join(f"    .{f} = {_c_array(np.asarray(val, dtype=float))}" for (f, _), val in zip(fields, values))
     header = f"""\
 /* {prefix}.h: {controller} on {robot}, exported by adaptive_rb {_VERSION} (adaptive-rb export).
  *
- * Dependency-free C99, fixed n = {n}, no dynamic allocation. u = -Kp e - Kd de - I,
- * I <- clip(I + dt Ki e, +-I_max) after u (anti-windup); translated law source digest {digest}.
+ * Dependency-free C99, fixed n = {n}, no dynamic allocation. Per joint: {law_doc}.
+ * Translated law source digest {digest}.
  * Units: SI (m or rad, m/s or rad/s; u in N or N*m); t in s.
  * Timing: call {prefix}_update once per control period dt = {ctrl.dt!r} s with the state sampled then;
  * hold u until the next call.
@@ -362,7 +385,7 @@ def _export_pid(ctrl, prefix: str, controller: str, robot: str) -> CExport:
 #define {up}_H
 
 #define {up}_N {n}
-#define {up}_N_SIG {len(PID_SIGNALS)}
+#define {up}_N_SIG {len(signals)}
 #define {up}_DT {ctrl.dt!r}
 {sig_defs}
 
@@ -371,14 +394,15 @@ typedef struct {{
 }} {prefix}_params;
 
 typedef struct {{
-    double integral[{up}_N];            /* I, the integral torque the next update subtracts */
+    double {state}[{up}_N];               /* the per-joint state the next update uses */
     double sig[{up}_N_SIG][{up}_N];      /* the last update's signals, rows {up}_SIG_* */
+    int started;
 }} {prefix}_state;
 
 extern const {prefix}_params {prefix}_tuned;
 void {prefix}_init({prefix}_params *p);
 void {prefix}_reset(const {prefix}_params *p, {prefix}_state *s);
-/* t is unused by this law (kept for the common calling convention); a_d likewise. */
+/* t is unused by this law (kept for the common calling convention). */
 int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const double q[{up}_N],
                     const double v[{up}_N], const double q_d[{up}_N], const double v_d[{up}_N],
                     const double a_d[{up}_N], double u[{up}_N]);
@@ -412,24 +436,24 @@ int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const
                     const double v[{up}_N], const double q_d[{up}_N], const double v_d[{up}_N],
                     const double a_d[{up}_N], double u[{up}_N])
 {{
-    double integral_new[{up}_N];
+    double state_new[{up}_N];
     int i;
     (void)t;
-    (void)a_d;
     for (i = 0; i < {up}_N; ++i) {{
-        if (!isfinite(q[i]) || !isfinite(v[i]) || !isfinite(q_d[i]) || !isfinite(v_d[i])) {{
+        if (!isfinite(q[i]) || !isfinite(v[i]) || !isfinite(q_d[i]) || !isfinite(v_d[i]) || !isfinite(a_d[i])) {{
             return 1;
         }}
     }}
-    {step.cname}({up}_DT, q, v, q_d, v_d, p, s->integral, s->sig, integral_new);
-    memcpy(s->integral, integral_new, sizeof s->integral);
+    {step.cname}({up}_DT, q, v, q_d, v_d, a_d, p, s->{state}, s->started ? 0.0 : 1.0, s->sig, state_new);
+    memcpy(s->{state}, state_new, sizeof s->{state});
+    s->started = 1;
     for (i = 0; i < {up}_N; ++i) {{
         u[i] = s->sig[{up}_SIG_U][i];
     }}
     return 0;
 }}
 """
-    return CExport(prefix, n, ctrl.dt, header, source, fields, False, controller, "pid", _flat(values))
+    return CExport(prefix, n, ctrl.dt, header, source, fields, False, controller, family, _flat(values))
 
 
 def write_export(exp: CExport, directory: str | Path) -> tuple[Path, Path]:

@@ -15,7 +15,9 @@ from ..controllers._inputs import read_inputs
 from ..controllers.adaptive import SlidingLawController
 from ..controllers.pd import PIDController
 from ..reference import Reference
-from .c99 import PID_SIGNALS, CExport, export_c, write_export
+from .c99 import DOB_SIGNALS, PID_SIGNALS, CExport, export_c, write_export
+
+ROWWISE = {"pid": PID_SIGNALS, "dob": DOB_SIGNALS}
 
 __all__ = ["CFLAGS", "compile_export", "CController"]
 
@@ -55,8 +57,9 @@ def _structs(exp: CExport):
         _fields_ = [(name, ctype(shape)) for name, shape in exp.fields]
 
     class State(ctypes.Structure):
-        if exp.family == "pid":
-            _fields_ = [("integral", ctype((n,))), ("sig", ctype((len(PID_SIGNALS), n)))]
+        if exp.family in ROWWISE:
+            _fields_ = [("state", ctype((n,))), ("sig", ctype((len(ROWWISE[exp.family]), n))),
+                        ("started", ctypes.c_int)]
         else:
             _fields_ = [("est", ctype((n, _fused.N_EST))), ("est_used", ctype((n, _fused.N_EST))),
                         ("sig", ctype((_fused.N_SIG, n))), ("outside_count", ctypes.c_longlong * n),
@@ -104,11 +107,13 @@ class CController:
         upd.restype = ctypes.c_int
         self._lib[f"{p}_init"](ctypes.byref(self._params))
         n = self.n_joints
-        self._pid = self.export.family == "pid"
-        self._has_integral = isinstance(ctrl, PIDController)
+        self._pid = self.export.family in ROWWISE
+        names = ROWWISE.get(self.export.family, ())
+        self._signals = [k for k, name in enumerate(names) if name != "u_integral" or isinstance(ctrl, PIDController)]
+        self._names = names
         if self._pid:
-            self._est = np.ctypeslib.as_array(self._state.integral)
-            self._sig = np.ctypeslib.as_array(self._state.sig).reshape(len(PID_SIGNALS), n)
+            self._est = np.ctypeslib.as_array(self._state.state)
+            self._sig = np.ctypeslib.as_array(self._state.sig).reshape(len(names), n)
         else:
             self._est = np.ctypeslib.as_array(self._state.est).reshape(n, _fused.N_EST)
             self._est_used = np.ctypeslib.as_array(self._state.est_used).reshape(n, _fused.N_EST)
@@ -138,8 +143,7 @@ class CController:
             raise ValueError(f"CController.update: non-finite input at t = {t:.6g} s")
         if self._pid:
             sig = self._sig.copy()
-            self._diag = {"e": sig[0], "e_dot": sig[1], **({"u_integral": sig[2]} if self._has_integral else {}),
-                          "u": sig[3]}
+            self._diag = {self._names[k]: sig[k] for k in self._signals}
             return u
         self._packed = (self._sig.copy(), self._est_used.copy(), self._count.copy())
         self._diag = None
@@ -148,12 +152,12 @@ class CController:
     @property
     def estimates(self) -> np.ndarray:
         """The state the next update uses (a copy): the packed estimates, shape (n, 11), layout of ``_fused``;
-        for PD/PID the integral torque I, shape (n,)."""
+        for PD/PID the integral torque I, for the DOB its filter state x, shape (n,)."""
         return self._est.copy()
 
     def diagnostics_packed(self):
         """``(signals (13, n), estimates used (n, 11), outside_count (n,))`` of the last update, or None
-        (before it, and always for PD/PID)."""
+        (before it, and always for PD/PID and the DOB)."""
         return self._packed
 
     @property
