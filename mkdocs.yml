@@ -25,6 +25,7 @@ nav:
   - Algorithms: algorithms.md
   - Exit codes and failures: exit_codes.md
   - Robot-ready defaults: robot_ready.md
+  - To the drive (export, serve): export.md
   - Architecture: architecture.md
   - Plant accuracy: plant_accuracy.md
   - Inputs and limits: limits.md

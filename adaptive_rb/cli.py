@@ -482,7 +482,7 @@ def _cmd_init(args) -> int:
 
 # ------------------------------------------------------------- allowed imports
 #: The commands that load a preset, so take --allow-import.
-_LOADS_PRESET = ("run", "compare", "montecarlo", "tune", "margins")
+_LOADS_PRESET = ("run", "compare", "montecarlo", "tune", "margins", "export", "serve")
 
 
 def add_allow_import(p) -> None:
@@ -610,6 +610,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_tune(sub)
     from .margins import add_subparser as add_margins  # adaptive-rb margins PRESET|ROBOT ...
     add_margins(sub)
+    from .export.cli import add_subparser as add_export  # adaptive-rb export PRESET|ROBOT --controller NAME -o DIR
+    add_export(sub)
+    from .serve import add_subparser as add_serve  # adaptive-rb serve PRESET|ROBOT --controller NAME ...
+    add_serve(sub)
     for command in _LOADS_PRESET:
         if not any(a.dest == "allow_import" for a in sub.choices[command]._actions):
             add_allow_import(sub.choices[command])
