@@ -9,10 +9,11 @@ import pinocchio as pin
 
 from . import _kernels
 from . import nonlinearities as _nl
+from . import stages as _stages
 from ._validate import positive_scalar, state_vector
 from .integrators import INTEGRATORS
 from .log import SimResult
-from .nonlinearities import Disturbance, LuGreFriction
+from .nonlinearities import Disturbance
 from .plant import Plant, PlantState
 from .reference import Reference, Trajectory
 
@@ -95,8 +96,9 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
         Run the step around Pinocchio's ``aba`` (sensor, actuator, friction, integrator,
         stick detection, divergence test, logging) as compiled kernels
         (:mod:`adaptive_rb._kernels`). Default: whenever it applies, i.e. numba is
-        importable and the plant is a :class:`Plant` with Tustin friction or none.
-        False runs the same step in Python, one numpy operation at a time; both give the
+        importable and the plant is a :class:`Plant` whose stages are all in the compiled
+        loop's allow-list (``adaptive_rb.stages.SUPPORTS["compiled"]``: no LuGre friction,
+        stops or drive effects); True on any other plant raises, naming the stage. False runs the same step in Python, one numpy operation at a time; both give the
         same log bit for bit. A step that starts with a joint stuck holds it in either loop
         (the compiled one solves the holding forces in its own kernels, on ``crba`` and
         ``nonLinearEffects``).
@@ -124,13 +126,15 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
         raise ValueError(f"controller has n_joints = {controller.n_joints}, plant {plant.robot.name!r} has {n}")
     if getattr(reference, "n_joints", n) != n:
         raise ValueError(f"reference has n_joints = {reference.n_joints}, plant {plant.robot.name!r} has {n}")
-    supported = compiled_loop_applies(plant)
+    refused = compiled_loop_refusal(plant)
     if compiled is None:
-        compiled = supported
-    elif compiled and not supported:
-        raise ValueError(f"simulate.compiled=True needs numba and a Plant with Tustin friction or none and "
-                         f"joint_limits='none'; got "
-                         f"{plant!r}" + ("" if _kernels.AVAILABLE else " (numba is not importable)"))
+        compiled = refused is None
+    elif compiled and refused is not None:
+        raise ValueError(f"simulate.compiled=True: {refused}")
+    if not compiled and type(plant) is Plant:  # another plant class runs its own methods in the Python loop
+        refused = _stages.refusal(plant, "python")
+        if refused is not None:
+            raise ValueError(f"simulate: {refused}")
 
     ref0 = reference(0.0)
     q = state_vector("q0", ref0.q if q0 is None else q0, n, robot=plant.robot.name).copy()
@@ -150,10 +154,16 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
 
 
 def compiled_loop_applies(plant) -> bool:
-    """Whether :func:`simulate` can run ``plant`` in its compiled loop (numba, a Plant, Tustin or no friction,
-    no joint stops)."""
-    return _kernels.AVAILABLE and type(plant) is Plant and not isinstance(plant.friction, LuGreFriction) \
-        and plant.joint_limits == "none" and not plant.unmodelled
+    """Whether :func:`simulate` can run ``plant`` in its compiled loop: numba is importable and the plant is a
+    :class:`Plant` whose every stage is in the compiled loop's allow-list (``stages.SUPPORTS["compiled"]``)."""
+    return compiled_loop_refusal(plant) is None
+
+
+def compiled_loop_refusal(plant) -> str | None:
+    """Why the compiled loop cannot run ``plant`` (:func:`adaptive_rb.stages.refusal`), or None."""
+    if not _kernels.AVAILABLE:
+        return "the compiled loop needs numba, which is not importable; simulate(compiled=False) runs any plant"
+    return _stages.refusal(plant, "compiled", plant_type=Plant)
 
 
 class _Run:

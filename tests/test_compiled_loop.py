@@ -187,7 +187,8 @@ def test_compiled_loop_applies_only_where_it_is_exact(two_link_arm):
     lugre = Plant(two_link_arm, friction=ar.LuGreFriction(0.3, 0.45, 0.02, 1e3, 1.0, 0.1, n_joints=2))
     assert compiled_loop_applies(Plant(two_link_arm)) and not compiled_loop_applies(lugre)
     ctrl = make_controller("pd", 2, 1e-3, kp=10.0, kd=1.0)
-    with pytest.raises(ValueError, match="simulate.compiled=True needs .*Tustin friction or none"):
+    with pytest.raises(ValueError, match=r"simulate.compiled=True: the compiled loop .* does not run Plant\.friction "
+                                         r"\(LuGreFriction, stage 'lugre'\); the Python loop .* the batch .* run it"):
         ar.simulate(lugre, ctrl, Hold([0.0, 0.0]), 0.01, compiled=True)
     res = ar.simulate(lugre, ctrl, Hold([0.0, 0.0]), 0.01)  # default: the Python loop
     assert res.n_steps == 10

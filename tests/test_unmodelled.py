@@ -184,7 +184,8 @@ def test_refusals(xy):
     with pytest.raises(ValueError, match=r"InputDelay.time must be >= 0"):
         InputDelay([-1e-3, 0.0], 1e-3, 2)
     from adaptive_rb.batch import BatchPlant
-    with pytest.raises(ValueError, match=r"not supported in a batch"):
+    with pytest.raises(ValueError, match=r"plant 0: the batch .* does not run Plant\.drive\.delay \(InputDelay, "
+                       r"stage 'delay'\); the Python loop \(simulate\(compiled=False\)\) runs it"):
         BatchPlant.from_plants([ar.Plant(xy, delay=InputDelay(1e-3, 1e-3, 2))])
 
 

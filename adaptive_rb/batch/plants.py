@@ -27,6 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from .. import nonlinearities as _nl
+from .. import stages as _stages
 from .._validate import positive_scalar
 from ..model import Robot
 from ..nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
@@ -205,6 +206,10 @@ class BatchPlant:
             raise ValueError("BatchPlant.from_plants needs at least one plant")
         p0 = plants[0]
         B = len(plants)
+        for k, p in enumerate(plants):  # the batch's allow-list of stages (stages.SUPPORTS["batch"])
+            refused = _stages.refusal(p, "batch", plant_type=Plant)
+            if refused is not None:
+                raise ValueError(f"BatchPlant.from_plants: plant {k}: {refused}")
         kinds = {type(p.friction) for p in plants}
         if len(kinds) > 1:
             raise ValueError(f"BatchPlant.from_plants: every plant needs the same friction model; got {kinds}")
@@ -212,13 +217,6 @@ class BatchPlant:
         cut = {float(p.sensor.velocity_cutoff) for p in plants}
         if len(vel) > 1 or len(cut) > 1:
             raise ValueError("BatchPlant.from_plants: every plant needs the same sensor velocity mode and cutoff")
-        if any(p.joint_limits != "none" for p in plants):
-            raise ValueError("BatchPlant.from_plants: Plant.joint_limits='stop' is not supported in a batch")
-        if any(getattr(p, "unmodelled", False) for p in plants):
-            raise ValueError("BatchPlant.from_plants: Plant.delay, current_loop and transmission are not supported "
-                             "in a batch; simulate such plants one by one (adaptive_rb.simulate)")
-        if any(p.disturbance.function is not None for p in plants):
-            raise ValueError("BatchPlant.from_plants: Disturbance.function is not supported in a batch")
         kind = {TustinFriction: "tustin", LuGreFriction: "lugre", type(None): None}[kinds.pop()]
         stack = lambda get: np.array([get(p) for p in plants], dtype=float)  # noqa: E731
         kw: dict[str, Any] = {}
