@@ -2,7 +2,9 @@
 """Quickstart driver that needs nothing but Python 3.
 
     python3 dev.py demo    # build .venv, install adaptive_rb, reproduce the paper's XY-table table
-    python3 dev.py test    # build .venv, install adaptive_rb (a regular install), run the test suite
+    python3 dev.py test    # build .venv, install adaptive_rb (a regular install), run the default test tier
+                           # (every test not marked slow); `test --all` runs the whole suite, `test -m slow`
+                           # the slow tier alone; other arguments go to pytest
     python3 dev.py bench   # the benchmark command (benchmarks/run.py)
     python3 dev.py study   # the README's funnel and compensation figures (benchmarks/funnel_study.py)
     python3 dev.py docs    # the documentation site (mkdocs, API reference from the docstrings) into site/,
@@ -58,8 +60,12 @@ def main(argv: list[str]) -> int:
         if task == "demo":
             sh(BIN / "adaptive-rb", "compare", "xy_table", *argv[1:])
         elif task == "test":
-            # from tests/, so the installed package (not the checkout) is what gets imported
-            sh(PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", *argv[1:], cwd=ROOT / "tests")
+            # from tests/, so the installed package (not the checkout) is what gets imported; --all: an empty
+            # marker expression, which overrides pyproject's -m "not slow"
+            args = [a for a in argv[1:] if a != "--all"]
+            if len(args) < len(argv) - 1:
+                args = ["-m", "", *args]
+            sh(PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", *args, cwd=ROOT / "tests")
         elif task == "bench":
             sh(PY, ROOT / "benchmarks" / "run.py", *argv[1:])
         elif task == "docs":

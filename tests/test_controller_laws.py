@@ -24,6 +24,9 @@ import pytest
 
 pytest.importorskip("numba")
 
+#: every case compiles every kernel anew in a fresh interpreter
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parent.parent
 
 #: The Stribeck column of the friction compensator's regressor with exponent 1 instead of 2.

@@ -25,6 +25,9 @@ import pytest
 
 pytest.importorskip("numba")
 
+#: every case compiles every kernel anew in a fresh interpreter
+pytestmark = pytest.mark.slow
+
 #: The closed loop of every case: the XY table (Tustin stick–slip at every reversal, the motion
 #: in the Stribeck regime: the reference peaks at 0.4–0.5 mm/s, v_s = 1 mm/s) under its preset's
 #: PD gains, 0.8 s at 1 kHz with RK4, through the Python loop, the compiled loop and a batch of two.

@@ -234,6 +234,7 @@ def test_bad_states(two_link_arm, q, message):
         two_link_arm.mass_matrix(q)
 
 
+@pytest.mark.slow  # builds a wheel in an isolated environment
 def test_data_files_ship_in_the_wheel(tmp_path):
     """urdf/ and robots/ go inside the built wheel, so a regular install finds them."""
     import zipfile
