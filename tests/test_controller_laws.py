@@ -6,7 +6,8 @@ the Slotine–Li kernel, which shares the friction, funnel and deadzone rows. Ea
 fresh interpreter with an empty ``NUMBA_CACHE_DIR``, so that every kernel is compiled against the
 law it finds at its home.
 
-The second test edits a law's *source* in a copy of the package: numba's own cache checks only
+The shipped run is made once, from a copy of the package into its own cache; the second test then
+edits a law's *source* in that copy: numba's own cache checks only
 the file of the function it compiled, so the kernel in ``controllers/_fused.py`` would load its
 stale machine code and keep the old law; ``adaptive_rb._jit`` stamps every cached kernel with all
 the package's compiled sources, so the edit takes effect.
@@ -92,37 +93,44 @@ def _distinct(a: dict, b: dict, key: str) -> float:
     return float(np.max(np.abs(a[key] - b[key])) / np.max(np.abs(a[key])))
 
 
+class Shipped:
+    """The shipped laws, run once from a copy of the package (``copy``) into its own numba cache
+    (``cache``): the reference of the substituted run, and the cache the edited-source case reuses."""
+
+    def __init__(self, root: Path):
+        self.copy = root / "pkg"
+        shutil.copytree(ROOT / "adaptive_rb", self.copy / "adaptive_rb", ignore=shutil.ignore_patterns("__pycache__"))
+        for sub in ("urdf", "robots"):
+            shutil.copytree(ROOT / sub, self.copy / sub)
+        self.cache = root / "cache"
+        self.cache.mkdir()
+        self.run = _run("", self.cache, pythonpath=self.copy)  # compiles every kernel into the cache
+
+
 @pytest.fixture(scope="module")
 def shipped(tmp_path_factory):
-    return _run("", tmp_path_factory.mktemp("shipped_cache"))
+    return Shipped(tmp_path_factory.mktemp("shipped"))
 
 
 def test_a_substituted_friction_law_changes_the_term_path_the_kernels_and_the_batch(shipped, tmp_path):
     new = _run(_SUBSTITUTE, tmp_path)
-    for run in (shipped, new):
+    for run in (shipped.run, new):
         assert run["fused_calls"] > 0 and run["terms_calls"] == 0  # each path really ran
         # the paths agree as shipped (ulps of libm against numpy's exp/tanh, amplified by stick–slip)
         np.testing.assert_allclose(run["fused"], run["terms"], rtol=0, atol=1e-6 * np.abs(run["terms"]).max())
         np.testing.assert_allclose(run["batch"], run["fused"], rtol=0, atol=1e-6 * np.abs(run["fused"]).max())
     # and each moved: the Stribeck column changes the feedforward at every reversal
     for key in ("terms", "fused", "batch", "slotine_li"):
-        assert _distinct(shipped, new, key) > 1e-3, key
+        assert _distinct(shipped.run, new, key) > 1e-3, key
 
 
-def test_an_edited_law_source_is_recompiled_not_loaded_stale_from_the_cache(shipped, tmp_path):
-    copy = tmp_path / "pkg"
-    shutil.copytree(ROOT / "adaptive_rb", copy / "adaptive_rb", ignore=shutil.ignore_patterns("__pycache__"))
-    for sub in ("urdf", "robots"):
-        shutil.copytree(ROOT / sub, copy / sub)
-    cache = tmp_path / "cache"
-    cache.mkdir()
-    first = _run("", cache, pythonpath=copy, slotine=False)  # compiles into the cache
-    np.testing.assert_array_equal(first["fused"], shipped["fused"])
-    source = copy / "adaptive_rb" / "terms" / "friction.py"
+def test_an_edited_law_source_is_recompiled_not_loaded_stale_from_the_cache(shipped):
+    first = shipped.run  # compiled into shipped.cache from the unedited copy
+    source = shipped.copy / "adaptive_rb" / "terms" / "friction.py"
     text = source.read_text()
     assert "E = np.exp(-x * x)" in text
     source.write_text(text.replace("E = np.exp(-x * x)", "E = np.exp(-np.abs(x))", 1))
-    edited = _run("", cache, pythonpath=copy, slotine=False)  # the same cache directory
+    edited = _run("", shipped.cache, pythonpath=shipped.copy, slotine=False)  # the same cache directory
     assert _distinct(first, edited, "terms") > 1e-3
     assert _distinct(first, edited, "fused") > 1e-3  # a stale kernel would repeat `first` exactly
     np.testing.assert_allclose(edited["fused"], edited["terms"], rtol=0, atol=1e-6 * np.abs(edited["terms"]).max())

@@ -1,16 +1,25 @@
 """The fused kernel of the sliding-variable controllers against the term-by-term path (the source of truth)."""
 from __future__ import annotations
 
+import importlib
+import itertools
+import pkgutil
+import warnings
+
 import numpy as np
 import pytest
 
-from adaptive_rb.controllers import controller_parameters, make_controller
+import adaptive_rb.controllers as _controllers
+import adaptive_rb.terms as _terms
+from adaptive_rb.controllers import CONTROLLER_NAMES, controller_defaults, controller_parameters, make_controller
 from adaptive_rb.controllers import _fused
 from adaptive_rb.reference import Reference
 
 pytestmark = [pytest.mark.skipif(not _fused.AVAILABLE, reason="numba not installed"),
               pytest.mark.filterwarnings("ignore:.*funnel condition of Remark 3:RuntimeWarning")]
 
+#: Hand-picked combinations of options (interactions: bounds that bind, a funnel started wide, ...);
+#: every key of every fused controller is also varied on its own by :func:`generated_variants`.
 VARIANTS = [
     ("robust_adaptive", {}),
     ("robust_adaptive", {"funnel_initial": 5.0, "funnel_gap_floor": 0.5, "regressor": "local"}),
@@ -37,6 +46,72 @@ def pair(name, n, gains):
     return fast, ref
 
 
+def _option_tuples() -> list[tuple[str, ...]]:
+    """Every option tuple the terms and the controllers declare (module-level tuples of strings, e.g.
+    ``SIGN_KINDS``, ``REGRESSORS``, ``VELOCITIES``, ``COMPENSATIONS``)."""
+    modules = [_controllers, *(importlib.import_module(f"{_terms.__name__}.{m.name}")
+                               for m in pkgutil.iter_modules(_terms.__path__))]
+    return [value for module in modules for key, value in vars(module).items()
+            if not key.startswith("__") and isinstance(value, tuple) and value
+            and all(isinstance(x, str) for x in value)]
+
+
+def _candidates(default):
+    """Values other than ``default`` to try for one key, first the likeliest to be valid."""
+    if isinstance(default, bool):
+        return [not default]
+    if isinstance(default, str):
+        return [x for options in _option_tuples() if default in options for x in options if x != default]
+    if isinstance(default, tuple):  # a subset of options (compensation): every proper subset
+        return [c for r in range(len(default)) for c in itertools.combinations(default, r)]
+    if default is None:
+        return [5.0, 0.5, 0.05]
+    d = float(default)
+    if np.isinf(d):
+        return [0.05, 0.5, 5.0]
+    return [1.7 * d, 0.6 * d] if d != 0.0 else [0.3, -0.3, 0.05, -0.05]
+
+
+def _fused_names() -> list[str]:
+    """The built-in controllers with a fused kernel that build without a model."""
+    out = []
+    for name in CONTROLLER_NAMES:
+        try:
+            ctrl = make_controller(name, 2, 1e-3)
+        except ValueError:
+            continue
+        if getattr(ctrl, "fused", False):
+            out.append(name)
+    return out
+
+
+def generated_variants() -> tuple[list, list]:
+    """One variant per (fused controller, gain key, alternative value that builds), from the controllers'
+    defaults and the terms' option tuples: a new term's gains or a new option are tested with no list to
+    edit. Returns ``(variants, untested)``; ``untested`` lists the keys no candidate value could build."""
+    variants, untested = [], []
+    for name in _fused_names():
+        for key, default in controller_defaults(name).items():
+            found = 0
+            for value in _candidates(default):
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        pair(name, 3, {key: value})
+                except ValueError:
+                    continue
+                variants.append(pytest.param(name, {key: value}, id=f"{name}-{key}={value!r}"))
+                found += 1
+                if not isinstance(default, (str, tuple)):  # one numeric alternative; every option
+                    break
+            if not found:
+                untested.append((name, key))
+    return variants, untested
+
+
+GENERATED, UNTESTED = generated_variants()
+
+
 def inputs(rng, shape, steps, scale):
     return [(rng.normal(scale=scale, size=shape), rng.normal(scale=scale, size=shape),
              Reference(*(rng.normal(scale=scale, size=shape[-1:]) for _ in range(3)))) for _ in range(steps)]
@@ -60,6 +135,33 @@ def test_fused_equals_terms(name, gains, n, seed):
     for key in dr:
         assert df[key].shape == dr[key].shape and df[key].dtype == dr[key].dtype, key
         np.testing.assert_allclose(df[key], dr[key], rtol=1e-12, atol=1e-12, err_msg=key)
+    sf, sr = fast.state, ref.state
+    for field in sf.__dataclass_fields__:
+        np.testing.assert_allclose(getattr(sf, field), getattr(sr, field), rtol=1e-12, atol=1e-12, err_msg=field)
+
+
+def test_every_key_of_every_fused_controller_is_varied():
+    names = _fused_names()
+    assert {"sliding_mode", "adaptive_no_comp", "adaptive", "robust_adaptive"} <= set(names)
+    assert UNTESTED == []
+    varied = {(p.values[0], next(iter(p.values[1]))) for p in GENERATED}
+    assert varied == {(name, key) for name in names for key in controller_defaults(name)}
+    # an option key gets every other declared option: sign, regressor, friction_velocity, compensation
+    options = {(p.values[0], k): v for p in GENERATED for k, v in p.values[1].items() if isinstance(v, (str, tuple))}
+    assert options[("robust_adaptive", "sign")] == "exact" and options[("adaptive", "regressor")] == "local"
+
+
+@pytest.mark.parametrize("name, gains", GENERATED)
+def test_fused_equals_terms_for_each_key_alone(name, gains):
+    """Each key of each fused controller moved off its default alone, n = 3, around the funnel."""
+    fast, ref = pair(name, 3, gains)
+    rng = np.random.default_rng(1)
+    for k, (q, v, r) in enumerate(inputs(rng, (3,), 50, 0.1)):
+        np.testing.assert_allclose(fast.update(k * 1e-3, q, v, r), ref.update(k * 1e-3, q, v, r),
+                                   rtol=1e-12, atol=1e-12)
+    assert fast.fused_calls == 50 and ref.fused_calls == 0
+    for key, val in ref.diagnostics.items():
+        np.testing.assert_allclose(fast.diagnostics[key], val, rtol=1e-12, atol=1e-12, err_msg=key)
     sf, sr = fast.state, ref.state
     for field in sf.__dataclass_fields__:
         np.testing.assert_allclose(getattr(sf, field), getattr(sr, field), rtol=1e-12, atol=1e-12, err_msg=field)

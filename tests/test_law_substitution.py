@@ -1,18 +1,19 @@
 """A law is written once: substituted at its one home, every path runs the new law.
 
-Each case (the Stribeck curve; the encoder's quantization with the drive's deadzone) runs,
-in a fresh interpreter, the same short closed loop through the three paths of adaptive_rb —
+The plant's laws (the Stribeck curve, the encoder's quantization and the drive's deadzone) are
+substituted together, in one fresh interpreter, which runs the same short closed loop through the three paths of adaptive_rb —
 the Python loop (``simulate(compiled=False)``), the compiled loop (``simulate(compiled=True)``,
 numba kernels) and the batched lockstep loop (``simulate_batch`` on B = 2 identical plants) —
-with the law replaced at its home before anything is compiled, against the same loop as
-shipped. The three paths must agree with each other bit for bit, as they do as shipped, and
-each must move away from the shipped result by a clear margin (or obey the new law exactly in
-its log): a path that kept a copy of the old law would disagree with the others.
+with the laws replaced at their home before anything is compiled, against the same loop as
+shipped. The three paths must agree with each other bit for bit, as they do as shipped, each
+must obey every new law exactly in its log (friction, measured position, applied force), and
+each must move away from the shipped result by a clear margin: a path that kept a copy of an
+old law would disagree with the others.
 
 numba resolves a kernel's globals when it first compiles it and, with ``cache=True``,
 would load machine code compiled earlier from its on-disk cache (whose index knows the
 source files, not a law replaced at run time): the substituted run therefore gets a
-fresh, empty ``NUMBA_CACHE_DIR`` (``tmp_path``), so that it compiles every kernel anew.
+fresh, empty ``NUMBA_CACHE_DIR``, so that it compiles every kernel anew (once for the family).
 """
 import json
 import os
@@ -56,7 +57,7 @@ _LOOP = textwrap.dedent("""
             res = simulate(plant, ctrl, preset.build_reference(), DURATION, control_dt=sim["control_dt"],
                            substeps=sim["substeps"], integrator=sim["integrator"], progress=False,
                            compiled=compiled)
-            out[name] = {{k: getattr(res, k).tolist() for k in FIELDS + ("friction",)}}
+            out[name] = {{k: getattr(res, k).tolist() for k in FIELDS + ("friction", "v")}}
             out[name]["stuck_steps"] = int(np.count_nonzero(np.any(res.v == 0.0, axis=1)))
         # two identical plants on the ModelPool, with Plant's stick solver
         bp = BatchPlant.from_plants([preset.build_plant(), preset.build_plant()], stick_solver="exact")
@@ -126,35 +127,6 @@ def _paths(out):
         yield f"batch run {k}", {name: out["batch"][name][:, k] for name in ("q", "q_meas", "u", "tau")}
 
 
-def test_stribeck_exponent_substituted_at_its_home_changes_every_path(tmp_path, baseline):
-    base = baseline
-    sub = _run(_EXPONENT_ONE, cache_dir=tmp_path / "numba_cache")
-
-    # the run exercises stick–slip: the substituted law acts where the joints stop and break away
-    assert base["python"]["stuck_steps"] > 50 and sub["python"]["stuck_steps"] > 50
-    # the law every path compiled: exp(−(1/2)²) as shipped, exp(−1/2) substituted
-    x = 0.5
-    assert base["tustin_at_half_vs"] == pytest.approx(20.0 + 10.0 * np.exp(-x * x) + 150.0 * 0.5e-3, rel=1e-15)
-    assert sub["tustin_at_half_vs"] == pytest.approx(20.0 + 10.0 * np.exp(-x) + 150.0 * 0.5e-3, rel=1e-15)
-    assert base["kernel_alias_is_the_law"] and sub["kernel_alias_is_the_law"]
-
-    _assert_paths_agree(base)
-    _assert_paths_agree(sub)
-
-    # each path moved by a clear margin while the paths agree to the last bit: q by more than 2 %
-    # of the tracking error's RMS on each axis (5–8 % measured), the friction the loops log (the
-    # force at each step's start) by more than 1 N RMS on each axis (F_c = 20 N, 10 N)
-    for name in ("python", "compiled"):
-        df = np.sqrt(np.mean((sub[name]["friction"] - base["python"]["friction"]) ** 2, axis=0))
-        assert np.all(df > 1.0), (name, df)
-    base_q = base["python"]["q"]
-    ref = _reference_q(base_q.shape[0])
-    size = np.sqrt(np.mean((base_q - ref) ** 2, axis=0))
-    for name, log in _paths(sub):
-        change = np.sqrt(np.mean((log["q"] - base_q) ** 2, axis=0))
-        assert np.all(change > 0.02 * size), (name, change, size)
-
-
 #: The encoder reads the count below (floor instead of the nearest) and the drive's gain outside
 #: the deadband is 25 % higher, both at their one home, before anything has been compiled.
 _SENSOR_ACTUATOR = textwrap.dedent("""
@@ -175,12 +147,56 @@ _SENSOR_ACTUATOR = textwrap.dedent("""
 """)
 
 
-def test_sensor_and_actuator_laws_substituted_at_their_home_change_every_path(tmp_path, baseline):
+@pytest.fixture(scope="module")
+def substituted(tmp_path_factory):
+    """The three paths with every plant law of the family substituted, in one fresh interpreter."""
+    return _run(_EXPONENT_ONE + _SENSOR_ACTUATOR, cache_dir=tmp_path_factory.mktemp("numba_cache"))
+
+
+def test_stribeck_exponent_substituted_at_its_home_changes_every_path(substituted, baseline):
+    base, sub = baseline, substituted
+    # the run exercises stick–slip: the substituted law acts where the joints stop and break away
+    assert base["python"]["stuck_steps"] > 50 and sub["python"]["stuck_steps"] > 50
+    # the law every path compiled: exp(−(1/2)²) as shipped, exp(−1/2) substituted
+    x = 0.5
+    assert base["tustin_at_half_vs"] == pytest.approx(20.0 + 10.0 * np.exp(-x * x) + 150.0 * 0.5e-3, rel=1e-15)
+    assert sub["tustin_at_half_vs"] == pytest.approx(20.0 + 10.0 * np.exp(-x) + 150.0 * 0.5e-3, rel=1e-15)
+    assert base["kernel_alias_is_the_law"] and sub["kernel_alias_is_the_law"]
+
+    _assert_paths_agree(base)
+    _assert_paths_agree(sub)
+
+    # the friction both loops log (the force at each step's start) on the sliding steps is the new law,
+    # σ [F_c + (F_s − F_c) exp(−|v/v_s|)] + F_v v, to rounding, and differs from the old one by more than
+    # 1 N RMS there (F_c = 20 N, 10 N; the motion is in the Stribeck regime)
+    from adaptive_rb.presets import load_preset
+
+    fr = load_preset("xy_table").build_plant().friction
+    for name in ("python", "compiled"):
+        v, f = sub[name]["v"], sub[name]["friction"]
+        sliding = v != 0.0
+        assert sliding.mean() > 0.3, name
+        sign = np.sign(v)
+        new = sign * (fr.coulomb + fr.span * np.exp(-np.abs(v / fr.stribeck_velocity))) + fr.viscous * v
+        old = sign * (fr.coulomb + fr.span * np.exp(-(v / fr.stribeck_velocity) ** 2)) + fr.viscous * v
+        np.testing.assert_allclose(f[sliding], new[sliding], rtol=1e-12, atol=1e-9, err_msg=name)
+        assert np.sqrt(np.mean((new - old)[sliding] ** 2)) > 1.0, name
+    # and each path moved by a clear margin while the paths agree to the last bit: q by more than 2 % of
+    # the tracking error's RMS on each axis
+    base_q = base["python"]["q"]
+    ref = _reference_q(base_q.shape[0])
+    size = np.sqrt(np.mean((base_q - ref) ** 2, axis=0))
+    for name, log in _paths(sub):
+        change = np.sqrt(np.mean((log["q"] - base_q) ** 2, axis=0))
+        assert np.all(change > 0.02 * size), (name, change, size)
+
+
+def test_sensor_and_actuator_laws_substituted_at_their_home_change_every_path(substituted, baseline):
     """quantize and deadzone replaced at their home: every path's log obeys the new laws exactly
     (q_meas = r floor(q / r), τ = 1.25 m (sat(u) − d) outside the band), and the runs move."""
     from adaptive_rb.presets import load_preset
 
-    sub = _run(_SENSOR_ACTUATOR, cache_dir=tmp_path / "numba_cache")
+    sub = substituted
     _assert_paths_agree(sub)
     plant = load_preset("xy_table").build_plant()
     r, dz, lim = plant.sensor.resolution, plant.deadzone, plant.saturation.limit
