@@ -6,18 +6,18 @@ from __future__ import annotations
 
 import difflib
 import warnings
-from types import MappingProxyType
-from typing import Any, Callable, NamedTuple
+from typing import Any, Callable
 
 import numpy as np
 
 from .._validate import unknown_name
-from ..scaling import KNOBS, SCALED_KEYS, check_rates, knob_keys, model_scale, scaled_gains
+from ..scaling import KNOBS, SCALED_KEYS, check_rates, model_scale, scaled_gains
 from ..terms import (BoundAdaptation, DeadzoneInverse, FiniteTimeTerm, FrictionCompensator, FunnelBoundary,
                      FunnelCompensator)
 from .adaptive import (AdaptiveController, AdaptiveState, RobustAdaptiveController, SlidingLawController,
                        SlidingModeController)
-from ._baselines import BASELINE_DEFAULTS, BASELINE_INFO, BASELINE_NAMES, baseline_knob_keys, build_baseline
+from ._baselines import BASELINE_NAMES, build_baseline
+from ._gains import COMPENSATIONS, _check_compensation, _in_use, _truth  # noqa: F401 (COMPENSATIONS re-exported)
 from .adrc import ADRCController
 from .base import Controller, check_controller
 from .dob import DisturbanceObserverController
@@ -28,157 +28,13 @@ __all__ = ["Controller", "check_controller", "PDController", "PIDController", "M
            "SlidingModeController", "SlidingLawController", "AdaptiveController", "RobustAdaptiveController",
            "AdaptiveState", "CONTROLLER_NAMES", "make_controller", "controller_parameters", "controller_defaults",
            "Parameter", "DisturbanceObserverController", "ADRCController", "register", "registered",
-           "controller_names", "check_name"]
+           "controller_names", "check_name", "PassivityAdaptiveController", "PassivityRobustAdaptiveController"]
 
-from ._user import is_user, make_user, register, registered, user_parameters
-from ._user import resolve as _resolve_user
-
-CONTROLLER_NAMES = ("pd", "pid", "model_based", "sliding_mode", "adaptive_no_comp", "adaptive", "robust_adaptive",
-                    *BASELINE_NAMES)
-
-COMPENSATIONS = ("friction", "deadzone")
-
-# gain key -> default, per family (flat names for TOML [controllers.NAME] sections)
-_PD = {"kp": 100.0, "kd": 20.0, "gravity_compensation": False}
-_PID = {**_PD, "ki": 0.0, "integral_limit": float("inf")}
-_SURFACE = {"slope": 10.0, "feedback_gain": 10.0}
-_MODEL_BASED = {**_SURFACE, "switching_gain": 0.0, "sign": "tanh", "boundary_layer": 0.01,
-                "friction_velocity": "measured"}
-_SLIDING_MODE = {**_SURFACE, "switching_gain": 1.0, "sign": "exact", "boundary_layer": 0.01,
-                 "deadzone_right": 0.0, "deadzone_left": 0.0}
-_ADAPTIVE_CORE = {**_SURFACE, "sign": "tanh", "boundary_layer": 0.01, "regressor": "global",
-                  "bound_adaptation_rate": 1.0, "bound_leakage": 0.01, "bound_initial": 0.0, "bound_limit": np.inf,
-                  "finite_time_gain": 0.5, "finite_time_exponent": 0.5}
-_COMP = {"compensation": COMPENSATIONS,
-         "friction_adaptation_rate": 1.0, "friction_leakage": 0.01, "friction_initial": 0.0,
-         "stribeck_velocity": 0.01, "friction_velocity": "measured",
-         "deadzone_adaptation_rate": 1.0, "deadzone_leakage": 0.01,
-         "deadzone_initial_right": 0.0, "deadzone_initial_left": 0.0, "deadzone_limit": np.inf}
-_FUNNEL = {"funnel_initial": None, "funnel_final": 0.01, "funnel_decay_rate": 1.0,
-           "funnel_adaptation_rate": 1.0, "funnel_leakage": 0.01, "funnel_initial_gain": 0.0,
-           "funnel_gap_floor": None}
-
-_DEFAULTS: dict[str, dict[str, Any]] = {
-    "pd": _PD,
-    "pid": _PID,
-    "model_based": _MODEL_BASED,
-    "sliding_mode": _SLIDING_MODE,
-    "adaptive_no_comp": _ADAPTIVE_CORE,
-    "adaptive": {**_ADAPTIVE_CORE, **_COMP},
-    "robust_adaptive": {**_ADAPTIVE_CORE, **_COMP, **_FUNNEL},
-    **BASELINE_DEFAULTS,
-    "adaptive_gain_matched": {**_ADAPTIVE_CORE, **_COMP, **_FUNNEL},  # a robust_adaptive table, mapped
-}
-
-_SCALING_CHOICES = ("auto", "model", "none")
-
-# key -> (unit, meaning); the unit "1" is dimensionless, "-" a choice
-_INFO: dict[str, tuple[str, str]] = {
-    "kp": ("N/m or N·m/rad", "proportional gain K_p"),
-    "kd": ("N·s/m or N·m·s/rad", "derivative gain K_d"),
-    "ki": ("N/(m·s) or N·m/(rad·s)", "integral gain K_i"),
-    "integral_limit": ("N or N·m", "anti-windup clamp on the integral torque"),
-    "gravity_compensation": ("-", "add the model's G(q) to u"),
-    "slope": ("1/s", "Λ of s = ė + Λ e"),
-    "feedback_gain": ("N·s/m or N·m·s/rad", "Γ of −Γ s"),
-    "switching_gain": ("N or N·m", "K (sliding_mode) or ζ (model_based) of −K sgn(s)"),
-    "sign": ("-", "sgn(s) as 'tanh' (tanh(s/δ)) or 'exact'"),
-    "boundary_layer": ("m/s or rad/s", "δ of tanh(s/δ)"),
-    "friction_velocity": ("-", "friction regressor at the 'measured' or 'desired' velocity"),
-    "deadzone_right": ("N or N·m", "fixed deadzone inverse width d_r ≥ 0"),
-    "deadzone_left": ("N or N·m", "fixed deadzone inverse width d_l ≤ 0"),
-    "regressor": ("-", "'global' (norms over joints, the paper) or 'local' bound regressor"),
-    "bound_adaptation_rate": ("per K̂ column", "γ of K̂ (length 4 or (n, 4))"),
-    "bound_leakage": ("per K̂ column", "σ of K̂"),
-    "bound_initial": ("kg, N·s/m, N, N", "K̂(0)"),
-    "bound_limit": ("kg, N·s/m, N, N", "K̄: the projection 0 ≤ K̂ ≤ K̄ (inf: none; length 4 or (n, 4))"),
-    "finite_time_gain": ("N/(m/s)^γ", "β of −β|s|^γ sgn(s)"),
-    "finite_time_exponent": ("1", "γ in (0, 1)"),
-    "compensation": ("-", "subset of ('friction', 'deadzone')"),
-    "friction_adaptation_rate": ("per θ̂_f column", "Γ_f (length 3 or (n, 3))"),
-    "friction_leakage": ("per θ̂_f column", "σ_f"),
-    "friction_initial": ("N, N, N·s/m", "θ̂_f(0) = [F̂_c, F̂_s, F̂_v]"),
-    "stribeck_velocity": ("m/s or rad/s", "v_s (known, not adapted)"),
-    "deadzone_adaptation_rate": ("N/m or N·m/rad", "[γ_r, γ_l] of d̂"),
-    "deadzone_leakage": ("(m/s)/N", "[σ_r, σ_l] of d̂"),
-    "deadzone_initial_right": ("N or N·m", "d̂_r(0) ≥ 0"),
-    "deadzone_initial_left": ("N or N·m", "d̂_l(0) ≤ 0"),
-    "deadzone_limit": ("N or N·m", "[d̄_r, d̄_l]: the projection d̂_r ≤ d̄_r, d̂_l ≥ −d̄_l (inf: none)"),
-    "funnel_initial": ("m/s or rad/s", "ε_0 (None: from s(0))"),
-    "funnel_final": ("m/s or rad/s", "ε_∞"),
-    "funnel_decay_rate": ("1/s", "a of F(t)"),
-    "funnel_adaptation_rate": ("N/m or N·m/rad", "γ_ρ"),
-    "funnel_leakage": ("(m/s)/N", "σ_ρ"),
-    "funnel_initial_gain": ("N or N·m", "ρ̂(0)"),
-    "funnel_gap_floor": ("1", "c: the gap max(F − |s|, c ε_∞) (None: the paper's Remark 4); per joint"),
-    "scaling": ("-", "'auto', 'model' (gains from robot=) or 'none' (the fixed defaults)"),
-    **BASELINE_INFO,
-}
-
-
-class Parameter(NamedTuple):
-    """One gain key of a controller: its fixed default, unit and meaning.
-
-    ``default`` is the value used without a model (``scaling="none"``); with
-    ``robot=`` the keys of :data:`adaptive_rb.scaling.SCALED_KEYS` are computed from
-    the model instead (:mod:`adaptive_rb.scaling`).
-    """
-
-    default: Any
-    unit: str
-    meaning: str
-
-
-def controller_names() -> tuple[str, ...]:
-    """Every controller name: the built-in :data:`CONTROLLER_NAMES`, then those :func:`register` added."""
-    return CONTROLLER_NAMES + registered()
-
-
-def check_name(name: str) -> str:
-    """``name`` if it is a controller (a ``"module:Class"`` name is imported and registered here), else
-    a ValueError naming the closest valid name."""
-    if name in CONTROLLER_NAMES:
-        return name
-    if is_user(name):
-        return _resolve_user(name)
-    raise unknown_name("controller", name, controller_names())
-
-
-def controller_parameters(name: str) -> dict[str, Parameter]:
-    """The gain keys of controller ``name``, in order: key -> :class:`Parameter` (default, unit, meaning).
-
-    The mapping supports ``key in params`` and iteration over the keys (what
-    ``make_controller`` accepts as ``**gains``): the SI keys, then the dimensionless
-    knobs of :mod:`adaptive_rb.scaling` and ``scaling``.
-    """
-    if is_user(name):
-        return {key: Parameter(default, "", "a gain of this user controller")
-                for key, default in user_parameters(name).items()}
-    if name not in _DEFAULTS:
-        raise unknown_name("controller", name, controller_names())
-    out = {key: Parameter(default, *_INFO[key]) for key, default in _DEFAULTS[name].items()}
-    for key in (passivity_knob_keys(name) if name in PASSIVITY_NAMES else baseline_knob_keys(name)):
-        default, unit, meaning = KNOBS[key]
-        out[key] = Parameter(default, unit, meaning)
-    out["scaling"] = Parameter("auto", *_INFO["scaling"])
-    return out
-
-
-def controller_defaults(name: str) -> dict[str, Any]:
-    """Default value of every SI gain key of controller ``name`` (the fixed defaults, no model)."""
-    if is_user(name):
-        return user_parameters(name)
-    if name not in _DEFAULTS:
-        raise unknown_name("controller", name, CONTROLLER_NAMES)
-    return dict(_DEFAULTS[name])
-
-
-def _truth(plant_truth: Any, attr: str) -> Any:
-    if plant_truth is None:
-        return None
-    if isinstance(plant_truth, dict):
-        return plant_truth.get(attr)
-    return getattr(plant_truth, attr, None)
+from ._user import is_user, make_user, registered
+from .gain_matched import gain_matched_gains
+from .passivity import PASSIVITY_NAMES, PassivityAdaptiveController, PassivityRobustAdaptiveController, build_passivity
+from .registry import (_DEFAULTS, _SCALING_CHOICES, CONTROLLER_NAMES, Parameter, check_name, controller_defaults,
+                       controller_names, controller_parameters, register)
 
 
 def _adaptive_terms(n: int, g: dict[str, Any], compensation) -> dict[str, Any]:
@@ -201,14 +57,6 @@ def _adaptive_terms(n: int, g: dict[str, Any], compensation) -> dict[str, Any]:
     return terms
 
 
-def _check_compensation(name: str, value) -> tuple[str, ...]:
-    items = (value,) if isinstance(value, str) else tuple(value)
-    for item in items:
-        if item not in COMPENSATIONS:
-            raise ValueError(f"{name}.compensation must be a subset of {COMPENSATIONS}; got {value!r}")
-    return items
-
-
 def _robot_for(name: str, robot, plant_truth, required: bool):
     robot = robot if robot is not None else _truth(plant_truth, "robot")
     if robot is None and required:
@@ -217,23 +65,6 @@ def _robot_for(name: str, robot, plant_truth, required: bool):
 
 
 _PRIMARY = ("kp", "kd", "ki", "slope", "feedback_gain")
-
-
-def _read_only(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        arr = np.array(value)
-        arr.setflags(write=False)
-        return arr
-    if isinstance(value, (list, tuple)):
-        return tuple(_read_only(v) for v in value)
-    return value
-
-
-def _in_use(ctrl, gains: dict[str, Any]):
-    """Attach ``gains`` (the resolved SI gains that built ``ctrl``) as ``ctrl.gains_in_use``: a read-only
-    mapping, arrays read-only and lists as tuples. Returns ``ctrl``."""
-    ctrl.gains_in_use = MappingProxyType({key: _read_only(value) for key, value in gains.items()})
-    return ctrl
 
 
 def _resolve_gains(name, n, dt, robot, plant_truth, reference, sensor, gains: dict[str, Any]) -> dict[str, Any]:
@@ -369,6 +200,13 @@ def make_controller(name: str, n_joints: int, dt: float, robot=None, plant_truth
             close = difflib.get_close_matches(key, list(params), n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
             raise ValueError(f"controller {name!r} has no gain {key!r}{hint} Valid keys: {', '.join(sorted(params))}")
+    if name == "adaptive_gain_matched":  # robust_adaptive's resolved gains, mapped onto adaptive's table
+        g = gain_matched_gains(_resolve_gains("robust_adaptive", n_joints, dt, robot, plant_truth, reference, sensor,
+                                              dict(gains)))
+        # every SI key is given: the adaptive table's SI path, which checks Γ T/m < 2 and the rates at the
+        # new Γ against the model (a warning, as for any SI table; the scaled robust_adaptive gains passed)
+        return make_controller("adaptive", n_joints, dt, robot, plant_truth, reference=reference, sensor=sensor,
+                               scaling="none", **g)
     if name in BASELINE_NAMES:
         return build_baseline(name, n_joints, dt, robot, plant_truth, reference, sensor, dict(gains))
     if name in PASSIVITY_NAMES:
@@ -405,13 +243,3 @@ def _build(name: str, n: int, dt: float, robot, plant_truth, g: dict[str, Any]):
     funnel = FunnelCompensator(n, boundary, g["funnel_adaptation_rate"], g["funnel_leakage"],
                                g["funnel_initial_gain"], gap_floor=g["funnel_gap_floor"])
     return RobustAdaptiveController(n, dt, g["slope"], g["feedback_gain"], funnel=funnel, **terms)
-
-
-# Slotine–Li passivity-based adaptive laws on Pinocchio's regressor (.passivity)
-from .passivity import (PASSIVITY_DEFAULTS, PASSIVITY_INFO, PASSIVITY_NAMES, PassivityAdaptiveController,  # noqa: E402
-                        PassivityRobustAdaptiveController, build_passivity, passivity_knob_keys)
-
-CONTROLLER_NAMES = CONTROLLER_NAMES + PASSIVITY_NAMES
-_DEFAULTS.update(PASSIVITY_DEFAULTS)
-_INFO.update(PASSIVITY_INFO)
-__all__ += ["PassivityAdaptiveController", "PassivityRobustAdaptiveController"]

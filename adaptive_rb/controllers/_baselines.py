@@ -1,6 +1,7 @@
 """Registry entries of the servo baselines ``dob``, ``adrc`` and ``adaptive_gain_matched``.
 
-:func:`adaptive_rb.controllers.make_controller` hands these names to :func:`build_baseline`.
+:func:`adaptive_rb.controllers.make_controller` hands ``dob`` and ``adrc`` to :func:`build_baseline`
+(and maps ``adaptive_gain_matched``'s resolved gains onto the adaptive law itself).
 The model-scaled default of the observers' nominal inertia is J_n,i = M̄_i = max M_ii(q)
 (:func:`adaptive_rb.scaling.model_scale`, over the reference's postures when one is given);
 their bandwidths default to fractions of 1/T (:mod:`.dob`, :mod:`.adrc`).
@@ -14,8 +15,8 @@ import numpy as np
 
 from ..scaling import knob_keys
 from .adrc import ADRCController
+from ._gains import _in_use
 from .dob import DisturbanceObserverController
-from .gain_matched import gain_matched_gains
 
 __all__ = ["BASELINE_NAMES", "BASELINE_DEFAULTS", "BASELINE_INFO", "baseline_knob_keys", "build_baseline"]
 
@@ -82,17 +83,9 @@ def _max_inertia(name: str, model, dt: float, reference) -> np.ndarray:
 
 
 def build_baseline(name: str, n: int, dt: float, robot, plant_truth, reference, sensor, gains: dict[str, Any]):
-    """Build ``dob``, ``adrc`` or ``adaptive_gain_matched`` from validated gain keys (see ``make_controller``)."""
-    from . import _in_use, _resolve_gains, make_controller  # the registry's resolution of robust_adaptive's gains
-
+    """Build ``dob`` or ``adrc`` from validated gain keys (see ``make_controller``, which maps
+    ``adaptive_gain_matched`` onto the adaptive law itself)."""
     model = _model(robot, plant_truth)
-    if name == "adaptive_gain_matched":
-        g = gain_matched_gains(_resolve_gains("robust_adaptive", n, dt, robot, plant_truth, reference, sensor,
-                                              dict(gains)))
-        # every SI key is given: the adaptive table's SI path, which checks Γ T/m < 2 and the rates at the
-        # new Γ against the model (a warning, as for any SI table; the scaled robust_adaptive gains passed)
-        return make_controller("adaptive", n, dt, robot, plant_truth, reference=reference, sensor=sensor,
-                               scaling="none", **g)
     scaling = gains.pop("scaling", "auto")
     if scaling not in _SCALING_CHOICES:
         raise ValueError(f"{name}.scaling must be one of {_SCALING_CHOICES}; got {scaling!r}")

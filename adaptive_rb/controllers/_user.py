@@ -50,12 +50,8 @@ def register(name: str, factory: Callable, *, parameters: Mapping[str, Any] | No
     str
         ``name``.
     """
-    from . import CONTROLLER_NAMES
-
     if not isinstance(name, str) or not name or any(c.isspace() for c in name) or "," in name:
         raise ValueError(f"register.name must be a non-empty string without spaces or commas; got {name!r}")
-    if name in CONTROLLER_NAMES:
-        raise ValueError(f"register.name {name!r} is a built-in controller; choose another name")
     if name in _REGISTRY and not replace:
         raise ValueError(f"controller {name!r} is already registered; pass replace=True to replace it")
     if not callable(factory):

@@ -58,6 +58,7 @@ from ..terms import DeadzoneInverse, Feedback, FrictionCompensator, FunnelCompen
 from ..terms import feedback as _fb
 from ..terms import sliding as _sl
 from . import _fused as _fz
+from ._gains import _check_compensation, _in_use, _truth
 from ._inputs import batch_of, check_batch, frozen, read_inputs
 
 _F8 = np.dtype(np.float64)
@@ -756,7 +757,6 @@ def build_passivity(name: str, n: int, dt: float, robot, plant_truth, reference,
     estimate reached 1e4 N·s/m and drove a 10 Hz stick–slip cycle out of the funnel).
     """
     from ..scaling import check_rates, model_scale, scaled_gains
-    from . import _check_compensation, _in_use, _truth
 
     owner = name
     model = robot if robot is not None else _truth(plant_truth, "robot")
