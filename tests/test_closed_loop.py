@@ -16,6 +16,16 @@ from adaptive_rb.model import chain_urdf
 DURATION, TRANSIENT = 10.0, 2.0
 _CACHE = {}
 
+#: The runs of the default test tier: the paper's law on both paper plants (10 s each); every other
+#: controller's 10 s run, and the longer runs, are in the slow tier (pyproject: -m "not slow").
+FAST = {("xy_table", "robust_adaptive"), ("two_link_arm", "robust_adaptive")}
+slow = pytest.mark.slow
+
+
+def tiered(params):
+    """``params`` as pytest params, those outside :data:`FAST` marked slow."""
+    return [pytest.param(*p, marks=() if p in FAST else slow) for p in params]
+
 
 def run(preset_name, controller, duration=DURATION, overrides=None, **gains):
     key = (preset_name, controller, duration, repr(overrides), repr(sorted(gains.items())))
@@ -58,7 +68,7 @@ BOUNDS = {
 }
 
 
-@pytest.mark.parametrize("preset_name, controller", list(BOUNDS))
+@pytest.mark.parametrize("preset_name, controller", tiered(BOUNDS))
 def test_every_controller_tracks_within_its_bound(preset_name, controller):
     res = run(preset_name, controller)
     assert res.status == "ok"
@@ -66,6 +76,7 @@ def test_every_controller_tracks_within_its_bound(preset_name, controller):
     assert np.all(r < BOUNDS[preset_name, controller]), r
 
 
+@slow
 def test_pd_error_is_set_by_stiction_over_stiffness():
     """PD holds the XY table where (F_s + d_r)/k_p balances: 36 µm on X, 36 µm on Y."""
     p = ar.load_preset("xy_table")
@@ -75,6 +86,7 @@ def test_pd_error_is_set_by_stiction_over_stiffness():
     assert np.all((0.6 * stick < r) & (r < 1.2 * stick)), (r, stick)
 
 
+@slow
 @pytest.mark.parametrize("preset_name", ["xy_table", "two_link_arm"])
 def test_orderings_of_the_adaptive_family(preset_name):
     """Oracle < robust adaptive < adaptive < adaptive without compensation, on every joint (10 s).
@@ -88,6 +100,7 @@ def test_orderings_of_the_adaptive_family(preset_name):
     assert np.all(r["model_based"] < r["robust_adaptive"]), r
 
 
+@slow
 @pytest.mark.parametrize("plant, larger", [
     ({}, "friction"),  # the preset: F_s = 30/15 N against deadzones of 6/3 N
     # a drive with a 5x wider dead band, so its d̄ is too: twice its largest width, as the preset's
@@ -133,7 +146,7 @@ HEALTHY = [("xy_table", c) for c in ("pd", "pid", "model_based", "sliding_mode",
           [("two_link_arm", c) for c in ("pd", "pid", "model_based", "adaptive_no_comp", "adaptive", "robust_adaptive")]
 
 
-@pytest.mark.parametrize("preset_name, controller", HEALTHY)
+@pytest.mark.parametrize("preset_name, controller", tiered(HEALTHY))
 def test_runs_are_healthy_after_the_transient(preset_name, controller):
     """The arm's robust adaptive law with its earlier ρ̂(0) = [20, 3.2] (centre gain 0.6 m/T) fails
     this: its elbow oscillates at ~110 Hz from the 3.9 s reversal on and both commands saturate."""
@@ -143,6 +156,7 @@ def test_runs_are_healthy_after_the_transient(preset_name, controller):
     assert reasons == []
 
 
+@slow
 def test_the_arms_bound_estimate_does_not_drift_into_a_relay_over_60_s():
     """K̂'s ‖q̈_r‖ column sees the noise Λ r/T of q̈_r; with the constant columns' σ = 0.05 it drifted
     (shoulder 0.09 → 0.5 N·m·s²/rad by 45 s) and the adaptive law then sat at ±10 / ±5 N·m on 17 % and
@@ -177,6 +191,7 @@ def test_leaving_an_infeasible_funnel_never_gives_nan():
     assert np.all(np.abs(res.u) <= ar.load_robot("xy_table").limits.effort * 10)
 
 
+@slow
 def test_robust_adaptive_chatters_far_less_than_sign_smc():
     """Total variation of u per second: robust adaptive ≪ sign-SMC at comparable error."""
     ra, smc = run("xy_table", "robust_adaptive"), run("xy_table", "sliding_mode")
@@ -184,6 +199,7 @@ def test_robust_adaptive_chatters_far_less_than_sign_smc():
     assert np.all(chattering(ra, TRANSIENT) < chattering(smc, TRANSIENT) / 4)
 
 
+@slow
 def test_estimates_move_toward_the_truth_and_stay_bounded_over_300_s():
     """XY table at 10 mm, 2 rad/s (v ≫ v_s, so the Coulomb level is excited) with extra
     position noise, 300 s.
@@ -217,6 +233,7 @@ def test_estimates_move_toward_the_truth_and_stay_bounded_over_300_s():
         assert np.all(last <= 1.1 * mid + 1e-9), name
 
 
+@slow
 def test_panda_tracks_with_the_same_controller_class():
     res = run("panda", "robust_adaptive", duration=5.0)
     ctrl = ar.load_preset("panda").build_controller("robust_adaptive")
@@ -227,6 +244,7 @@ def test_panda_tracks_with_the_same_controller_class():
     assert np.all(r < 0.05 * amp), r / amp
 
 
+@slow
 def test_thirty_joint_chain():
     """A geared 30-joint planar chain (armature 1 kg·m², links 5 cm, 0.1 kg): the same class tracks.
 

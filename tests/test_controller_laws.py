@@ -84,7 +84,7 @@ def _run(substitute: str, cache: Path, pythonpath: Path | None = None, slotine: 
     if pythonpath is not None:
         env["PYTHONPATH"] = str(pythonpath)
     proc = subprocess.run([sys.executable, "-c", _LOOP.format(substitute=substitute, slotine=slotine)], env=env, cwd=cache,
-                          capture_output=True, text=True, timeout=600)
+                          capture_output=True, text=True, timeout=1800)  # a hang guard (cold compile, loaded machine)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return {k: np.asarray(v) for k, v in json.loads(proc.stdout).items()}
 

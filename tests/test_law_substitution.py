@@ -1,9 +1,10 @@
 """A law is written once: substituted at its one home, every path runs the new law.
 
 The plant's laws (the Stribeck curve, the encoder's quantization and the drive's deadzone) are
-substituted together, in one fresh interpreter, which runs the same short closed loop through the three paths of adaptive_rb —
-the Python loop (``simulate(compiled=False)``), the compiled loop (``simulate(compiled=True)``,
-numba kernels) and the batched lockstep loop (``simulate_batch`` on B = 2 identical plants) —
+substituted together, in one fresh interpreter, which runs the same short closed loop through
+the three paths of adaptive_rb — the Python loop (``simulate(compiled=False)``), the compiled
+loop (``simulate(compiled=True)``, numba kernels) and the batched lockstep loop
+(``simulate_batch`` on B = 2 identical plants) —
 with the laws replaced at their home before anything is compiled, against the same loop as
 shipped. The three paths must agree with each other bit for bit, as they do as shipped, each
 must obey every new law exactly in its log (friction, measured position, applied force), and
@@ -92,7 +93,7 @@ def _run(substitute: str, cache_dir=None) -> dict:
     if cache_dir is not None:
         env["NUMBA_CACHE_DIR"] = str(cache_dir)
     proc = subprocess.run([sys.executable, "-c", _LOOP.format(substitute=substitute)], capture_output=True,
-                          text=True, env=env, timeout=300)
+                          text=True, env=env, timeout=1800)  # a hang guard: a cold compile takes minutes under load
     assert proc.returncode == 0, proc.stderr[-4000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     for key in ("python", "compiled", "batch"):
@@ -167,8 +168,9 @@ def test_stribeck_exponent_substituted_at_its_home_changes_every_path(substitute
     _assert_paths_agree(sub)
 
     # the friction both loops log (the force at each step's start) on the sliding steps is the new law,
-    # σ [F_c + (F_s − F_c) exp(−|v/v_s|)] + F_v v, to rounding, and differs from the old one by more than
-    # 1 N RMS there (F_c = 20 N, 10 N; the motion is in the Stribeck regime)
+    # σ [F_c + (F_s − F_c) exp(−|v/v_s|)] + F_v v, to rounding; and the motion is in the Stribeck regime,
+    # where the two laws differ (by at most 0.18 (F_s − F_c), at |v| = 0.39 v_s): their RMS difference
+    # over the sliding steps exceeds 5 % of F_s − F_c (10 N, 5 N) on each axis
     from adaptive_rb.presets import load_preset
 
     fr = load_preset("xy_table").build_plant().friction
@@ -180,7 +182,9 @@ def test_stribeck_exponent_substituted_at_its_home_changes_every_path(substitute
         new = sign * (fr.coulomb + fr.span * np.exp(-np.abs(v / fr.stribeck_velocity))) + fr.viscous * v
         old = sign * (fr.coulomb + fr.span * np.exp(-(v / fr.stribeck_velocity) ** 2)) + fr.viscous * v
         np.testing.assert_allclose(f[sliding], new[sliding], rtol=1e-12, atol=1e-9, err_msg=name)
-        assert np.sqrt(np.mean((new - old)[sliding] ** 2)) > 1.0, name
+        for j in range(2):
+            on = sliding[:, j]
+            assert np.sqrt(np.mean((new - old)[on, j] ** 2)) > 0.05 * fr.span[j], (name, j)
     # and each path moved by a clear margin while the paths agree to the last bit: q by more than 2 % of
     # the tracking error's RMS on each axis
     base_q = base["python"]["q"]
