@@ -5,6 +5,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from adaptive_rb.cli import main
 from adaptive_rb.log import SimResult
@@ -60,6 +61,7 @@ def test_check_unknown_robot_is_a_usage_error(capsys):
     assert "did you mean 'xy_table'" in err
 
 
+@pytest.mark.slow  # loads every preset's robot (Panda, UR5, ...) to print its size
 def test_robots_lists_presets_and_example_robots(capsys):
     rc, out, _ = run_cli(capsys, "robots", "--no-load")
     assert rc == 0
@@ -154,6 +156,7 @@ def test_diverged_controller_is_reported_not_raised(capsys, tmp_path):
     assert payload["paper"] is None
 
 
+@pytest.mark.slow  # two full-size matplotlib figures (plots.py keeps fast tests in test_visualize.py)
 def test_plots_are_written_and_not_blank(capsys, tmp_path):
     import matplotlib.image as mpimg
 
