@@ -194,6 +194,7 @@ def _wait_for(proc, text: str, timeout: float = 120.0) -> str:
     raise AssertionError(f"never saw {text!r}; stderr so far:\n{seen}")
 
 
+@pytest.mark.slow  # a fresh CLI process running 200 s of PD before the signal (the SIGTERM montecarlo case stays fast)
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_one_signal_ends_compare_and_keeps_what_finished(sig, code):
     proc = _spawn("compare", "xy_table", "--controllers", "pd,adaptive,robust_adaptive", "--duration", "200",
