@@ -22,6 +22,10 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 ROBOTS = ["ur5", "ur10", "z1", "panda", "kinova", "xarm7", "double_pendulum", "chain10"]
+#: the default tier derives these (an example-robot-data arm, a 2-link, a synthetic 10-link chain); every
+#: robot's derivation (tens of seconds each, loading and sampling its model) is in the slow tier
+FAST_ROBOTS = ("ur5", "double_pendulum", "chain10")
+ROBOT_PARAMS = [pytest.param(r, marks=() if r in FAST_ROBOTS else pytest.mark.slow) for r in ROBOTS]
 T = np.linspace(0.0, 10.0, 2001)  # the preset's 10 s at 5 ms
 
 
@@ -67,7 +71,7 @@ def _write(tmp_path, text, name="robot.urdf") -> str:
 
 
 # --------------------------------------------------------------------- shipped robots
-@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("robot", ROBOT_PARAMS)
 def test_preset_validates_builds_and_has_no_gains(robot):
     d, preset = derived(robot)
     assert preset.n_joints == len(np.atleast_1d(d.data["reference"]["offset"]))
@@ -78,7 +82,7 @@ def test_preset_validates_builds_and_has_no_gains(robot):
     assert src == robot or (robot == "chain10" and Path(src).is_absolute() and Path(src).is_file())
 
 
-@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("robot", ROBOT_PARAMS)
 def test_gravity_along_the_reference_stays_within_half_the_effort(robot):
     d, preset = derived(robot)
     r = preset.build_robot()
@@ -91,7 +95,7 @@ def test_gravity_along_the_reference_stays_within_half_the_effort(robot):
     assert np.all(g <= 0.5 * limit + 1e-9)
 
 
-@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("robot", ROBOT_PARAMS)
 def test_reference_stays_inside_joint_and_velocity_limits(robot):
     d, preset = derived(robot)
     r = preset.build_robot()
@@ -107,7 +111,7 @@ def test_reference_stays_inside_joint_and_velocity_limits(robot):
     assert d.torque_ratio < 1.0
 
 
-@pytest.mark.parametrize("robot", ROBOTS)
+@pytest.mark.parametrize("robot", ROBOT_PARAMS)
 def test_toml_round_trips_to_the_same_dict(robot):
     d, _ = derived(robot)
     assert tomllib.loads(d.toml()) == d.data
