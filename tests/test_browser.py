@@ -159,6 +159,7 @@ def test_a_seven_joint_replay_gives_every_axis_at_least_80_px(tmp_path):
     assert min(a["width"] for a in axes) >= 300  # the 40 % pane of a 1280 px window, less its padding
 
 
+@pytest.mark.slow  # a 10 s Panda run and its replay
 def test_a_ten_second_panda_replay_is_under_5_mb(tmp_path):
     from adaptive_rb import visualize
     from adaptive_rb.experiments import prepare, run_controller

@@ -25,6 +25,11 @@ FIXED_BASE = {
 FLOATING = {"solo12": ("root_joint",), "anymal": ("root_joint",), "go1": ("root_joint",),
 }  # so100 is left out: Pinocchio cannot reduce it (two frames named "gripper")
 ALL = {**{k: v for k, v in FIXED_BASE.items()}, **FLOATING}
+#: the robots of the default test tier (the paper's two, two arms of example-robot-data, one floating base
+#: locked); loading and checking every other example robot is in the slow tier
+FAST_MODELS = ("xy_table", "two_link_arm", "ur5", "panda", "solo12")
+MODEL_PARAMS = [pytest.param(r, marks=() if r in FAST_MODELS else pytest.mark.slow)
+                for r in ("xy_table", "two_link_arm", *ALL)]
 
 
 def robot_of(name):
@@ -38,7 +43,7 @@ def random_state(robot, seed):
 
 
 # --------------------------------------------------------------- Property 3
-@pytest.mark.parametrize("name", ["xy_table", "two_link_arm", *ALL])
+@pytest.mark.parametrize("name", MODEL_PARAMS)
 @settings(max_examples=8, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**32 - 1))
 def test_mdot_minus_2c_is_skew(name, seed):
@@ -53,7 +58,7 @@ def test_mdot_minus_2c_is_skew(name, seed):
     assert power <= DEFAULT_TOLERANCE, f"{name}: |q̇ᵀNq̇| relative {power:.2e}"
 
 
-@pytest.mark.parametrize("name", ["xy_table", "two_link_arm", *ALL])
+@pytest.mark.parametrize("name", MODEL_PARAMS)
 def test_coriolis_and_gravity_match_rnea(name):
     """C q̇ + G = rnea(q, q̇, 0): skew-symmetry alone would also pass Cᵀ."""
     robot = robot_of(name)

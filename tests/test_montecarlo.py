@@ -40,6 +40,7 @@ def test_draws_follow_the_documented_distributions(xy):
         draw_plants(xy, 3, 1.2)
 
 
+@pytest.mark.slow  # the same study in several splits
 def test_study_is_independent_of_the_split(xy):
     kw = dict(runs=5, perturb=0.3, seed=2, duration=0.4, transient=0.1, gains=GAINS)
     one = run_study(xy, ["adaptive", "robust_adaptive"], chunks=1, **kw)
@@ -54,6 +55,7 @@ def test_study_is_independent_of_the_split(xy):
     assert summary["perturbation"]["perturb"] == 0.3
 
 
+@pytest.mark.slow  # a local Dask cluster
 def test_dask_local_cluster_gives_the_local_numbers(xy):
     pytest.importorskip("dask.distributed")
     kw = dict(runs=6, perturb=0.3, seed=11, duration=0.3, transient=0.1, gains=GAINS)
@@ -168,6 +170,7 @@ def test_xy_deadzone_box_holds_every_drawn_deadzone(xy):
     assert np.all(d.deadzone_right <= limit[:, 0]) and np.all(-d.deadzone_left <= limit[:, 1])
 
 
+@pytest.mark.slow  # long runs of the study's failed plants
 def test_xy_deadzone_relay_stays_bounded_on_the_studys_failed_plants(xy):
     """20 s on four plants that left the Y funnel with leakage alone (each from ~11–13 s on, 7 200–9 000 steps
     by 20 s, d̂ in the kN): with the preset's box no step is outside the funnel after the transient,

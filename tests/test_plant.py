@@ -395,6 +395,7 @@ def test_presets_simulate_under_pd(name, bound):
     assert np.any(np.diff(res.q_meas[:, 0]) != 0)     # the sensor quantized, did not freeze
 
 
+@pytest.mark.slow  # 60 s of the XY table
 def test_sixty_second_xy_table_run_completes():
     p = ar.presets.load_preset("xy_table")
     plant = p.build_plant()

@@ -384,7 +384,7 @@ def joint_label_overlaps(fig, marker="chain_joint") -> list[tuple[str, str]]:
     return bad
 
 
-@pytest.mark.parametrize("n", [7, 12])
+@pytest.mark.parametrize("n", [7, pytest.param(12, marks=pytest.mark.slow)])  # three full figures each
 def test_joint_labels_do_not_overlap_up_to_12_joints(n):
     from adaptive_rb import plots
 
