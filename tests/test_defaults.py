@@ -118,6 +118,7 @@ def test_toml_round_trips_to_the_same_dict(robot):
     assert tomllib.loads(preset_toml(d.data)) == d.data
 
 
+@pytest.mark.slow  # derives the Panda and Z1 presets (test_gripper_lock_can_be_overridden_... stays fast)
 def test_fingers_are_locked_by_default():
     d, preset = derived("panda")
     assert d.data["robot"]["lock_joints"] == ["panda_finger_joint1", "panda_finger_joint2"]
