@@ -14,9 +14,8 @@ from adaptive_rb.controllers.passivity import (PassivityAdaptiveController, Pass
 from adaptive_rb.payload import payload_parameters, with_payload
 from adaptive_rb.reference import MultiSine, Reference, Sinusoid
 from conftest import cached_robot
-from test_model import ALL, robot_of
+from test_model import MODEL_PARAMS, robot_of
 
-ARMS = ["xy_table", "two_link_arm", *ALL]
 
 
 def _tol(x):
@@ -26,7 +25,7 @@ def _tol(x):
 
 
 # ------------------------------------------------------------- regressors
-@pytest.mark.parametrize("name", ARMS)
+@pytest.mark.parametrize("name", MODEL_PARAMS)  # the paper's robots and every example robot (slow beyond FAST_MODELS)
 def test_regressor_times_parameters_is_rnea(name):
     robot = robot_of(name)
     theta = R.inertial_parameters(robot)
@@ -40,7 +39,7 @@ def test_regressor_times_parameters_is_rnea(name):
         np.testing.assert_allclose(Y @ theta, tau, atol=_tol(tau))
 
 
-@pytest.mark.parametrize("name", ARMS)
+@pytest.mark.parametrize("name", MODEL_PARAMS)  # the paper's robots and every example robot (slow beyond FAST_MODELS)
 def test_reference_regressor_is_m_ar_plus_c_vr_plus_g(name):
     """Y(q, q̇, q̇_r, q̈_r) θ = M q̈_r + C(q, q̇) q̇_r + G with Pinocchio's crba and Coriolis matrix.
 
