@@ -392,7 +392,7 @@ def main(args) -> int:
     """Entry point of ``adaptive-rb margins``: 0 ok, 2 a usage error, 74 when ``--plot`` could not be written
     (the table or JSON is still printed)."""
     from ._text import printable
-    from .cli import _Outputs
+    from ._commands import _Outputs
 
     try:
         if args.plot:

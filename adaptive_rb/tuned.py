@@ -5,6 +5,7 @@ comparison's run (an infeasible tuning or a joint that did not track is never "o
 """
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -12,9 +13,8 @@ import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
     from .presets import Preset
-    from .tuning import TuningResult
 
-__all__ = ["with_gains_file", "mark_unfit", "MOTIONLESS_SHARE"]
+__all__ = ["with_gains_file", "with_tuned", "mark_unfit", "MOTIONLESS_SHARE"]
 
 
 def with_gains_file(preset: "Preset", path: str | Path) -> "Preset":
@@ -30,8 +30,6 @@ def with_gains_file(preset: "Preset", path: str | Path) -> "Preset":
         controller refuses (naming the file and the key).
     """
     import tomllib
-
-    from .tuning import with_tuned
 
     path = Path(path)
     if not path.is_file():
@@ -61,9 +59,10 @@ def with_gains_file(preset: "Preset", path: str | Path) -> "Preset":
 MOTIONLESS_SHARE = 0.5
 
 
-def mark_unfit(outcome, result: "TuningResult | None", transient: float) -> None:
+def mark_unfit(outcome, result, transient: float) -> None:
     """A fair comparison's run is not "ok" when its tuning found no feasible table, or when a joint did not
-    track (RMS error ≥ MOTIONLESS_SHARE of the reference's RMS motion): status "degraded", with the reasons."""
+    track (RMS error ≥ MOTIONLESS_SHARE of the reference's RMS motion): status "degraded", with the reasons.
+    ``result`` is the controller's :class:`adaptive_rb.tuning.TuningResult`, or None."""
     reasons = []
     if result is not None and result.status == "infeasible":
         reasons.append(f"tuning: no trial met the budget and the health rules on every plant (status infeasible; "
@@ -81,3 +80,27 @@ def mark_unfit(outcome, result: "TuningResult | None", transient: float) -> None
         outcome.reasons = list(outcome.reasons) + reasons
         if outcome.status == "ok":
             outcome.status = "degraded"
+
+
+def _toml_ready(table: dict) -> dict:
+    out = {}
+    for k, v in table.items():
+        if isinstance(v, np.ndarray):
+            v = v.tolist()
+        if isinstance(v, tuple):
+            v = list(v)
+        if isinstance(v, (np.floating, np.integer)):
+            v = v.item()
+        out[k] = v
+    return out
+
+
+def with_tuned(preset: Preset, tables: dict[str, dict]) -> Preset:
+    """A copy of ``preset`` whose ``[controllers.NAME]`` tables are replaced by ``tables`` (validated again)."""
+    from .presets import _validated
+
+    data = copy.deepcopy(preset.to_dict())
+    ctrls = data.setdefault("controllers", {})
+    for name, table in tables.items():
+        ctrls[name] = _toml_ready(table)
+    return _validated(data.get("name", preset.name), preset.path, data, preset.build_robot())

@@ -43,7 +43,6 @@ The first trial is always the default knobs (or the preset's SI gains).
 """
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import math
@@ -62,6 +61,8 @@ if TYPE_CHECKING:  # heavy imports (Pinocchio, matplotlib) wait until used
     from .experiments import Comparison
     from .montecarlo import PlantDraws
     from .presets import Preset
+
+from .tuned import _toml_ready, with_tuned  # noqa: F401 (with_tuned re-exported)
 
 __all__ = ["Budget", "Trial", "TuningResult", "tune", "fair_compare", "plot_pareto", "search_space", "with_tuned",
            "reference_budget",
@@ -608,19 +609,6 @@ def _worst(a: np.ndarray) -> list | None:
     return None if a.size == 0 else np.max(a, axis=0).tolist()
 
 
-def _toml_ready(table: dict) -> dict:
-    out = {}
-    for k, v in table.items():
-        if isinstance(v, np.ndarray):
-            v = v.tolist()
-        if isinstance(v, tuple):
-            v = list(v)
-        if isinstance(v, (np.floating, np.integer)):
-            v = v.item()
-        out[k] = v
-    return out
-
-
 def _trial(number: int, params: dict, table: dict, metrics: dict, budget: np.ndarray | None, kind: str,
            n: int) -> Trial:
     if "error" in metrics:
@@ -884,17 +872,6 @@ def _cached_tune(p: Preset, controller: str, budget: Budget | None, cache_dir: P
 
 
 # ----------------------------------------------------------- comparison
-def with_tuned(preset: Preset, tables: dict[str, dict]) -> Preset:
-    """A copy of ``preset`` whose ``[controllers.NAME]`` tables are replaced by ``tables`` (validated again)."""
-    from .presets import _validated
-
-    data = copy.deepcopy(preset.to_dict())
-    ctrls = data.setdefault("controllers", {})
-    for name, table in tables.items():
-        ctrls[name] = _toml_ready(table)
-    return _validated(data.get("name", preset.name), preset.path, data, preset.build_robot())
-
-
 def fair_compare(preset: str | Path | Preset, controllers: Sequence[str], budget: Budget | str | None, plants: int = 4,
                  perturb: float = 0.3, seed: int = 0, cache_dir: str | Path | None = "default", *,
                  trials: int = 48, batch: int = 8, duration: float | None = None, transient: float | None = None,
@@ -1061,7 +1038,7 @@ def main(args) -> int:
     Ctrl-C or SIGTERM."""
     from ._atomic import write_text
     from ._text import printable
-    from .cli import _Outputs
+    from ._commands import _Outputs
 
     try:
         if args.output:
@@ -1110,7 +1087,7 @@ def main(args) -> int:
 if __name__ == "__main__":  # pragma: no cover
     import argparse
 
-    from .cli import add_allow_import, allowing
+    from ._commands import add_allow_import, allowing
 
     parser = argparse.ArgumentParser(prog="adaptive-rb tune")
     _arguments(parser)

@@ -17,7 +17,7 @@ import warnings
 import numpy as np
 import pytest
 
-from adaptive_rb.controllers import CONTROLLER_NAMES, check_controller
+from adaptive_rb.controllers import CONTROLLER_NAMES, check_controller, controller_parameters
 from adaptive_rb.export import EXPORTABLE, NOT_EXPORTABLE, CController, check_exportable, export_c
 from adaptive_rb.export._translate import Untranslatable
 from adaptive_rb.presets import load_preset
@@ -32,7 +32,17 @@ PLANTS = ("xy_table", "two_link_arm", "panda")
 
 @functools.lru_cache(maxsize=None)
 def _preset(name):
-    return load_preset(name)
+    """The preset with its sliding-variable laws' model feed-forward off: G(q_d) needs Pinocchio at run time
+    and is not exported (refused by name, test_a_model_feedforward_is_refused_by_name)."""
+    p = load_preset(name)
+    return p.with_overrides({f"controllers.{c}.feedforward": "none" for c in p.controller_names
+                             if "feedforward" in controller_parameters(c)})
+
+
+def test_a_model_feedforward_is_refused_by_name():
+    ctrl = load_preset("two_link_arm").build_controller("robust_adaptive")  # feedforward 'auto': G(q_d)
+    with pytest.raises(NotImplementedError, match="feedforward = 'desired' needs the robot's model"):
+        export_c(ctrl)
 
 
 @functools.lru_cache(maxsize=None)

@@ -53,7 +53,9 @@ class FMUController:
 @pytest.mark.parametrize("preset", ["xy_table", "two_link_arm"])
 @pytest.mark.parametrize("controller", ["robust_adaptive", "pid"])
 def test_fmu_validates_and_its_closed_loop_matches_python(preset, controller, tmp_path):
-    p = load_preset(preset)
+    p = load_preset(preset)  # the model's feed-forward (G(q_d), Pinocchio at run time) is not exported
+    if controller != "pid":
+        p = p.with_overrides({f"controllers.{controller}.feedforward": "none"})
     sim = p.simulation
     ctrl = p.build_controller(controller)
     path = write_fmu(export_c(ctrl, prefix="ctl", controller=controller, robot=preset), tmp_path / "ctl.fmu")

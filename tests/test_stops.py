@@ -387,10 +387,10 @@ def test_every_loop_either_runs_the_stops_or_refuses_them_by_name(arm):
     Q, V, _ = steps(plant, [1.2, 2.2], [2.0, 2.5], 1000, 5e-4)
     np.testing.assert_array_equal(res.q, Q[:-1:2])
     np.testing.assert_array_equal(res.v, V[:-1:2])
-    with pytest.raises(ValueError, match="compiled=True needs .*joint_limits='none'"):
+    with pytest.raises(ValueError, match="the compiled loop .* does not run Plant.joint_limits .*stage 'stops'"):
         ar.simulate(plant, Zero(), ar.reference.Hold([0.0, 0.0]), 0.1, compiled=True)
     from adaptive_rb.batch import BatchPlant
-    with pytest.raises(ValueError, match="joint_limits='stop' is not supported in a batch"):
+    with pytest.raises(ValueError, match="the batch .* does not run Plant.joint_limits .*stage 'stops'"):
         BatchPlant.from_plants([plant, plant])
     from adaptive_rb.transmission import InputDelay
     with pytest.raises(ValueError, match="need joint_limits='none'"):

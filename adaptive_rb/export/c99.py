@@ -42,6 +42,8 @@ EXPORTABLE = ("pd", "pid", "dob", "sliding_mode", "adaptive_no_comp", "adaptive"
 NOT_EXPORTABLE = {
     "model_based": "needs the robot's M(q), C(q, q̇), G(q) (Pinocchio) at run time",
     "adrc": "not yet exported: its extended state observer is numpy in ADRCController, not a @law function",
+    "eso_compensated": "not yet exported: ADRC's extended state observer, which it builds on, is numpy in the "
+                       "class, not a @law function",
     "passivity_adaptive": "Slotine–Li needs Pinocchio's joint-torque regressor Y(q, q̇, q̇_r, q̈_r) at run time",
     "passivity_robust_adaptive": "Slotine–Li needs Pinocchio's joint-torque regressor Y(q, q̇, q̇_r, q̈_r) at "
                                  "run time",
@@ -136,6 +138,10 @@ def check_exportable(name: str, ctrl=None) -> None:
 
 def _check_instance(ctrl) -> None:
     if isinstance(ctrl, SlidingLawController):
+        if getattr(ctrl, "gravity", None) is not None:  # the model's G(q_d), G(q) or RNEA: Pinocchio at run time
+            raise NotImplementedError(f"export: a {type(ctrl).__name__} with feedforward = "
+                                      f"{ctrl.gravity.at!r} needs the robot's model (Pinocchio) at run time; "
+                                      f"export it with feedforward = 'none'")
         return
     if type(ctrl) is DisturbanceObserverController:
         return
@@ -217,7 +223,7 @@ def export_c(ctrl: SlidingLawController, *, prefix: str = "arb", controller: str
     fields += [("funnel_span", (n,)), ("initial_estimate", (n, _fused.N_EST))]
     values += [span, est0]
 
-    arrays = {name: ArraySpec("double", readonly=True) for name in ("q", "v", "q_d", "v_d", "a_d")}
+    arrays = {name: ArraySpec("double", readonly=True) for name in ("q", "v", "q_d", "v_d", "a_d", "ff")}
     arrays.update(span=ArraySpec("double"), est=ArraySpec("double", f"{up}_N_EST"),
                   est_new=ArraySpec("double", f"{up}_N_EST"), out=ArraySpec("double", f"{up}_N"),
                   count=ArraySpec("long long", readonly=True), count_new=ArraySpec("long long"))
@@ -324,10 +330,11 @@ int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const
                     const double v[{up}_N], const double q_d[{up}_N], const double v_d[{up}_N],
                     const double a_d[{up}_N], double u[{up}_N])
 {{
+    static const double ff[{up}_N] = {{0.0}};  /* the model's feed-forward: none is exported */
     double est_new[{up}_N][{up}_N_EST];
     long long count_new[{up}_N];
     int i;
-{first_call}    if ({step.cname}(t, {up}_DT, q, v, q_d, v_d, a_d, p, s->span, s->est, s->outside_count, s->sig, est_new,
+{first_call}    if ({step.cname}(t, {up}_DT, q, v, q_d, v_d, a_d, ff, p, s->span, s->est, s->outside_count, s->sig, est_new,
              count_new) == 0.0) {{
         return 1;
     }}

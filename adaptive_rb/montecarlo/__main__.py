@@ -2,7 +2,7 @@
 import argparse
 import sys
 
-from ..cli import UsageError, allowing
+from .._commands import UsageError, allowing
 from .cli import _arguments, main
 
 parser = argparse.ArgumentParser(prog="adaptive-rb montecarlo")

@@ -42,7 +42,7 @@ def _arguments(p) -> None:
                    help="Dask scheduler address, or 'local' for a LocalCluster")
     p.add_argument("--workers", type=int, default=None, help="LocalCluster workers (implies Dask)")
     p.add_argument("--chunks", type=int, default=None, help="chunks the runs are split into")
-    from ..cli import add_allow_import
+    from .._commands import add_allow_import
 
     add_allow_import(p)
     p.set_defaults(func=main)
@@ -57,7 +57,7 @@ def main(args) -> int:
     obeyed: :func:`adaptive_rb._interrupt.defer_further`).
     """
     from .._text import printable
-    from ..cli import _Outputs
+    from .._commands import _Outputs
 
     try:
         if args.plot:
