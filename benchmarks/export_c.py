@@ -65,7 +65,8 @@ def benchmark_export_c(repeats: int = 200) -> dict:
     from adaptive_rb.presets import load_preset
     from adaptive_rb.reference import Reference
 
-    preset = load_preset("panda")
+    # the exported law: the model's feed-forward G(q_d) needs Pinocchio at run time and is not exported
+    preset = load_preset("panda").with_overrides({"controllers.robust_adaptive.feedforward": "none"})
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         res = preset.simulate("robust_adaptive", duration=0.5, progress=False)
@@ -99,13 +100,14 @@ def benchmark_export_c(repeats: int = 200) -> dict:
     P, flags, span = ctrl._P, ctrl._flags, ctrl._span
     est = ctrl._est.copy()
     count = np.zeros(7, dtype=np.int64)
+    ff = np.zeros(7)  # the model's feed-forward row of the kernel: none, as exported
     out, est_new, count_new = np.empty((_fused.N_SIG, 7)), np.empty_like(est), np.empty_like(count)
 
     def kernel_only():
         t0 = time.perf_counter()
         for k in range(steps):
             r = refs[k]
-            _fused.run_row(res.t[k], ctrl.dt, qs[k], vs[k], r.q, r.v, r.a, P, flags, span, est, count, out, est_new,
+            _fused.run_row(res.t[k], ctrl.dt, qs[k], vs[k], r.q, r.v, r.a, ff, P, flags, span, est, count, out, est_new,
                            count_new)
         return (time.perf_counter() - t0) / steps
 
