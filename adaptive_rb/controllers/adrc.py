@@ -130,18 +130,8 @@ class ADRCController:
 
     def __init__(self, n_joints: int, dt: float, nominal_inertia: ArrayLike,
                  control_bandwidth: ArrayLike | None = None, observer_bandwidth: ArrayLike | None = None):
-        owner = self._owner
-        n = self.n_joints = check_n_joints(owner, n_joints)
-        T = self.dt = positive_scalar(f"{owner}.dt", dt)
-        self.nominal_inertia = per_joint(f"{owner}.nominal_inertia", nominal_inertia, n, rule="> 0")
-        wc = DOB_CONTROL_RATIO / T if control_bandwidth is None else control_bandwidth
-        self.control_bandwidth = check_bandwidth(
-            f"{owner}.control_bandwidth", wc, n, T, limit=MAX_CONTROL_BANDWIDTH_T, allow_zero=False,
-            why="the sampled PD z̈ = −ω_c² z − 2ω_c ż is unstable at ω_c T = 1")
-        wo = ADRC_OBSERVER_RATIO / T if observer_bandwidth is None else observer_bandwidth
-        self.observer_bandwidth = check_bandwidth(
-            f"{owner}.observer_bandwidth", wo, n, T, limit=MAX_OBSERVER_BANDWIDTH_T, allow_zero=False,
-            why="the observer must stay well below the Nyquist rate π/T")
+        n, T = observer_settings(self, self._owner, n_joints, dt, nominal_inertia, control_bandwidth,
+                                 observer_bandwidth)
         self._b0 = 1.0 / self.nominal_inertia
         self._L = eso_gains(self.observer_bandwidth, T)
         self._kp = self.control_bandwidth ** 2
@@ -174,3 +164,21 @@ class ADRCController:
     @property
     def diagnostics(self) -> dict[str, np.ndarray]:
         return self._diag
+
+
+def observer_settings(obj, owner: str, n_joints, dt, nominal_inertia, control_bandwidth, observer_bandwidth):
+    """Validate and set ``obj``'s ``n_joints``, ``dt``, ``nominal_inertia`` (J_n, (n,)), ``control_bandwidth``
+    (ω_c, rad/s, (n,); default DOB_CONTROL_RATIO/T) and ``observer_bandwidth`` (ω_o, rad/s, (n,); default
+    ADRC_OBSERVER_RATIO/T): the settings of ADRC and of every controller built on its observer. Returns (n, T)."""
+    n = obj.n_joints = check_n_joints(owner, n_joints)
+    T = obj.dt = positive_scalar(f"{owner}.dt", dt)
+    obj.nominal_inertia = per_joint(f"{owner}.nominal_inertia", nominal_inertia, n, rule="> 0")
+    wc = DOB_CONTROL_RATIO / T if control_bandwidth is None else control_bandwidth
+    obj.control_bandwidth = check_bandwidth(
+        f"{owner}.control_bandwidth", wc, n, T, limit=MAX_CONTROL_BANDWIDTH_T, allow_zero=False,
+        why="the sampled PD z̈ = −ω_c² z − 2ω_c ż is unstable at ω_c T = 1")
+    wo = ADRC_OBSERVER_RATIO / T if observer_bandwidth is None else observer_bandwidth
+    obj.observer_bandwidth = check_bandwidth(
+        f"{owner}.observer_bandwidth", wo, n, T, limit=MAX_OBSERVER_BANDWIDTH_T, allow_zero=False,
+        why="the observer must stay well below the Nyquist rate π/T")
+    return n, T

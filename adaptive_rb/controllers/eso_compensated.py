@@ -12,16 +12,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._validate import per_joint, positive_scalar
+from .._validate import per_joint
 from ..reference import Reference
 from ..scaling import DEADZONE_CAP
-from ..terms._common import box_step, check_n_joints, leaky_rate, upper_limit
+from ..terms._common import box_step, leaky_rate, upper_limit
 from ..terms.deadzone import deadzone_command, deadzone_side
 from ..terms.friction import friction_regressor, friction_torque
 from ._inputs import check_batch, read_inputs
-from .adrc import (ADRC_OBSERVER_RATIO, MAX_OBSERVER_BANDWIDTH_T, adrc_command, eso_correct, eso_gains,
-                   eso_predict)
-from .dob import DOB_CONTROL_RATIO, MAX_CONTROL_BANDWIDTH_T, check_bandwidth
+from .adrc import adrc_command, eso_correct, eso_gains, eso_predict, observer_settings
 
 __all__ = ["ESOCompensatedController", "ESO_TERMS", "ESO_COMPENSATED_DEFAULTS", "ESO_COMPENSATED_INFO",
            "eso_compensated_gains", "STRIBECK_SLOPE", "ADAPTATION_RATIO", "LEAKAGE_RATIO", "DAMPING_RATIO"]
@@ -155,17 +153,7 @@ class ESOCompensatedController:
                  deadzone_initial_right: ArrayLike = 0.0, deadzone_initial_left: ArrayLike = 0.0,
                  deadzone_limit: ArrayLike = np.inf):
         owner = self._owner
-        n = self.n_joints = check_n_joints(owner, n_joints)
-        T = self.dt = positive_scalar(f"{owner}.dt", dt)
-        self.nominal_inertia = per_joint(f"{owner}.nominal_inertia", nominal_inertia, n, rule="> 0")
-        wc = DOB_CONTROL_RATIO / T if control_bandwidth is None else control_bandwidth
-        self.control_bandwidth = check_bandwidth(
-            f"{owner}.control_bandwidth", wc, n, T, limit=MAX_CONTROL_BANDWIDTH_T, allow_zero=False,
-            why="the sampled PD z̈ = −ω_c² z − 2ω_c ż is unstable at ω_c T = 1")
-        wo = ADRC_OBSERVER_RATIO / T if observer_bandwidth is None else observer_bandwidth
-        self.observer_bandwidth = check_bandwidth(
-            f"{owner}.observer_bandwidth", wo, n, T, limit=MAX_OBSERVER_BANDWIDTH_T, allow_zero=False,
-            why="the observer must stay well below the Nyquist rate π/T")
+        n, T = observer_settings(self, owner, n_joints, dt, nominal_inertia, control_bandwidth, observer_bandwidth)
         self.terms = check_terms(f"{owner}.terms", terms)
         self.stribeck_velocity = per_joint(f"{owner}.stribeck_velocity", stribeck_velocity, n, rule="> 0")
         self.friction_initial = _column(friction_initial, n, 3, f"{owner}.friction_initial", ">= 0")
