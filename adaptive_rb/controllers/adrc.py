@@ -130,12 +130,7 @@ class ADRCController:
 
     def __init__(self, n_joints: int, dt: float, nominal_inertia: ArrayLike,
                  control_bandwidth: ArrayLike | None = None, observer_bandwidth: ArrayLike | None = None):
-        n, T = observer_settings(self, self._owner, n_joints, dt, nominal_inertia, control_bandwidth,
-                                 observer_bandwidth)
-        self._b0 = 1.0 / self.nominal_inertia
-        self._L = eso_gains(self.observer_bandwidth, T)
-        self._kp = self.control_bandwidth ** 2
-        self._kd = 2.0 * self.control_bandwidth
+        observer_settings(self, self._owner, n_joints, dt, nominal_inertia, control_bandwidth, observer_bandwidth)
         self.reset()
 
     @property
@@ -169,7 +164,8 @@ class ADRCController:
 def observer_settings(obj, owner: str, n_joints, dt, nominal_inertia, control_bandwidth, observer_bandwidth):
     """Validate and set ``obj``'s ``n_joints``, ``dt``, ``nominal_inertia`` (J_n, (n,)), ``control_bandwidth``
     (ω_c, rad/s, (n,); default DOB_CONTROL_RATIO/T) and ``observer_bandwidth`` (ω_o, rad/s, (n,); default
-    ADRC_OBSERVER_RATIO/T): the settings of ADRC and of every controller built on its observer. Returns (n, T)."""
+    ADRC_OBSERVER_RATIO/T): the settings of ADRC and of every controller built on its observer; then the
+    derived 1/J_n, the observer gains L (:func:`eso_gains`) and the PD gains ω_c², 2 ω_c. Returns (n, T)."""
     n = obj.n_joints = check_n_joints(owner, n_joints)
     T = obj.dt = positive_scalar(f"{owner}.dt", dt)
     obj.nominal_inertia = per_joint(f"{owner}.nominal_inertia", nominal_inertia, n, rule="> 0")
@@ -181,4 +177,8 @@ def observer_settings(obj, owner: str, n_joints, dt, nominal_inertia, control_ba
     obj.observer_bandwidth = check_bandwidth(
         f"{owner}.observer_bandwidth", wo, n, T, limit=MAX_OBSERVER_BANDWIDTH_T, allow_zero=False,
         why="the observer must stay well below the Nyquist rate π/T")
+    obj._b0 = 1.0 / obj.nominal_inertia
+    obj._L = eso_gains(obj.observer_bandwidth, T)
+    obj._kp = obj.control_bandwidth ** 2
+    obj._kd = 2.0 * obj.control_bandwidth
     return n, T

@@ -19,7 +19,7 @@ from ..terms._common import box_step, leaky_rate, upper_limit
 from ..terms.deadzone import deadzone_command, deadzone_side
 from ..terms.friction import friction_regressor, friction_torque
 from ._inputs import check_batch, read_inputs
-from .adrc import adrc_command, eso_correct, eso_gains, eso_predict, observer_settings
+from .adrc import adrc_command, eso_correct, eso_predict, observer_settings
 
 __all__ = ["ESOCompensatedController", "ESO_TERMS", "ESO_COMPENSATED_DEFAULTS", "ESO_COMPENSATED_INFO",
            "eso_compensated_gains", "STRIBECK_SLOPE", "ADAPTATION_RATIO", "LEAKAGE_RATIO", "DAMPING_RATIO"]
@@ -172,10 +172,6 @@ class ESOCompensatedController:
                 i = int(np.argmax(init - self.deadzone_limit[:, col]))
                 raise ValueError(f"{owner}.deadzone_initial_{side} must be within deadzone_limit; got "
                                  f"|{init[i]:.6g}| > {self.deadzone_limit[i, col]:.6g} at joint {i}")
-        self._b0 = 1.0 / self.nominal_inertia
-        self._L = eso_gains(self.observer_bandwidth, T)
-        self._kp = self.control_bandwidth ** 2
-        self._kd = 2.0 * self.control_bandwidth
         self._loop_damping = self._kd * self.nominal_inertia  # 2 ω_c J_n, N·s/m
         self._inv_vs = 1.0 / self.stribeck_velocity
         self._f_leak = self.friction_rate * self.friction_leakage
