@@ -29,7 +29,7 @@ def with_gains_file(preset: "Preset", path: str | Path) -> "Preset":
         Not TOML, a top-level key other than ``controllers``, a table that is not a table, or a gain the
         controller refuses (naming the file and the key).
     """
-    import tomllib
+    from ._toml import tomllib
 
     path = Path(path)
     if not path.is_file():
