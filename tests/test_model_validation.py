@@ -10,7 +10,7 @@ import pinocchio as pin
 import pytest
 
 import adaptive_rb as ar
-from adaptive_rb import model as model_module
+from adaptive_rb import _robot as robot_module
 from adaptive_rb.checks import check_physical
 from adaptive_rb.cli import main
 from adaptive_rb.model import ModelError, ModelWarning, chain_urdf, data_bytes, data_dir
@@ -223,7 +223,7 @@ def test_lazy_mass_matrix_derivative_is_exact():
 
 
 def test_model_too_large_for_memory_is_refused(monkeypatch):
-    monkeypatch.setattr(model_module, "_memory_bytes", lambda: 50_000_000)
+    monkeypatch.setattr(robot_module, "_memory_bytes", lambda: 50_000_000)   # what Robot reads
     with pytest.raises(ValueError, match=r"nv = 100 joints: one pinocchio.Data takes about 0.0348 GB .* more "
                                          r"than the 0.05 GB of memory here; at most nv ≈ 8\d fits"):
         ar.load_robot(chain_urdf(100))
