@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 import umsgpack
 
-from adaptive_rb import visualize
+from adaptive_rb import _meshcat_scene, visualize
 from adaptive_rb.experiments import prepare, run_controller
 from adaptive_rb.model import load_robot
 
@@ -315,7 +315,7 @@ def test_missing_meshes_warn_by_name_and_the_links_become_capsules(tmp_path):
     (tmp_path / "meshy.urdf").write_text(MESHY)
     robot = load_robot(str(tmp_path / "meshy.urdf"))
     with pytest.warns(UserWarning, match=r"2 mesh file\(s\) not found.*meshes/l1.dae, package://nowhere/l2.stl"):
-        geom = visualize._visual_model(robot)
+        geom = _meshcat_scene._visual_model(robot)
     names = [g.name for g in geom.geometryObjects]
     assert any(g.meshPath.endswith("base.stl") for g in geom.geometryObjects)  # the mesh that exists is kept
     capsules = {g.name: g for g in geom.geometryObjects if isinstance(g.geometry, coal.Capsule)}
