@@ -10,10 +10,7 @@ import math
 
 import numpy as np
 
-try:  # numba is a dependency; without it these are plain Python functions
-    import numba
-except ImportError:  # pragma: no cover
-    numba = None
+from ._jit import numba  # None without numba: these are then plain Python functions
 
 __all__ = ["DENSE_MAX_JOINTS", "constrained_solve"]
 

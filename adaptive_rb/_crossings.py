@@ -7,10 +7,7 @@ on their rows. Re-exported by :mod:`adaptive_rb._kernels`.
 """
 from __future__ import annotations
 
-try:  # numba is a dependency; without it these are plain Python functions
-    import numba
-except ImportError:  # pragma: no cover
-    numba = None
+from ._jit import numba  # None without numba: these are then plain Python functions
 
 AVAILABLE = numba is not None
 
