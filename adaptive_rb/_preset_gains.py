@@ -1,4 +1,4 @@
-"""The gains of a preset's ``[controllers.NAME]`` tables: the term tables derived from the gain names
+"""The gains of a preset's ``[controllers.NAME]`` tables: the term tables the term classes declare
 (:func:`term_tables`, :func:`term_keys`), their flattening at load and nesting for writing
 (:func:`nest_gains`), and ``extends`` (a table built on another, key by key).
 
@@ -7,48 +7,31 @@ entry point.
 """
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 from ._validate import unknown_name
+from .terms import TABLES
 
 __all__ = ["term_tables", "term_keys", "nest_gains", "GAINS_FROM"]
 
 
 # ------------------------------------------------------------------ term tables
-@functools.lru_cache(maxsize=1)
 def term_tables() -> tuple[str, ...]:
-    """The term tables a ``[controllers.NAME]`` table may hold, derived from the gain names.
+    """The term tables a ``[controllers.NAME]`` table may hold: the ``TABLE`` each term class declares.
 
-    A term is the longest ``_``-separated prefix shared by two or more SI gain keys of the
-    built-in controllers that start with the same word: ``bound``, ``deadzone``, ``finite_time``,
-    ``friction``, ``funnel`` (``funnel_final`` is ``final`` of ``[controllers.NAME.funnel]``).
-    Keys that start with no term's prefix (``slope``, ``sign``, ``stribeck_velocity``, the
-    dimensionless knobs such as ``funnel_gain_ratio``) stay in ``[controllers.NAME]``.
+    :data:`adaptive_rb.terms.TABLES`: ``bound``, ``deadzone``, ``finite_time``, ``friction``, ``funnel``.
+    A controller's SI gain key that starts with a table's name and ``_`` may be written in that table with
+    the prefix dropped (``funnel_final`` is ``final`` of ``[controllers.NAME.funnel]``; :func:`term_keys`),
+    so a term with a single gain has its table too. Keys that start with no table's name (``slope``,
+    ``sign``, ``stribeck_velocity``) and the dimensionless knobs (``funnel_gain_ratio``, not an SI gain)
+    stay in ``[controllers.NAME]``.
 
     Returns
     -------
     tuple of str
-        Sorted term names.
+        Sorted table names.
     """
-    from .controllers import CONTROLLER_NAMES, controller_defaults
-
-    groups: dict[str, set[tuple[str, ...]]] = {}
-    for name in CONTROLLER_NAMES:
-        for key in controller_defaults(name):
-            words = tuple(key.split("_"))
-            groups.setdefault(words[0], set()).add(words)
-    terms = set()
-    for members in groups.values():
-        if len(members) < 2:
-            continue
-        size = 1  # the longest common prefix that leaves every member a non-empty rest
-        while (all(len(m) > size + 1 for m in members)
-               and len({m[size] for m in members}) == 1):
-            size += 1
-        if all(len(m) > size for m in members):
-            terms.add("_".join(next(iter(members))[:size]))
-    return tuple(sorted(terms))
+    return TABLES
 
 
 def term_keys(controller: str) -> dict[str, dict[str, str]]:

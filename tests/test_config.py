@@ -6,6 +6,7 @@ reaches the law it names (the funnel's ε_∞, the bound estimator's σ), that e
 load with the file and the dotted key, and that the gains that ran (model-scaled or not) travel with
 the log, its .npz and the CLI's JSON.
 """
+import dataclasses
 import json
 import tomllib
 import warnings
@@ -13,6 +14,7 @@ import warnings
 import numpy as np
 import pytest
 
+from adaptive_rb import terms
 from adaptive_rb.cli import main
 from adaptive_rb.controllers import controller_defaults, make_controller
 from adaptive_rb.defaults import preset_toml
@@ -53,8 +55,8 @@ def _quiet():
 
 
 # ------------------------------------------------------------------ the mapping
-def test_term_tables_come_from_the_gain_names():
-    assert term_tables() == ("bound", "deadzone", "finite_time", "friction", "funnel")
+def test_term_tables_are_declared_on_the_term_classes():
+    assert term_tables() == terms.TABLES == ("bound", "deadzone", "finite_time", "friction", "funnel")
     keys = term_keys("robust_adaptive")
     assert keys["funnel"]["final"] == "funnel_final" and keys["finite_time"]["exponent"] == "finite_time_exponent"
     assert keys["deadzone"]["initial_right"] == "deadzone_initial_right"
@@ -63,6 +65,37 @@ def test_term_tables_come_from_the_gain_names():
     for name in ("robust_adaptive", "passivity_robust_adaptive", "model_based"):  # every prefixed SI key maps
         prefixed = {k for k in controller_defaults(name) if any(k.startswith(t + "_") for t in term_tables())}
         assert prefixed == {flat for keys in term_keys(name).values() for flat in keys.values()}
+
+
+TABLED = (terms.BoundAdaptation, terms.FiniteTimeTerm, terms.FrictionCompensator, terms.DeadzoneInverse,
+          terms.FunnelBoundary, terms.FunnelCompensator)
+
+
+@pytest.mark.parametrize("cls", TABLED, ids=lambda c: c.__name__)
+def test_a_term_table_names_fields_whose_defaults_the_registry_repeats(cls):
+    """Each (field, key) of TABLE_KEYS is a field of the term, and the gain TABLE_KEY is a gain of
+    robust_adaptive whose default is the field's: the table's facts agree with the class."""
+    fields = {f.name: f.default for f in dataclasses.fields(cls)}
+    gains = controller_defaults("robust_adaptive")
+    assert cls.TABLE in term_tables() and cls.TABLE_KEYS
+    for field, key in cls.TABLE_KEYS:
+        flat = f"{cls.TABLE}_{key}"
+        assert field in fields and flat in gains, (field, flat)
+        assert term_keys("robust_adaptive")[cls.TABLE][key] == flat
+        default, given = fields[field], gains[flat]
+        assert (default is None and given is None) or np.all(np.asarray(default) == np.asarray(given)), flat
+
+
+def test_from_gains_builds_by_keyword_and_refuses_a_missing_or_doubled_gain():
+    g = {"funnel_final": 0.002, "funnel_decay_rate": 3.0, "funnel_initial": 0.5}
+    boundary = terms.from_gains(terms.FunnelBoundary, 2, g)
+    np.testing.assert_array_equal(boundary.final, [0.002, 0.002])
+    np.testing.assert_array_equal(boundary.decay_rate, [3.0, 3.0])
+    np.testing.assert_array_equal(boundary.initial, [0.5, 0.5])
+    with pytest.raises(KeyError, match=r"FunnelBoundary.decay_rate: the gain table has no 'funnel_decay_rate'"):
+        terms.from_gains(terms.FunnelBoundary, 2, {"funnel_final": 0.002, "funnel_initial": None})
+    with pytest.raises(TypeError, match=r"FunnelBoundary: \['final'\] given both by the gain table and as keywords"):
+        terms.from_gains(terms.FunnelBoundary, 2, g, final=0.1)
 
 
 def test_nested_and_flat_tables_build_the_same_controller(tmp_path):

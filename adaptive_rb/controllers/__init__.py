@@ -13,7 +13,7 @@ import numpy as np
 from .._validate import has_bool, like_default, unknown_name
 from ..scaling import KNOBS, SCALED_KEYS, check_rates, model_scale, scaled_gains
 from ..terms import (BoundAdaptation, DeadzoneInverse, FiniteTimeTerm, FrictionCompensator, FunnelBoundary,
-                     FunnelCompensator, GravityFeedforward)
+                     FunnelCompensator, GravityFeedforward, from_gains)
 from ..terms.gravity import gravity_free
 from .adaptive import (AdaptiveController, AdaptiveState, RobustAdaptiveController, SlidingLawController,
                        SlidingModeController)
@@ -41,22 +41,14 @@ from .registry import (_DEFAULTS, _SCALING_CHOICES, CONTROLLER_NAMES, Parameter,
 
 def _adaptive_terms(n: int, g: dict[str, Any], compensation) -> dict[str, Any]:
     sign, delta = g["sign"], g["boundary_layer"]
-    terms: dict[str, Any] = {
-        "bounds": BoundAdaptation(n, g["bound_adaptation_rate"], g["bound_leakage"], g["bound_initial"],
-                                  regressor=g["regressor"], sign=sign, boundary_layer=delta,
-                                  upper_bound=g["bound_limit"], torque_limit=g["bound_torque_limit"]),
-        "finite_time": FiniteTimeTerm(n, g["finite_time_gain"], g["finite_time_exponent"], sign=sign,
-                                      boundary_layer=delta),
+    terms: dict[str, Any] = {  # each term by keyword from its table's gains (TABLE_KEYS) and the shared keys
+        "bounds": from_gains(BoundAdaptation, n, g, regressor=g["regressor"], sign=sign, boundary_layer=delta),
+        "finite_time": from_gains(FiniteTimeTerm, n, g, sign=sign, boundary_layer=delta),
     }
     if "friction" in compensation:
-        terms["friction"] = FrictionCompensator(n, g["friction_adaptation_rate"], g["friction_leakage"],
-                                                g["stribeck_velocity"], g["friction_initial"],
-                                                velocity=g["friction_velocity"],
-                                                velocity_scale=g["friction_velocity_scale"])
+        terms["friction"] = from_gains(FrictionCompensator, n, g, stribeck_velocity=g["stribeck_velocity"])
     if "deadzone" in compensation:
-        terms["deadzone"] = DeadzoneInverse(n, g["deadzone_adaptation_rate"], g["deadzone_leakage"],
-                                            g["deadzone_initial_right"], g["deadzone_initial_left"],
-                                            width_limit=g["deadzone_limit"])
+        terms["deadzone"] = from_gains(DeadzoneInverse, n, g)
     return terms
 
 
@@ -273,8 +265,5 @@ def _build(name: str, n: int, dt: float, robot, plant_truth, g: dict[str, Any]):
     terms["gravity"] = gravity
     if name == "adaptive":
         return AdaptiveController(n, dt, g["slope"], g["feedback_gain"], **terms)
-    boundary = FunnelBoundary(n, g["funnel_final"], g["funnel_decay_rate"], g["funnel_initial"])
-    funnel = FunnelCompensator(n, boundary, g["funnel_adaptation_rate"], g["funnel_leakage"],
-                               g["funnel_initial_gain"], gap_floor=g["funnel_gap_floor"],
-                               gain_limit=g["funnel_gain_limit"])
+    funnel = from_gains(FunnelCompensator, n, g, boundary=from_gains(FunnelBoundary, n, g))
     return RobustAdaptiveController(n, dt, g["slope"], g["feedback_gain"], funnel=funnel, **terms)

@@ -1,5 +1,7 @@
-"""Helpers shared by the terms: the sign function option and parameter checks."""
+"""Helpers shared by the terms: the sign function option, parameter checks, and a term built from its gains."""
 from __future__ import annotations
+
+from typing import Any, Mapping
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -85,3 +87,30 @@ def upper_limit(owner: str, value: ArrayLike, n: int, columns: int | None = None
 def box_step(x, x_dot, dt, lower, upper):
     """One explicit-Euler step of an estimate, projected onto ``lower ≤ x ≤ upper`` (a box clip)."""
     return np.minimum(np.maximum(x + dt * x_dot, lower), upper)
+
+
+def from_gains(cls: type, n_joints: int, gains: Mapping[str, Any], **shared: Any):
+    """Term ``cls`` built by keyword from a controller's flat gain table.
+
+    Each field that ``cls.TABLE_KEYS`` names takes the gain ``TABLE_KEY`` of ``gains``
+    (:class:`~adaptive_rb.terms.FunnelBoundary` ``final`` is ``funnel_final``, written ``final`` in
+    ``[controllers.NAME.funnel]``); ``shared`` gives the other fields (gains without the term's prefix, such
+    as ``sign``, and objects such as the funnel compensator's ``boundary``).
+
+    Raises
+    ------
+    KeyError
+        ``gains`` lacks a gain of the term (named with its field).
+    TypeError
+        A field given both by the table and in ``shared``.
+    """
+    kw = {}
+    for field, key in cls.TABLE_KEYS:
+        flat = f"{cls.TABLE}_{key}"
+        if flat not in gains:
+            raise KeyError(f"{cls.__name__}.{field}: the gain table has no {flat!r}")
+        kw[field] = gains[flat]
+    twice = sorted(set(kw) & set(shared))
+    if twice:
+        raise TypeError(f"{cls.__name__}: {twice} given both by the gain table and as keywords")
+    return cls(n_joints, **kw, **shared)

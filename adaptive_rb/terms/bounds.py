@@ -82,6 +82,12 @@ class BoundAdaptation:
     upper_bound: ArrayLike = np.inf
     torque_limit: ArrayLike = np.inf
 
+    #: The table of a preset's ``[controllers.NAME]`` holding this term's gains, and each field's key in
+    #: it (field, key): the flat gain key is ``bound_KEY``; :func:`adaptive_rb.terms.from_gains`
+    #: builds the term from them by keyword.
+    TABLE = "bound"
+    TABLE_KEYS = (("adaptation_rate", "adaptation_rate"), ("leakage", "leakage"), ("initial_estimate", "initial"),
+                  ("upper_bound", "limit"), ("torque_limit", "torque_limit"))
     KERNEL_BLOCK = (("rate", 4), ("rate_leak", 4), ("inv_delta", 1), ("upper", 4), ("limit", 1))
 
     def kernel_block(self) -> np.ndarray:

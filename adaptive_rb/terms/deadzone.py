@@ -111,6 +111,12 @@ class DeadzoneInverse:
     initial_left: ArrayLike = 0.0
     width_limit: ArrayLike = np.inf
 
+    #: The table of a preset's ``[controllers.NAME]`` holding this term's gains, and each field's key in
+    #: it (field, key): the flat gain key is ``deadzone_KEY``; :func:`adaptive_rb.terms.from_gains`
+    #: builds the term from them by keyword.
+    TABLE = "deadzone"
+    TABLE_KEYS = (("adaptation_rate", "adaptation_rate"), ("leakage", "leakage"), ("initial_right", "initial_right"),
+                  ("initial_left", "initial_left"), ("width_limit", "limit"))
     KERNEL_BLOCK = (("rate", 2), ("rate_leak", 2), ("limit", 2))
 
     def kernel_block(self) -> np.ndarray:

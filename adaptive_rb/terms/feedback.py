@@ -87,6 +87,11 @@ class FiniteTimeTerm:
     sign: str = "tanh"
     boundary_layer: ArrayLike = 0.01
 
+    #: The table of a preset's ``[controllers.NAME]`` holding this term's gains, and each field's key in
+    #: it (field, key): the flat gain key is ``finite_time_KEY``; :func:`adaptive_rb.terms.from_gains`
+    #: builds the term from them by keyword.
+    TABLE = "finite_time"
+    TABLE_KEYS = (("gain", "gain"), ("exponent", "exponent"))
     KERNEL_BLOCK = (("gain", 1), ("exponent", 1), ("inv_delta", 1))
 
     def kernel_block(self) -> np.ndarray:

@@ -89,6 +89,12 @@ class FrictionCompensator:
     velocity: str = "measured"
     velocity_scale: ArrayLike = np.inf
 
+    #: The table of a preset's ``[controllers.NAME]`` holding this term's gains, and each field's key in
+    #: it (field, key): the flat gain key is ``friction_KEY``; :func:`adaptive_rb.terms.from_gains`
+    #: builds the term from them by keyword.
+    TABLE = "friction"
+    TABLE_KEYS = (("adaptation_rate", "adaptation_rate"), ("leakage", "leakage"), ("initial_estimate", "initial"),
+                  ("velocity", "velocity"), ("velocity_scale", "velocity_scale"))
     KERNEL_BLOCK = (("rate", 3), ("rate_leak", 3), ("inv_vs", 1), ("inv_vbar2", 1))
 
     def kernel_block(self) -> np.ndarray:

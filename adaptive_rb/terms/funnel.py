@@ -77,6 +77,12 @@ class FunnelBoundary:
     decay_rate: ArrayLike = 1.0
     initial: ArrayLike | None = None
 
+    #: The table of a preset's ``[controllers.NAME]`` holding this term's gains, and each field's key in
+    #: it (field, key): the flat gain key is ``funnel_KEY``; :func:`adaptive_rb.terms.from_gains`
+    #: builds the term from them by keyword.
+    TABLE = "funnel"
+    TABLE_KEYS = (("final", "final"), ("decay_rate", "decay_rate"), ("initial", "initial"))
+
     def __post_init__(self):
         n = check_n_joints("FunnelBoundary", self.n_joints)
         set_field(self, "n_joints", n)
@@ -171,6 +177,12 @@ class FunnelCompensator:
     gap_floor: float | None = None
     gain_limit: ArrayLike = np.inf
 
+    #: The table of a preset's ``[controllers.NAME]`` holding this term's gains, and each field's key in
+    #: it (field, key): the flat gain key is ``funnel_KEY``; :func:`adaptive_rb.terms.from_gains`
+    #: builds the term from them by keyword.
+    TABLE = "funnel"
+    TABLE_KEYS = (("adaptation_rate", "adaptation_rate"), ("leakage", "leakage"), ("initial_gain", "initial_gain"),
+                  ("gap_floor", "gap_floor"), ("gain_limit", "gain_limit"))
     KERNEL_BLOCK = (("final", 1), ("decay", 1), ("rate", 1), ("rate_leak", 1), ("floor", 1), ("below", 1),
                     ("limit", 1))
 
