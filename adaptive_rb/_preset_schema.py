@@ -9,16 +9,12 @@ from __future__ import annotations
 
 import math
 import re
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from ._toml import tomllib
 
 from ._limits import MAX_SUBSTEPS, check_count, check_memory, check_run
 from ._preset_gains import _written

@@ -32,17 +32,13 @@ from __future__ import annotations
 import copy
 import json
 import os
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from ._toml import tomllib
 
 # the schema and its checks, and the gain tables, live in their own modules; their public names are re-exported here
 from ._preset_gains import GAINS_FROM, _extended, _flattened, _written, nest_gains, term_keys, term_tables
@@ -189,8 +185,8 @@ class Preset:
             raise ValueError("plant.stops needs plant.friction.model = 'none' (hard stops with stick-slip friction "
                              "are not modelled)")
         if stopped and not np.any(np.isfinite(robot.limits.lower) | np.isfinite(robot.limits.upper)):
-            raise ValueError(f"plant.stops: the robot has no finite position limit in its URDF, so hard stops would "
-                             f"never act; remove [plant.stops] or give the joints limits")
+            raise ValueError("plant.stops: the robot has no finite position limit in its URDF, so hard stops would "
+                             "never act; remove [plant.stops] or give the joints limits")
         plant = Plant(robot, friction=friction,
                       deadzone=Deadzone(n_joints=n, **{"right": 0.0, "left": 0.0, **dz}) if dz else None,
                       saturation=Saturation(n_joints=n, **sat) if sat else None,
