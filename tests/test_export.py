@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from adaptive_rb.controllers import CONTROLLER_NAMES, check_controller, controller_parameters
+from adaptive_rb.controllers.adaptive import SlidingLawController
 from adaptive_rb.export import EXPORTABLE, NOT_EXPORTABLE, CController, check_exportable, export_c
 from adaptive_rb.export._translate import Untranslatable
 from adaptive_rb.presets import load_preset
@@ -62,7 +63,7 @@ def _close(name, a, b, rtol=RTOL):
 def _replay(preset, controller, fused=True, ctrl=None):
     res = _log(preset, controller)
     py = ctrl if ctrl is not None else _preset(preset).build_controller(controller)
-    pid = controller in ("pd", "pid", "dob")  # one law and one state value per joint
+    pid = not isinstance(py, SlidingLawController)  # one law per joint, its state per joint
     if not pid:
         py.fused = fused
     c = CController(py)
@@ -86,9 +87,7 @@ def _replay(preset, controller, fused=True, ctrl=None):
             assert set(py.diagnostics) == set(c.diagnostics)
             for key in py.diagnostics:
                 keep(f"diagnostics.{key}", py.diagnostics[key], c.diagnostics[key])
-            state = {"pid": "_integral", "dob": "_x"}.get(controller)
-            keep("estimates", getattr(py, state) if state else np.zeros(py.n_joints),
-                 c.estimates if state else np.zeros(py.n_joints))
+            keep("estimates", _python_state(py), c.estimates if controller != "pd" else np.zeros(py.n_joints))
             continue
         sig_py, _, count_py = py.diagnostics_packed()
         sig_c, _, count_c = c.diagnostics_packed()
@@ -96,6 +95,16 @@ def _replay(preset, controller, fused=True, ctrl=None):
         keep("estimates", py._est, c.estimates)
         keep("count", count_py, count_c)
     return res, {k: (np.array(a), np.array(b)) for k, (a, b) in rows.items()}
+
+
+def _python_state(py):
+    """The Python controller's per-joint state after an update, in the C state's layout (CController.estimates)."""
+    name = type(py).__name__
+    if name in ("ADRCController", "ESOCompensatedController"):  # [ẑ_1, ẑ_2, ẑ_3, u_told] (+ θ̂_f, d̂)
+        z = np.stack([*py._z, py._u_told], axis=-1)
+        return z if name == "ADRCController" else np.concatenate([z, py._theta, py._dz], axis=-1)
+    state = {"PIDController": "_integral", "DisturbanceObserverController": "_x"}.get(name)
+    return getattr(py, state) if state else np.zeros(py.n_joints)
 
 
 CASES = [pytest.param(p, c, marks=[pytest.mark.slow] if p == "panda" else []) for p in PLANTS for c in EXPORTABLE]
@@ -122,6 +131,31 @@ def test_replayed_log_matches_python_law(preset, controller):
         assert np.max(np.abs(rows["estimates"][0][-1] - rows["estimates"][0][0])) > 0
 
 
+@pytest.mark.parametrize("preset", ["xy_table", "two_link_arm"])
+@pytest.mark.parametrize("terms", [("friction", "deadzone", "stribeck"), ("deadzone",), ()])
+def test_eso_compensated_adaptation_replays_bit_close(preset, terms):
+    """The preset's rates are 0 (datasheet compensation); with the observer-driven updates of θ̂_f and d̂ on, and
+    with a subset of the terms (folded out of the C), the C follows the Python estimates to the same bound."""
+    ctrl = _preset(preset).build_controller("eso_compensated", terms=terms, friction_rate=[0.5, 0.5, 5.0],
+                                            deadzone_rate=[0.5, 0.5])
+    _, rows = _replay(preset, "eso_compensated", ctrl=ctrl)
+    py, c = rows["estimates"]
+    for j in range(py.shape[-1]):
+        _close(f"{terms}: estimates[..., {j}]", py[..., j], c[..., j])
+    for key in ("u", *(k for k in rows if k.startswith("diagnostics."))):
+        _close(f"{terms}: {key}", *rows[key])
+    moved = np.max(np.abs(py[-1] - py[0]), axis=0)  # per state column, over the joints
+    assert np.all(moved[:4] > 0)  # the observer and the command it was told of
+    if "friction" in terms:
+        assert np.all(moved[4:7] > 0)  # θ̂_f adapted
+    if "deadzone" in terms:
+        assert np.all(moved[7:9] > 0)  # d̂_r, d̂_l adapted
+    if not terms:  # ADRC bit for bit: the estimates stay at their initial values
+        np.testing.assert_array_equal(moved[4:], 0.0)
+    if "stribeck" in terms:
+        assert np.max(rows["diagnostics.stribeck_damping"][0]) > 0  # the damping term acted
+
+
 @pytest.mark.parametrize("controller", ["robust_adaptive", "adaptive"])
 def test_replay_matches_the_term_by_term_path(controller):
     """The numpy term path (the fused kernel's reference) agrees with the C to the same bound."""
@@ -144,9 +178,16 @@ def test_automatic_initial_funnel_is_chosen_in_c_as_in_python():
                                rtol=1e-15)
 
 
+#: Variants of a law the default tier already closes the loop on (adaptive, pid); all run in the slow tier.
+SIL_VARIANTS = {"adaptive_no_comp", "adaptive_gain_matched", "pd"}
+
+
 @pytest.mark.parametrize("preset", ["xy_table", "two_link_arm"])
-@pytest.mark.parametrize("controller", ["robust_adaptive", "adaptive", "sliding_mode"])
+@pytest.mark.parametrize("controller", [pytest.param(c, marks=[pytest.mark.slow] if c in SIL_VARIANTS else [])
+                                        for c in EXPORTABLE])
 def test_closed_loop_with_the_c_controller_matches_python(preset, controller):
+    """Software in the loop: simulate with the compiled C as the controller; the state, the command and every
+    diagnostic of the run match the Python controller's to 1e-9."""
     p = _preset(preset)
     sim = p.simulation
     runs = {}
@@ -163,7 +204,8 @@ def test_closed_loop_with_the_c_controller_matches_python(preset, controller):
     assert c.meta["status"] == "ok"
     for key in ("q", "v", "u", "tau"):
         _close(f"closed loop {key}", getattr(py, key), getattr(c, key), rtol=1e-9)
-    for key in ("bound_estimate", "friction_estimate", "funnel_gain", "deadzone_right", "s"):
+    assert set(py.diagnostics) == set(c.diagnostics)
+    for key in py.diagnostics:
         _close(f"closed loop {key}", py.diagnostics[key], c.diagnostics[key], rtol=1e-9)
 
 
@@ -200,8 +242,9 @@ def test_allow_list_covers_every_registered_controller_and_refuses_by_name():
         check_exportable("model_based")
     with pytest.raises(NotImplementedError, match="gravity_compensation needs the robot's G\\(q\\)"):
         export_c(_preset("xy_table").build_controller("pd", gravity_compensation=True))
-    with pytest.raises(NotImplementedError, match="ADRCController cannot be exported"):
-        export_c(_preset("xy_table").build_controller("adrc"))
+    assert set(NOT_EXPORTABLE) == {"model_based", "passivity_adaptive", "passivity_robust_adaptive"}
+    with pytest.raises(NotImplementedError, match="PassivityAdaptiveController cannot be exported"):
+        export_c(_preset("xy_table").build_controller("passivity_adaptive"))
 
 
 def test_generated_c_is_specialised_to_the_terms_that_are_on():

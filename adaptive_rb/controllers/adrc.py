@@ -4,13 +4,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._jit import law
 from .._validate import per_joint, positive_scalar
 from ..reference import Reference
 from ..terms._common import check_n_joints
 from ._inputs import check_batch, read_inputs
 from .dob import DOB_CONTROL_RATIO, MAX_CONTROL_BANDWIDTH_T, check_bandwidth
 
-__all__ = ["ADRCController", "ADRC_OBSERVER_RATIO", "eso_gains", "eso_correct", "eso_predict", "adrc_command"]
+__all__ = ["ADRCController", "ADRC_OBSERVER_RATIO", "eso_gains", "eso_update", "adrc_command"]
 
 #: Default observer bandwidth ω_o = ADRC_OBSERVER_RATIO / T (5 ω_c at the default ω_c = 0.05/T).
 ADRC_OBSERVER_RATIO = 0.25
@@ -38,34 +39,43 @@ def eso_gains(observer_bandwidth: ArrayLike, dt: float) -> np.ndarray:
     return np.stack([1.0 - b ** 3, 1.5 * (1.0 - b) ** 2 * (1.0 + b) / dt, (1.0 - b) ** 3 / dt ** 2], axis=-1)
 
 
-def eso_correct(z: tuple[np.ndarray, np.ndarray, np.ndarray] | None, q: np.ndarray,
-                L: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The current estimate ẑ_k = z̄_k + L (q_k − z̄_(1,k)); ẑ = [q, 0, 0] when ``z`` (the prediction) is None.
+@law
+def eso_update(q, z1, z2, z3, u, first, b0, dt, l1, l2, l3):
+    """The observer's step: ẑ_k = z̄_k + L (q_k − z̄_(1,k)) with z̄_k = Φ ẑ_(k−1) + Γ u_(k−1) (the class Notes).
 
     Parameters
     ----------
-    z : tuple of 3 ndarray, shape like ``q``, or None
-        The prediction z̄_k (:func:`eso_predict`): m or rad, m/s or rad/s, m/s² or rad/s².
-    q : ndarray, shape (n,) or (B, n)
-        The measured position q_k.
-    L : ndarray, shape (n, 3)
-        :func:`eso_gains`.
-    """
-    if z is None:  # first step: the position measured, velocity and disturbance unknown
-        return q.copy(), np.zeros(q.shape), np.zeros(q.shape)
-    z1, z2, z3 = z
-    r = q - z1
-    return z1 + L[:, 0] * r, z2 + L[:, 1] * r, z3 + L[:, 2] * r
+    q : float or ndarray, shape (n,) or (B, n)
+        The measured position q_k, m or rad.
+    z1, z2, z3 : float or ndarray, shape like ``q``
+        The previous estimate ẑ_(k−1): m or rad, m/s or rad/s, m/s² or rad/s² (ignored when ``first``).
+    u : float or ndarray, shape like ``q``
+        u_(k−1), the command the observer's model q̈ = b_0 u + f is told of, N or N·m.
+    first : bool
+        The first step after a reset: z̄_k = [q_k, 0, 0] (the position measured, velocity and disturbance
+        unknown), so ẑ_k = [q_k, 0, 0].
+    b0 : float or ndarray, shape (n,)
+        b_0 = 1/J_n.
+    dt : float
+        T, s.
+    l1, l2, l3 : float or ndarray, shape (n,)
+        The columns of :func:`eso_gains`.
 
-
-def eso_predict(z1: np.ndarray, z2: np.ndarray, z3: np.ndarray, u: np.ndarray, b0: np.ndarray,
-                dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The prediction z̄_(k+1) = Φ ẑ_k + Γ u_k of the ZOH integrator chain (the class Notes), shape like ``z1``.
-
-    ``u`` is the command the observer's model q̈ = b_0 u + f is told of (N or N·m); ``b0`` = 1/J_n.
+    Returns
+    -------
+    tuple of 3, shape like ``q``
+        ẑ_k = (ẑ_1, ẑ_2, ẑ_3).
     """
     acc = z3 + b0 * u
-    return z1 + dt * z2 + 0.5 * dt * dt * acc, z2 + dt * acc, z3
+    p1 = z1 + dt * z2 + 0.5 * dt * dt * acc
+    p2 = z2 + dt * acc
+    p3 = z3
+    if first:
+        p1 = q
+        p2 = q - q
+        p3 = q - q
+    r = q - p1
+    return p1 + l1 * r, p2 + l2 * r, p3 + l3 * r
 
 
 def adrc_command(q_d, v_d, a_d, z1, z2, z3, kp, kd, b0):
@@ -142,23 +152,37 @@ class ADRCController:
         """Back to ẑ = [q, 0, 0] at the next update; ``batch=B`` fixes the batch size."""
         b = check_batch(self._owner, batch)
         self._shape = None if b is None else b + (self.n_joints,)
-        self._z: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # z̄_k, predicted
+        self._z: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # ẑ_(k−1), the last estimate
+        self._u_told: np.ndarray | None = None  # u_(k−1), the command the observer was told of
         self._diag: dict[str, np.ndarray] = {}
 
     def update(self, t: float, q: np.ndarray, v: np.ndarray, ref: Reference) -> np.ndarray:
         """The command u, shape like ``q``, N or N·m (``v`` is checked but not used)."""
         q, v, q_d, v_d, a_d = read_inputs(self._owner, self.n_joints, self._shape, t, q, v, ref)
         self._shape = q.shape
-        z1, z2, z3 = eso_correct(self._z, q, self._L)
         b0 = self._b0
+        z1, z2, z3 = observer_step(self, q)
         u = adrc_command(q_d, v_d, a_d, z1, z2, z3, self._kp, self._kd, b0)
-        self._z = eso_predict(z1, z2, z3, u, b0, self.dt)
+        self._z, self._u_told = (z1, z2, z3), u
         self._diag = {"e": q - q_d, "z1": z1, "z2": z2, "z3": z3, "disturbance_estimate": -z3 / b0, "u": u}
         return u
 
     @property
     def diagnostics(self) -> dict[str, np.ndarray]:
         return self._diag
+
+
+def observer_step(obj, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ẑ_k of ``obj`` (ADRC or a controller on its observer) from its ``_z`` = ẑ_(k−1) and ``_u_told`` = u_(k−1)
+    (None after a reset: the first step), by :func:`eso_update`; shape like ``q``."""
+    first = obj._z is None
+    if first:
+        zero = np.zeros(q.shape)
+        z, u = (zero, zero, zero), zero
+    else:
+        z, u = obj._z, obj._u_told
+    L = obj._L
+    return eso_update.py_func(q, z[0], z[1], z[2], u, first, obj._b0, obj.dt, L[:, 0], L[:, 1], L[:, 2])
 
 
 def observer_settings(obj, owner: str, n_joints, dt, nominal_inertia, control_bandwidth, observer_bandwidth):

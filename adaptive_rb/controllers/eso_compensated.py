@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._jit import law
 from .._validate import per_joint
 from ..reference import Reference
 from ..scaling import DEADZONE_CAP
@@ -19,9 +20,9 @@ from ..terms._common import box_step, leaky_rate, upper_limit
 from ..terms.deadzone import deadzone_command, deadzone_side
 from ..terms.friction import friction_regressor, friction_torque
 from ._inputs import check_batch, read_inputs
-from .adrc import adrc_command, eso_correct, eso_predict, observer_settings
+from .adrc import adrc_command, observer_settings, observer_step
 
-__all__ = ["ESOCompensatedController", "ESO_TERMS", "ESO_COMPENSATED_DEFAULTS", "ESO_COMPENSATED_INFO",
+__all__ = ["ESOCompensatedController", "ESO_TERMS", "stribeck_damping", "ESO_COMPENSATED_DEFAULTS", "ESO_COMPENSATED_INFO",
            "eso_compensated_gains", "STRIBECK_SLOPE", "ADAPTATION_RATIO", "LEAKAGE_RATIO", "DAMPING_RATIO"]
 
 #: The terms this controller may compose with its ESO core (an allow-list; any subset, in any order).
@@ -54,6 +55,15 @@ ESO_COMPENSATED_INFO: dict[str, tuple[str, str]] = {
     "friction_damping_limit": ("N·s/m or N·m·s/rad", "k̄_s: the cap of the Stribeck damping gain k_s (None: 0.25 J_n/T)"),
     "deadzone_rate": ("1/s", "[γ_r, γ_l] of the observer-driven width update (0, the default: fixed widths)"),
 }
+
+
+@law
+def stribeck_damping(th0, th1, th2, inv_vs, loop_damping, limit):
+    """k_s = min(k̄_s, max(0, STRIBECK_SLOPE (F̂_s − F̂_c)/v_s − F̂_v − 2 ω_c J_n)): the damping the loop lacks at the
+    steepest Stribeck slope of θ̂_f = (``th0``, ``th1``, ``th2``) (the class Notes), N·s/m or N·m·s/rad;
+    ``inv_vs`` = 1/v_s, ``loop_damping`` = 2 ω_c J_n, ``limit`` = k̄_s."""
+    slope = STRIBECK_SLOPE * (th1 - th0) * inv_vs - th2
+    return np.minimum(np.maximum(slope - loop_damping, 0.0), limit)
 
 
 def _column(value, n: int, cols: int, owner: str, rule: str) -> np.ndarray:
@@ -98,7 +108,7 @@ class ESOCompensatedController:
     -----
     *Core.* The ESO and the control law of :class:`~adaptive_rb.controllers.adrc.ADRCController` (Gao 2003,
     bandwidth parameterisation; the current discrete ESO of Miklosovic, Radke & Gao 2006), called through the
-    same functions (:func:`~adaptive_rb.controllers.adrc.eso_correct`, ``adrc_command``, ``eso_predict``):
+    same functions (the observer's step :func:`~adaptive_rb.controllers.adrc.eso_update`, ``adrc_command``):
 
         u_0 = J_n (k_p (q_d − ẑ_1) + k_d (q̇_d − ẑ_2) + q̈_d − ẑ_3),   k_p = ω_c², k_d = 2 ω_c.
 
@@ -191,7 +201,8 @@ class ESOCompensatedController:
         """Back to ẑ = [q, 0, 0] at the next update and the initial estimates; ``batch=B`` fixes the batch size."""
         b = check_batch(self._owner, batch)
         self._shape = None if b is None else b + (self.n_joints,)
-        self._z: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._z: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # ẑ_(k−1)
+        self._u_told: np.ndarray | None = None  # u_0 + u_s at k − 1, what the observer was told of
         self._theta: np.ndarray | None = None
         self._dz: np.ndarray | None = None
         self._diag: dict[str, np.ndarray] = {}
@@ -206,7 +217,7 @@ class ESOCompensatedController:
             d0 = np.stack([self.deadzone_initial_right, self.deadzone_initial_left], axis=-1)
             self._dz = np.broadcast_to(d0, batch + d0.shape).copy()
         theta, dz = self._theta, self._dz
-        z1, z2, z3 = eso_correct(self._z, q, self._L)
+        z1, z2, z3 = observer_step(self, q)
         b0, Jn = self._b0, self.nominal_inertia
         u0 = adrc_command(q_d, v_d, a_d, z1, z2, z3, self._kp, self._kd, b0)
         r = -z3 / b0  # what the compensation leaves, as a force opposing the command
@@ -218,8 +229,8 @@ class ESOCompensatedController:
             f_hat = friction_torque.py_func(theta[..., 0], theta[..., 1], theta[..., 2], phi[..., 0], phi[..., 1],
                                             phi[..., 2])
         if self._stribeck:  # the damping the loop lacks at the estimated steepest Stribeck slope, on ẑ_2
-            slope = STRIBECK_SLOPE * (theta[..., 1] - theta[..., 0]) * self._inv_vs - theta[..., 2]
-            k_s = np.minimum(np.maximum(slope - self._loop_damping, 0.0), self.friction_damping_limit)
+            k_s = stribeck_damping.py_func(theta[..., 0], theta[..., 1], theta[..., 2], self._inv_vs,
+                                           self._loop_damping, self.friction_damping_limit)
             u_s = -k_s * (z2 - v_d)
         if self._deadzone:
             u_ff = Jn * (a_d - z3) + f_hat
@@ -227,7 +238,7 @@ class ESOCompensatedController:
             side = deadzone_side.py_func(u_ff)
         u = u0 + u_s + f_hat + u_dz
         T = self.dt
-        self._z = eso_predict(z1, z2, z3, u0 + u_s, b0, T)
+        self._z, self._u_told = (z1, z2, z3), u0 + u_s
         if self._friction:
             rate = leaky_rate.py_func(phi * r[..., None], theta, self.friction_rate, self._f_leak)
             self._theta = box_step.py_func(theta, rate, T, 0.0, np.inf)

@@ -25,25 +25,26 @@ from .. import __version__ as _VERSION
 from ..controllers import _fused
 from ..controllers import dob as _dobm
 from ..controllers import pd as _pdm
+from ..controllers.adrc import ADRCController
 from ..controllers.dob import DisturbanceObserverController
+from ..controllers.eso_compensated import ESOCompensatedController
 from ..controllers.adaptive import SlidingLawController
 from ..controllers.pd import PDController, PIDController
 from ..terms import funnel as _fu
 from ..terms import sliding as _sl
 from ._translate import C_HELPERS, ArraySpec, Translator
+from .eso import eso_family
 
 __all__ = ["EXPORTABLE", "NOT_EXPORTABLE", "CExport", "export_c", "check_exportable", "write_export"]
 
-#: Controller names whose built controller is exported (a SlidingLawController, or PD/PID without G(q)).
-EXPORTABLE = ("pd", "pid", "dob", "sliding_mode", "adaptive_no_comp", "adaptive", "robust_adaptive",
-              "adaptive_gain_matched")
+#: Controller names whose built controller is exported (a SlidingLawController, PD/PID without G(q), the DOB,
+#: ADRC and eso_compensated).
+EXPORTABLE = ("pd", "pid", "dob", "adrc", "eso_compensated", "sliding_mode", "adaptive_no_comp", "adaptive",
+              "robust_adaptive", "adaptive_gain_matched")
 
 #: The other registered controllers, and why the export refuses them.
 NOT_EXPORTABLE = {
     "model_based": "needs the robot's M(q), C(q, q̇), G(q) (Pinocchio) at run time",
-    "adrc": "not yet exported: its extended state observer is numpy in ADRCController, not a @law function",
-    "eso_compensated": "not yet exported: ADRC's extended state observer, which it builds on, is numpy in the "
-                       "class, not a @law function",
     "passivity_adaptive": "Slotine–Li needs Pinocchio's joint-torque regressor Y(q, q̇, q̇_r, q̈_r) at run time",
     "passivity_robust_adaptive": "Slotine–Li needs Pinocchio's joint-torque regressor Y(q, q̇, q̇_r, q̈_r) at "
                                  "run time",
@@ -78,10 +79,14 @@ class CExport:
     auto_initial : bool
         Whether ε_0 is chosen from s(0) at the first update (``funnel.initial`` left to the run).
     controller : str
-    family : {"sliding", "pid", "dob"}
-        The state and signal layout (``SlidingLawController``'s, PD/PID's or the DOB's).
+    family : {"sliding", "pid", "dob", "adrc", "eso"}
+        The state and signal layout (``SlidingLawController``'s, PD/PID's, the DOB's, ADRC's, eso_compensated's).
     parameters : tuple of float
         The tuned parameter struct's doubles in memory order (the fields flattened, C order).
+    signals : tuple of str
+        The rows of the state's ``sig`` (the Python controller's diagnostics keys) of a per-joint family.
+    state_columns : int
+        The per-joint state's width of a per-joint family (``state[N]`` if 1, else ``state[N][N_STATE]``).
     """
 
     prefix: str
@@ -94,6 +99,8 @@ class CExport:
     controller: str
     family: str = "sliding"
     parameters: tuple = ()
+    signals: tuple = ()
+    state_columns: int = 1
 
 
 def _pid_row(dt, q, v, q_d, v_d, a_d, P, integral, first, out, integral_new):
@@ -143,7 +150,7 @@ def _check_instance(ctrl) -> None:
                                       f"{ctrl.gravity.at!r} needs the robot's model (Pinocchio) at run time; "
                                       f"export it with feedforward = 'none'")
         return
-    if type(ctrl) is DisturbanceObserverController:
+    if type(ctrl) in (DisturbanceObserverController, ADRCController, ESOCompensatedController):
         return
     if type(ctrl) in (PDController, PIDController):
         if ctrl.robot is not None:
@@ -151,7 +158,8 @@ def _check_instance(ctrl) -> None:
                                       f"G(q) (Pinocchio) at run time; export it with gravity_compensation = false")
         return
     raise NotImplementedError(f"export: a {type(ctrl).__name__} cannot be exported; only the sliding-variable laws "
-                              f"(SlidingLawController) and PD/PID without gravity compensation ({', '.join(EXPORTABLE)})")
+                              f"(SlidingLawController), PD/PID without gravity compensation, the DOB, ADRC and "
+                              f"eso_compensated ({', '.join(EXPORTABLE)})")
 
 
 def _identifier(owner: str, value: str) -> str:
@@ -361,30 +369,51 @@ def _flat(values) -> tuple:
     return tuple(float(x) for v in values for x in np.asarray(v, dtype=float).ravel())
 
 
-def _export_rowwise(ctrl, prefix: str, controller: str, robot: str) -> CExport:
-    """PD/PID (:func:`_pid_row`) or the DOB (:func:`_dob_row`): one law per joint, one state value per joint."""
-    n, up = ctrl.n_joints, prefix.upper()
+def _rowwise_family(ctrl):
+    """(family, row, signals, state name, state columns, fields, values, flags, law text) of a per-joint export."""
+    n = ctrl.n_joints
+    if isinstance(ctrl, (ADRCController, ESOCompensatedController)):
+        family, row, signals, width, fields, values, flags, law_doc = eso_family(ctrl)
+        return family, row, signals, "x", width, fields, values, flags, law_doc
     if isinstance(ctrl, DisturbanceObserverController):
-        family, row, signals, state = "dob", _dob_row, DOB_SIGNALS, "x"
         fields = tuple((f, (n,)) for f in ("nominal_inertia", "kp", "kd", "observer_gain", "alpha"))
         values = (ctrl.nominal_inertia, ctrl._kp, ctrl._kd, ctrl._gain, ctrl._alpha)
         law_doc = ("u = J_n a_d - Kd de - Kp e + d_hat, d_hat = x - J_n w' v, x <- alpha x + (1 - alpha)(u + J_n w' v)"
                    " (x = J_n w' v at the first update)")
-    else:
-        pid = isinstance(ctrl, PIDController)
-        family, row, signals, state = "pid", _pid_row, PID_SIGNALS, "integral"
-        fields = (("kp", (n,)), ("kd", (n,)), ("ki", (n,)), ("integral_limit", (n,)))
-        values = (ctrl.kp, ctrl.kd, ctrl.ki if pid else np.zeros(n), ctrl.integral_limit if pid else np.full(n, np.inf))
-        law_doc = "u = -Kp e - Kd de - I, I <- clip(I + dt Ki e, +-I_max) after u (anti-windup)"
-    columns = {k: (f, None) for k, (f, _) in enumerate(fields)}
-    arrays = {name: ArraySpec("double", readonly=True) for name in ("q", "v", "q_d", "v_d", "a_d", state)}
-    arrays.update({f"{state}_new": ArraySpec("double"), "out": ArraySpec("double", f"{up}_N")})
-    tr = Translator(prefix, f"{up}_N", arrays, "P", f"{prefix}_params", columns, {})
+        return "dob", _dob_row, DOB_SIGNALS, "x", 1, fields, values, None, law_doc
+    pid = isinstance(ctrl, PIDController)
+    fields = (("kp", (n,)), ("kd", (n,)), ("ki", (n,)), ("integral_limit", (n,)))
+    values = (ctrl.kp, ctrl.kd, ctrl.ki if pid else np.zeros(n), ctrl.integral_limit if pid else np.full(n, np.inf))
+    law_doc = "u = -Kp e - Kd de - I, I <- clip(I + dt Ki e, +-I_max) after u (anti-windup)"
+    return "pid", _pid_row, PID_SIGNALS, "integral", 1, fields, values, None, law_doc
+
+
+def _export_rowwise(ctrl, prefix: str, controller: str, robot: str) -> CExport:
+    """PD/PID (:func:`_pid_row`), the DOB (:func:`_dob_row`), ADRC and eso_compensated (:mod:`.eso`): one law per
+    joint, a per-joint state of one or more values."""
+    n, up = ctrl.n_joints, prefix.upper()
+    family, row, signals, state, width, fields, values, flags, law_doc = _rowwise_family(ctrl)
+    columns, col = {}, 0
+    for f, shape in fields:
+        for k in range(1 if len(shape) == 1 else shape[1]):
+            columns[col] = (f, None if len(shape) == 1 else k)
+            col += 1
+    state_row = None if width == 1 else f"{up}_N_STATE"
+    arrays = {name: ArraySpec("double", readonly=True) for name in ("q", "v", "q_d", "v_d", "a_d")}
+    arrays.update({state: ArraySpec("double", state_row, readonly=True), f"{state}_new": ArraySpec("double", state_row),
+                   "out": ArraySpec("double", f"{up}_N")})
+    tr = Translator(prefix, f"{up}_N", arrays, "P", f"{prefix}_params", columns, {} if flags is None else
+                    {"flags": flags})
     step = tr.function(row)
     digest = hashlib.sha256(tr.source().encode()).hexdigest()[:16]
     sig_defs = "\n".join(f"#define {up}_SIG_{s.upper()} {k}" for k, s in enumerate(signals))
-    struct_fields = "\n".join(f"    double {f}[{up}_N];" for f, _ in fields)
+    widths = {f: "" if len(shape) == 1 else f"[{shape[1]}]" for f, shape in fields}
+    struct_fields = "\n".join(f"    double {f}[{up}_N]{widths[f]};" for f, _ in fields)
     init = ",\n".join(f"    .{f} = {_c_array(np.asarray(val, dtype=float))}" for (f, _), val in zip(fields, values))
+    dims = f"[{up}_N]" + ("" if width == 1 else f"[{up}_N_STATE]")
+    call = {"dt": f"{up}_DT", "q": "q", "v": "v", "q_d": "q_d", "v_d": "v_d", "a_d": "a_d", "P": "p",
+            state: f"s->{state}", "first": "s->started ? 0.0 : 1.0", "out": "s->sig", f"{state}_new": "state_new"}
+    args = ", ".join(call[a] for a in step.params)
     header = f"""\
 /* {prefix}.h: {controller} on {robot}, exported by adaptive_rb {_VERSION} (adaptive-rb export).
  *
@@ -399,6 +428,7 @@ def _export_rowwise(ctrl, prefix: str, controller: str, robot: str) -> CExport:
 
 #define {up}_N {n}
 #define {up}_N_SIG {len(signals)}
+#define {up}_N_STATE {width}
 #define {up}_DT {ctrl.dt!r}
 {sig_defs}
 
@@ -407,7 +437,7 @@ typedef struct {{
 }} {prefix}_params;
 
 typedef struct {{
-    double {state}[{up}_N];               /* the per-joint state the next update uses */
+    double {state}{dims};  /* the per-joint state the next update uses */
     double sig[{up}_N_SIG][{up}_N];      /* the last update's signals, rows {up}_SIG_* */
     int started;
 }} {prefix}_state;
@@ -433,7 +463,7 @@ int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const
                     const double v[{up}_N], const double q_d[{up}_N], const double v_d[{up}_N],
                     const double a_d[{up}_N], double u[{up}_N])
 {{
-    double state_new[{up}_N];
+    double state_new{dims};
     int i;
     (void)t;
     for (i = 0; i < {up}_N; ++i) {{
@@ -441,7 +471,7 @@ int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const
             return 1;
         }}
     }}
-    {step.cname}({up}_DT, q, v, q_d, v_d, a_d, p, s->{state}, s->started ? 0.0 : 1.0, s->sig, state_new);
+    {step.cname}({args});
     memcpy(s->{state}, state_new, sizeof s->{state});
     s->started = 1;
     for (i = 0; i < {up}_N; ++i) {{
@@ -450,7 +480,8 @@ int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const
     return 0;
 }}
 """
-    return CExport(prefix, n, ctrl.dt, header, source, fields, False, controller, family, _flat(values))
+    return CExport(prefix, n, ctrl.dt, header, source, fields, False, controller, family, _flat(values),
+                   tuple(signals), width)
 
 
 def write_export(exp: CExport, directory: str | Path) -> tuple[Path, Path]:

@@ -15,9 +15,7 @@ from ..controllers._inputs import read_inputs
 from ..controllers.adaptive import SlidingLawController
 from ..controllers.pd import PIDController
 from ..reference import Reference
-from .c99 import DOB_SIGNALS, PID_SIGNALS, CExport, export_c, write_export
-
-ROWWISE = {"pid": PID_SIGNALS, "dob": DOB_SIGNALS}
+from .c99 import CExport, export_c, write_export
 
 __all__ = ["CFLAGS", "compile_export", "CController"]
 
@@ -57,9 +55,9 @@ def _structs(exp: CExport):
         _fields_ = [(name, ctype(shape)) for name, shape in exp.fields]
 
     class State(ctypes.Structure):
-        if exp.family in ROWWISE:
-            _fields_ = [("state", ctype((n,))), ("sig", ctype((len(ROWWISE[exp.family]), n))),
-                        ("started", ctypes.c_int)]
+        if exp.family != "sliding":  # one law per joint: its state (n,) or (n, N_STATE), its signal rows
+            _fields_ = [("state", ctype((n,) if exp.state_columns == 1 else (n, exp.state_columns))),
+                        ("sig", ctype((len(exp.signals), n))), ("started", ctypes.c_int)]
         else:
             _fields_ = [("est", ctype((n, _fused.N_EST))), ("est_used", ctype((n, _fused.N_EST))),
                         ("sig", ctype((_fused.N_SIG, n))), ("outside_count", ctypes.c_longlong * n),
@@ -78,7 +76,7 @@ class CController:
 
     Parameters
     ----------
-    ctrl : SlidingLawController, PDController or PIDController
+    ctrl : SlidingLawController, PDController, PIDController, DisturbanceObserverController, ADRCController or ESOCompensatedController
         The controller to export (its gains, initial estimates and ``dt``; PD/PID without gravity).
     directory : str or Path, optional
         Where the ``.h``, ``.c`` and ``.so`` go; default a temporary folder removed with the object.
@@ -107,12 +105,13 @@ class CController:
         upd.restype = ctypes.c_int
         self._lib[f"{p}_init"](ctypes.byref(self._params))
         n = self.n_joints
-        self._pid = self.export.family in ROWWISE
-        names = ROWWISE.get(self.export.family, ())
+        self._pid = self.export.family != "sliding"
+        names = self.export.signals
         self._signals = [k for k, name in enumerate(names) if name != "u_integral" or isinstance(ctrl, PIDController)]
         self._names = names
         if self._pid:
-            self._est = np.ctypeslib.as_array(self._state.state)
+            self._est = np.ctypeslib.as_array(self._state.state).reshape((n,) if self.export.state_columns == 1
+                                                                        else (n, self.export.state_columns))
             self._sig = np.ctypeslib.as_array(self._state.sig).reshape(len(names), n)
         else:
             self._est = np.ctypeslib.as_array(self._state.est).reshape(n, _fused.N_EST)
@@ -152,12 +151,14 @@ class CController:
     @property
     def estimates(self) -> np.ndarray:
         """The state the next update uses (a copy): the packed estimates, shape (n, 11), layout of ``_fused``;
-        for PD/PID the integral torque I, for the DOB its filter state x, shape (n,)."""
+        for PD/PID the integral torque I, for the DOB its filter state x, shape (n,); for ADRC [ẑ_1, ẑ_2, ẑ_3,
+        u_told] per joint, shape (n, 4), and for eso_compensated those and [F̂_c, F̂_s, F̂_v, d̂_r, d̂_l], shape (n, 9)
+        (u_told: the command the observer was told of; θ̂_f and d̂ read 0 before the first update)."""
         return self._est.copy()
 
     def diagnostics_packed(self):
         """``(signals (13, n), estimates used (n, 11), outside_count (n,))`` of the last update, or None
-        (before it, and always for PD/PID and the DOB)."""
+        (before it, and always for the per-joint families: PD/PID, the DOB, ADRC, eso_compensated)."""
         return self._packed
 
     @property
