@@ -18,7 +18,8 @@ from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 
-from adaptive_rb.export import export_c  # noqa: E402
+from adaptive_rb.controllers import controller_parameters  # noqa: E402
+from adaptive_rb.export import EXPORTABLE, export_c  # noqa: E402
 from adaptive_rb.export.fmu import write_fmu  # noqa: E402
 from adaptive_rb.presets import load_preset  # noqa: E402
 from adaptive_rb.simulate import simulate  # noqa: E402
@@ -50,11 +51,16 @@ class FMUController:
         return np.array(self.fmu.getReal(self.outputs))
 
 
+#: Variants of a law whose FMU the default tier already runs (robust_adaptive, pid); all run in the slow tier.
+FMU_VARIANTS = {"adaptive_no_comp", "adaptive_gain_matched", "adaptive", "sliding_mode", "pd"}
+
+
 @pytest.mark.parametrize("preset", ["xy_table", "two_link_arm"])
-@pytest.mark.parametrize("controller", ["robust_adaptive", "pid"])
+@pytest.mark.parametrize("controller", [pytest.param(c, marks=[pytest.mark.slow] if c in FMU_VARIANTS else [])
+                                        for c in EXPORTABLE])
 def test_fmu_validates_and_its_closed_loop_matches_python(preset, controller, tmp_path):
     p = load_preset(preset)  # the model's feed-forward (G(q_d), Pinocchio at run time) is not exported
-    if controller != "pid":
+    if "feedforward" in controller_parameters(controller):
         p = p.with_overrides({f"controllers.{controller}.feedforward": "none"})
     sim = p.simulation
     ctrl = p.build_controller(controller)
