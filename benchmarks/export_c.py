@@ -5,7 +5,9 @@
 ``adaptive-rb export panda --controller robust_adaptive``, compiled with ``cc -O2 -std=c99``,
 timed by a C loop over a logged run's 500 inputs), the Python controller's ``update`` (the
 numba fused kernel behind it) and the bare kernel call on the same inputs, and the machine's
-load average. Target: the C update ≤ 1 µs.
+load average. Target: the C update ≤ 1 µs. ``"others"`` holds the same C and Python ``update``
+timings of the Panda's ``adrc`` and ``eso_compensated`` (the observer-based laws; their Python
+update is numpy, no fused kernel).
 """
 from __future__ import annotations
 
@@ -23,23 +25,23 @@ _BENCH_C = r"""
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
 #include <time.h>
-#include "robust_adaptive.h"
+#include "ctl.h"
 #include "inputs.h"
 
 int main(void)
 {
-    robust_adaptive_params p;
-    robust_adaptive_state s;
-    double u[ROBUST_ADAPTIVE_N], sink = 0.0, best = 1e30;
+    ctl_params p;
+    ctl_state s;
+    double u[CTL_N], sink = 0.0, best = 1e30;
     int rep, k, j;
-    robust_adaptive_init(&p);
+    ctl_init(&p);
     for (rep = 0; rep < REPEATS; ++rep) {
         struct timespec a, b;
-        robust_adaptive_reset(&p, &s);
+        ctl_reset(&p, &s);
         clock_gettime(CLOCK_MONOTONIC, &a);
         for (k = 0; k < STEPS; ++k) {
-            robust_adaptive_update(&p, &s, T[k], Q[k], V[k], QD[k], VD[k], AD[k], u);
-            for (j = 0; j < ROBUST_ADAPTIVE_N; ++j) sink += u[j];
+            ctl_update(&p, &s, T[k], Q[k], V[k], QD[k], VD[k], AD[k], u);
+            for (j = 0; j < CTL_N; ++j) sink += u[j];
         }
         clock_gettime(CLOCK_MONOTONIC, &b);
         double ns = ((b.tv_sec - a.tv_sec) * 1e9 + (b.tv_nsec - a.tv_nsec)) / STEPS;
@@ -53,15 +55,48 @@ int main(void)
 
 def _c_rows(name: str, a) -> str:
     rows = ",\n".join("{" + ", ".join(repr(float(x)) for x in row) + "}" for row in a)
-    return f"static const double {name}[STEPS][ROBUST_ADAPTIVE_N] = {{\n{rows}\n}};\n"
+    return f"static const double {name}[STEPS][CTL_N] = {{\n{rows}\n}};\n"
+
+
+def _c_update_ns(ctrl, res, repeats: int) -> float:
+    """ns per exported ``update`` of ``ctrl`` (best of ``repeats`` C loops over the logged run ``res``'s inputs)."""
+    from adaptive_rb.export import export_c, write_export
+
+    with tempfile.TemporaryDirectory() as tmp:
+        write_export(export_c(ctrl, prefix="ctl"), tmp)
+        inputs = (f"#define STEPS {res.n_steps}\n#define REPEATS {repeats}\n"
+                  f"static const double T[STEPS] = {{{', '.join(repr(float(t)) for t in res.t)}}};\n"
+                  + "".join(_c_rows(n, a) for n, a in (("Q", res.q_meas), ("V", res.v_meas), ("QD", res.q_d),
+                                                       ("VD", res.v_d), ("AD", res.a_d))))
+        Path(tmp, "inputs.h").write_text(inputs)
+        Path(tmp, "bench.c").write_text(_BENCH_C)
+        exe = Path(tmp, "bench")
+        subprocess.run(["cc", "-O2", "-std=c99", "-o", str(exe), str(Path(tmp, "bench.c")),
+                        str(Path(tmp, "ctl.c")), "-lm"], check=True, capture_output=True)
+        return float(subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split()[0])
+
+
+def _python_update_us(ctrl, res, refs, qs, vs) -> float:
+    """µs per Python ``update`` (best of 20 passes over the logged run)."""
+    ctrl.reset()
+    ctrl.update(res.t[0], qs[0], vs[0], refs[0])  # compile / warm up
+
+    def one_pass():
+        ctrl.reset()
+        t0 = time.perf_counter()
+        for k in range(res.n_steps):
+            ctrl.update(res.t[k], qs[k], vs[k], refs[k])
+        return (time.perf_counter() - t0) / res.n_steps
+
+    return min(one_pass() for _ in range(20)) * 1e6
 
 
 def benchmark_export_c(repeats: int = 200) -> dict:
-    """Timings (µs per update) of the exported C and the Python fused kernel on the Panda's robust adaptive law."""
+    """Timings (µs per update) of the exported C and the Python fused kernel on the Panda's robust adaptive law,
+    and of the exported C and the Python update of its ADRC and eso_compensated."""
     import numpy as np
 
     from adaptive_rb.controllers import _fused
-    from adaptive_rb.export import export_c, write_export
     from adaptive_rb.presets import load_preset
     from adaptive_rb.reference import Reference
 
@@ -72,30 +107,11 @@ def benchmark_export_c(repeats: int = 200) -> dict:
         res = preset.simulate("robust_adaptive", duration=0.5, progress=False)
     ctrl = preset.build_controller("robust_adaptive")
     steps = res.n_steps
-    with tempfile.TemporaryDirectory() as tmp:
-        write_export(export_c(ctrl, prefix="robust_adaptive"), tmp)
-        inputs = (f"#define STEPS {steps}\n#define REPEATS {repeats}\n"
-                  f"static const double T[STEPS] = {{{', '.join(repr(float(t)) for t in res.t)}}};\n"
-                  + "".join(_c_rows(n, a) for n, a in (("Q", res.q_meas), ("V", res.v_meas), ("QD", res.q_d),
-                                                       ("VD", res.v_d), ("AD", res.a_d))))
-        Path(tmp, "inputs.h").write_text(inputs)
-        Path(tmp, "bench.c").write_text(_BENCH_C)
-        exe = Path(tmp, "bench")
-        subprocess.run(["cc", "-O2", "-std=c99", "-o", str(exe), str(Path(tmp, "bench.c")),
-                        str(Path(tmp, "robust_adaptive.c")), "-lm"], check=True, capture_output=True)
-        c_ns = float(subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split()[0])
+    c_ns = _c_update_ns(ctrl, res, repeats)
 
     refs = [Reference(res.q_d[k], res.v_d[k], res.a_d[k]) for k in range(steps)]
     qs, vs = [np.ascontiguousarray(a) for a in res.q_meas], [np.ascontiguousarray(a) for a in res.v_meas]
-    ctrl.reset()
-    ctrl.update(res.t[0], qs[0], vs[0], refs[0])  # compile / warm up
-
-    def python_update():
-        ctrl.reset()
-        t0 = time.perf_counter()
-        for k in range(steps):
-            ctrl.update(res.t[k], qs[k], vs[k], refs[k])
-        return (time.perf_counter() - t0) / steps
+    py_us = _python_update_us(ctrl, res, refs, qs, vs)
 
     P, flags, span = ctrl._P, ctrl._flags, ctrl._span
     est = ctrl._est.copy()
@@ -111,13 +127,21 @@ def benchmark_export_c(repeats: int = 200) -> dict:
                            count_new)
         return (time.perf_counter() - t0) / steps
 
-    py_us = min(python_update() for _ in range(20)) * 1e6
     kernel_us = min(kernel_only() for _ in range(20)) * 1e6
+    others = {}
+    for name in ("adrc", "eso_compensated"):  # on the same logged inputs
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            other = preset.build_controller(name)
+        o_ns = _c_update_ns(other, res, repeats)
+        o_py = _python_update_us(other, res, refs, qs, vs)
+        others[name] = {"c_update_us": round(o_ns / 1e3, 4), "python_update_us": round(o_py, 3),
+                        "speedup_vs_python_update": round(o_py / (o_ns / 1e3), 1)}
     return {"n_joints": 7, "controller": "robust_adaptive", "c_update_us": round(c_ns / 1e3, 4),
             "python_update_us": round(py_us, 3), "python_fused_kernel_call_us": round(kernel_us, 3),
             "speedup_vs_python_update": round(py_us / (c_ns / 1e3), 1), "target_us": TARGET_US,
-            "meets_target": c_ns / 1e3 <= TARGET_US, "cflags": "-O2 -std=c99", "loadavg_1min": os.getloadavg()[0],
-            "cpus": os.cpu_count()}
+            "meets_target": c_ns / 1e3 <= TARGET_US, "others": others, "cflags": "-O2 -std=c99",
+            "loadavg_1min": os.getloadavg()[0], "cpus": os.cpu_count()}
 
 
 if __name__ == "__main__":

@@ -263,3 +263,64 @@ def test_cli_serve_stops_on_sigterm_with_exit_143():
     import json
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["reason"] == "signal" and summary["stop_mode"] == "zero" and summary["cycles"] > 100
+
+
+class _FaultAfter:
+    """A preset controller that, from cycle ``at``, returns NaN at joint 1 (``"nan"``) or runs as is (``None``)."""
+
+    def __init__(self, inner, at, what):
+        self.inner, self.at, self.what, self.k = inner, at, what, 0
+        self.n_joints, self.dt, self.diagnostics = inner.n_joints, inner.dt, {}
+
+    def reset(self):
+        self.inner.reset()
+        self.k = 0
+
+    def update(self, t, q, v, r):
+        u = np.asarray(self.inner.update(t, q, v, r), dtype=float)
+        self.k += 1
+        if self.what == "nan" and self.k > self.at:
+            u = u.copy()
+            u[1] = np.nan
+        return u
+
+
+@pytest.mark.slow
+def test_loopback_nan_command_and_limit_breach_stop_the_plant_across_the_process_boundary():
+    """The stops reach the plant process: after a NaN command (never sent) the zero command is held by the plant
+    for one period (its next state is read back), after a limit breach "hold" ends the plant where it is, and
+    each time the plant process ends at once by itself (exit 0), not by its 30 s client timeout. The read timeout
+    is generous (0.5 s), so the link stays in lockstep on a loaded machine and the plant's time counts its steps."""
+    from adaptive_rb.hardware.loopback import LoopbackHardware
+    from adaptive_rb.presets import load_preset
+
+    p = load_preset("xy_table")
+    dt = p.simulation["control_dt"]
+    hw = LoopbackHardware.start("xy_table", 30.0)
+    try:
+        res = serve(hw, _FaultAfter(p.build_controller("pd"), 120, "nan"), p.build_reference(), 20.0,
+                    read_timeout=0.5, max_missed=10**6, max_lost=50, first_read_timeout=60.0)
+        t_stop = time.monotonic()
+        code = hw.process.wait(timeout=10)
+    finally:
+        hw.close()
+    assert res.reason == "non-finite command" and "joint(s) [1]" in res.message and res.cycles == 120
+    assert np.all(np.isfinite(res.u))  # what was written
+    assert hw.plant_time == pytest.approx((res.cycles + 1) * dt, abs=1e-12)  # u = 0 held one period, then read
+    assert code == 0 and time.monotonic() - t_stop < 10.0
+
+    ref = p.build_reference()
+    amp = np.max(np.abs([ref(k * dt).q for k in range(500)]), axis=0)
+    j = int(np.argmax(amp))
+    upper = np.full(2, np.inf)
+    upper[j] = 0.5 * amp[j]  # reached while tracking, within the first half second
+    hw = LoopbackHardware.start("xy_table", 30.0)
+    try:
+        res = serve(hw, p.build_controller("pd"), ref, 20.0, read_timeout=0.5, max_missed=10**6, max_lost=50,
+                    first_read_timeout=60.0, position_limits=(np.full(2, -np.inf), upper), stop_mode="hold")
+        code = hw.process.wait(timeout=10)
+    finally:
+        hw.close()
+    assert res.reason == "position limit" and f"q[{j}]" in res.message and 0 < res.cycles < 500
+    assert hw.plant_time == pytest.approx(res.cycles * dt, abs=1e-12)  # held: no step after the breach
+    assert code == 0 and np.all(res.q[:, j] <= upper[j])
