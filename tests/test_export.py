@@ -285,6 +285,48 @@ def test_a_law_replaced_at_its_home_is_the_law_exported(monkeypatch):
     assert np.max(np.abs(shipped_rows["u"][0] - rows["u"][0])) > 1e-9  # the substitution did change the law
 
 
+def _other_observer_step(q, z1, z2, z3, u, first, b0, dt, l1, l2, l3):
+    """A substituted observer step: half the disturbance correction (a test double, not the shipped law)."""
+    acc = z3 + b0 * u
+    p1 = z1 + dt * z2 + 0.5 * dt * dt * acc
+    p2 = z2 + dt * acc
+    p3 = z3
+    if first:
+        p1 = q
+        p2 = q - q
+        p3 = q - q
+    r = q - p1
+    return p1 + l1 * r, p2 + l2 * r, p3 + 0.5 * l3 * r
+
+
+@pytest.mark.parametrize("controller", ["adrc", "eso_compensated"])
+def test_the_observer_step_replaced_at_its_home_is_the_step_both_paths_run(monkeypatch, controller):
+    """adrc.eso_update is the one source of the observer's step: substituted there, the Python controller and its
+    exported C both run the new step (and agree), and the command changes."""
+    from adaptive_rb._jit import law
+    from adaptive_rb.controllers import adrc
+
+    _, shipped = _replay("xy_table", controller)
+    monkeypatch.setattr(adrc, "eso_update", law(_other_observer_step))
+    ctrl = _preset("xy_table").build_controller(controller)
+    assert "(0.5 * l3)" in export_c(ctrl).source
+    _, rows = _replay("xy_table", controller, ctrl=ctrl)
+    for key, (py, c) in rows.items():
+        _close(f"substituted observer: {key}", py, c)
+    assert np.max(np.abs(shipped["u"][0] - rows["u"][0])) > 1e-9  # the substitution did change the law
+
+
+def test_eso_compensated_c_holds_only_the_terms_that_are_on():
+    p = _preset("xy_table")
+    full = export_c(p.build_controller("eso_compensated"), prefix="e").source
+    dz = export_c(p.build_controller("eso_compensated", terms=("deadzone",)), prefix="e").source
+    core = export_c(p.build_controller("eso_compensated", terms=()), prefix="e").source
+    assert all(f"e_{f}(" in full for f in ("friction_regressor", "stribeck_damping", "deadzone_command"))
+    assert "e_deadzone_command(" in dz and "e_friction_regressor(" not in dz and "e_stribeck_damping(" not in dz
+    assert "e_eso_update(" in core and not any(f"e_{f}(" in core for f in ("friction_regressor", "stribeck_damping",
+                                                                           "deadzone_command", "box_step"))
+
+
 def _with_while(x):
     while x > 0:
         x = x - 1.0
