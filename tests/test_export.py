@@ -209,13 +209,18 @@ def test_closed_loop_with_the_c_controller_matches_python(preset, controller):
         _close(f"closed loop {key}", py.diagnostics[key], c.diagnostics[key], rtol=1e-9)
 
 
-def test_c_controller_honours_the_contract():
-    ctrl = _preset("xy_table").build_controller("robust_adaptive")
+@pytest.mark.parametrize("controller", EXPORTABLE)
+def test_c_controller_honours_the_contract(controller):
+    ctrl = _preset("xy_table").build_controller(controller)
     c = CController(ctrl)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         check_controller(c)
-    assert set(c.diagnostics) == set(ctrl.unpack_diagnostics(*c.diagnostics_packed()))
+        ctrl.reset()
+        ref = Reference(np.array([1e-3, -2e-3]), np.array([0.01, 0.0]), np.zeros(2))
+        ctrl.update(0.0, np.zeros(2), np.zeros(2), ref)
+    # the same diagnostics keys as the Python controller
+    assert set(c.diagnostics) == set(ctrl.diagnostics)
 
 
 def test_non_finite_input_is_refused_and_leaves_the_state():
