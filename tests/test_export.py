@@ -131,8 +131,9 @@ def test_replayed_log_matches_python_law(preset, controller):
         assert np.max(np.abs(rows["estimates"][0][-1] - rows["estimates"][0][0])) > 0
 
 
-@pytest.mark.parametrize("preset", ["xy_table", "two_link_arm"])
-@pytest.mark.parametrize("terms", [("friction", "deadzone", "stribeck"), ("deadzone",), ()])
+@pytest.mark.parametrize("preset, terms", [
+    pytest.param(p, t, marks=[pytest.mark.slow] if p != "xy_table" and len(t) < 3 else [])
+    for p in ("xy_table", "two_link_arm") for t in (("friction", "deadzone", "stribeck"), ("deadzone",), ())])
 def test_eso_compensated_adaptation_replays_bit_close(preset, terms):
     """The preset's rates are 0 (datasheet compensation); with the observer-driven updates of θ̂_f and d̂ on, and
     with a subset of the terms (folded out of the C), the C follows the Python estimates to the same bound."""

@@ -51,8 +51,9 @@ class FMUController:
         return np.array(self.fmu.getReal(self.outputs))
 
 
-#: Variants of a law whose FMU the default tier already runs (robust_adaptive, pid); all run in the slow tier.
-FMU_VARIANTS = {"adaptive_no_comp", "adaptive_gain_matched", "adaptive", "sliding_mode", "pd"}
+#: Variants of a law whose FMU the default tier already runs (robust_adaptive, pid), and the DOB (the same per-joint
+#: FMU layout as ADRC's); all run in the slow tier.
+FMU_VARIANTS = {"adaptive_no_comp", "adaptive_gain_matched", "adaptive", "sliding_mode", "pd", "dob"}
 
 
 @pytest.mark.parametrize("preset", ["xy_table", "two_link_arm"])
