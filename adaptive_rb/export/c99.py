@@ -1,7 +1,9 @@
 """A tuned controller as dependency-free C99: one ``.h``, one ``.c``, fixed n, no allocation.
 
 PD/PID (without gravity compensation) are exported from the laws of
-:mod:`adaptive_rb.controllers.pd` in :func:`_pid_row`; the sliding-variable laws as follows.
+:mod:`adaptive_rb.controllers.pd` in :func:`_pid_row`, the DOB from ``dob_law`` in :func:`_dob_row`,
+ADRC and eso_compensated from the observer's step ``eso_update`` and the laws they call in the rows
+of :mod:`.eso` (one law per joint, a per-joint state); the sliding-variable laws as follows.
 
 The update is the fused kernel of :mod:`adaptive_rb.controllers._fused` (``run_row``: the input
 check, the sliding surface, every term's torque and estimate step, the deadzone inverse last)
