@@ -123,7 +123,7 @@ def test_named_in_a_preset_with_term_tables_and_refused_when_wrong(tmp_path):
     assert ctrl.terms == ("friction", "stribeck")
     np.testing.assert_allclose(ctrl.friction_damping_limit, [5000.0, 2500.0])
     path.write_text(text.replace('terms = ["friction", "stribeck"]', 'terms = ["friction", "funnel"]'))
-    with pytest.raises(ValueError, match=r"terms must be a subset of \('friction', 'deadzone', 'stribeck'\).*funnel"):
+    with pytest.raises(ValueError, match=r"terms must be a subset of \('friction', 'deadzone', 'stribeck', 'stribeck_observer'\).*funnel"):
         load_preset(path)
 
 

@@ -21,11 +21,17 @@ from ..terms.friction import friction_regressor, friction_torque
 from ._inputs import check_batch, read_inputs
 from .adrc import adrc_command, eso_correct, eso_predict, observer_settings
 
-__all__ = ["ESOCompensatedController", "ESO_TERMS", "ESO_COMPENSATED_DEFAULTS", "ESO_COMPENSATED_INFO",
+__all__ = ["ESOCompensatedController", "ESO_TERMS", "ESO_DEFAULT_TERMS", "STRIBECK_TERMS", "ESO_COMPENSATED_DEFAULTS", "ESO_COMPENSATED_INFO",
            "eso_compensated_gains", "STRIBECK_SLOPE", "ADAPTATION_RATIO", "LEAKAGE_RATIO", "DAMPING_RATIO"]
 
-#: The terms this controller may compose with its ESO core (an allow-list; any subset, in any order).
-ESO_TERMS = ("friction", "deadzone", "stribeck")
+#: The terms this controller may compose with its ESO core (an allow-list; any subset, in any order, with at
+#: most one of the two Stribeck terms).
+ESO_TERMS = ("friction", "deadzone", "stribeck", "stribeck_observer")
+#: The default composition: the datasheet friction and deadzone in desired-compensation form and the linear
+#: Stribeck damping term.
+ESO_DEFAULT_TERMS = ("friction", "deadzone", "stribeck")
+#: The two Stribeck terms; they compensate the same slope, so a composition takes at most one.
+STRIBECK_TERMS = ("stribeck", "stribeck_observer")
 
 #: max over v of −d/dv [e^(−(v/v_s)²)] · v_s = √(2/e) ≈ 0.858, at v = v_s/√2: the Tustin curve's steepest
 #: negative slope is STRIBECK_SLOPE (F_s − F_c)/v_s − F_v.
@@ -40,15 +46,18 @@ DAMPING_RATIO = 0.25
 
 #: Fixed defaults (no model); None: model-scaled (:func:`eso_compensated_gains`), or from T for the bandwidths.
 ESO_COMPENSATED_DEFAULTS: dict[str, Any] = {
-    "nominal_inertia": 1.0, "control_bandwidth": None, "observer_bandwidth": None, "terms": ESO_TERMS,
-    "stribeck_velocity": 0.01, "friction_initial": 0.0, "friction_rate": 0.0, "friction_leakage": None,
+    "nominal_inertia": 1.0, "control_bandwidth": None, "observer_bandwidth": None, "terms": ESO_DEFAULT_TERMS,
+    "stribeck_velocity": 0.01, "stribeck_design_velocity": None, "friction_initial": 0.0, "friction_rate": 0.0, "friction_leakage": None,
     "friction_damping_limit": None, "deadzone_rate": 0.0, "deadzone_initial_right": 0.0,
     "deadzone_initial_left": 0.0, "deadzone_limit": None,
 }
 
 #: key -> (unit, meaning) of the keys no other controller has.
 ESO_COMPENSATED_INFO: dict[str, tuple[str, str]] = {
-    "terms": ("-", f"the terms composed with the ESO core: a subset of {ESO_TERMS}"),
+    "terms": ("-", f"the terms composed with the ESO core: a subset of {ESO_TERMS} (at most one of "
+                   f"{STRIBECK_TERMS})"),
+    "stribeck_design_velocity": ("m/s or rad/s", "v_s,min: the smallest Stribeck velocity the Stribeck terms are "
+                                                 "sized for (None: stribeck_velocity)"),
     "friction_rate": ("1/s per regressor unit²", "Γ_f of the observer-driven friction update θ̂̇_f = Γ_f (φ_f r − σ_f θ̂_f) "
                                                  "(length 3 or (n, 3); 0, the default: fixed at friction_initial)"),
     "friction_damping_limit": ("N·s/m or N·m·s/rad", "k̄_s: the cap of the Stribeck damping gain k_s (None: 0.25 J_n/T)"),
@@ -75,9 +84,15 @@ class ESOCompensatedController:
         :class:`~adaptive_rb.controllers.adrc.ADRCController`.
     terms : sequence of str
         A subset of :data:`ESO_TERMS`: ``"friction"`` (F̂_f at q̇_d), ``"deadzone"`` (D̂⁻¹ on the side of the
-        desired demand), ``"stribeck"`` (the damping term; its slope comes from θ̂_f). Empty: ADRC bit for bit.
+        desired demand), ``"stribeck"`` (the linear damping term; its slope comes from θ̂_f) or
+        ``"stribeck_observer"`` (the Stribeck curve's difference between ẑ_2 and q̇_d). Empty: ADRC bit for
+        bit. Default :data:`ESO_DEFAULT_TERMS`.
     stribeck_velocity : float or ndarray, shape (n,)
         v_s > 0 of the friction regressor, m/s or rad/s (known, not adapted).
+    stribeck_design_velocity : float or ndarray, shape (n,), optional
+        v_s,min > 0, m/s or rad/s: the Stribeck velocity the two Stribeck terms are sized for (the datasheet's
+        smallest, so the term covers the steepest slope 0.858 (F_s − F_c)/v_s,min); default
+        ``stribeck_velocity``. Must be ≤ ``stribeck_velocity``.
     friction_initial : float or ndarray, shape (3,) or (n, 3)
         θ̂_f(0) = [F̂_c, F̂_s, F̂_v] ≥ 0 (N or N·m, N or N·m, N·s/m or N·m·s/rad).
     friction_rate : float or ndarray, shape (3,) or (n, 3)
@@ -137,6 +152,19 @@ class ESOCompensatedController:
     and the ESO is told of it (else ẑ_3 would cancel it within ω_o). Smooth in ẑ_2 (no sgn at the estimated
     velocity); k̄_s = 0.25 J_n/T by default keeps the added velocity loop at k_s T/J_n ≤ 0.25.
 
+    *Observer-velocity Stribeck compensation* (``"stribeck_observer"``): the Stribeck part of the friction model
+    at the observer's velocity ẑ_2 instead of at q̇_d, oriented by the reference's direction,
+
+        u_s = sgn(q̇_d) (F̂_s − F̂_c) (e^(−(ẑ_2/v_s,min)²) − e^(−(q̇_d/v_s,min)²)),
+
+    the friction observer of Canudas de Wit, Olsson, Åström & Lischinsky (1995) reduced to the Stribeck
+    curve and built on the ESO's velocity (the ESO-based friction compensation direction of the control
+    review, §2): when the joint lags the reference (|ẑ_2| < |q̇_d|, the stick phase of a stick–slip cycle) it
+    adds the static friction the feed-forward at q̇_d left out, and its slope in ẑ_2 cancels the curve's
+    negative slope wherever the joint moves with the reference. It is even in ẑ_2 (continuous through ẑ_2 = 0:
+    no sgn at the estimated velocity), bounded by F̂_s − F̂_c, and zero when ẑ_2 = q̇_d; the ESO is told of it,
+    as of the damping term.
+
     u = u_0 + u_s + F̂_f + (D̂⁻¹(u_ff) − u_ff). ``update`` accepts ``(n,)`` or ``(B, n)`` inputs. Diagnostics
     ``e``, ``z1``, ``z2``, ``z3``, ``disturbance_estimate`` (r), ``friction_torque`` (F̂_f),
     ``friction_coulomb``, ``friction_static``, ``friction_viscous`` (θ̂_f), ``stribeck_damping`` (k_s),
@@ -147,7 +175,8 @@ class ESOCompensatedController:
 
     def __init__(self, n_joints: int, dt: float, nominal_inertia: ArrayLike,
                  control_bandwidth: ArrayLike | None = None, observer_bandwidth: ArrayLike | None = None,
-                 terms=ESO_TERMS, stribeck_velocity: ArrayLike = 0.01, friction_initial: ArrayLike = 0.0,
+                 terms=ESO_DEFAULT_TERMS, stribeck_velocity: ArrayLike = 0.01,
+                 stribeck_design_velocity: ArrayLike | None = None, friction_initial: ArrayLike = 0.0,
                  friction_rate: ArrayLike = 0.0, friction_leakage: ArrayLike = 0.0,
                  friction_damping_limit: ArrayLike = 0.0, deadzone_rate: ArrayLike = 0.0,
                  deadzone_initial_right: ArrayLike = 0.0, deadzone_initial_left: ArrayLike = 0.0,
@@ -156,6 +185,11 @@ class ESOCompensatedController:
         n, T = observer_settings(self, owner, n_joints, dt, nominal_inertia, control_bandwidth, observer_bandwidth)
         self.terms = check_terms(f"{owner}.terms", terms)
         self.stribeck_velocity = per_joint(f"{owner}.stribeck_velocity", stribeck_velocity, n, rule="> 0")
+        design = self.stribeck_velocity if stribeck_design_velocity is None else stribeck_design_velocity
+        self.stribeck_design_velocity = per_joint(f"{owner}.stribeck_design_velocity", design, n, rule="> 0")
+        if np.any(self.stribeck_design_velocity > self.stribeck_velocity):
+            raise ValueError(f"{owner}.stribeck_design_velocity must be <= stribeck_velocity "
+                             f"({self.stribeck_velocity.tolist()}); got {self.stribeck_design_velocity.tolist()}")
         self.friction_initial = _column(friction_initial, n, 3, f"{owner}.friction_initial", ">= 0")
         self.friction_rate = _column(friction_rate, n, 3, f"{owner}.friction_rate", ">= 0")
         self.friction_leakage = _column(friction_leakage, n, 3, f"{owner}.friction_leakage", ">= 0")
@@ -174,12 +208,14 @@ class ESOCompensatedController:
                                  f"|{init[i]:.6g}| > {self.deadzone_limit[i, col]:.6g} at joint {i}")
         self._loop_damping = self._kd * self.nominal_inertia  # 2 ω_c J_n, N·s/m
         self._inv_vs = 1.0 / self.stribeck_velocity
+        self._inv_vs_design = 1.0 / self.stribeck_design_velocity
         self._f_leak = self.friction_rate * self.friction_leakage
         self._dz_leak = self.deadzone_rate * LEAKAGE_RATIO  # the deadzone regressor p is 0 or 1: ψ̄ = 1
         self._dz_lower = np.stack([np.zeros(n), -self.deadzone_limit[:, 1]], axis=-1)
         self._dz_upper = np.stack([self.deadzone_limit[:, 0], np.zeros(n)], axis=-1)
         self._friction, self._deadzone = "friction" in self.terms, "deadzone" in self.terms
         self._stribeck = "stribeck" in self.terms
+        self._stribeck_observer = "stribeck_observer" in self.terms
         self.reset()
 
     @property
@@ -218,9 +254,11 @@ class ESOCompensatedController:
             f_hat = friction_torque.py_func(theta[..., 0], theta[..., 1], theta[..., 2], phi[..., 0], phi[..., 1],
                                             phi[..., 2])
         if self._stribeck:  # the damping the loop lacks at the estimated steepest Stribeck slope, on ẑ_2
-            slope = STRIBECK_SLOPE * (theta[..., 1] - theta[..., 0]) * self._inv_vs - theta[..., 2]
+            slope = STRIBECK_SLOPE * (theta[..., 1] - theta[..., 0]) * self._inv_vs_design - theta[..., 2]
             k_s = np.minimum(np.maximum(slope - self._loop_damping, 0.0), self.friction_damping_limit)
             u_s = -k_s * (z2 - v_d)
+        if self._stribeck_observer:  # the Stribeck curve at ẑ_2 less at q̇_d, in the reference's direction
+            u_s = stribeck_observer_torque(theta[..., 1] - theta[..., 0], z2, v_d, self._inv_vs_design)
         if self._deadzone:
             u_ff = Jn * (a_d - z3) + f_hat
             u_dz = deadzone_command.py_func(u_ff, dz[..., 0], dz[..., 1]) - u_ff
@@ -246,12 +284,25 @@ class ESOCompensatedController:
         return self._diag
 
 
+def stribeck_observer_torque(span, z2, v_d, inv_vs):
+    """u_s = sgn(q̇_d) (F̂_s − F̂_c) (e^(−(ẑ_2/v_s)²) − e^(−(q̇_d/v_s)²)), N or N·m, shape of the broadcast inputs.
+
+    ``span`` is F̂_s − F̂_c (N or N·m), ``z2`` the observer's velocity ẑ_2, ``v_d`` q̇_d (m/s or rad/s), ``inv_vs``
+    1/v_s,min (the class Notes, *Observer-velocity Stribeck compensation*).
+    """
+    return np.sign(v_d) * span * (np.exp(-(z2 * inv_vs) ** 2) - np.exp(-(v_d * inv_vs) ** 2))
+
+
 def check_terms(owner: str, value) -> tuple[str, ...]:
-    """``value`` as a tuple of :data:`ESO_TERMS` (a string is one term); refused with owner, rule and value."""
+    """``value`` as a tuple of :data:`ESO_TERMS` (a string is one term; at most one of :data:`STRIBECK_TERMS`);
+    refused with owner, rule and value."""
     items = (value,) if isinstance(value, str) else tuple(value)
     bad = [item for item in items if item not in ESO_TERMS]
     if bad or len(set(items)) != len(items):
         raise ValueError(f"{owner} must be a subset of {ESO_TERMS} without repeats; got {value!r}")
+    if sum(item in STRIBECK_TERMS for item in items) > 1:
+        raise ValueError(f"{owner} may hold at most one of {STRIBECK_TERMS} (they compensate the same slope); "
+                         f"got {value!r}")
     return items
 
 
