@@ -142,7 +142,7 @@ def test_knobless_controller_searches_its_si_gains_around_the_model_defaults(arm
     T = arm.simulation["control_dt"]
     assert all(d.kind == "si" for d in dims)
     np.testing.assert_allclose(dims[0].base, 0.05 / T)  # dob's documented defaults
-    np.testing.assert_allclose(dims[1].base, 0.2 / T)
+    np.testing.assert_allclose(dims[1].base, 0.1 / T)
     res = tune(arm, "dob", None, seed=0, **{**FAST, "trials": 2, "batch": 2})
     assert res.trials[0].table["control_bandwidth"] == pytest.approx(0.05 / T)  # trial 0: the base point
 

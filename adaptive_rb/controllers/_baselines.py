@@ -26,7 +26,7 @@ __all__ = ["BASELINE_NAMES", "BASELINE_DEFAULTS", "BASELINE_INFO", "baseline_kno
 
 BASELINE_NAMES = ("dob", "adrc", "adaptive_gain_matched", "eso_compensated")
 
-# key -> fixed default (no model). None bandwidths: from T (0.05/T; ω_Q = 0.2/T, ω_o = 0.25/T).
+# key -> fixed default (no model). None bandwidths: from T (0.05/T; ω_Q = 0.1/T, ω_o = 0.25/T).
 BASELINE_DEFAULTS: dict[str, dict[str, Any]] = {
     "dob": {"nominal_inertia": 1.0, "control_bandwidth": None, "observer_bandwidth": None, "damping": 1.0},
     "adrc": {"nominal_inertia": 1.0, "control_bandwidth": None, "observer_bandwidth": None},
@@ -36,7 +36,7 @@ BASELINE_DEFAULTS: dict[str, dict[str, Any]] = {
 BASELINE_INFO: dict[str, tuple[str, str]] = {
     "nominal_inertia": ("kg or kg·m²", "J_n of the nominal model J_n q̈ = u − d (model: M̄ = max M_ii(q)); b_0 = 1/J_n"),
     "control_bandwidth": ("rad/s", "ω_c of the outer loop: K_p = J_n ω_c², K_d = 2ζ J_n ω_c (None: 0.05/T)"),
-    "observer_bandwidth": ("rad/s", "ω_Q of the Q-filter (dob, None: 0.2/T, 0: off) or ω_o of the ESO (adrc, "
+    "observer_bandwidth": ("rad/s", "ω_Q of the Q-filter (dob, None: 0.1/T, 0: off) or ω_o of the ESO (adrc, "
                                     "None: 0.25/T)"),
     "damping": ("1", "ζ of the outer loop"),
     **ESO_COMPENSATED_INFO,

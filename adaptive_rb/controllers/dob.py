@@ -14,8 +14,13 @@ __all__ = ["DisturbanceObserverController", "dob_law", "DOB_CONTROL_RATIO", "DOB
 
 #: Default control bandwidth ω_c = DOB_CONTROL_RATIO / T (the PD baseline's scaled bandwidth).
 DOB_CONTROL_RATIO = 0.05
-#: Default Q-filter bandwidth ω_Q = DOB_OBSERVER_RATIO / T (4 ω_c).
-DOB_OBSERVER_RATIO = 0.2
+#: Default Q-filter bandwidth ω_Q = DOB_OBSERVER_RATIO / T (2 ω_c): ω_Q d ≤ 0.15 at d = 1.5 T of input delay.
+#: Below ω_Q the Q-filter loop has unit gain, so an input delay d the nominal inverse does not see costs it
+#: the phase ω_Q d where it has no margin to spare; on two_link_arm (J_n = max M_ii, up to 1.4x M_11(q)) the
+#: default loop held 1.5 T of delay at ω_Q T = 0.07, 0.10 and 0.12 and saturated on 46-59 % of the steps at
+#: 0.14 and 0.2 (the old default), and at 0.1 it fails at 2 T: the boundary is ω_Q d ≈ 0.18-0.21
+#: (tests/test_delay_tolerance.py).
+DOB_OBSERVER_RATIO = 0.1
 #: ω_c T above which a bandwidth is refused (the sampled PD departs from its continuous design).
 MAX_CONTROL_BANDWIDTH_T = 0.25
 
@@ -61,8 +66,8 @@ class DisturbanceObserverController:
     control_bandwidth : float or ndarray, shape (n,), optional
         ω_c > 0, rad/s, with ω_c T ≤ 0.25. Default 0.05/T.
     observer_bandwidth : float or ndarray, shape (n,), optional
-        ω_Q ≥ 0, rad/s, with ω_Q T ≤ 1 (0: the observer is off, d̂ ≡ 0). Default 0.2/T (= 4 ω_c at
-        the default ω_c).
+        ω_Q ≥ 0, rad/s, with ω_Q T ≤ 1 (0: the observer is off, d̂ ≡ 0). Default 0.1/T (= 2 ω_c at
+        the default ω_c; :data:`DOB_OBSERVER_RATIO`: tolerates 1.5 T of input delay).
     damping : float or ndarray, shape (n,)
         ζ > 0 of the outer loop (1: critically damped).
 
