@@ -105,6 +105,63 @@ def test_beats_adrc_where_the_stribeck_slope_exceeds_its_damping(slider):
     assert chat_eso < 1.5 * chat_adrc, (chat_eso, chat_adrc)
 
 
+def test_stribeck_observer_term_is_the_stribeck_curve_at_the_observers_velocity():
+    """u_s = sgn(q̇_d) (F̂_s − F̂_c)(e^(−(ẑ_2/v_s)²) − e^(−(q̇_d/v_s)²)): zero when ẑ_2 = q̇_d; even and continuous in
+    ẑ_2; when the joint sticks (ẑ_2 = 0) it adds the static friction the feed-forward at q̇_d left out; with ẑ_2 on
+    q̇_d's side it is the friction regressor's Stribeck column at ẑ_2 less at q̇_d, so its slope in ẑ_2 cancels the
+    curve's steepest slope, −STRIBECK_SLOPE (F_s − F_c)/v_s, at ẑ_2 = v_s/√2."""
+    from adaptive_rb.controllers.eso_compensated import stribeck_observer_torque
+    from adaptive_rb.terms.friction import friction_regressor
+
+    law = stribeck_observer_torque.py_func
+    rng = np.random.default_rng(0)
+    span, vs = 7.0, 1e-3
+    v_d = rng.uniform(-3e-3, 3e-3, 50)
+    z2 = rng.uniform(-3e-3, 3e-3, 50)
+    np.testing.assert_array_equal(law(span, v_d, v_d, 1 / vs), 0.0)
+    np.testing.assert_allclose(law(span, -z2, v_d, 1 / vs), law(span, z2, v_d, 1 / vs), rtol=0, atol=0)
+    np.testing.assert_allclose(law(span, 0.0, v_d, 1 / vs), np.sign(v_d) * span * (1 - np.exp(-(v_d / vs) ** 2)),
+                               rtol=1e-12)
+    assert np.all(np.abs(law(span, z2, v_d, 1 / vs)) <= span)
+    same = np.abs(z2) * np.sign(v_d)  # ẑ_2 on q̇_d's side
+    p1 = lambda w: friction_regressor.py_func(w, 1 / vs)[1]  # noqa: E731 (the Stribeck column sgn(w) e^(−(w/v_s)²))
+    np.testing.assert_allclose(law(span, same, v_d, 1 / vs), span * (p1(same) - p1(v_d)), rtol=1e-12, atol=1e-12)
+    h = 1e-9  # central difference: O(h²) relative to v_s² = 1e-6, far below the 1e-6 asked
+    slope = (law(span, vs / np.sqrt(2) + h, 1e-3, 1 / vs) - law(span, vs / np.sqrt(2) - h, 1e-3, 1 / vs)) / (2 * h)
+    assert slope == pytest.approx(-STRIBECK_SLOPE * span / vs, rel=1e-6)
+    # the compiled form (kernels, export) and the numpy form are one law
+    assert stribeck_observer_torque(span, 4e-4, 1e-3, 1 / vs) == pytest.approx(law(span, 4e-4, 1e-3, 1 / vs), rel=1e-12)
+
+
+def test_stribeck_terms_refused_together_and_design_velocity_checked(slider):
+    with pytest.raises(ValueError, match=r"terms may hold at most one of \('stribeck', 'stribeck_observer'\)"):
+        make_controller("eso_compensated", 1, T, robot=slider, terms=["stribeck", "stribeck_observer"])
+    with pytest.raises(ValueError, match=r"stribeck_design_velocity must be <= stribeck_velocity \(\[0.001\]\); "
+                                         r"got \[0.002\]"):
+        make_controller("eso_compensated", 1, T, robot=slider, stribeck_velocity=1e-3, stribeck_design_velocity=2e-3)
+    ctrl = make_controller("eso_compensated", 1, T, robot=slider, stribeck_velocity=1e-3)
+    np.testing.assert_array_equal(ctrl.stribeck_design_velocity, [1e-3])  # default: the regressor's v_s
+
+
+@pytest.mark.slow
+def test_stribeck_observer_beats_tuned_adrc_on_the_xy_table_with_v_s_halved():
+    """xy_table with the plant's Stribeck velocity halved (the controller keeps the datasheet's 1 mm/s): the
+    steepest slope 17 010 / 8 500 N·s/m exceeds the tuned ADRC's loop damping 2 ω_c J_n = 12 000 / 5 900; the
+    composition with the observer-velocity term sized for v_s/2 tracks better (at more chattering)."""
+    xy = load_preset("xy_table").with_overrides(["plant.friction.stribeck_velocity=[5e-4,5e-4]"])
+    tuned = {"control_bandwidth": 232.0346, "observer_bandwidth": 993.4536}  # the fair study's ADRC table
+    out = {}
+    for name, extra in (("adrc", {}), ("eso_compensated", {"terms": ["friction", "deadzone", "stribeck_observer"],
+                                                          "stribeck_design_velocity": 5e-4})):
+        res = xy.simulate(name, duration=10.0, progress=False, **tuned, **extra)
+        out[name] = rms_error(res, 2.0).max(), chattering(res, 2.0)
+    (e_adrc, c_adrc), (e_eso, c_eso) = out["adrc"], out["eso_compensated"]
+    # measured (10 s): worst 0.332 µm against 0.812 µm (0.41x) at 1.55x the chattering; asked: under 0.6x at
+    # under 1.7x the chattering per joint
+    assert e_eso < 0.6 * e_adrc, (e_eso, e_adrc)
+    assert np.all(c_eso < 1.7 * c_adrc), (c_eso, c_adrc)
+
+
 def test_named_in_a_preset_with_term_tables_and_refused_when_wrong(tmp_path):
     shipped = load_preset("xy_table")
     g = shipped.gains("eso_compensated")  # [controllers.eso_compensated.friction] initial -> friction_initial

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._jit import law
 from .._validate import per_joint
 from ..reference import Reference
 from ..scaling import DEADZONE_CAP
@@ -21,8 +22,9 @@ from ..terms.friction import friction_regressor, friction_torque
 from ._inputs import check_batch, read_inputs
 from .adrc import adrc_command, eso_correct, eso_predict, observer_settings
 
-__all__ = ["ESOCompensatedController", "ESO_TERMS", "ESO_DEFAULT_TERMS", "STRIBECK_TERMS", "ESO_COMPENSATED_DEFAULTS", "ESO_COMPENSATED_INFO",
-           "eso_compensated_gains", "STRIBECK_SLOPE", "ADAPTATION_RATIO", "LEAKAGE_RATIO", "DAMPING_RATIO"]
+__all__ = ["ESOCompensatedController", "ESO_TERMS", "ESO_DEFAULT_TERMS", "STRIBECK_TERMS", "ESO_COMPENSATED_DEFAULTS",
+           "ESO_COMPENSATED_INFO", "eso_compensated_gains", "stribeck_observer_torque", "STRIBECK_SLOPE",
+           "ADAPTATION_RATIO", "LEAKAGE_RATIO", "DAMPING_RATIO"]
 
 #: The terms this controller may compose with its ESO core (an allow-list; any subset, in any order, with at
 #: most one of the two Stribeck terms).
@@ -258,7 +260,7 @@ class ESOCompensatedController:
             k_s = np.minimum(np.maximum(slope - self._loop_damping, 0.0), self.friction_damping_limit)
             u_s = -k_s * (z2 - v_d)
         if self._stribeck_observer:  # the Stribeck curve at ẑ_2 less at q̇_d, in the reference's direction
-            u_s = stribeck_observer_torque(theta[..., 1] - theta[..., 0], z2, v_d, self._inv_vs_design)
+            u_s = stribeck_observer_torque.py_func(theta[..., 1] - theta[..., 0], z2, v_d, self._inv_vs_design)
         if self._deadzone:
             u_ff = Jn * (a_d - z3) + f_hat
             u_dz = deadzone_command.py_func(u_ff, dz[..., 0], dz[..., 1]) - u_ff
@@ -284,13 +286,15 @@ class ESOCompensatedController:
         return self._diag
 
 
+@law
 def stribeck_observer_torque(span, z2, v_d, inv_vs):
     """u_s = sgn(q̇_d) (F̂_s − F̂_c) (e^(−(ẑ_2/v_s)²) − e^(−(q̇_d/v_s)²)), N or N·m, shape of the broadcast inputs.
 
     ``span`` is F̂_s − F̂_c (N or N·m), ``z2`` the observer's velocity ẑ_2, ``v_d`` q̇_d (m/s or rad/s), ``inv_vs``
     1/v_s,min (the class Notes, *Observer-velocity Stribeck compensation*).
     """
-    return np.sign(v_d) * span * (np.exp(-(z2 * inv_vs) ** 2) - np.exp(-(v_d * inv_vs) ** 2))
+    x, y = z2 * inv_vs, v_d * inv_vs
+    return np.sign(v_d) * span * (np.exp(-x * x) - np.exp(-y * y))
 
 
 def check_terms(owner: str, value) -> tuple[str, ...]:
