@@ -136,11 +136,11 @@ def test_stribeck_observer_term_is_the_stribeck_curve_at_the_observers_velocity(
 def test_stribeck_terms_refused_together_and_design_velocity_checked(slider):
     with pytest.raises(ValueError, match=r"terms may hold at most one of \('stribeck', 'stribeck_observer'\)"):
         make_controller("eso_compensated", 1, T, robot=slider, terms=["stribeck", "stribeck_observer"])
-    with pytest.raises(ValueError, match=r"stribeck_design_velocity must be <= stribeck_velocity \(\[0.001\]\); "
+    with pytest.raises(ValueError, match=r"friction_stribeck_min must be <= stribeck_velocity \(\[0.001\]\); "
                                          r"got \[0.002\]"):
-        make_controller("eso_compensated", 1, T, robot=slider, stribeck_velocity=1e-3, stribeck_design_velocity=2e-3)
+        make_controller("eso_compensated", 1, T, robot=slider, stribeck_velocity=1e-3, friction_stribeck_min=2e-3)
     ctrl = make_controller("eso_compensated", 1, T, robot=slider, stribeck_velocity=1e-3)
-    np.testing.assert_array_equal(ctrl.stribeck_design_velocity, [1e-3])  # default: the regressor's v_s
+    np.testing.assert_array_equal(ctrl.friction_stribeck_min, [1e-3])  # default: the regressor's v_s
 
 
 @pytest.mark.slow
@@ -152,7 +152,7 @@ def test_stribeck_observer_beats_tuned_adrc_on_the_xy_table_with_v_s_halved():
     tuned = {"control_bandwidth": 232.0346, "observer_bandwidth": 993.4536}  # the fair study's ADRC table
     out = {}
     for name, extra in (("adrc", {}), ("eso_compensated", {"terms": ["friction", "deadzone", "stribeck_observer"],
-                                                          "stribeck_design_velocity": 5e-4})):
+                                                          "friction_stribeck_min": 5e-4})):
         res = xy.simulate(name, duration=10.0, progress=False, **tuned, **extra)
         out[name] = rms_error(res, 2.0).max(), chattering(res, 2.0)
     (e_adrc, c_adrc), (e_eso, c_eso) = out["adrc"], out["eso_compensated"]

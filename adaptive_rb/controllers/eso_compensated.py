@@ -49,7 +49,8 @@ DAMPING_RATIO = 0.25
 #: Fixed defaults (no model); None: model-scaled (:func:`eso_compensated_gains`), or from T for the bandwidths.
 ESO_COMPENSATED_DEFAULTS: dict[str, Any] = {
     "nominal_inertia": 1.0, "control_bandwidth": None, "observer_bandwidth": None, "terms": ESO_DEFAULT_TERMS,
-    "stribeck_velocity": 0.01, "stribeck_design_velocity": None, "friction_initial": 0.0, "friction_rate": 0.0, "friction_leakage": None,
+    "stribeck_velocity": 0.01, "friction_stribeck_min": None, "friction_initial": 0.0, "friction_rate": 0.0,
+    "friction_leakage": None,
     "friction_damping_limit": None, "deadzone_rate": 0.0, "deadzone_initial_right": 0.0,
     "deadzone_initial_left": 0.0, "deadzone_limit": None,
 }
@@ -58,7 +59,7 @@ ESO_COMPENSATED_DEFAULTS: dict[str, Any] = {
 ESO_COMPENSATED_INFO: dict[str, tuple[str, str]] = {
     "terms": ("-", f"the terms composed with the ESO core: a subset of {ESO_TERMS} (at most one of "
                    f"{STRIBECK_TERMS})"),
-    "stribeck_design_velocity": ("m/s or rad/s", "v_s,min: the smallest Stribeck velocity the Stribeck terms are "
+    "friction_stribeck_min": ("m/s or rad/s", "v_s,min: the smallest Stribeck velocity the Stribeck terms are "
                                                  "sized for (None: stribeck_velocity)"),
     "friction_rate": ("1/s per regressor unit²", "Γ_f of the observer-driven friction update θ̂̇_f = Γ_f (φ_f r − σ_f θ̂_f) "
                                                  "(length 3 or (n, 3); 0, the default: fixed at friction_initial)"),
@@ -91,7 +92,7 @@ class ESOCompensatedController:
         bit. Default :data:`ESO_DEFAULT_TERMS`.
     stribeck_velocity : float or ndarray, shape (n,)
         v_s > 0 of the friction regressor, m/s or rad/s (known, not adapted).
-    stribeck_design_velocity : float or ndarray, shape (n,), optional
+    friction_stribeck_min : float or ndarray, shape (n,), optional
         v_s,min > 0, m/s or rad/s: the Stribeck velocity the two Stribeck terms are sized for (the datasheet's
         smallest, so the term covers the steepest slope 0.858 (F_s − F_c)/v_s,min); default
         ``stribeck_velocity``. Must be ≤ ``stribeck_velocity``.
@@ -178,7 +179,7 @@ class ESOCompensatedController:
     def __init__(self, n_joints: int, dt: float, nominal_inertia: ArrayLike,
                  control_bandwidth: ArrayLike | None = None, observer_bandwidth: ArrayLike | None = None,
                  terms=ESO_DEFAULT_TERMS, stribeck_velocity: ArrayLike = 0.01,
-                 stribeck_design_velocity: ArrayLike | None = None, friction_initial: ArrayLike = 0.0,
+                 friction_stribeck_min: ArrayLike | None = None, friction_initial: ArrayLike = 0.0,
                  friction_rate: ArrayLike = 0.0, friction_leakage: ArrayLike = 0.0,
                  friction_damping_limit: ArrayLike = 0.0, deadzone_rate: ArrayLike = 0.0,
                  deadzone_initial_right: ArrayLike = 0.0, deadzone_initial_left: ArrayLike = 0.0,
@@ -187,11 +188,11 @@ class ESOCompensatedController:
         n, T = observer_settings(self, owner, n_joints, dt, nominal_inertia, control_bandwidth, observer_bandwidth)
         self.terms = check_terms(f"{owner}.terms", terms)
         self.stribeck_velocity = per_joint(f"{owner}.stribeck_velocity", stribeck_velocity, n, rule="> 0")
-        design = self.stribeck_velocity if stribeck_design_velocity is None else stribeck_design_velocity
-        self.stribeck_design_velocity = per_joint(f"{owner}.stribeck_design_velocity", design, n, rule="> 0")
-        if np.any(self.stribeck_design_velocity > self.stribeck_velocity):
-            raise ValueError(f"{owner}.stribeck_design_velocity must be <= stribeck_velocity "
-                             f"({self.stribeck_velocity.tolist()}); got {self.stribeck_design_velocity.tolist()}")
+        design = self.stribeck_velocity if friction_stribeck_min is None else friction_stribeck_min
+        self.friction_stribeck_min = per_joint(f"{owner}.friction_stribeck_min", design, n, rule="> 0")
+        if np.any(self.friction_stribeck_min > self.stribeck_velocity):
+            raise ValueError(f"{owner}.friction_stribeck_min must be <= stribeck_velocity "
+                             f"({self.stribeck_velocity.tolist()}); got {self.friction_stribeck_min.tolist()}")
         self.friction_initial = _column(friction_initial, n, 3, f"{owner}.friction_initial", ">= 0")
         self.friction_rate = _column(friction_rate, n, 3, f"{owner}.friction_rate", ">= 0")
         self.friction_leakage = _column(friction_leakage, n, 3, f"{owner}.friction_leakage", ">= 0")
@@ -210,7 +211,7 @@ class ESOCompensatedController:
                                  f"|{init[i]:.6g}| > {self.deadzone_limit[i, col]:.6g} at joint {i}")
         self._loop_damping = self._kd * self.nominal_inertia  # 2 ω_c J_n, N·s/m
         self._inv_vs = 1.0 / self.stribeck_velocity
-        self._inv_vs_design = 1.0 / self.stribeck_design_velocity
+        self._inv_vs_design = 1.0 / self.friction_stribeck_min
         self._f_leak = self.friction_rate * self.friction_leakage
         self._dz_leak = self.deadzone_rate * LEAKAGE_RATIO  # the deadzone regressor p is 0 or 1: ψ̄ = 1
         self._dz_lower = np.stack([np.zeros(n), -self.deadzone_limit[:, 1]], axis=-1)
