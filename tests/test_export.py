@@ -131,14 +131,25 @@ def test_replayed_log_matches_python_law(preset, controller):
         assert np.max(np.abs(rows["estimates"][0][-1] - rows["estimates"][0][0])) > 0
 
 
+def _eso_compositions():
+    """Every composition eso_compensated accepts (subsets of ESO_TERMS with at most one Stribeck term)."""
+    from itertools import combinations
+
+    from adaptive_rb.controllers.eso_compensated import ESO_TERMS, STRIBECK_TERMS
+
+    return [t for k in range(len(ESO_TERMS) + 1) for t in combinations(ESO_TERMS, k)
+            if sum(x in STRIBECK_TERMS for x in t) <= 1]
+
+
 @pytest.mark.parametrize("preset, terms", [
-    pytest.param(p, t, marks=[pytest.mark.slow] if p != "xy_table" and len(t) < 3 else [])
-    for p in ("xy_table", "two_link_arm") for t in (("friction", "deadzone", "stribeck"), ("deadzone",), ())])
+    pytest.param(p, t, marks=[] if p == "xy_table" and len(t) >= 3 else [pytest.mark.slow])
+    for p in ("xy_table", "two_link_arm") for t in _eso_compositions()])
 def test_eso_compensated_adaptation_replays_bit_close(preset, terms):
     """The preset's rates are 0 (datasheet compensation); with the observer-driven updates of θ̂_f and d̂ on, and
     with a subset of the terms (folded out of the C), the C follows the Python estimates to the same bound."""
+    vs = _preset(preset).build_controller("eso_compensated").stribeck_velocity
     ctrl = _preset(preset).build_controller("eso_compensated", terms=terms, friction_rate=[0.5, 0.5, 5.0],
-                                            deadzone_rate=[0.5, 0.5])
+                                            deadzone_rate=[0.5, 0.5], friction_stribeck_min=0.5 * vs)
     _, rows = _replay(preset, "eso_compensated", ctrl=ctrl)
     py, c = rows["estimates"]
     for j in range(py.shape[-1]):

@@ -29,7 +29,8 @@ ESO_SIGNALS = ("e", "z1", "z2", "z3", "disturbance_estimate", "friction_torque",
 
 #: The parameter struct's fields (name, columns): ADRC's, then those eso_compensated adds.
 ADRC_FIELDS = (("b0", 1), ("l1", 1), ("l2", 1), ("l3", 1), ("kp", 1), ("kd", 1))
-ESO_FIELDS = ADRC_FIELDS + (("nominal_inertia", 1), ("inv_vs", 1), ("loop_damping", 1), ("damping_limit", 1),
+ESO_FIELDS = ADRC_FIELDS + (("nominal_inertia", 1), ("inv_vs", 1), ("inv_vs_design", 1), ("loop_damping", 1),
+                            ("damping_limit", 1),
                             ("friction_initial", 3), ("friction_rate", 3), ("friction_rate_leak", 3),
                             ("deadzone_initial", 2), ("deadzone_rate", 2), ("deadzone_rate_leak", 2),
                             ("deadzone_lower", 2), ("deadzone_upper", 2))
@@ -38,12 +39,13 @@ for _name, _w in ESO_FIELDS:
     _COL[_name], _c = _c, _c + _w
 # the rows' column constants (folded by the translator)
 _B0, _L1, _L2, _L3, _KP, _KD = (_COL[k] for k in ("b0", "l1", "l2", "l3", "kp", "kd"))
-_JN, _INV_VS, _LOOP, _DLIM = (_COL[k] for k in ("nominal_inertia", "inv_vs", "loop_damping", "damping_limit"))
+_JN, _INV_VS, _INV_VSD, _LOOP, _DLIM = (_COL[k] for k in ("nominal_inertia", "inv_vs", "inv_vs_design", "loop_damping",
+                                                          "damping_limit"))
 _F_INIT, _F_RATE, _F_RL = (_COL[k] for k in ("friction_initial", "friction_rate", "friction_rate_leak"))
 _D_INIT, _D_RATE, _D_RL, _D_LO, _D_UP = (_COL[k] for k in ("deadzone_initial", "deadzone_rate", "deadzone_rate_leak",
                                                            "deadzone_lower", "deadzone_upper"))
 #: The flags of eso_compensated's terms (folded into its row: a term that is off is absent).
-_HAS_F, _HAS_DZ, _HAS_ST = range(3)
+_HAS_F, _HAS_DZ, _HAS_ST, _HAS_SO = range(4)
 
 
 def _adrc_row(dt, q, v, q_d, v_d, a_d, P, x, first, out, x_new):
@@ -67,7 +69,7 @@ def _adrc_row(dt, q, v, q_d, v_d, a_d, P, x, first, out, x_new):
 
 def _eso_row(dt, q, v, q_d, v_d, a_d, P, x, first, flags, out, x_new):
     """eso_compensated at every joint (:meth:`ESOCompensatedController.update`)."""
-    has_f, has_dz, has_st = flags[_HAS_F], flags[_HAS_DZ], flags[_HAS_ST]
+    has_f, has_dz, has_st, has_so = flags[_HAS_F], flags[_HAS_DZ], flags[_HAS_ST], flags[_HAS_SO]
     for i in range(q.shape[0]):
         b0 = P[i, _B0]
         z1, z2, z3 = _adrc.eso_update(q[i], x[i, 0], x[i, 1], x[i, 2], x[i, 3], first, b0, dt, P[i, _L1],
@@ -93,8 +95,10 @@ def _eso_row(dt, q, v, q_d, v_d, a_d, P, x, first, flags, out, x_new):
             p0, p1, p2 = _fr.friction_regressor(v_d[i], P[i, _INV_VS])
             f_hat = _fr.friction_torque(th0, th1, th2, p0, p1, p2)
         if has_st:
-            k_s = _eso.stribeck_damping(th0, th1, th2, P[i, _INV_VS], P[i, _LOOP], P[i, _DLIM])
+            k_s = _eso.stribeck_damping(th0, th1, th2, P[i, _INV_VSD], P[i, _LOOP], P[i, _DLIM])
             u_s = -k_s * (z2 - v_d[i])
+        if has_so:
+            u_s = _eso.stribeck_observer_torque(th1 - th0, z2, v_d[i], P[i, _INV_VSD])
         if has_dz:
             u_ff = P[i, _JN] * (a_d[i] - z3) + f_hat
             u_dz = _dz.deadzone_command(u_ff, d_r, d_l) - u_ff
@@ -148,15 +152,15 @@ def eso_family(ctrl):
                "u = (kp (q_d - z1) + kd (v_d - z2) + a_d - z3) / b0")
     elif type(ctrl) is ESOCompensatedController:
         family, spec, row, signals, width = "eso", ESO_FIELDS, _eso_row, ESO_SIGNALS, 9
-        flags = (int(ctrl._friction), int(ctrl._deadzone), int(ctrl._stribeck))
-        values.update(nominal_inertia=ctrl.nominal_inertia, inv_vs=ctrl._inv_vs, loop_damping=ctrl._loop_damping,
+        flags = (int(ctrl._friction), int(ctrl._deadzone), int(ctrl._stribeck), int(ctrl._stribeck_observer))
+        values.update(nominal_inertia=ctrl.nominal_inertia, inv_vs=ctrl._inv_vs, inv_vs_design=ctrl._inv_vs_design, loop_damping=ctrl._loop_damping,
                       damping_limit=ctrl.friction_damping_limit, friction_initial=ctrl.friction_initial,
                       friction_rate=ctrl.friction_rate, friction_rate_leak=ctrl._f_leak,
                       deadzone_initial=np.stack([ctrl.deadzone_initial_right, ctrl.deadzone_initial_left], axis=-1),
                       deadzone_rate=ctrl.deadzone_rate, deadzone_rate_leak=ctrl._dz_leak,
                       deadzone_lower=ctrl._dz_lower, deadzone_upper=ctrl._dz_upper)
         law = (f"ADRC on the same observer plus the terms {', '.join(ctrl.terms) or 'none'} "
-               "(friction feed-forward at v_d, deadzone inverse of the desired demand, Stribeck damping on z2)")
+               "(friction feed-forward at v_d, deadzone inverse of the desired demand, Stribeck damping on z2, or the Stribeck curve at z2 less at v_d)")
     else:  # pragma: no cover - the caller dispatches on these two types
         raise TypeError(type(ctrl).__name__)
     fields = tuple((name, (n,) if w == 1 else (n, w)) for name, w in spec)
