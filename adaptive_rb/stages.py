@@ -130,8 +130,9 @@ SUPPORTS: dict[str, frozenset[str]] = {
     "python": frozenset(s.name for s in STAGES),
     "compiled": frozenset({"saturation", "deadzone", "tustin", "disturbance", "disturbance_fn", "quantise",
                            "position_noise", "difference", "filter", "velocity_noise"}),
-    "batch": frozenset({"saturation", "deadzone", "tustin", "lugre", "disturbance", "quantise", "position_noise",
-                        "difference", "filter", "velocity_noise"}),
+    "batch": frozenset({"saturation", "deadzone", "delay", "current_loop", "tustin", "lugre", "disturbance",
+                        "disturbance_fn", "transmission", "stops", "quantise", "position_noise", "difference",
+                        "filter", "velocity_noise"}),
 }
 
 

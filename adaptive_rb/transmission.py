@@ -43,12 +43,13 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
-from ._kernels import tustin_sliding
+from . import nonlinearities as _nl
 from ._limits import MAX_DELAY_PERIODS
 from ._validate import per_joint, positive_scalar
 from .integrators import INTEGRATORS
 
-__all__ = ["InputDelay", "CurrentLoop", "Transmission", "Drive", "DriveState", "resonance_frequency",
+__all__ = ["InputDelay", "CurrentLoop", "Transmission", "Drive", "DriveState", "resonance_frequency", "spring_force",
+           "lag_mean", "lag_end", "delay_pieces", "two_mass_segment",
            "STEPS_PER_RESONANCE", "MAX_CURRENT_LOOP_STEP"]
 
 #: plant steps per period of the transmission's resonance (at least): RK4's relative frequency error is then
@@ -217,6 +218,153 @@ def _backlash(delta: np.ndarray, half: np.ndarray) -> np.ndarray:
     return np.where(delta > half, delta - half, np.where(delta < -half, delta + half, 0.0))
 
 
+# ------------------------------------------------------------------ the drive's laws, array-generic
+# Written once for :class:`Drive` (arrays (n,)) and the batch (:mod:`adaptive_rb.batch.drive`, arrays (B, n),
+# segment lengths (B, 1)): the same expressions, element by element.
+def spring_force(delta, delta_dot, stiffness, damping, half):
+    """f = k bl(δ) + c δ̇ in contact (no force inside the backlash gap ±b/2), the force on the load, N or N·m.
+
+    Parameters
+    ----------
+    delta, delta_dot : ndarray, shape (..., n)
+        q_m − q_l and q̇_m − q̇_l.
+    stiffness, damping, half : ndarray, broadcast with ``delta``
+        k, c and b/2.
+    """
+    contact = (delta > half) | (delta < -half) | (half == 0.0)
+    return stiffness * _backlash(delta, half) + np.where(contact, damping * delta_dot, 0.0)
+
+
+def lag_mean(cmd, torque, omega, s):
+    """The exact mean of the current loop's output over a segment of length ``s`` of constant ``cmd``.
+
+    (1 − e^{−ωs})/(ωs) by expm1: 1 − e^{−x} is 0.0 for x < 1e-16, which made a very slow loop pass the
+    command at once, as an ideal one does. ``omega`` = inf: the command itself (an ideal loop).
+
+    Parameters
+    ----------
+    cmd, torque : ndarray, shape (..., n)
+        τ_cmd over the segment and τ_m at its start, N or N·m.
+    omega : ndarray, broadcast
+        ω_c, rad/s.
+    s : float or ndarray, broadcast (e.g. (B, 1))
+        s.
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(np.isinf(omega), cmd, cmd + (torque - cmd) * np.where(omega * s > 0, -np.expm1(-omega * s)
+                                                                              / (omega * s), 1.0))
+
+
+def lag_end(cmd, torque, omega, s):
+    """τ_m at the end of a segment of length ``s`` (the exact first-order response to a constant ``cmd``)."""
+    return cmd + (torque - cmd) * np.exp(-omega * s)
+
+
+def delay_pieces(periods, switch, t0: float, h: float, T: float):
+    """The delayed zero-order hold's pieces of the plant step [t0, t0 + h] (t0: time since the last command).
+
+    Parameters
+    ----------
+    periods : ndarray of int, shape (..., n)
+        ⌊d / T⌋ per joint.
+    switch : ndarray, shape (..., n)
+        d_frac·T, s: when the held value of each joint changes inside the period.
+    t0, h, T : float
+        s.
+
+    Returns
+    -------
+    lengths : ndarray, shape (..., n + 1)
+        The pieces' lengths, s, in time order; 0 for a piece that does not exist (a switching time
+        outside the step, or shared by two joints).
+    lags : ndarray of int, shape (..., n + 1, n)
+        Control periods ago of the command each joint holds over each piece.
+    """
+    inside = (switch > t0 + 1e-12 * T) & (switch < t0 + h - 1e-12 * T)
+    cuts = np.sort(np.where(inside, switch, t0 + h), axis=-1)
+    shape = cuts.shape[:-1] + (1,)
+    edges = np.concatenate((np.full(shape, t0), cuts, np.full(shape, t0 + h)), axis=-1)
+    a, b = edges[..., :-1], edges[..., 1:]
+    mid = 0.5 * (a + b)
+    lags = periods[..., None, :] + (mid[..., :, None] < switch[..., None, :])
+    return b - a, lags
+
+
+def two_mass_segment(ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance, s, *, aba, stiffness, damping,
+                     half, motor_inertia, omega, friction, integrator: str):
+    """One segment of constant command of the two-mass drive (:class:`Transmission`), array-generic.
+
+    The motors' stick resolution at the segment's start (joint by joint: the motors are decoupled), one
+    integrator step of the load and motor with the stuck motors held, and the step-end rule.
+
+    Parameters
+    ----------
+    ql, vl, qm, vm : ndarray, shape (..., n)
+        Load and motor positions and velocities.
+    stuck : ndarray of bool, shape (..., n)
+    direction : ndarray, shape (..., n)
+    torque0, cmd : ndarray, shape (..., n)
+        τ_m at the segment's start and the command it follows.
+    disturbance : ndarray, shape (..., n)
+        F_d on the load.
+    s : float or ndarray (..., 1)
+        The segment's length, s.
+    aba : callable
+        ``aba(q, v, tau) -> q̈`` of the load (the robot without its armature), arrays (..., n).
+    stiffness, damping, half, motor_inertia, omega : ndarray, broadcast
+        k, c, b/2, J_m, ω_c (inf: ideal loop).
+    friction : tuple or None
+        (F_c, F_s, F_s − F_c, F_v, v_s) of the motor-side Tustin friction, or None.
+    integrator : str
+
+    Returns
+    -------
+    ql, vl, qm, vm, stuck, direction : ndarray
+        At the segment's end.
+    friction : ndarray, shape (..., n)
+        The motor friction at the segment's start (the holding force on the stuck motors).
+    """
+    n = ql.shape[-1]
+    f_spring = spring_force(qm - ql, vm - vl, stiffness, damping, half)
+    tustin = friction is not None
+    if tustin:
+        coulomb, static, span, viscous, vs = friction
+        hold = torque0 - f_spring
+        release = stuck & (np.abs(hold) > static)
+        direction = np.where(release, np.sign(hold), direction)
+        stuck = stuck & ~release
+        f0 = np.where(stuck, hold, _nl.tustin(vm, direction, coulomb, span, viscous, vs))
+    else:
+        f0 = np.zeros(ql.shape)
+    moving = (~stuck).astype(float)
+    lagged = np.isfinite(omega)
+    w = np.where(lagged, omega, 0.0)
+    step0 = np.where(lagged, torque0 - cmd, 0.0)  # an ideal loop (ω_c = inf) follows the command at once
+
+    def deriv(x, vx, z):
+        xl, xm = x[..., :n], x[..., n:]
+        wl, wm = vx[..., :n], vx[..., n:] * moving
+        tau_m = cmd + step0 * np.exp(-w * z[..., :1])
+        f = spring_force(xm - xl, wm - wl, stiffness, damping, half)
+        f_m = _nl.tustin(wm, direction, coulomb, span, viscous, vs) if tustin else 0.0
+        am = (tau_m - f - f_m) / motor_inertia * moving
+        al = aba(xl, wl, f - disturbance)
+        return np.concatenate((al, am), axis=-1), np.ones(z.shape)
+
+    x = np.concatenate((ql, qm), axis=-1)
+    vx = np.concatenate((vl, vm * moving), axis=-1)
+    x, vx, _ = INTEGRATORS[integrator](x, vx, np.zeros(ql.shape[:-1] + (1,)), s, deriv)
+    vm_end = np.where(stuck, 0.0, vx[..., n:])
+    if tustin:  # the step-end rule: a motor whose velocity crossed zero stops there
+        crossed = ~stuck & (direction * vm_end <= 0.0)
+        vm_end = np.where(crossed, 0.0, vm_end)
+        stuck = stuck | crossed
+        direction = np.where(crossed, 0.0, direction)
+    else:
+        direction = np.sign(vm_end)
+    return x[..., :n], vx[..., :n], x[..., n:], vm_end, stuck, direction, f0
+
+
 class Drive:
     """The effects between D(sat(u)) and the robot for one :class:`~adaptive_rb.plant.Plant` (see the module).
 
@@ -307,16 +455,10 @@ class Drive:
         if t0 + h > T * (1 + 1e-9):
             raise ValueError(f"InputDelay.control_period = {d.control_period:g} s, but the plant stepped "
                              f"{t0 + h:g} s since the last command; build the delay with the loop's control_dt")
-        switch = d.fraction * T
-        cuts = sorted({float(s) for s in switch if t0 + 1e-12 * T < s < t0 + h - 1e-12 * T})
-        edges = [t0, *cuts, t0 + h]
+        lengths, lags = delay_pieces(d.periods, d.fraction * T, t0, h, T)
         rows = np.arange(self.n)
-        out = []
-        for a, b in zip(edges[:-1], edges[1:]):
-            mid = 0.5 * (a + b)
-            lag = d.periods + (mid < switch)
-            out.append((b - a, self._history[(self._head + lag) % len(self._history), rows]))
-        return out
+        return [(length, self._history[(self._head + lag) % len(self._history), rows])
+                for length, lag in zip(lengths, lags) if length > 0.0]
 
     # ------------------------------------------------------------ state
     def initial_state(self, q0: np.ndarray, v0: np.ndarray) -> DriveState:
@@ -387,13 +529,8 @@ class Drive:
                            state.q_motor, state.v_motor)
         for s, cmd in self._segments(h):
             w = self.omega
-            decay = np.exp(-w * s)  # exact first-order response to a constant command over the segment
             if self.transmission is None:
-                with np.errstate(invalid="ignore", divide="ignore"):
-                    # (1 − e^{−ωs})/(ωs) by expm1: 1 − e^{−x} is 0.0 for x < 1e-16, which made a very slow
-                    # loop pass the command at once, as an ideal one does
-                    mean = np.where(np.isinf(w), cmd, cmd + (torque - cmd) * np.where(w * s > 0, -np.expm1(-w * s)
-                                                                                     / (w * s), 1.0))
+                mean = lag_mean(cmd, torque, w, s)
                 inner, f = self.rigid.step(state, mean - disturbance, s, integrator)
                 state.q, state.v, state.z, state.stuck, state.direction = (inner.q, inner.v, inner.z, inner.stuck,
                                                                            inner.direction)
@@ -401,7 +538,7 @@ class Drive:
                 f = self._two_mass_segment(state, cmd, torque, disturbance, s, integrator)
             if friction is None:
                 friction = f
-            torque = cmd + (torque - cmd) * decay
+            torque = lag_end(cmd, torque, w, s)
             state.torque = torque
         self._elapsed += h
         return state, friction
@@ -409,58 +546,16 @@ class Drive:
     def spring(self, delta: np.ndarray, delta_dot: np.ndarray) -> np.ndarray:
         """f = k bl(δ) + c δ̇ in contact, the force on the load (its reaction on the motor), shape (n,)."""
         tr = self.transmission
-        half = self.half
-        contact = (delta > half) | (delta < -half) | (half == 0.0)
-        return tr.stiffness * _backlash(delta, half) + np.where(contact, tr.damping * delta_dot, 0.0)
+        return spring_force(delta, delta_dot, tr.stiffness, tr.damping, self.half)
 
     def _two_mass_segment(self, state: DriveState, cmd, torque0, disturbance, s: float, integrator: str):
-        n = self.n
-        model, data = self.model, self.data
-        jm = self.motor_inertia
-        w = self.omega
+        model, data, aba = self.model, self.data, pin.aba
         fr = self.friction
-        aba = pin.aba
-        spring = self.spring
-        # stick resolution at the segment's start, joint by joint (the motors are decoupled)
-        f_spring = spring(state.q_motor - state.q, state.v_motor - state.v)
-        if self.tustin:
-            hold = torque0 - f_spring
-            release = state.stuck & (np.abs(hold) > fr.static)
-            state.direction = np.where(release, np.sign(hold), state.direction)
-            state.stuck = state.stuck & ~release
-            friction = np.where(state.stuck, hold,
-                                tustin_sliding(state.v_motor, state.direction, fr.coulomb, self.span, fr.viscous,
-                                               fr.stribeck_velocity))
-        else:
-            friction = np.zeros(n)
-        stuck, direction = state.stuck.copy(), state.direction.copy()
-        moving = (~stuck).astype(float)
-        tustin = self.tustin
-        lagged = np.isfinite(w)
-        w = np.where(lagged, w, 0.0)
-        step0 = np.where(lagged, torque0 - cmd, 0.0)  # an ideal loop (ω_c = inf) follows the command at once
-
-        def deriv(x, vx, z):
-            ql, qm = x[:n], x[n:]
-            vl, vm = vx[:n], vx[n:] * moving
-            tau_m = cmd + step0 * np.exp(-w * z[0])
-            f = spring(qm - ql, vm - vl)
-            f_m = tustin_sliding(vm, direction, fr.coulomb, self.span, fr.viscous, fr.stribeck_velocity) \
-                if tustin else 0.0
-            am = (tau_m - f - f_m) / jm * moving
-            al = aba(model, data, ql, vl, f - disturbance)
-            return np.concatenate((al, am)), np.ones(1)
-
-        x = np.concatenate((state.q, state.q_motor))
-        vx = np.concatenate((state.v, state.v_motor * moving))
-        x, vx, _ = INTEGRATORS[integrator](x, vx, np.zeros(1), s, deriv)
-        vm = np.where(stuck, 0.0, vx[n:])
-        if tustin:  # the step-end rule: a motor whose velocity crossed zero stops there
-            crossed = ~stuck & (direction * vm <= 0.0)
-            vm = np.where(crossed, 0.0, vm)
-            state.stuck = stuck | crossed
-            state.direction = np.where(crossed, 0.0, direction)
-        else:
-            state.direction = np.sign(vm)
-        state.q, state.v, state.q_motor, state.v_motor = x[:n], vx[:n], x[n:], vm
-        return friction
+        tr = self.transmission
+        friction = (fr.coulomb, fr.static, self.span, fr.viscous, fr.stribeck_velocity) if self.tustin else None
+        (state.q, state.v, state.q_motor, state.v_motor, state.stuck, state.direction, f0) = two_mass_segment(
+            state.q, state.v, state.q_motor, state.v_motor, state.stuck, state.direction, torque0, cmd,
+            disturbance, s, aba=lambda q, v, tau: aba(model, data, q, v, tau), stiffness=tr.stiffness,
+            damping=tr.damping, half=self.half, motor_inertia=self.motor_inertia, omega=self.omega,
+            friction=friction, integrator=integrator)
+        return f0

@@ -180,8 +180,11 @@ class BatchDynamics:
         return None
 
     def step(self, q, v, z, stuck, direction, tau, h, integrator, active):
-        """One plant step of every active run; returns (q, v, z, stuck, direction)."""
+        """One plant step of every active run; returns (q, v, z, stuck, direction).
+
+        ``h``: s, a scalar or one length per run, shape (B,) (a drive's delayed-hold pieces differ by run)."""
         p = self.p
+        per_run = np.ndim(h) > 0
         step_fn = INTEGRATORS[integrator]
         B, n = q.shape
         stuck, direction = stuck.copy(), direction.copy()
@@ -197,7 +200,8 @@ class BatchDynamics:
             return q, v, z, stuck, direction
         all_rows = rows.size == B
         sel = slice(None) if all_rows else rows
-        qn, vn, zn, a0, an = self.integrate(rows, sel, q, v, z, stuck, direction, tau, h, step_fn, cols0, rows_stuck)
+        hR = np.asarray(h, dtype=float)[rows][:, None] if per_run else h
+        qn, vn, zn, a0, an = self.integrate(rows, sel, q, v, z, stuck, direction, tau, hR, step_fn, cols0, rows_stuck)
         if p.friction == "tustin":
             stR, dirR = stuck[sel], direction[sel]
             if stR.any():
@@ -211,8 +215,9 @@ class BatchDynamics:
                 dirR = np.where(crossed, 0.0, dirR)
                 if inside.any():
                     c = np.flatnonzero(inside)
-                    qn, out = qn.copy(), self.segments(rows[c], q, v, stuck, direction, tau, h, step_fn, q1[c], v1[c],
-                                                       a0[c], an[c])
+                    qn, out = qn.copy(), self.segments(rows[c], q, v, stuck, direction, tau,
+                                                       np.asarray(h, dtype=float)[rows[c]] if per_run else h,
+                                                       step_fn, q1[c], v1[c], a0[c], an[c])
                     qn[c], vn[c], stR[c], dirR[c] = out
         if all_rows:
             q, v, z = qn, vn, zn
@@ -236,7 +241,7 @@ class BatchDynamics:
         m, budget = R.size, max_events(self.n)
         qS, vS, stS, dirS = q.copy(), v.copy(), stuck.copy(), direction.copy()  # segment starts at rows R
         E = np.zeros((m, N_EVENT))
-        rem, t, events = np.full(m, float(h)), np.empty(m), np.zeros(m, np.int64)
+        rem, t, events = np.array(np.broadcast_to(np.asarray(h, dtype=float), (m,))), np.empty(m), np.zeros(m, np.int64)
         out = [np.empty((m, self.n)) for _ in range(2)] + [np.empty((m, self.n), bool), np.empty((m, self.n))]
 
         def finish(i, qe, ve):  # the step-end rule on the segment end of run R[i]

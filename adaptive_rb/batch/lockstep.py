@@ -14,6 +14,7 @@ from .. import nonlinearities as _nl
 from .._validate import positive_scalar
 from ..reference import Reference
 from ..simulate import command_array, divergence_bounds, shares_inputs, step_settings
+from .drive import BatchDrive, BatchStops
 from .dynamics import BatchDynamics
 from .plants import BatchPlant
 from .result import BatchResult
@@ -135,6 +136,22 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
     dyn = BatchDynamics(plant)
     lo, hi, vmax = divergence_bounds(plant.robot)
     h = control_dt / substeps
+    # the drive effects (delay, current loop, transmission) and the stops, on the runs that have them
+    drive = BatchDrive(plant, q, v, control_dt, h) if plant.has_drive.any() else None
+    stops = BatchStops(plant, q, v) if plant.stops.any() else None
+    if drive is not None:
+        stuck = drive.initial_stuck(stuck)
+    rigid_runs = ~plant.stops
+
+    def plant_step(q, v, z, stuck, direction, net, active):
+        if stops is not None:
+            q, v = stops.step(q, v, active & plant.stops, net, h, integrator)
+            active = active & rigid_runs
+        if drive is not None:
+            return drive.step(dyn, q, v, z, stuck, direction, net, h, integrator, active)
+        return dyn.step(q, v, z, stuck, direction, net, h, integrator, active)
+    limit = plant.saturation
+    saturated = np.zeros((B, n), dtype=np.int64)
 
     sen = plant.sensor
     diff_vel = sen["velocity"] == "difference"
@@ -176,11 +193,12 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
             t = k * control_dt
             ref = reference(t)
             # ------------------------------------------------------ sensing
+            sq, sv = (q, v) if drive is None else drive.sensed(q, v)  # the motor side on a motor encoder
             if ideal:
-                qm, vm = q, v
+                qm, vm = sq, sv
             else:
                 # the sensor laws of nonlinearities, as simulate()'s loops
-                qm = _nl.quantize(q, res) if quantize else q
+                qm = _nl.quantize(sq, res) if quantize else sq
                 if noise_rows.size:
                     j = k % noise_block
                     if j == 0:
@@ -203,7 +221,7 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
                     vm = v_filt
                     q_prev = qm
                 else:
-                    vm = v
+                    vm = sv
                 if noise_rows.size:
                     vm = np.where(vel_noisy[:, None], vm + vel_sigma * noise_vel, vm)
             if not active.all():  # frozen runs feed their last finite measurement
@@ -245,6 +263,8 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
             if not active.all():
                 u = np.where(active[:, None], u, 0.0)
             tau_applied = plant.actuate(u)
+            if drive is not None:  # the command of the period that starts: into the delay line
+                drive.command(tau_applied)
             # ---------------------------------------------------- metrics
             e = q - ref.q
             if t >= transient:
@@ -253,12 +273,16 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
                     sum_u2 += u * u
                     np.maximum(max_e, np.abs(e), out=max_e)
                     count += 1
+                    if limit is not None:
+                        saturated += np.abs(u) >= limit
                 else:
                     act = active[:, None]
                     sum_e2 += np.where(act, e * e, 0.0)
                     sum_u2 += np.where(act, u * u, 0.0)
                     np.maximum(max_e, np.where(act, np.abs(e), 0.0), out=max_e)
                     count += active
+                    if limit is not None:
+                        saturated += act & (np.abs(u) >= limit)
             if record:
                 trace["q"][k], trace["v"][k], trace["q_meas"][k], trace["v_meas"][k] = q, v, qm, vm
                 trace["u"][k], trace["tau"][k], trace["q_d"][k] = u, tau_applied, ref.q
@@ -268,7 +292,7 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
             for i in range(substeps):
                 if not no_dist and i:
                     net = tau_applied - plant.disturbance_at(t + i * h)
-                q, v, z, stuck, direction = dyn.step(q, v, z, stuck, direction, net, h, integrator, active)
+                q, v, z, stuck, direction = plant_step(q, v, z, stuck, direction, net, active)
             # ------------------------------------------------- divergence
             ok = np.isfinite(q) & np.isfinite(v) & (q >= lo) & (q <= hi) & (np.abs(v) <= vmax)
             if not ok.all():
@@ -308,4 +332,4 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
         for r in np.flatnonzero(diverged):
             for key in ("q", "v", "q_meas", "v_meas", "u", "tau"):
                 trace[key][steps[r]:, r] = np.nan
-    return BatchResult(rms, max_e, effort, outside, diverged, failure_time, steps, messages, trace, meta)
+    return BatchResult(rms, max_e, effort, outside, diverged, failure_time, steps, messages, trace, meta, saturated)

@@ -32,6 +32,7 @@ from .._validate import positive_scalar
 from ..model import Robot
 from ..nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
 from ..plant import Plant
+from ..transmission import CurrentLoop, InputDelay, Transmission
 
 __all__ = ["BatchPlant", "scaled_robot", "default_threads"]
 
@@ -115,6 +116,21 @@ class BatchPlant:
         One model per run (slower path), e.g. with a payload; ``inertia_scale`` still applies.
     num_threads : int, optional
         Threads of ``abaInParallel`` (default :func:`default_threads`).
+    delay : dict, optional
+        ``time`` (d ≥ 0 s, (B, n)) and ``control_period`` (T, s, shape (B,) or scalar), as
+        :class:`~adaptive_rb.transmission.InputDelay`; a run with ``time`` 0 everywhere has none.
+    current_loop : dict, optional
+        ``bandwidth`` (f_c > 0 Hz, (B, n); ``inf``: ideal), as :class:`~adaptive_rb.transmission.CurrentLoop`.
+    transmission : dict, optional
+        ``stiffness``, ``damping``, ``backlash``, ``motor_inertia`` ((B, n); NaN: the robot's armature),
+        ``encoder`` ("motor" or "load", per run) and ``present`` (bool, (B,): the runs that have one), as
+        :class:`~adaptive_rb.transmission.Transmission`.
+    stops : array_like of bool, shape (B,), optional
+        Hard stops at the URDF limits (``Plant.joint_limits == "stop"``; needs ``friction=None`` and no drive).
+    restitution : array_like, shape (B,)
+        e ∈ [0, 1] of the stops.
+    disturbance_function : sequence of callables or None, length B, optional
+        Each run's ``Disturbance.function`` (``f(t) -> (n,)``), added to its F_d.
     stick_solver : {"batched", "exact"}
         How stuck joints are held on the ModelPool path. "batched": the columns of
         M⁻¹ for the stuck joints come from extra ``abaInParallel`` calls at v = 0
@@ -128,7 +144,9 @@ class BatchPlant:
                  viscous=0.0, stribeck_velocity=1.0, stiffness=1e4, damping=0.0,
                  deadzone: dict | None = None, saturation=None, disturbance: dict | None = None,
                  sensor: dict | None = None, inertia_scale=None, models: Sequence[pin.Model] | None = None,
-                 num_threads: int | None = None, stick_solver: str = "batched"):
+                 num_threads: int | None = None, stick_solver: str = "batched", delay: dict | None = None,
+                 current_loop: dict | None = None, transmission: dict | None = None, stops=None, restitution=0.0,
+                 disturbance_function: Sequence | None = None):
         if isinstance(batch, bool) or not isinstance(batch, (int, np.integer)) or batch < 1:
             raise ValueError(f"BatchPlant.batch must be an integer >= 1; got {batch!r}")
         B, n = self.batch, self.n_joints = int(batch), robot.nv
@@ -194,6 +212,70 @@ class BatchPlant:
         if stick_solver not in ("batched", "exact"):
             raise ValueError(f"BatchPlant.stick_solver must be 'batched' or 'exact'; got {stick_solver!r}")
         self.stick_solver = stick_solver
+        self._drive_effects(delay, current_loop, transmission, stops, restitution, disturbance_function)
+
+    def _drive_effects(self, delay, current_loop, transmission, stops, restitution, functions) -> None:
+        """Validate and store the drive effects, the stops and the disturbance functions (see the class)."""
+        B, n = self.batch, self.n_joints
+        self.delay = self.current_loop = self.transmission = None
+        if delay is not None:
+            unknown = set(delay) - {"time", "control_period"}
+            if unknown or "control_period" not in delay:
+                raise ValueError(f"BatchPlant.delay must have the keys 'time' and 'control_period'; got {sorted(delay)}")
+            time = _rows("delay.time", delay.get("time", 0.0), B, n)
+            period = np.broadcast_to(np.asarray(delay["control_period"], dtype=float), (B,)).copy()
+            if np.any(time < 0) or not np.all(np.isfinite(period) & (period > 0)):
+                raise ValueError("BatchPlant.delay must have time >= 0 and control_period > 0")
+            self.delay = {"time": time, "control_period": period}
+        if current_loop is not None:
+            if set(current_loop) != {"bandwidth"}:
+                raise ValueError(f"BatchPlant.current_loop must have the one key 'bandwidth'; got {sorted(current_loop)}")
+            bw = np.ascontiguousarray(np.broadcast_to(np.asarray(current_loop["bandwidth"], dtype=float), (B, n))).copy()
+            if np.any(np.isnan(bw)) or np.any(bw <= 0):
+                raise ValueError("BatchPlant.current_loop.bandwidth must be > 0 Hz (inf: ideal)")
+            self.current_loop = {"bandwidth": bw}
+        if transmission is not None:
+            keys = {"stiffness", "damping", "backlash", "motor_inertia", "encoder", "present"}
+            if set(transmission) - keys:
+                raise ValueError(f"BatchPlant.transmission keys must be among {sorted(keys)}; got "
+                                 f"{sorted(set(transmission) - keys)}")
+            tr = {"backlash": 0.0, "motor_inertia": np.nan, "encoder": "motor", "present": True, **transmission}
+            out = {k: _rows(f"transmission.{k}", tr[k], B, n) for k in ("stiffness", "damping", "backlash")}
+            out["motor_inertia"] = np.ascontiguousarray(np.broadcast_to(np.asarray(tr["motor_inertia"], float),
+                                                                        (B, n))).copy()
+            out["encoder"] = np.array(np.broadcast_to(np.asarray(tr["encoder"], dtype=object), (B,)))
+            out["present"] = np.broadcast_to(np.asarray(tr["present"], dtype=bool), (B,)).copy()
+            if np.any(out["stiffness"] <= 0) or np.any(out["damping"] < 0) or np.any(out["backlash"] < 0):
+                raise ValueError("BatchPlant.transmission must have stiffness > 0, damping >= 0, backlash >= 0")
+            if not set(out["encoder"]) <= {"motor", "load"}:
+                raise ValueError(f"BatchPlant.transmission.encoder must be 'motor' or 'load'; got "
+                                 f"{sorted(set(out['encoder']))}")
+            if out["present"].any() and self.friction == "lugre":
+                raise ValueError("BatchPlant.transmission needs Tustin friction or none on the motor side; got lugre")
+            self.transmission = out
+        self.stops = np.broadcast_to(np.asarray(False if stops is None else stops, dtype=bool), (B,)).copy()
+        self.restitution = np.broadcast_to(np.asarray(restitution, dtype=float), (B,)).copy()
+        if not np.all((self.restitution >= 0) & (self.restitution <= 1)):
+            raise ValueError(f"BatchPlant.restitution must be in [0, 1]; got {self.restitution}")
+        has = np.zeros(B, bool)
+        if self.delay is not None:
+            has |= np.any(self.delay["time"] > 0, axis=1)
+        if self.current_loop is not None:
+            has |= np.any(np.isfinite(self.current_loop["bandwidth"]), axis=1)
+        if self.transmission is not None:
+            has |= self.transmission["present"]
+        self.has_drive = has
+        if self.stops.any() and (self.friction is not None or np.any(has & self.stops)):
+            raise ValueError("BatchPlant.stops needs friction=None and no delay, current loop or transmission on "
+                             "the same run (as Plant.joint_limits='stop')")
+        self.disturbance_function = None
+        if functions is not None:
+            functions = list(functions)
+            if len(functions) != B or not all(f is None or callable(f) for f in functions):
+                raise ValueError(f"BatchPlant.disturbance_function must hold {B} callables or None (one per run)")
+            if any(f is not None for f in functions):
+                self.disturbance_function = functions
+                self.disturbance_is_zero = False
 
     # ------------------------------------------------------------ builders
     @classmethod
@@ -241,6 +323,7 @@ class BatchPlant:
         models = None
         if any(p.robot.model is not p0.robot.model for p in plants):
             models = [p.robot.model for p in plants]
+        kw.update(_stacked_drives(plants, stack))
         return cls(p0.robot, B, friction=kind, inertia_scale=inertia_scale, models=models,
                    num_threads=num_threads, stick_solver=stick_solver, **kw)
 
@@ -267,8 +350,22 @@ class BatchPlant:
         s = self.sensor
         sensor = Sensor(n, s["resolution"][k], s["position_noise"][k], s["velocity_noise"][k], s["velocity"],
                         s["velocity_cutoff"], int(s["seed"][k]))
-        dist = Disturbance(n, **{key: val[k] for key, val in self.disturbance.items()})
-        return Plant(robot, friction=friction, deadzone=dz, saturation=sat, sensor=sensor, disturbance=dist)
+        fn = None if self.disturbance_function is None else self.disturbance_function[k]
+        dist = Disturbance(n, **{key: val[k] for key, val in self.disturbance.items()}, function=fn)
+        drive = {}
+        if self.delay is not None and np.any(self.delay["time"][k] > 0):
+            drive["delay"] = InputDelay(self.delay["time"][k], float(self.delay["control_period"][k]), n)
+        if self.current_loop is not None and np.any(np.isfinite(self.current_loop["bandwidth"][k])):
+            drive["current_loop"] = CurrentLoop(self.current_loop["bandwidth"][k], n)
+        tr = self.transmission
+        if tr is not None and tr["present"][k]:
+            jm = tr["motor_inertia"][k]
+            drive["transmission"] = Transmission(tr["stiffness"][k], tr["damping"][k], n,
+                                                 motor_inertia=None if np.all(np.isnan(jm)) else jm,
+                                                 backlash=tr["backlash"][k], encoder=str(tr["encoder"][k]))
+        return Plant(robot, friction=friction, deadzone=dz, saturation=sat, sensor=sensor, disturbance=dist,
+                     joint_limits="stop" if self.stops[k] else "none", restitution=float(self.restitution[k]),
+                     **drive)
 
     def take(self, index) -> "BatchPlant":
         """The sub-batch of runs ``index`` (an integer array or slice)."""
@@ -283,6 +380,17 @@ class BatchPlant:
         sub.disturbance = {k: v[idx].copy() for k, v in self.disturbance.items()}
         sub.sensor = {k: (v[idx].copy() if isinstance(v, np.ndarray) else v) for k, v in self.sensor.items()}
         sub.models = None if self.models is None else [self.models[i] for i in idx]
+        for name in ("delay", "current_loop", "transmission"):
+            value = getattr(self, name)
+            setattr(sub, name, None if value is None else {k: v[idx].copy() for k, v in value.items()})
+        sub.stops, sub.restitution, sub.has_drive = self.stops[idx].copy(), self.restitution[idx].copy(), \
+            self.has_drive[idx].copy()
+        if self.disturbance_function is not None:
+            sub.disturbance_function = [self.disturbance_function[i] for i in idx]
+            sub.disturbance_is_zero = self.disturbance_is_zero if any(f is not None for f in
+                                                                       sub.disturbance_function) else \
+                not (np.any(sub.disturbance["constant"]) or np.any(sub.disturbance["amplitude"])
+                     or np.any(sub.disturbance["step"]))
         return sub
 
     def __repr__(self) -> str:
@@ -300,6 +408,49 @@ class BatchPlant:
         return u
 
     def disturbance_at(self, t: float) -> np.ndarray:
-        """F_d(t) per run, shape (B, n)."""
-        d = self.disturbance  # the law of nonlinearities, as Disturbance
-        return _nl.disturbance(t, d["constant"], d["amplitude"], d["frequency"], d["phase"], d["step"], d["step_time"])
+        """F_d(t) per run, shape (B, n): the law of nonlinearities plus each run's function, as Disturbance."""
+        d = self.disturbance
+        out = _nl.disturbance(t, d["constant"], d["amplitude"], d["frequency"], d["phase"], d["step"], d["step_time"])
+        if self.disturbance_function is not None:
+            out = np.array(out, dtype=float)
+            for r, fn in enumerate(self.disturbance_function):
+                if fn is not None:
+                    extra = np.asarray(fn(t), dtype=float)
+                    if extra.shape != (self.n_joints,) or not np.all(np.isfinite(extra)):
+                        raise ValueError(f"Disturbance.function of run {r} must return a finite array of shape "
+                                         f"({self.n_joints},); got {extra!r} at t = {t:.6g} s")
+                    out[r] = out[r] + extra
+        return out
+
+
+def _stacked_drives(plants, stack) -> dict:
+    """BatchPlant keywords of the plants' drives (delay, current loop, transmission), stops and functions."""
+    kw: dict[str, Any] = {}
+    drives = [p.drive for p in plants]
+    n = plants[0].n_joints
+    delays = [None if d is None else d.delay for d in drives]
+    if any(x is not None for x in delays):
+        kw["delay"] = {"time": np.array([np.zeros(n) if x is None else x.time for x in delays]),
+                       "control_period": np.array([np.nan if x is None else x.control_period for x in delays])}
+        T = kw["delay"]["control_period"]
+        kw["delay"]["control_period"] = np.where(np.isnan(T), np.nanmax(T), T)  # no delay: any period
+    loops = [None if d is None else d.current_loop for d in drives]
+    if any(x is not None for x in loops):
+        kw["current_loop"] = {"bandwidth": np.array([np.full(n, np.inf) if x is None else x.bandwidth
+                                                     for x in loops])}
+    trs = [None if d is None else d.transmission for d in drives]
+    if any(x is not None for x in trs):
+        get = lambda name, default: np.array([default if x is None else  # noqa: E731
+                                              (getattr(x, name) if getattr(x, name) is not None else np.full(n, np.nan))
+                                              for x in trs], dtype=float)
+        kw["transmission"] = {"stiffness": get("stiffness", np.ones(n)), "damping": get("damping", np.zeros(n)),
+                              "backlash": get("backlash", np.zeros(n)),
+                              "motor_inertia": get("motor_inertia", np.full(n, np.nan)),
+                              "encoder": np.array(["motor" if x is None else x.encoder for x in trs], dtype=object),
+                              "present": np.array([x is not None for x in trs])}
+    if any(p.joint_limits == "stop" for p in plants):
+        kw["stops"] = np.array([p.joint_limits == "stop" for p in plants])
+        kw["restitution"] = stack(lambda p: p.restitution)
+    if any(p.disturbance.function is not None for p in plants):
+        kw["disturbance_function"] = [p.disturbance.function for p in plants]
+    return kw

@@ -30,6 +30,9 @@ class BatchResult:
     trace : dict of str to ndarray (N, B, n)
         With ``record=True``: q, v, q_meas, v_meas, u, tau, q_d (shared, (N, n)).
     meta : dict
+    saturated : ndarray of int, shape (B, n)
+        Control steps over t ≥ transient whose command reached the saturation limit, |u| ≥ limit
+        (zeros without a saturation).
     """
 
     rms_error: np.ndarray
@@ -42,6 +45,7 @@ class BatchResult:
     messages: list
     trace: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+    saturated: np.ndarray | None = None
 
     @property
     def batch(self) -> int:

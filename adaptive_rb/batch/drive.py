@@ -1,0 +1,211 @@
+"""The drive effects and hard stops of a batch: input delay, current loop, two-mass transmission, stops.
+
+Run k of a batch with a drive is :class:`~adaptive_rb.transmission.Drive` on ``plant.plant(k)``, with
+the same laws (:func:`~adaptive_rb.transmission.delay_pieces`, :func:`~adaptive_rb.transmission.lag_mean`,
+:func:`~adaptive_rb.transmission.lag_end`, :func:`~adaptive_rb.transmission.two_mass_segment`) evaluated
+on ``(B, n)`` arrays:
+
+* the delay line is one ring buffer of the held commands for every run, ``(depth, B, n)``; each plant
+  step is split at every run's own switching times, the pieces of all runs taken in lockstep, each
+  run with its own piece lengths (a run without a piece at that rank sits it out);
+* without a transmission, each piece applies the current loop's exact mean through the rigid batch
+  step (:class:`~adaptive_rb.batch.dynamics.BatchDynamics`, stick–slip included), as Drive does
+  through its rigid Plant;
+* with a transmission, the load and motor of every such run are integrated together, the load's ABA
+  by ``abaInParallel`` on the robot without its armature (or one ``pin.aba`` per run on per-run
+  models), J_m and the resonance check from each run's own Drive.
+
+Hard stops (``Plant.joint_limits == "stop"``, friction None, no drive) are stepped run by run by the
+run's own :meth:`~adaptive_rb.plant.Plant.step` (the impact law :func:`~adaptive_rb.plant.stop_impulse`
+and its contact search): exact, not vectorised.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..plant import PlantState
+from ..transmission import delay_pieces, lag_end, lag_mean, two_mass_segment
+
+__all__ = ["BatchDrive", "BatchStops"]
+
+
+class BatchDrive:
+    """The drive state and step of the runs of a :class:`~adaptive_rb.batch.BatchPlant` that have one.
+
+    Parameters
+    ----------
+    plant : BatchPlant
+    q0, v0 : ndarray, shape (B, n)
+        The initial load state.
+    control_dt : float
+        T, s (a delay's control period must equal it).
+    h : float
+        The plant step, s (the transmission's resonance and the current loop checked against it).
+    """
+
+    def __init__(self, plant, q0: np.ndarray, v0: np.ndarray, control_dt: float, h: float):
+        B, n = plant.batch, plant.n_joints
+        self.p, self.B, self.n = plant, B, n
+        self.has = plant.has_drive.copy()  # (B,) runs with a drive
+        dl, cl, tr = plant.delay, plant.current_loop, plant.transmission
+        self.T = float(control_dt)
+        if dl is not None:
+            bad = self.has & (np.abs(dl["control_period"] - control_dt) > 1e-9 * control_dt)
+            if bad.any():
+                r = int(np.flatnonzero(bad)[0])
+                raise ValueError(f"simulate_batch: run {r}: InputDelay.control_period = {dl['control_period'][r]:g} s, "
+                                 f"but the loop's control period is {control_dt:g} s; build the delay with the "
+                                 f"loop's control_dt")
+            ratio = dl["time"] / control_dt
+            whole = np.floor(ratio + 1e-9)  # as InputDelay
+            self.periods = whole.astype(int)
+            self.switch = np.where(ratio - whole < 1e-9, 0.0, ratio - whole) * control_dt
+        else:
+            self.periods, self.switch = np.zeros((B, n), int), np.zeros((B, n))
+        self.omega = np.full((B, n), np.inf) if cl is None else 2.0 * np.pi * cl["bandwidth"]
+        self.depth = int(self.periods.max()) + 2
+        self.history = np.zeros((self.depth, B, n))
+        self.head = 0
+        self.applied = np.zeros((B, n))
+        self.elapsed = 0.0
+        self.torque = np.zeros((B, n))
+        self.rows, self.cols = np.arange(B)[:, None], np.arange(n)[None, :]
+        # the two-mass runs: their initial motor state, J_m and step checks from each run's own Drive
+        self.two_mass = np.zeros(B, bool) if tr is None else tr["present"].copy()
+        self.q_motor, self.v_motor = q0.copy(), v0.copy()
+        self.stuck0 = None
+        tm = np.flatnonzero(self.two_mass)
+        if tm.size:
+            self.motor_inertia = np.ones((B, n))
+            self.stuck0 = np.zeros((B, n), bool)
+            for r in tm:
+                drive = plant.plant(r).drive
+                s = drive.initial_state(q0[r], v0[r])
+                drive._check_step(h)
+                self.q_motor[r], self.v_motor[r], self.stuck0[r] = s.q_motor, s.v_motor, s.stuck
+                self.motor_inertia[r] = drive.motor_inertia
+            self.stiffness, self.damping = tr["stiffness"], tr["damping"]
+            self.half = 0.5 * tr["backlash"]
+            self.motor_encoder = self.two_mass & (tr["encoder"] == "motor")
+            free = plant.robot.model.copy()
+            free.armature = np.zeros(free.nv)  # the rotor inertia is on the motor side
+            self.load_model = free
+            if plant.models is None:
+                self.load_pool = pin.ModelPool(free, plant.num_threads)
+                self.load_models = None
+            else:
+                self.load_pool = None
+                self.load_models = []
+                for m in plant.models:
+                    m0 = m.copy()
+                    m0.armature = np.zeros(m0.nv)
+                    self.load_models.append((m0, m0.createData()))
+        else:
+            self.motor_encoder = np.zeros(B, bool)
+        for r in np.flatnonzero(self.has & ~self.two_mass):  # the current loop's step check, as Drive
+            plant.plant(r).drive._check_step(h)
+
+    # ------------------------------------------------------------ commands and sensing
+    def command(self, applied: np.ndarray) -> None:
+        """Record D(sat(u_k)) of every run, the commands of the control period that starts now."""
+        self.head = (self.head - 1) % self.depth
+        self.history[self.head] = applied
+        self.applied = applied
+        self.elapsed = 0.0
+
+    def sensed(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q, v) the encoders read: the motor's on the runs with a motor-side encoder, else the load's."""
+        if not self.motor_encoder.any():
+            return q, v
+        m = self.motor_encoder[:, None]
+        return np.where(m, self.q_motor, q), np.where(m, self.v_motor, v)
+
+    def initial_stuck(self, stuck: np.ndarray) -> np.ndarray:
+        """The stick state at the start: the motors' on the two-mass runs (Drive.initial_state)."""
+        if self.stuck0 is None:
+            return stuck
+        return np.where(self.two_mass[:, None], self.stuck0, stuck)
+
+    # ------------------------------------------------------------ step
+    def _load_aba(self, rows: np.ndarray, alpha):
+        def aba(q, v, tau):
+            tau = tau if alpha is None else tau / alpha
+            a = np.empty_like(q)
+            if self.load_pool is not None:
+                q, v, tau = (np.ascontiguousarray(x) for x in (q, v, tau))
+                pin.abaInParallel(self.p.num_threads, self.load_pool, q.T, v.T, tau.T, a.T)
+                return a
+            for i, r in enumerate(rows):
+                m, d = self.load_models[r]
+                a[i] = pin.aba(m, d, q[i], v[i], tau[i])
+            return a
+        return aba
+
+    def step(self, dyn, q, v, z, stuck, direction, net, h: float, integrator: str, active: np.ndarray):
+        """Advance every active run by ``h`` under ``net`` = D(u_k) − F_d (Drive.step on each run with a drive;
+        the others take the rigid batch step as they would without). Returns (q, v, z, stuck, direction)."""
+        p = self.p
+        rigid = active & ~self.has
+        if rigid.any():
+            q, v, z, stuck, direction = dyn.step(q, v, z, stuck, direction, net, h, integrator, rigid)
+        drive = active & self.has
+        if not drive.any():
+            self.elapsed += h
+            return q, v, z, stuck, direction
+        disturbance = self.applied - net
+        lengths, lags = delay_pieces(self.periods, self.switch, self.elapsed, h, self.T)
+        tm = drive & self.two_mass
+        alpha = None if np.all(p.inertia_scale == 1.0) else p.inertia_scale[:, None]
+        if tm.any():
+            fr = None
+            if p.friction == "tustin":
+                fr = (p.coulomb, p.static, p.static - p.coulomb, p.viscous, p.stribeck_velocity)
+        for j in range(lengths.shape[1]):
+            s = lengths[:, j]
+            on = drive & (s > 0.0)
+            if not on.any():
+                continue
+            cmd = self.history[(self.head + lags[:, j]) % self.depth, self.rows, self.cols]
+            lag_rows = on & ~self.two_mass
+            if lag_rows.any():
+                mean = lag_mean(cmd, self.torque, self.omega, s[:, None])
+                q, v, z, stuck, direction = dyn.step(q, v, z, stuck, direction, mean - disturbance, s, integrator,
+                                                     lag_rows)
+            two = on & self.two_mass
+            if two.any():
+                r = np.flatnonzero(two)
+                sel = (lambda x: x[r]) if r.size < self.B else (lambda x: x)
+                out = two_mass_segment(
+                    sel(q), sel(v), sel(self.q_motor), sel(self.v_motor), sel(stuck), sel(direction),
+                    sel(self.torque), sel(cmd), sel(disturbance), s[r][:, None],
+                    aba=self._load_aba(r, None if alpha is None else alpha[r]), stiffness=sel(self.stiffness),
+                    damping=sel(self.damping), half=sel(self.half), motor_inertia=sel(self.motor_inertia),
+                    omega=sel(self.omega), friction=None if fr is None else tuple(sel(x) for x in fr),
+                    integrator=integrator)
+                q, v, stuck, direction = q.copy(), v.copy(), stuck.copy(), direction.copy()
+                q[r], v[r], self.q_motor[r], self.v_motor[r], stuck[r], direction[r] = out[:6]
+            self.torque = np.where(on[:, None], lag_end(cmd, self.torque, self.omega, s[:, None]), self.torque)
+        self.elapsed += h
+        return q, v, z, stuck, direction
+
+
+class BatchStops:
+    """The runs with hard stops, each stepped by its own Plant (friction None and no drive there)."""
+
+    def __init__(self, plant, q0: np.ndarray, v0: np.ndarray):
+        self.rows = np.flatnonzero(plant.stops)
+        self.plants = {int(r): plant.plant(r) for r in self.rows}
+        self.held = {int(r): self.plants[int(r)].initial_state(q0[r], v0[r]).stuck for r in self.rows}
+
+    def step(self, q, v, active, net, h: float, integrator: str):
+        """Advance the active stop runs by ``h`` (in place on copies); returns (q, v)."""
+        q, v = q.copy(), v.copy()
+        for r in self.rows:
+            r = int(r)
+            if not active[r]:
+                continue
+            state = PlantState(q[r], v[r], None, self.held[r], np.sign(v[r]))
+            state, _ = self.plants[r].step(state, net[r], h, integrator)
+            q[r], v[r], self.held[r] = state.q, state.v, state.stuck
+        return q, v
