@@ -9,17 +9,27 @@ For each controller, on a preset's plant:
   the initial posture is f_r (J_m the preset's armature, moved to the motor side; J_l = 1/(M_load⁻¹)_jj),
   damping ratio ζ (c = 2 ζ √(k J_eff), J_eff = 1/(1/J_m + 1/J_l)), the encoder on the motor (collocated, the
   servo's usual choice) unless the preset's own ``plant.transmission.encoder`` says otherwise, the preset's
-  friction on the motor side, and ⌈20 f_r h⌉ times the preset's substeps (h its plant step).
+  friction on the motor side, and ⌈20 f_r h⌉ times the preset's substeps (h its plant step) for the
+  highest resonance of the batch.
 
-The criterion, after the preset's transient: status "ok" (no divergence), no control step outside the
-funnel (controllers with one), and the RMS error of every joint within ``rms_factor`` (2) times the same
-controller's RMS on the nominal plant over the same run.
+The criterion (absolute), over the window from the preset's transient to the end of the run: a run fails
+when it **diverges**, **leaves its funnel** (any control step outside it, controllers with one),
+**saturates** (its command at the saturation limit on more than ``saturation_fraction`` (1 %) of the
+window's steps, on any joint), or its **RMS error stays above** ``rms_factor`` (2) times the nominal's over
+the window (per joint, the nominal being the same controller on the preset's plant in the same study,
+floored at the encoder's quantisation RMS, resolution/√12). The window is long enough to hold
+``reversals`` (3) velocity reversals of every joint of the preset's reference (:func:`window`): a margin
+is then not decided by a run too short to pass a reversal (a relative criterion on a 2 s window called a
+controller broken whose one axis doubled a 1.46 µm base while the other improved).
 
-Each margin is found by bisection (``steps`` = 8 bisections after the two end checks; the delay on a linear
-grid of [0, ``max_delay``], the resonance on a logarithmic one of [``min_resonance``, ``max_resonance``]),
-assuming the pass/fail boundary is single (a margin, not a map). The batched path
-(:mod:`adaptive_rb.batch`) does not carry the drive effects, so each probe is one single run in the Python
-loop; controllers run in parallel in at most ``workers`` (2) processes.
+Each margin is found in lockstep on the batch (:mod:`adaptive_rb.batch`, which carries the drive effects):
+every controller and every candidate of one search round run in one batch, B = controllers × candidates.
+Round 1 tries ``probes`` candidates spread over the range (the delay on a linear grid of (0,
+``max_delay``], the resonance on a logarithmic one of [``min_resonance``, ``max_resonance``]); each later
+round tries ``probes`` candidates inside the bracket the previous one left (last passing, first failing),
+``rounds`` rounds in all: the bracket shrinks by ``probes`` + 1 a round, assuming the pass/fail boundary
+is single (a margin, not a map). The nominal runs and the delay candidates share one batch, the resonance
+candidates (finer plant steps) another; with ``workers`` = 2 the two run in parallel processes.
 """
 from __future__ import annotations
 
@@ -31,10 +41,11 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-__all__ = ["margins", "plot_margins", "add_subparser", "main", "DEFAULTS"]
+__all__ = ["margins", "window", "plot_margins", "add_subparser", "main", "DEFAULTS"]
 
-DEFAULTS = {"duration": 4.0, "steps": 8, "max_delay_periods": 20.0, "min_resonance": 2.0, "max_resonance": 1000.0,
-            "damping_ratio": 0.05, "rms_factor": 2.0, "workers": 2}
+DEFAULTS = {"reversals": 3, "rounds": 3, "probes": 5, "max_delay_periods": 20.0, "min_resonance": 2.0,
+            "max_resonance": 1000.0, "damping_ratio": 0.05, "rms_factor": 2.0, "saturation_fraction": 0.01,
+            "workers": 2}
 
 
 def _load(spec: str, overrides: Sequence[str]):
@@ -42,45 +53,6 @@ def _load(spec: str, overrides: Sequence[str]):
 
     p = load_preset(spec)
     return p.with_overrides(list(overrides)) if overrides else p
-
-
-def _verdict(res, transient: float, nominal_rms: np.ndarray | None, factor: float) -> tuple[bool, dict]:
-    from .metrics import funnel_violations, rms_error
-
-    out: dict[str, Any] = {"status": res.status}
-    if res.status != "ok" or res.n_steps == 0 or res.t[-1] < transient:
-        return False, out
-    rms = rms_error(res, transient)
-    exits = funnel_violations(res, transient)
-    out.update(rms_error=rms.tolist(), funnel_violations=exits.tolist())
-    ok = bool(np.all(np.isfinite(rms)) and not np.any(exits))
-    if nominal_rms is not None:
-        out["rms_ratio"] = (rms / nominal_rms).tolist()
-        ok = ok and bool(np.all(rms <= factor * nominal_rms))
-    return ok, out
-
-
-def _run(preset, controller: str, plant, duration: float, substeps: int | None = None):
-    """One run; a divergence or a controller error is a failed run with its status, not an exception."""
-    import warnings
-
-    from .simulate import SimulationDiverged, simulate
-
-    sim = preset.simulation
-    ctrl = preset.build_controller(controller, plant=plant)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            return simulate(plant, ctrl, preset.build_reference(), duration, control_dt=sim["control_dt"],
-                            substeps=substeps or sim["substeps"], integrator=sim["integrator"], q0=sim.get("q0"),
-                            v0=sim.get("v0"), progress=False, controller_name=controller)
-    except SimulationDiverged as exc:
-        return exc.result
-    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-        res = getattr(exc, "result", None)
-        if res is None:
-            raise
-        return res
 
 
 def _with_drive(preset, **drive):
@@ -122,85 +94,217 @@ def _transmission_for(preset, frequency: float, damping_ratio: float, encoder: s
     return Transmission(k, c, n, encoder=encoder)
 
 
-def _bisect(passes: Callable[[float], bool], lo: float, hi: float, steps: int, log: bool) -> tuple[float, float]:
-    """(last passing, first failing) after ``steps`` bisections of [lo, hi]; ``passes(lo)`` is True and
-    ``passes(hi)`` False on entry."""
-    for _ in range(steps):
-        mid = math.sqrt(lo * hi) if log else 0.5 * (lo + hi)
-        if passes(mid):
-            lo = mid
-        else:
-            hi = mid
-    return lo, hi
+def window(preset, reversals: int = DEFAULTS["reversals"], limit: float = 600.0) -> float:
+    """The shortest run (s) whose window after the preset's transient holds ``reversals`` velocity reversals
+    of every joint of its reference (sign changes of q̇_d, sampled every 10 ms), rounded up to a whole
+    second.
+
+    Raises
+    ------
+    ValueError
+        A joint of the reference reverses fewer times within ``limit`` s (pass ``duration``).
+    """
+    sim = preset.simulation
+    T, transient = sim["control_dt"], float(sim["transient"])
+    ref = preset.build_reference()
+    t = np.arange(transient, transient + limit, max(T, 1e-2))
+    v = np.asarray(ref.sample(t).v, dtype=float).reshape(t.size, -1)
+    sign = np.sign(v)
+    ends = []
+    for j in range(v.shape[1]):
+        s = sign[:, j]
+        nz = np.flatnonzero(s != 0)
+        flips = nz[1:][s[nz[1:]] != s[nz[:-1]]]
+        if flips.size < reversals:
+            raise ValueError(f"margins: joint {j} of the reference of preset {str(preset.path)!r} reverses "
+                             f"{flips.size} times in {limit:g} s after the transient, fewer than reversals = "
+                             f"{reversals}; give the run's length (--duration)")
+        ends.append(t[flips[reversals - 1]])
+    return float(math.ceil(max(ends) + T))
 
 
-def _controller_margins(task: dict) -> dict:
-    """Nominal run, delay margin and resonance margin of one controller (runs in a worker process)."""
+def _plants_of(preset, kind: str, values: Sequence[float], cfg: dict) -> tuple[list, int]:
+    """The plants of one batch (the nominal for None) and its substeps."""
+    from .transmission import InputDelay
+
+    sim = preset.simulation
+    T, n = sim["control_dt"], preset.n_joints
+    if kind == "delay":
+        return [preset.build_plant() if d is None else _with_drive(preset, delay=InputDelay(d, T, n))
+                for d in values], int(sim["substeps"])
+    h = T / sim["substeps"]
+    top = max(values)
+    substeps = int(sim["substeps"]) * max(1, math.ceil(20.0 * top * h * (1 + 1e-9)))
+    return [_with_drive(preset, transmission=_transmission_for(preset, f, cfg["damping_ratio"], cfg["encoder"]))
+            for f in values], substeps
+
+
+def _probe_batch(task: dict) -> dict:
+    """One batch of a search round: every controller's candidates of one kind, in lockstep.
+
+    ``task``: preset, overrides, allow_import, kind ("delay": the nominal plant for a candidate None, else
+    an input delay; "resonance"), rows {controller: [values]} and settings. Returns per controller the
+    rows' figures over the window (the batch's own order)."""
+    import warnings
+
+    from .batch import BatchPlant, simulate_batch
     from .controllers import allowing_imports
 
     with allowing_imports(task.get("allow_import", ())):
         preset = _load(task["preset"], task["overrides"])
-    name, cfg = task["controller"], task["settings"]
+    cfg, rows = task["settings"], task["rows"]
+    names = [c for c in rows if rows[c]]
+    values = [v for c in names for v in rows[c]]
+    plants, substeps = _plants_of(preset, task["kind"], values, cfg)
+    nominal = preset.build_plant()
     sim = preset.simulation
-    T, transient, duration = sim["control_dt"], cfg["transient"], cfg["duration"]
-    factor = cfg["rms_factor"]
-    out: dict[str, Any] = {}
-    nominal = _run(preset, name, preset.build_plant(), duration)
-    ok, info = _verdict(nominal, transient, None, factor)
-    out["nominal"] = info
-    if not ok:
-        out["delay"] = out["resonance"] = {"bound": "fails_nominal"}
-        return out
-    nominal_rms = np.asarray(info["rms_error"])
-    from .transmission import InputDelay
+    with allowing_imports(task.get("allow_import", ())):
+        ctrls = [preset.build_controller(c, plant=nominal) for c in names]
+    q0 = sim.get("q0")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = simulate_batch(BatchPlant.from_plants(plants), ctrls, preset.build_reference(), cfg["duration"],
+                             control_dt=sim["control_dt"], substeps=substeps, integrator=sim["integrator"],
+                             q0=q0, v0=sim.get("v0"), transient=cfg["transient"],
+                             groups=[len(rows[c]) for c in names])
+    window_steps = int(round((cfg["duration"] - cfg["transient"]) / sim["control_dt"]))
+    out: dict[str, list] = {}
+    k = 0
+    for c in names:
+        out[c] = []
+        for v in rows[c]:
+            sat = res.saturated[k] / max(window_steps, 1)
+            out[c].append({"value": v, "diverged": bool(res.diverged[k]), "message": res.messages[k],
+                           "rms_error": res.rms_error[k].tolist(), "funnel_violations":
+                           res.funnel_violations[k].tolist(), "saturated": sat.tolist(), "substeps": substeps})
+            k += 1
+    return out
 
-    # ------------------------------------------------------------- delay
-    tried: list[list] = []
 
-    def delay_passes(d: float) -> bool:
-        plant = _with_drive(preset, delay=InputDelay(d, T, preset.n_joints))
-        good, _ = _verdict(_run(preset, name, plant, duration), transient, nominal_rms, factor)
-        tried.append([d, good])
-        return good
+def _verdict(row: dict, nominal: dict | None, floor: np.ndarray, cfg: dict) -> tuple[bool, str]:
+    """(passes, why not) of one run under the criterion of the module."""
+    if row["diverged"]:
+        return False, "diverged"
+    rms = np.asarray(row["rms_error"], dtype=float)
+    if not np.all(np.isfinite(rms)):
+        return False, "no finite RMS"
+    if np.any(np.asarray(row["funnel_violations"]) > 0):
+        return False, "left its funnel"
+    if np.any(np.asarray(row["saturated"]) > cfg["saturation_fraction"]):
+        return False, "saturated"
+    if nominal is not None:
+        bound = cfg["rms_factor"] * np.maximum(np.asarray(nominal["rms_error"]), floor)
+        if np.any(rms > bound):
+            return False, "RMS above the bound"
+    return True, ""
 
-    d_max = cfg["max_delay_periods"] * T
-    if delay_passes(d_max):
-        out["delay"] = {"margin_s": d_max, "margin_periods": cfg["max_delay_periods"], "bound": "at_least"}
-    else:
-        lo, hi = _bisect(delay_passes, 0.0, d_max, cfg["steps"], log=False)
-        out["delay"] = {"margin_s": lo, "margin_periods": lo / T, "first_failing_s": hi, "bound": "bisected"}
-    out["delay"]["tried"] = tried
-    # ------------------------------------------------------------- resonance
-    tried = []
-    encoder = cfg["encoder"]
 
-    def resonance_passes(f: float) -> bool:
-        tr = _transmission_for(preset, f, cfg["damping_ratio"], encoder)
-        plant = _with_drive(preset, transmission=tr)
-        h = T / sim["substeps"]
-        sub = sim["substeps"] * max(1, math.ceil(20.0 * f * h * (1 + 1e-9)))
-        good, _ = _verdict(_run(preset, name, plant, duration, substeps=sub), transient, nominal_rms, factor)
-        tried.append([f, good])
-        return good
+def _candidates(kind: str, bracket: tuple | None, cfg: dict) -> list[float]:
+    """The ``probes`` candidates of a round: spread over the range (round 1, ``bracket`` None, the range's
+    far end included) or inside the bracket (lo, hi)."""
+    P = cfg["probes"]
+    if kind == "delay":
+        if bracket is None:
+            return [cfg["max_delay_periods"] * cfg["control_dt"] * (i + 1) / P for i in range(P)]
+        lo, hi = bracket
+        return [lo + (hi - lo) * (i + 1) / (P + 1) for i in range(P)]
+    if bracket is None:
+        lo, hi = math.log(cfg["min_resonance"]), math.log(cfg["max_resonance"])
+        return [math.exp(lo + (hi - lo) * i / (P - 1)) for i in range(P)] if P > 1 else [cfg["max_resonance"]]
+    lo, hi = (math.log(x) for x in bracket)
+    return [math.exp(lo + (hi - lo) * (i + 1) / (P + 1)) for i in range(P)]
 
-    f_lo, f_hi = cfg["min_resonance"], cfg["max_resonance"]
-    if not resonance_passes(f_hi):
-        out["resonance"] = {"margin_hz": f_hi, "bound": "above_range"}
-    elif resonance_passes(f_lo):
-        out["resonance"] = {"margin_hz": f_lo, "bound": "at_most"}
-    else:
-        fail, good = _bisect(lambda f: not resonance_passes(f), f_lo, f_hi, cfg["steps"], log=True)
-        out["resonance"] = {"margin_hz": good, "last_failing_hz": fail, "bound": "bisected"}
-    out["resonance"]["tried"] = tried
+
+def _run_tasks(tasks: list[dict], workers: int) -> list[dict]:
+    if workers == 1 or len(tasks) == 1:
+        return [_probe_batch(t) for t in tasks]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=mp.get_context("spawn")) as pool:
+        return list(pool.map(_probe_batch, tasks))
+
+
+def _search(base: dict, names: list[str], cfg: dict, floor: np.ndarray, workers: int,
+            progress: Callable[[str], None] | None) -> dict:
+    """The lockstep search of both margins of every controller (see the module)."""
+    out: dict[str, dict] = {c: {"delay": {"tried": []}, "resonance": {"tried": []}} for c in names}
+    bracket: dict[tuple, Any] = {(c, k): None for c in names for k in ("delay", "resonance")}
+    searching = {(c, k) for c in names for k in ("delay", "resonance")}
+    nominal: dict[str, dict] = {}
+    for r in range(cfg["rounds"]):
+        rows = {"delay": {c: ([None] if r == 0 else []) for c in names}, "resonance": {c: [] for c in names}}
+        for c, k in sorted(searching):
+            rows[k][c] += _candidates(k, bracket[c, k], cfg)
+        tasks = [{**base, "kind": k, "rows": rows[k], "settings": cfg} for k in ("delay", "resonance")
+                 if any(rows[k].values())]
+        results = dict(zip([t["kind"] for t in tasks], _run_tasks(tasks, workers)))
+        if r == 0:
+            for c in names:
+                nominal[c] = results["delay"][c][0]
+                ok, why = _verdict(nominal[c], None, floor, cfg)
+                out[c]["nominal"] = {**nominal[c], "passes": ok, "why": why}
+                if not ok:
+                    out[c]["delay"] = {"bound": "fails_nominal"}
+                    out[c]["resonance"] = {"bound": "fails_nominal"}
+                    searching -= {(c, "delay"), (c, "resonance")}
+        for (c, k) in sorted(searching):
+            got = [x for x in results[k][c] if x["value"] is not None]
+            verdicts = [_verdict(x, nominal[c], floor, cfg) for x in got]
+            out[c][k]["tried"] += [[x["value"], ok, why] for x, (ok, why) in zip(got, verdicts)]
+            values, passed = [x["value"] for x in got], [ok for ok, _ in verdicts]
+            if k == "delay":
+                first = next((i for i, ok in enumerate(passed) if not ok), None)
+                if first is None:
+                    if bracket[c, k] is None:  # the range's end passes
+                        out[c][k].update(margin_s=values[-1], bound="at_least")
+                        searching.discard((c, k))
+                    else:
+                        bracket[c, k] = (values[-1], bracket[c, k][1])
+                else:
+                    lo = values[first - 1] if first else (0.0 if bracket[c, k] is None else bracket[c, k][0])
+                    bracket[c, k] = (lo, values[first])
+            else:
+                # the lowest candidate from which every higher one passes
+                good = None
+                for i in range(len(values) - 1, -1, -1):
+                    if not passed[i]:
+                        break
+                    good = i
+                if bracket[c, k] is None and good is None:
+                    out[c][k].update(margin_hz=values[-1], bound="above_range")
+                    searching.discard((c, k))
+                elif bracket[c, k] is None and good == 0:
+                    out[c][k].update(margin_hz=values[0], bound="at_most")
+                    searching.discard((c, k))
+                elif good is None:
+                    bracket[c, k] = (values[-1], bracket[c, k][1])
+                else:
+                    low = values[good - 1] if good else bracket[c, k][0]
+                    bracket[c, k] = (low, values[good])
+        if progress:
+            progress(f"round {r + 1} of {cfg['rounds']}")
+    T = cfg["control_dt"]
+    for c, k in searching:
+        lo, hi = bracket[c, k]
+        if k == "delay":
+            out[c][k].update(margin_s=lo, first_failing_s=hi, bound="bracketed")
+        else:
+            out[c][k].update(margin_hz=hi, last_failing_hz=lo, bound="bracketed")
+    for c in names:
+        d = out[c]["delay"]
+        if "margin_s" in d:
+            d["margin_periods"] = d["margin_s"] / T
     return out
 
 
 def margins(preset: str, controllers: Sequence[str] | None = None, *, overrides: Sequence[str] = (),
-            duration: float | None = None, steps: int = DEFAULTS["steps"],
-            max_delay_periods: float = DEFAULTS["max_delay_periods"],
+            duration: float | None = None, reversals: int = DEFAULTS["reversals"], rounds: int = DEFAULTS["rounds"],
+            probes: int = DEFAULTS["probes"], max_delay_periods: float = DEFAULTS["max_delay_periods"],
             min_resonance: float = DEFAULTS["min_resonance"], max_resonance: float = DEFAULTS["max_resonance"],
             damping_ratio: float = DEFAULTS["damping_ratio"], rms_factor: float = DEFAULTS["rms_factor"],
-            workers: int = DEFAULTS["workers"], progress: Callable[[str], None] | None = None) -> dict:
+            saturation_fraction: float = DEFAULTS["saturation_fraction"], workers: int = DEFAULTS["workers"],
+            progress: Callable[[str], None] | None = None) -> dict:
     """Delay and resonance margins of each controller on ``preset`` (see the module).
 
     Parameters
@@ -212,26 +316,32 @@ def margins(preset: str, controllers: Sequence[str] | None = None, *, overrides:
     overrides : sequence of str
         ``KEY=VALUE`` as ``--set``.
     duration : float, optional
-        s per run (default 4 s, or the preset's transient + 2 s if longer).
-    steps : int
-        Bisections per margin (after the end checks).
+        s per run (default: :func:`window` with ``reversals``).
+    reversals : int
+        Velocity reversals of every joint the window must hold (default 3).
+    rounds, probes : int
+        Search rounds, candidates per margin and controller per round (the bracket shrinks by
+        ``probes`` + 1 a round).
     max_delay_periods : float
-        Delay range [0, max] in control periods.
+        Delay range (0, max] in control periods.
     min_resonance, max_resonance : float
         Resonance range, Hz.
     damping_ratio : float
         ζ of the transmission.
     rms_factor : float
-        RMS allowed, × the nominal run's.
+        RMS allowed over the window, × the nominal run's (≥ 1).
+    saturation_fraction : float
+        Fraction of the window's steps a joint's command may spend at the saturation limit, in [0, 1).
     workers : int
-        Processes (at most 2 on this project's machines: the default).
+        Processes: 2 runs the delay and the resonance batch of a round in parallel (at most the cores).
 
     Returns
     -------
     dict
-        JSON-ready: ``settings`` and, per controller, ``nominal``, ``delay`` (``margin_s``,
-        ``margin_periods``, ``bound`` in {"bisected", "at_least", "fails_nominal"}, ``tried``) and
-        ``resonance`` (``margin_hz``, ``bound`` in {"bisected", "at_most", "above_range", "fails_nominal"}).
+        JSON-ready: ``settings`` and, per controller, ``nominal`` (its figures, ``passes``, ``why``), ``delay``
+        (``margin_s``, ``margin_periods``, ``bound`` in {"bracketed", "at_least", "fails_nominal"},
+        ``first_failing_s``, ``tried`` = [value, passes, why]) and ``resonance`` (``margin_hz``, ``bound`` in
+        {"bracketed", "at_most", "above_range", "fails_nominal"}, ``last_failing_hz``, ``tried``).
     """
     from .controllers import CONTROLLER_NAMES
 
@@ -244,8 +354,9 @@ def margins(preset: str, controllers: Sequence[str] | None = None, *, overrides:
             raise unknown_name("controller", c, CONTROLLER_NAMES)
     from ._limits import check_count, check_run
 
-    steps = check_count("margins.steps (--steps)", steps, 52, why="bisections: 2^-52 of the range is a double's "
-                                                                  "resolution")
+    rounds = check_count("margins.rounds (--rounds)", rounds, 12, why="each round is one pass of the batch")
+    probes = check_count("margins.probes (--probes)", probes, 64, why="candidates per margin and controller")
+    reversals = check_count("margins.reversals (--reversals)", reversals, 1000, why="reversals in the window")
     if not 0 < min_resonance < max_resonance:
         raise ValueError(f"margins needs 0 < min_resonance < max_resonance (Hz); got {min_resonance!r}, "
                          f"{max_resonance!r}")
@@ -255,6 +366,8 @@ def margins(preset: str, controllers: Sequence[str] | None = None, *, overrides:
         raise ValueError(f"margins.damping_ratio must be >= 0; got {damping_ratio!r}")
     if not rms_factor >= 1:
         raise ValueError(f"margins.rms_factor must be >= 1; got {rms_factor!r}")
+    if not 0 <= saturation_fraction < 1:
+        raise ValueError(f"margins.saturation_fraction must be in [0, 1); got {saturation_fraction!r}")
     from ._limits import cores, check_workers
 
     # the default (2) is capped at the cores; a number asked for beyond them is refused
@@ -262,7 +375,7 @@ def margins(preset: str, controllers: Sequence[str] | None = None, *, overrides:
         check_workers("margins.workers (--workers)", workers)
     transient = float(p.simulation["transient"])
     if duration is None:
-        duration = max(DEFAULTS["duration"], transient + 2.0)
+        duration = window(p, reversals)
     if not duration > transient:
         raise ValueError(f"margins.duration must exceed the preset's transient ({transient:g} s); got {duration!r}")
     sim = p.simulation  # the resonance probes step the plant ceil(20 f_r h) times finer
@@ -277,45 +390,33 @@ def margins(preset: str, controllers: Sequence[str] | None = None, *, overrides:
         raise ValueError(f"preset {str(p.path)!r}: plant.stops is set; the margins study adds a delay and a "
                          f"transmission to the plant, which are not modelled with hard stops (the study would "
                          f"run without them): remove [plant.stops]")
-    cfg = {"duration": float(duration), "transient": transient, "steps": int(steps),
-           "max_delay_periods": float(max_delay_periods), "min_resonance": float(min_resonance),
-           "max_resonance": float(max_resonance), "damping_ratio": float(damping_ratio),
-           "rms_factor": float(rms_factor), "encoder": encoder}
+    cfg = {"duration": float(duration), "transient": transient, "rounds": int(rounds), "probes": int(probes),
+           "reversals": int(reversals), "max_delay_periods": float(max_delay_periods),
+           "min_resonance": float(min_resonance), "max_resonance": float(max_resonance),
+           "damping_ratio": float(damping_ratio), "rms_factor": float(rms_factor),
+           "saturation_fraction": float(saturation_fraction), "encoder": encoder,
+           "control_dt": float(sim["control_dt"])}
     from .controllers._user import _ALLOWED
 
-    tasks = [{"preset": preset, "overrides": list(overrides), "controller": c, "settings": cfg,
-              "allow_import": sorted(_ALLOWED)} for c in names]  # a spawned worker loads the preset again
-    results: dict[str, dict] = {}
-    if workers == 1 or len(tasks) == 1:
-        for t in tasks:
-            results[t["controller"]] = _controller_margins(t)
-            if progress:
-                progress(t["controller"])
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        with ProcessPoolExecutor(max_workers=min(int(workers), len(tasks)),
-                                 mp_context=mp.get_context("spawn")) as pool:
-            futures = {pool.submit(_controller_margins, t): t["controller"] for t in tasks}
-            for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                if progress:
-                    progress(futures[fut])
+    base = {"preset": preset, "overrides": list(overrides), "allow_import": sorted(_ALLOWED)}
+    floor = np.asarray(p.build_plant().sensor.resolution, dtype=float) / math.sqrt(12.0)
+    results = _search(base, names, cfg, floor, int(workers), progress)
     from .experiments import joint_units
 
-    sim = p.simulation
+    window_s = duration - transient
     return {
         "preset": p.name, "joint_names": p.build_robot().joint_names, "units": joint_units(p.build_robot()),
-        "settings": {**cfg, "control_dt": sim["control_dt"], "substeps": sim["substeps"],
-                     "integrator": sim["integrator"],
-                     "criterion": f"status ok, no step outside the funnel after {transient:g} s, every joint's RMS "
-                                  f"after it <= {rms_factor:g} x the nominal run's",
+        "settings": {**cfg, "substeps": sim["substeps"], "integrator": sim["integrator"],
+                     "criterion": f"fails when it diverges, leaves its funnel, has a joint's command at the "
+                                  f"saturation limit on more than {100 * saturation_fraction:g} % of the window's "
+                                  f"steps, or a joint's RMS over the window above {rms_factor:g} x the nominal's "
+                                  f"(floored at the encoder's resolution/sqrt(12)); window {transient:g}-"
+                                  f"{duration:g} s ({window_s:g} s, >= {reversals} velocity reversals per joint)",
                      "resonance_plant": f"two-mass transmission on every joint, resonance f_r at q0, damping "
                                         f"ratio {damping_ratio:g}, encoder on the {encoder} side, friction on the "
-                                        f"motor side, substeps x ceil(20 f_r h)",
-                     "path": "single runs in the Python loop, in parallel processes (the batched path does not "
-                             "carry the drive effects)"},
+                                        f"motor side, substeps x ceil(20 f_r h) of the batch's highest f_r",
+                     "path": f"lockstep on the batch: {rounds} rounds of {probes} candidates per margin and "
+                             f"controller, every controller in one batch per margin and round"},
         "controllers": {c: results[c] for c in names},
     }
 
@@ -330,12 +431,11 @@ def table(study: dict) -> str:
     for name, r in study["controllers"].items():
         d, f = r["delay"], r["resonance"]
         if d["bound"] == "fails_nominal":
-            nom = r["nominal"]
-            why = nom["status"] if nom["status"] != "ok" else \
-                f"{'/'.join(str(x) for x in nom.get('funnel_violations', []))} steps outside the funnel"
-            rows.append(f"| {name} | fails nominally: {why} | | | |")
+            rows.append(f"| {name} | fails nominally: {r['nominal']['why']} | | | |")
             continue
         ds = ("≥ " if d["bound"] == "at_least" else "") + f"{1e3 * d['margin_s']:.3g}"
+        if d["bound"] == "bracketed":
+            ds += f" (fails at {1e3 * d['first_failing_s']:.3g})"
         fs = {"at_most": "≤ ", "above_range": "> "}.get(f["bound"], "") + f"{f['margin_hz']:.3g}"
         units = study.get("units") or []
         rms = ", ".join(position(x, u) for x, u in zip(r["nominal"]["rms_error"], units)) \
@@ -373,14 +473,22 @@ def add_subparser(subparsers) -> Any:
     """Register ``margins`` on an argparse subparsers object; returns the parser."""
     p = subparsers.add_parser("margins", help="delay and resonance margins of each controller",
                               description="For each controller, the largest input delay and the lowest "
-                                          "transmission resonance at which it still meets the criterion (status "
-                                          "ok, no funnel exit after the transient, RMS within 2x nominal), by "
-                                          "bisection on single runs.")
+                                          "transmission resonance at which it still meets the criterion (no "
+                                          "divergence, no funnel exit, at most 1 %% of the window's steps "
+                                          "saturated, RMS over a window of 3 velocity reversals within 2x "
+                                          "nominal), searched in lockstep on the batch.")
     p.add_argument("preset", help="preset name (robots/NAME.toml) or path")
     p.add_argument("--controllers", default=None, help="comma-separated names (default: every registered one)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a preset value")
-    p.add_argument("--duration", type=float, default=None, help="s per run (default 4)")
-    p.add_argument("--steps", type=int, default=DEFAULTS["steps"], help="bisections per margin (default 8)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="s per run (default: the transient + a window of --reversals reversals of every joint)")
+    p.add_argument("--reversals", type=int, default=DEFAULTS["reversals"],
+                   help="velocity reversals per joint the window holds (default 3)")
+    p.add_argument("--rounds", type=int, default=DEFAULTS["rounds"], help="search rounds (default 3)")
+    p.add_argument("--probes", type=int, default=DEFAULTS["probes"],
+                   help="candidates per margin, controller and round (default 5)")
+    p.add_argument("--rms-factor", type=float, default=DEFAULTS["rms_factor"],
+                   help="RMS allowed over the window, x the nominal's (default 2)")
     p.add_argument("--workers", type=int, default=DEFAULTS["workers"], help="processes (default 2)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--plot", default=None, metavar="FILE.png", help="bar plot of the margins")
@@ -401,8 +509,8 @@ def main(args) -> int:
 
             check_output_path(args.plot, FIGURE_SUFFIXES, what="--plot")
         names = [c.strip() for c in args.controllers.split(",") if c.strip()] if args.controllers else None
-        study = margins(args.preset, names, overrides=args.set, duration=args.duration, steps=args.steps,
-                        workers=args.workers,
+        study = margins(args.preset, names, overrides=args.set, duration=args.duration, reversals=args.reversals,
+                        rounds=args.rounds, probes=args.probes, rms_factor=args.rms_factor, workers=args.workers,
                         progress=lambda c: print(f"margins: {c} done", file=sys.stderr, flush=True))
     except (ValueError, FileNotFoundError) as exc:
         print(printable(f"adaptive-rb margins: error: {exc}"), file=sys.stderr)

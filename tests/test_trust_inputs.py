@@ -315,7 +315,7 @@ REFUSED = [  # argv after the preset, the needles of the one-line error
     (["montecarlo", "--runs", "4", "--chunks", "5"], ["--chunks", "[1, 4]"]),
     (["montecarlo", "--runs", "2", "--workers", "1000"], ["--workers", "CPU cores", "1000"]),
     (["margins", "--workers", "1000"], ["--workers", "CPU cores", "1000"]),
-    (["margins", "--steps", "1000"], ["--steps", "[1, 52]", "1000"]),
+    (["margins", "--rounds", "1000"], ["--rounds", "[1, 12]", "1000"]),
     (["margins", "--duration", "1e308"], ["--duration", "at most 1e+08"]),
     (["tune", "--controller", "pd", "--seed", "-1"], ["--seed", "-1"]),
     (["tune", "--controller", "pd", "--trials", "1000000000"], ["--trials", "at most 1e+06", "1000000000"]),

@@ -183,10 +183,10 @@ def test_refusals(xy):
         CurrentLoop([100.0, -1.0], 2)
     with pytest.raises(ValueError, match=r"InputDelay.time must be >= 0"):
         InputDelay([-1e-3, 0.0], 1e-3, 2)
-    from adaptive_rb.batch import BatchPlant
-    with pytest.raises(ValueError, match=r"plant 0: the batch .* does not run Plant\.drive\.delay \(InputDelay, "
-                       r"stage 'delay'\); the Python loop \(simulate\(compiled=False\)\) runs it"):
-        BatchPlant.from_plants([ar.Plant(xy, delay=InputDelay(1e-3, 1e-3, 2))])
+    with pytest.raises(ValueError, match=r"the compiled loop .* does not run Plant\.drive\.delay \(InputDelay, "
+                       r"stage 'delay'\); the Python loop \(simulate\(compiled=False\)\); the batch .* run it"):
+        simulate(ar.Plant(xy, delay=InputDelay(1e-3, 1e-3, 2)), OpenLoop(1e-3, 2, fn=lambda t: np.zeros(2)),
+                 ar.Sinusoid([0.0, 0.0], 0.0), 0.01, compiled=True)
 
 
 def test_preset_keys_build_the_effects_and_name_the_key():
@@ -205,18 +205,9 @@ def test_preset_keys_build_the_effects_and_name_the_key():
         load_preset("xy_table").with_overrides({"plant.transmission.stiffness": 2e7})
 
 
-def test_margins_bisection_brackets_the_threshold_and_refuses_bad_input():
-    from adaptive_rb.margins import _bisect, margins
+def test_margins_refuses_bad_input():
+    from adaptive_rb.margins import margins
 
-    calls = []
-
-    def passes(d):
-        calls.append(d)
-        return d <= 3.3e-3
-    lo, hi = _bisect(passes, 0.0, 0.02, 8, log=False)
-    assert lo <= 3.3e-3 < hi and hi - lo == pytest.approx(0.02 / 256) and len(calls) == 8
-    fail, good = _bisect(lambda f: f < 47.0, 2.0, 1000.0, 8, log=True)  # "passes" = fails below 47 Hz
-    assert fail < 47.0 <= good and good / fail == pytest.approx(500 ** (1 / 256))
     with pytest.raises(ValueError, match=r"unknown controller 'pdd'; did you mean 'pd'"):
         margins("xy_table", ["pdd"])
     with pytest.raises(ValueError, match=r"min_resonance < max_resonance"):

@@ -1,0 +1,161 @@
+"""The batch carries the drive effects and the stops: run k of a batch is the single run of its plant.
+
+Generated from the preset list: on every preset, the preset's own plant, and that plant with each drive
+stage added (input delay, current loop, two-mass transmission with backlash and a load-side encoder,
+a disturbance function) and, with the friction removed, with hard stops. Each runs as a batch of one and
+as a single Python-loop run; every logged signal must agree to 1e-12 of its size. Then one batch of
+runs with different drive parameters: each row must match its own single run.
+"""
+import warnings
+
+import numpy as np
+import pytest
+
+import adaptive_rb as ar
+from adaptive_rb import stages
+from adaptive_rb.batch import BatchPlant, simulate_batch
+from adaptive_rb.margins import _transmission_for
+from adaptive_rb.presets import load_preset, preset_names
+from adaptive_rb.reference import Sinusoid
+from adaptive_rb.simulate import simulate
+from adaptive_rb.transmission import CurrentLoop, InputDelay, Transmission
+
+DURATION = 0.06
+SIGNALS = ("q", "q_meas", "v_meas", "u", "tau")
+
+
+def _plant_keywords(plant):
+    return dict(friction=plant.friction, deadzone=plant.deadzone, saturation=plant.saturation, sensor=plant.sensor,
+                disturbance=plant.disturbance)
+
+
+def _variants(preset):
+    """(name, Plant) on the preset's robot: its own plant and each drive stage (and the stops) added."""
+    base = preset.build_plant()
+    robot, n = base.robot, base.n_joints
+    T = preset.simulation["control_dt"]
+    kw = _plant_keywords(base)
+    # every joint's two-mass resonance at 60 Hz (at most 20 f_r h <= 1.2: two substeps at 1 ms)
+    tr = _transmission_for(preset, 60.0, 0.1, "motor")
+    scale = np.abs(robot.limits.upper - robot.limits.lower)
+    scale = np.where(np.isfinite(scale), scale, 1.0)
+    yield "preset", base
+    yield "delay", ar.Plant(robot, **kw, delay=InputDelay(np.linspace(0.4, 2.7, n) * T, T, n))
+    yield "current_loop", ar.Plant(robot, **kw, current_loop=CurrentLoop(np.linspace(80.0, 300.0, n), n))
+    yield "transmission", ar.Plant(robot, **kw, transmission=Transmission(
+        tr.stiffness, tr.damping, n, backlash=1e-5 * scale))
+    yield "drive", ar.Plant(robot, **kw, delay=InputDelay(1.5 * T, T, n), current_loop=CurrentLoop(150.0, n),
+                            transmission=Transmission(tr.stiffness, tr.damping, n, backlash=2e-6 * scale,
+                                                      encoder="load"))
+    yield "disturbance_fn", ar.Plant(robot, **{**kw, "disturbance": ar.Disturbance(
+        n, constant=base.disturbance.constant, amplitude=base.disturbance.amplitude,
+        frequency=base.disturbance.frequency, function=lambda t: np.full(n, 0.3 * np.sin(40.0 * t)))})
+    yield "stops", ar.Plant(robot, **{**kw, "friction": None}, joint_limits="stop", restitution=0.5)
+
+
+def _cases():
+    for name in preset_names():
+        for variant in ("preset", "delay", "current_loop", "transmission", "drive", "disturbance_fn", "stops"):
+            yield pytest.param(name, variant, id=f"{name}-{variant}")
+
+
+def _single(preset, plant, q0, substeps, v0=None, reference=None):
+    sim = preset.simulation
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = simulate(plant, preset.build_controller("pd", plant=plant), reference or preset.build_reference(), DURATION,
+                       control_dt=sim["control_dt"], substeps=substeps, integrator=sim["integrator"], q0=q0,
+                       v0=v0, progress=False, compiled=False)
+    return {k: getattr(res, k) for k in SIGNALS}
+
+
+def _batch(preset, plants, q0, substeps, stick_solver="batched", v0=None, reference=None):
+    sim = preset.simulation
+    bp = BatchPlant.from_plants(plants, stick_solver=stick_solver)
+    ctrl = preset.build_controller("pd", plant=plants[0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = simulate_batch(bp, ctrl, reference or preset.build_reference(), DURATION, control_dt=sim["control_dt"],
+                             substeps=substeps, integrator=sim["integrator"], q0=q0, v0=v0, record=True)
+    assert not res.diverged.any(), res.messages
+    return res
+
+
+def _start(preset, variant):
+    """(q0, v0): the reference's start at rest, or for the stops every bounded joint 1e-4 of its span inside
+    its upper limit, moving outward at 0.5 spans/s (it reaches the stop within the run)."""
+    ref0 = preset.build_reference()(0.0).q
+    if variant != "stops":
+        return ref0, None
+    lim = preset.build_robot().limits
+    span = lim.upper - lim.lower
+    bounded = np.isfinite(span)
+    span = np.where(bounded, span, 0.0)
+    return np.where(bounded, lim.upper - 1e-4 * span, ref0), 0.5 * span
+
+
+def _assert_matches(got, want, label):
+    # 1e-12 of each signal's size: abaInParallel (WORLD) and pin.aba (LOCAL) differ by round-off only
+    for name, value in want.items():
+        scale = max(np.abs(value).max(), 1e-300)
+        np.testing.assert_allclose(got[name], value, rtol=0, atol=1e-12 * scale, err_msg=f"{label} {name}")
+
+
+@pytest.mark.parametrize("name, variant", list(_cases()))
+def test_a_batch_of_one_is_the_single_run_on_every_preset_and_stage(name, variant):
+    preset = load_preset(name)
+    plant = dict(_variants(preset))[variant]
+    used = {s.name for s in stages.active_stages(plant)}
+    if variant not in ("preset", "drive"):
+        assert variant in used, used  # the variant uses the stage it is named after
+    assert used <= stages.SUPPORTS["batch"]
+    substeps = preset.simulation["substeps"] * (2 if plant.drive is not None and plant.drive.transmission else 1)
+    q0, v0 = _start(preset, variant)
+    want = _single(preset, plant, q0, substeps, v0)
+    res = _batch(preset, [plant], q0, substeps, v0=v0)
+    _assert_matches({k: res.trace[k][:, 0] for k in SIGNALS}, want, f"{name} {variant}")
+    if variant == "stops":  # the stops acted: the same start without them passes an upper limit, with them none
+        upper = preset.build_robot().limits.upper
+        free = ar.Plant(plant.robot, **{**_plant_keywords(plant), "friction": None})
+        assert np.any(_single(preset, free, q0, substeps, v0)["q"] > upper + 1e-9), name
+        assert np.all(want["q"] <= upper + 1e-12), name
+
+
+def test_rows_with_different_drive_parameters_each_match_their_single_run():
+    preset = load_preset("xy_table")
+    base = preset.build_plant()
+    robot, n = base.robot, base.n_joints
+    T = preset.simulation["control_dt"]
+    kw = _plant_keywords(base)
+    tr = [_transmission_for(preset, f, z, "motor") for f, z in ((40.0, 0.05), (90.0, 0.2))]
+    plants = [
+        base,
+        ar.Plant(robot, **kw, delay=InputDelay([0.3 * T, 2.6 * T], T, n)),
+        ar.Plant(robot, **kw, delay=InputDelay(1.7 * T, T, n), current_loop=CurrentLoop([60.0, 400.0], n)),
+        ar.Plant(robot, **kw, current_loop=CurrentLoop([200.0, np.inf], n)),
+        ar.Plant(robot, **kw, transmission=Transmission(tr[0].stiffness, tr[0].damping, n, backlash=[2e-6, 0.0])),
+        ar.Plant(robot, **kw, delay=InputDelay(0.8 * T, T, n),
+                 transmission=Transmission(tr[1].stiffness, tr[1].damping, n, backlash=[0.0, 5e-6], encoder="load",
+                                           motor_inertia=[12.0, 6.0])),
+    ]
+    substeps = 2
+    ref = Sinusoid([4e-3, 3e-3], [9.0, 12.0])  # fast enough to move through the stiction within the run
+    q0 = ref(0.0).q
+    res = _batch(preset, plants, q0, substeps, reference=ref)
+    runs = []
+    for k, plant in enumerate(plants):
+        want = _single(preset, plant, q0, substeps, reference=ref)
+        _assert_matches({s: res.trace[s][:, k] for s in SIGNALS}, want, f"row {k}")
+        runs.append(want["q"])
+    # the rows differ: each drive changed its run by far more than the tolerance (1e-12 of ~4 mm)
+    assert np.ptp(runs[0]) > 1e-3
+    assert min(np.abs(runs[i] - runs[j]).max() for i in range(6) for j in range(i)) > 1e-8
+
+
+def test_the_batch_refuses_a_delay_built_for_another_control_period():
+    preset = load_preset("xy_table")
+    base = preset.build_plant()
+    plant = ar.Plant(base.robot, **_plant_keywords(base), delay=InputDelay(3e-3, 2e-3, base.n_joints))
+    with pytest.raises(ValueError, match=r"run 0: InputDelay.control_period = 0.002 s, but the loop's control "
+                                         r"period is 0.001 s"):
+        _batch(preset, [plant], None, 1)
