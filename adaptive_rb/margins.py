@@ -373,6 +373,14 @@ def margins(preset: str, controllers: Sequence[str] | None = None, *, overrides:
     # the default (2) is capped at the cores; a number asked for beyond them is refused
     workers = min(DEFAULTS["workers"], cores()) if workers == DEFAULTS["workers"] else \
         check_workers("margins.workers (--workers)", workers)
+    encoder = p.section("plant", "transmission").get("encoder", "motor")
+    if p.section("plant", "delay") or p.section("plant", "transmission") or p.section("plant", "current_loop"):
+        raise ValueError(f"preset {str(p.path)!r}: plant.delay / plant.transmission / plant.current_loop are set; "
+                         f"the margins study adds them itself, on the rigid plant: unset them")
+    if "stops" in p.section("plant"):  # the study's plants carry a drive, which the hard stops do not support
+        raise ValueError(f"preset {str(p.path)!r}: plant.stops is set; the margins study adds a delay and a "
+                         f"transmission to the plant, which are not modelled with hard stops (the study would "
+                         f"run without them): remove [plant.stops]")
     transient = float(p.simulation["transient"])
     if duration is None:
         duration = window(p, reversals)
@@ -382,14 +390,6 @@ def margins(preset: str, controllers: Sequence[str] | None = None, *, overrides:
     check_run("margins", duration, sim["control_dt"],
               sim["substeps"] * max(1, math.ceil(20.0 * max_resonance * sim["control_dt"] / sim["substeps"])),
               key="margins.duration (--duration)")
-    encoder = p.section("plant", "transmission").get("encoder", "motor")
-    if p.section("plant", "delay") or p.section("plant", "transmission") or p.section("plant", "current_loop"):
-        raise ValueError(f"preset {str(p.path)!r}: plant.delay / plant.transmission / plant.current_loop are set; "
-                         f"the margins study adds them itself, on the rigid plant: unset them")
-    if "stops" in p.section("plant"):  # the study's plants carry a drive, which the hard stops do not support
-        raise ValueError(f"preset {str(p.path)!r}: plant.stops is set; the margins study adds a delay and a "
-                         f"transmission to the plant, which are not modelled with hard stops (the study would "
-                         f"run without them): remove [plant.stops]")
     cfg = {"duration": float(duration), "transient": transient, "rounds": int(rounds), "probes": int(probes),
            "reversals": int(reversals), "max_delay_periods": float(max_delay_periods),
            "min_resonance": float(min_resonance), "max_resonance": float(max_resonance),
