@@ -223,8 +223,9 @@ class Plant:
         sequence of finite total length): the impact is made plastic once the bounces left would
         all end within one plant step, so the joint rests about a step early (at most h/(1 − e))
         and the energy never rises (:meth:`_impact`, Notes). Needs ``friction=None`` for now;
-        :func:`~adaptive_rb.simulate.simulate` runs such a plant in its Python loop (the compiled
-        loop, the batch and a drive with delay, current loop or transmission refuse stops).
+        :func:`~adaptive_rb.simulate.simulate` runs such a plant in its Python loop, the batch runs
+        this very step run by run (:mod:`adaptive_rb.batch.drive`); the compiled loop and a drive with
+        delay, current loop or transmission refuse stops.
     restitution : float
         e ∈ [0, 1] for ``joint_limits="stop"`` (0: inelastic).
     """

@@ -32,7 +32,9 @@ them holds a :class:`Drive` between the amplifier's static nonlinearities D(sat(
 The drive keeps the command history, so a plant with a drive serves one simulation at a time:
 :meth:`Plant.actuate` (once per control period) records the command, :meth:`Plant.step` (``substeps``
 times) applies it, :meth:`Plant.initial_state` resets it. :func:`adaptive_rb.simulate.simulate` runs
-such plants in its Python loop; the batched paths refuse them.
+such plants in its Python loop, the batch (:mod:`adaptive_rb.batch.drive`) through the same laws on
+(B, n) arrays (:func:`delay_pieces`, :func:`lag_mean`, :func:`lag_end`, :func:`two_mass_segment`); the
+compiled loop refuses them.
 """
 from __future__ import annotations
 

@@ -53,10 +53,15 @@ def _variants(preset):
     yield "stops", ar.Plant(robot, **{**kw, "friction": None}, joint_limits="stop", restitution=0.5)
 
 
+#: The paper's two plants run in the default tier; the arms with 6-7 joints (about 10 CPU-s a case) are slow.
+PAPER = ("xy_table", "two_link_arm")
+
+
 def _cases():
     for name in preset_names():
         for variant in ("preset", "delay", "current_loop", "transmission", "drive", "disturbance_fn", "stops"):
-            yield pytest.param(name, variant, id=f"{name}-{variant}")
+            yield pytest.param(name, variant, id=f"{name}-{variant}",
+                               marks=() if name in PAPER else pytest.mark.slow)
 
 
 def _single(preset, plant, q0, substeps, v0=None, reference=None):

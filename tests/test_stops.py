@@ -370,8 +370,8 @@ def test_the_arm_bouncing_on_its_stops_never_gains_energy(arm, e):
 # ------------------------------------------------------------------- the loops
 def test_every_loop_either_runs_the_stops_or_refuses_them_by_name(arm):
     """``simulate`` runs a plant with stops in its Python loop, which is ``Plant.step`` itself (bit
-    for bit); the compiled loop, the batch and the unmodelled drive do not implement stops and
-    refuse them, naming the setting."""
+    for bit), and so does the batch, run by run; the compiled loop and the unmodelled drive do not
+    implement stops and refuse them, naming the setting."""
     plant = Plant(arm, joint_limits="stop", restitution=0.5)
 
     class Zero:
@@ -389,9 +389,18 @@ def test_every_loop_either_runs_the_stops_or_refuses_them_by_name(arm):
     np.testing.assert_array_equal(res.v, V[:-1:2])
     with pytest.raises(ValueError, match="the compiled loop .* does not run Plant.joint_limits .*stage 'stops'"):
         ar.simulate(plant, Zero(), ar.reference.Hold([0.0, 0.0]), 0.1, compiled=True)
-    from adaptive_rb.batch import BatchPlant
-    with pytest.raises(ValueError, match="the batch .* does not run Plant.joint_limits .*stage 'stops'"):
-        BatchPlant.from_plants([plant, plant])
+    from adaptive_rb.batch import BatchPlant, simulate_batch
+
+    class Zeros(Zero):
+        def reset(self, batch=None):
+            pass
+
+        def update(self, t, q, v, ref):
+            return np.zeros(np.shape(q))
+    batch = simulate_batch(BatchPlant.from_plants([plant, plant]), Zeros(), ar.reference.Hold([1.2, 2.2]), 0.5,
+                           q0=[1.2, 2.2], v0=[2.0, 2.5], substeps=2, record=True)
+    for k in range(2):  # Plant.step itself, run by run
+        np.testing.assert_array_equal(batch.trace["q"][:, k], res.q)
     from adaptive_rb.transmission import InputDelay
     with pytest.raises(ValueError, match="need joint_limits='none'"):
         Plant(arm, joint_limits="stop", delay=InputDelay(1e-3, 1e-3, 2))
