@@ -215,19 +215,27 @@ def _candidates(kind: str, bracket: tuple | None, cfg: dict) -> list[float]:
     return [math.exp(lo + (hi - lo) * (i + 1) / (P + 1)) for i in range(P)]
 
 
-def _run_tasks(tasks: list[dict], workers: int) -> list[dict]:
-    if workers == 1 or len(tasks) == 1:
+def _run_tasks(tasks: list[dict], pool) -> list[dict]:
+    """The batches of a round: in this process, or on ``pool`` (a process pool kept over the rounds)."""
+    if pool is None or len(tasks) == 1:
         return [_probe_batch(t) for t in tasks]
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=mp.get_context("spawn")) as pool:
-        return list(pool.map(_probe_batch, tasks))
+    return list(pool.map(_probe_batch, tasks))
 
 
 def _search(base: dict, names: list[str], cfg: dict, floor: np.ndarray, workers: int,
             progress: Callable[[str], None] | None) -> dict:
     """The lockstep search of both margins of every controller (see the module)."""
+    if workers > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn")) as pool:
+            return _rounds(base, names, cfg, floor, pool, progress)
+    return _rounds(base, names, cfg, floor, None, progress)
+
+
+def _rounds(base: dict, names: list[str], cfg: dict, floor: np.ndarray, pool,
+            progress: Callable[[str], None] | None) -> dict:
     out: dict[str, dict] = {c: {"delay": {"tried": []}, "resonance": {"tried": []}} for c in names}
     bracket: dict[tuple, Any] = {(c, k): None for c in names for k in ("delay", "resonance")}
     searching = {(c, k) for c in names for k in ("delay", "resonance")}
@@ -238,7 +246,7 @@ def _search(base: dict, names: list[str], cfg: dict, floor: np.ndarray, workers:
             rows[k][c] += _candidates(k, bracket[c, k], cfg)
         tasks = [{**base, "kind": k, "rows": rows[k], "settings": cfg} for k in ("delay", "resonance")
                  if any(rows[k].values())]
-        results = dict(zip([t["kind"] for t in tasks], _run_tasks(tasks, workers)))
+        results = dict(zip([t["kind"] for t in tasks], _run_tasks(tasks, pool)))
         if r == 0:
             for c in names:
                 nominal[c] = results["delay"][c][0]

@@ -21,7 +21,7 @@ def _row(value, rms=(1.0, 1.0), funnel=(0, 0), saturated=(0.0, 0.0), diverged=Fa
 
 def _fake_batches(delay_limit, resonance_limit, calls):
     """_run_tasks stand-in: a run passes below ``delay_limit`` s of delay and above ``resonance_limit`` Hz."""
-    def run(tasks, workers):
+    def run(tasks, pool):
         out = []
         for t in tasks:
             calls.append((t["kind"], {c: list(v) for c, v in t["rows"].items()}))
@@ -75,7 +75,7 @@ def test_ends_of_the_range_and_a_failing_nominal_end_the_search(monkeypatch):
     monkeypatch.setattr(M, "_run_tasks", _fake_batches({"a": 1.0}, {"a": 0.1}, calls))
     assert M._search({}, ["a"], _cfg(), np.zeros(2), 1, None)["a"]["resonance"]["bound"] == "at_most"
 
-    def diverging(tasks, workers):
+    def diverging(tasks, pool):
         return [{"a": [_row(v, diverged=True) for v in t["rows"]["a"]]} for t in tasks]
     monkeypatch.setattr(M, "_run_tasks", diverging)
     out = M._search({}, ["a"], _cfg(), np.zeros(2), 1, None)

@@ -146,13 +146,11 @@ class BatchDrive:
         """Advance every active run by ``h`` under ``net`` = D(u_k) − F_d (Drive.step on each run with a drive;
         the others take the rigid batch step as they would without). Returns (q, v, z, stuck, direction)."""
         p = self.p
-        rigid = active & ~self.has
-        if rigid.any():
-            q, v, z, stuck, direction = dyn.step(q, v, z, stuck, direction, net, h, integrator, rigid)
+        rigid = active & ~self.has  # the runs without a drive: the whole step with the first pieces
         drive = active & self.has
         if not drive.any():
             self.elapsed += h
-            return q, v, z, stuck, direction
+            return dyn.step(q, v, z, stuck, direction, net, h, integrator, rigid)
         disturbance = self.applied - net
         lengths, lags = delay_pieces(self.periods, self.switch, self.elapsed, h, self.T)
         tm = drive & self.two_mass
@@ -164,14 +162,18 @@ class BatchDrive:
         for j in range(lengths.shape[1]):
             s = lengths[:, j]
             on = drive & (s > 0.0)
-            if not on.any():
+            if not on.any() and not (j == 0 and rigid.any()):
                 continue
             cmd = self.history[(self.head + lags[:, j]) % self.depth, self.rows, self.cols]
             lag_rows = on & ~self.two_mass
+            if j == 0 and rigid.any():
+                lag_rows = lag_rows | rigid
             if lag_rows.any():
-                mean = lag_mean(cmd, self.torque, self.omega, s[:, None])
-                q, v, z, stuck, direction = dyn.step(q, v, z, stuck, direction, mean - disturbance, s, integrator,
-                                                     lag_rows)
+                force = lag_mean(cmd, self.torque, self.omega, s[:, None]) - disturbance
+                if j == 0 and rigid.any():
+                    force = np.where(rigid[:, None], net, force)
+                    s = np.where(rigid, h, s)
+                q, v, z, stuck, direction = dyn.step(q, v, z, stuck, direction, force, s, integrator, lag_rows)
             two = on & self.two_mass
             if two.any():
                 r = np.flatnonzero(two)
