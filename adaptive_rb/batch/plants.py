@@ -15,6 +15,10 @@ that stay on that path:
   (friction and deadzone act in τ_net, before the division). Holding forces of
   stuck joints are computed on the nominal model with τ_net/α and multiplied by α.
 
+The drive effects (input delay, current loop, two-mass transmission with backlash), the hard stops
+and a disturbance function are per run too (:mod:`adaptive_rb.batch.drive`): a run without them
+takes the rigid step as before.
+
 Any other model change (a payload on the last link, one link heavier than the
 others) needs a model per run: pass ``models=[...]``; ABA then runs one
 ``pin.aba`` per run (the slower path, a Python loop), still vectorised elsewhere.
