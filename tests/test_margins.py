@@ -125,3 +125,24 @@ def test_a_probe_batch_row_is_the_single_run_of_its_plant():
                        control_dt=sim["control_dt"], substeps=substeps, progress=False, compiled=False)
         np.testing.assert_allclose(got["rms_error"], rms_error(res, cfg["transient"]), rtol=1e-9)
         assert got["substeps"] == substeps == 1  # 20 f_r h = 0.8 at 40 Hz: no finer step needed
+
+
+@pytest.mark.slow
+def test_the_command_runs_the_lockstep_study_end_to_end(capsys):
+    import json
+
+    from adaptive_rb.cli import main
+
+    rc = main(["margins", "two_link_arm", "--controllers", "pd", "--duration", "2.5", "--rounds", "2", "--probes",
+               "2", "--workers", "1", "--json"])
+    assert rc == 0
+    study = json.loads(capsys.readouterr().out)
+    s, pd = study["settings"], study["controllers"]["pd"]
+    assert s["duration"] == 2.5 and s["rounds"] == 2 and "leaves its funnel" in s["criterion"]
+    assert pd["nominal"]["passes"], pd["nominal"]
+    d = pd["delay"]
+    assert len(d["tried"]) == 4 and d["bound"] in ("bracketed", "at_least")
+    if d["bound"] == "bracketed":  # the margin passed and the first failing candidate failed
+        tried = {v: ok for v, ok, _ in d["tried"]}
+        assert d["margin_s"] == 0.0 or tried[d["margin_s"]]
+        assert not tried[d["first_failing_s"]]
