@@ -233,6 +233,8 @@ def spring_force(delta, delta_dot, stiffness, damping, half):
     stiffness, damping, half : ndarray, broadcast with ``delta``
         k, c and b/2.
     """
+    if not np.any(half):  # no backlash anywhere: the same numbers, a third of the operations
+        return stiffness * delta + damping * delta_dot
     contact = (delta > half) | (delta < -half) | (half == 0.0)
     return stiffness * _backlash(delta, half) + np.where(contact, damping * delta_dot, 0.0)
 
