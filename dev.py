@@ -16,10 +16,12 @@ environment (`. .venv/bin/activate`; Windows: `.venv\\Scripts\\activate`) to typ
 or call `.venv/bin/adaptive-rb ...` or `python3 dev.py run ...`.
 
 The first call creates ``.venv`` beside this file and installs the package with
-its test and plot extras from PyPI; later calls reinstall only the package.
+its test and plot extras from PyPI; later calls reinstall only the package, and only when a file
+it is built from changed (or something else was installed in its place).
 """
 from __future__ import annotations
 
+import hashlib
 import os
 import subprocess
 import sys
@@ -31,6 +33,10 @@ VENV = ROOT / ".venv"
 BIN = VENV / ("Scripts" if os.name == "nt" else "bin")
 PY = BIN / ("python.exe" if os.name == "nt" else "python")
 STAMP = VENV / ".installed"
+SOURCE_STAMP = VENV / ".installed-source"
+#: what the wheel is built from: the metadata files and the folders of pyproject's [tool.setuptools] packages
+BUILD_FILES = ("pyproject.toml", "README.md", "setup.py", "setup.cfg", "MANIFEST.in")
+BUILD_FOLDERS = ("adaptive_rb", "urdf", "robots")
 EXTRAS = {"docs": "docs", "bench": "bench"}
 DEMO_CONTROLLERS = ("pd,pid,model_based,sliding_mode,adaptive_no_comp,adaptive,robust_adaptive,adaptive_gain_matched,"
                     "dob,adrc,passivity_adaptive,passivity_robust_adaptive")
@@ -49,6 +55,7 @@ def ensure_env() -> None:
     if not PY.exists():
         phase(f"1/3 creating the virtual environment {VENV}")
         venv.EnvBuilder(with_pip=True).create(VENV)
+    source = source_digest()  # before pip builds: an edit made during the install is seen next time
     if not STAMP.exists() or STAMP.stat().st_mtime < (ROOT / "pyproject.toml").stat().st_mtime:
         phase("2/3 upgrading pip")
         sh(PY, "-m", "pip", "install", "-q", "--upgrade", "pip")
@@ -58,8 +65,45 @@ def ensure_env() -> None:
         STAMP.touch()
         phase(f"installed; `adaptive-rb` is in {BIN}, not on the PATH: `. {VENV.relative_to(ROOT)}/bin/activate` "
               f"to use it by name, or `python3 dev.py run ARGS`")
+        write_install_stamp(source)
+    elif SOURCE_STAMP.exists() and SOURCE_STAMP.read_text() == install_stamp(source):
+        phase("adaptive_rb is installed from this checkout's files as they are: not reinstalled")
     else:  # the dependencies are in place: refresh adaptive_rb itself (a regular, non-editable install)
         sh(PY, "-m", "pip", "install", "-q", "--no-deps", "--force-reinstall", str(ROOT))
+        write_install_stamp(source)
+
+
+def write_install_stamp(source: str) -> None:
+    stamp = install_stamp(source)
+    if stamp is None:  # pip left no single record of adaptive_rb: the next call installs again
+        SOURCE_STAMP.unlink(missing_ok=True)
+    else:
+        SOURCE_STAMP.write_text(stamp)
+
+
+def source_digest(root: Path = ROOT) -> str:
+    """SHA-256 of the paths and contents of every file the wheel is built from (any file of the
+    package folders, not only the modules; compiled files and __pycache__ left out)."""
+    h = hashlib.sha256()
+    files = [root / name for name in BUILD_FILES if (root / name).is_file()]
+    for folder in BUILD_FOLDERS:
+        files += sorted(p for p in (root / folder).rglob("*")
+                        if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".pyc", ".pyo"))
+    for path in files:
+        data = path.read_bytes()
+        h.update(f"{path.relative_to(root).as_posix()}:{len(data)}\n".encode())
+        h.update(data)
+    return h.hexdigest()
+
+
+def install_stamp(source: str, venv: Path = VENV) -> str | None:
+    """``source`` (the checkout's :func:`source_digest`) and the SHA-256 of pip's RECORD of the
+    installed adaptive_rb, or None when it is not installed. A `pip install` by hand of anything
+    else rewrites RECORD, so the stamp written after dev.py's last install no longer matches."""
+    records = {p.resolve() for p in venv.glob("[Ll]ib*/**/site-packages/adaptive_rb-*.dist-info/RECORD")}
+    if len(records) != 1:
+        return None
+    return f"{source} {hashlib.sha256(records.pop().read_bytes()).hexdigest()}\n"
 
 
 def main(argv: list[str]) -> int:
