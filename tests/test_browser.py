@@ -75,6 +75,7 @@ def test_static_html_draws_the_robot(tmp_path):
 
 
 @needs_chromium
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_live_meshcat_from_example_draws_the_robot(tmp_path):
     proc = subprocess.Popen([sys.executable, "-u", str(EXAMPLES / "two_link_arm.py"), "--duration", "1"],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, start_new_session=True)
@@ -114,6 +115,7 @@ def cursor_columns(img: np.ndarray, left: float = 0.6) -> np.ndarray:
 
 
 @needs_chromium
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_the_plot_cursor_follows_the_animation(tmp_path):
     """Two screenshots at different animation times: the red cursor has moved right in every axis' column."""
     from adaptive_rb import visualize

@@ -74,6 +74,7 @@ def test_noise_disturbance_substeps_and_sampled_reference_are_bit_identical():
         assert_same_log(a, b)
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_panda_held_joints_use_the_same_cholesky_solve():
     """Seven joints, several free while others are held: the M_FF solve of the kernels is
     the one the Python loop calls too (phase 1.3 rad: every joint reverses within 0.5 s)."""
@@ -204,7 +205,7 @@ def test_tustin_ufunc_is_the_friction_law():
     assert f.shape == v.shape
 
 
-@pytest.mark.parametrize("robot_name", ["panda", "chain20"])
+@pytest.mark.parametrize("robot_name", [pytest.param("panda", marks=pytest.mark.slow), "chain20"])
 def test_constrained_solve_matches_a_dense_solve(rng, robot_name):
     """Cholesky of M_FF (7 joints) and the Schur complement of M⁻¹ (20 joints, above
     DENSE_MAX_JOINTS) against numpy's dense solve of the same constrained system."""

@@ -232,6 +232,7 @@ def test_toml_writer_refuses_nan_and_unknown_types():
         preset_toml({"a": {"b": object()}})
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_a_long_coupled_chain_gets_a_reference_within_the_torque_budget_and_the_slowest_mode(tmp_path):
     # chain_urdf(30): the rule's ω_k = 0.5..2.4 rad/s needs 3.4x the effort at joint 1 and its slowest mode
     # (μ = 3e-4, r = 0.09/s) would lag 5.7 % of the amplitude; both rules lower the frequencies
@@ -253,7 +254,7 @@ def test_a_long_coupled_chain_gets_a_reference_within_the_torque_budget_and_the_
     np.testing.assert_allclose(d.data["simulation"]["v0"], ref(0.0).v, rtol=1e-5)  # the run starts on the reference
 
 
-@pytest.mark.parametrize("robot", ["panda", "chain10"])
+@pytest.mark.parametrize("robot", [pytest.param("panda", marks=pytest.mark.slow), "chain10"])
 def test_robots_within_both_budgets_keep_the_rule_frequencies(robot):
     d, _ = derived(robot)
     assert d.frequency_scale == 1.0 and d.amplitude_scale == 1.0

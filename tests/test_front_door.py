@@ -199,6 +199,7 @@ def test_compare_recommends_the_best_healthy_controller(capsys):
         assert rec["controller"] is None
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_montecarlo_takes_set_and_writes_its_schema():
     import subprocess
     from pathlib import Path

@@ -104,6 +104,7 @@ def _install(copy: Path) -> None:
     shutil.copytree(PACKAGE, copy / "adaptive_rb", ignore=shutil.ignore_patterns("__pycache__"))
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_a_reinstall_of_unchanged_source_loads_the_kernel_and_an_edit_recompiles_it(tmp_path):
     copy, cache = tmp_path / "site", tmp_path / "numba"
     _install(copy)

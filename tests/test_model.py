@@ -202,7 +202,8 @@ def test_continuous_joints_load_as_unbounded_revolute():
     ("<robot name='r'><link name='a'>", r"XML error at line 1"),
     ("<robot name='r'><link name='a'/><joint name='j' type='revolute'><parent link='a'/>"
      "<child link='b'/><limit effort='1' velocity='1'/></joint></robot>", r"joint 'j' names child link 'b'"),
-    ("anymal", r"joint 'root_joint' of 'anymal' is a floating base .*lock_joints=\['root_joint'\]"),
+    pytest.param("anymal", r"joint 'root_joint' of 'anymal' is a floating base .*lock_joints=\['root_joint'\]",
+                 marks=pytest.mark.slow),  # loads ANYmal; a floating joint of a small URDF: test_multi_dof_joint_is_rejected
 ])
 def test_bad_sources_name_the_problem(source, message):
     with pytest.raises((ValueError, FileNotFoundError), match=message):
@@ -224,6 +225,7 @@ def test_multi_dof_joint_is_rejected():
         ar.load_robot(urdf)
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_unknown_lock_joint():
     with pytest.raises(ValueError, match=r"unknown joint in lock_joints of 'panda': 'panda_finger'; did you mean"):
         ar.load_robot("panda", lock_joints=["panda_finger"])

@@ -198,6 +198,7 @@ print(one, loaded)
 
 
 @pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="needs /proc")
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_one_data_per_robot_until_mass_matrix_derivative():
     """A Data is 32 nv³ bytes (60 MB at nv = 120); the zero-gravity pair used by Ṁ waits for its first call.
 

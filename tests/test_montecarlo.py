@@ -91,6 +91,7 @@ def test_study_statistics_count_plants_and_the_per_run_figures_count_steps():
     assert "joint 'y' on 5 steps" in failed[0]["message"]
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_cli_montecarlo_json():
     exe = Path(sys.executable).with_name("adaptive-rb")
     out = subprocess.run([str(exe), "montecarlo", "xy_table", "--runs", "8", "--duration", "1", "--transient", "0.5", "--json"],

@@ -325,6 +325,7 @@ def test_refusals(two_link_arm):
         with_payload(two_link_arm, 1.0, [0, 0, 0], [1.0, 0, 0.1, 0, 0, 0.1])
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_panda_payload_preset_hides_the_payload_from_the_controllers():
     from adaptive_rb.presets import load_preset
 
@@ -339,7 +340,7 @@ def test_panda_payload_preset_hides_the_payload_from_the_controllers():
         p.with_overrides({"plant.payload.mass": -1.0})
 
 
-@pytest.mark.parametrize("batch", [None, 3])
+@pytest.mark.parametrize("batch", [None, pytest.param(3, marks=pytest.mark.slow)])
 def test_fused_kernel_equals_the_terms(batch):
     """The compiled per-joint kernel gives the terms' u, diagnostics and estimates (to round-off)."""
     from adaptive_rb.presets import load_preset

@@ -211,6 +211,7 @@ def test_one_signal_ends_compare_and_keeps_what_finished(sig, code):
     assert payload["not_run"] == ["robust_adaptive"]
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_sigterm_ends_montecarlo_and_reports_the_finished_plants():
     proc = _spawn("montecarlo", "xy_table", "--controllers", "adaptive", "--runs", "40", "--chunks", "40",
                   "--duration", "2", "--transient", "0.5", "--json")

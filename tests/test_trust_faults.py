@@ -4,6 +4,7 @@ that reaches a terminal or a CSV; logs that SimResult.load must refuse."""
 from __future__ import annotations
 
 import errno
+import functools
 import io
 import json
 import os
@@ -88,6 +89,7 @@ def _run_cli(capsys, *argv):
     return rc, out.out, out.err
 
 
+@functools.lru_cache(maxsize=None)  # validated once (~0.9 CPU-s); every test only builds from it
 def _short(preset="two_link_arm"):
     return load_preset(preset).with_overrides(["simulation.duration=0.2", "simulation.transient=0.05"])
 

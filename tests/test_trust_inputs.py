@@ -481,6 +481,7 @@ def test_margins_refuses_a_plant_with_stops(tmp_path, capsys):
     one_line_error(rc, err, "plant.stops is set", "remove [plant.stops]")
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_init_of_a_name_that_is_also_a_preset_says_which_robot(capsys):
     rc, out, err = run_cli(capsys, "init", "ur5")
     assert rc == 0, err

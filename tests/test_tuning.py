@@ -94,6 +94,7 @@ def test_the_best_respects_a_binding_budget(arm, free_run):
     assert best.params != free_best.params or res.status == "infeasible"
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_same_seed_same_result_other_seed_other_trials(arm, free_run):
     again = tune(arm, "robust_adaptive", None, seed=3, **FAST)
     assert [t.params for t in again.trials] == [t.params for t in free_run.trials]
@@ -105,6 +106,7 @@ def test_same_seed_same_result_other_seed_other_trials(arm, free_run):
     assert [t.params for t in other.trials[1:]] != [t.params for t in free_run.trials[1:]]
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_fair_compare_cache_returns_the_same_without_running(arm, tmp_path):
     names = ["pd", "dob"]
     kw = dict(trials=3, batch=3, duration=0.5, transient=0.1, compare_duration=0.5, compare_transient=0.1,
@@ -193,6 +195,7 @@ def test_a_diverged_trial_round_trips_through_strict_json():
     np.testing.assert_array_equal(back.achieved, t.achieved)
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_compare_fair_defaults_to_robust_adaptives_chattering_at_the_presets_gains(arm, tmp_path, capsys,
                                                                                    monkeypatch):
     """``compare --fair`` without --budget: the budget is the funnel's own chattering (the claim's question)."""

@@ -48,6 +48,7 @@ def test_unknown_gain_and_broken_contract_are_refused():
         register("pd", SaturatedPD)
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_module_class_on_the_command_line(tmp_path):
     """The README's example: `adaptive-rb run xy_table --controller my_controller:SaturatedPD` in examples/."""
     out = subprocess.run([str(EXE), "run", "xy_table", "--controller", "my_controller:SaturatedPD", "--duration",

@@ -211,6 +211,7 @@ def test_a_bad_figure_path_fails_before_drawing(tmp_path, monkeypatch):
         plots.plot_comparison({"pd": res}, tmp_path / "missing" / "c.png")
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_plotting_leaves_matplotlib_backend_and_pyplot_alone(tmp_path):
     """The figures need no display and switch no backend: a program using another backend keeps it."""
     import subprocess
@@ -384,7 +385,7 @@ def joint_label_overlaps(fig, marker="chain_joint") -> list[tuple[str, str]]:
     return bad
 
 
-@pytest.mark.parametrize("n", [7, pytest.param(12, marks=pytest.mark.slow)])  # three full figures each
+@pytest.mark.parametrize("n", [pytest.param(7, marks=pytest.mark.slow), pytest.param(12, marks=pytest.mark.slow)])  # three full figures each
 def test_joint_labels_do_not_overlap_up_to_12_joints(n):
     from adaptive_rb import plots
 
