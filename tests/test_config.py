@@ -222,6 +222,7 @@ def test_a_default_preset_run_records_the_scaled_gains_in_meta_npz_and_json(tmp_
                                rtol=1e-12)
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_init_output_loads_back_to_the_same_gains_in_use(tmp_path, capsys):
     out = tmp_path / "arm.toml"
     assert main(["init", str(URDF), "-o", str(out)]) == 0

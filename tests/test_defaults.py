@@ -24,7 +24,7 @@ else:  # pragma: no cover
 ROBOTS = ["ur5", "ur10", "z1", "panda", "kinova", "xarm7", "double_pendulum", "chain10"]
 #: the default tier derives these (an example-robot-data arm, a 2-link, a synthetic 10-link chain); every
 #: robot's derivation (tens of seconds each, loading and sampling its model) is in the slow tier
-FAST_ROBOTS = ("ur5", "double_pendulum", "chain10")
+FAST_ROBOTS = ("double_pendulum", "chain10")  # ur5 (3.3 CPU-s to load and validate) in the slow tier
 ROBOT_PARAMS = [pytest.param(r, marks=() if r in FAST_ROBOTS else pytest.mark.slow) for r in ROBOTS]
 T = np.linspace(0.0, 10.0, 2001)  # the preset's 10 s at 5 ms
 
@@ -170,6 +170,7 @@ def test_a_robot_too_weak_to_hold_itself_is_refused(tmp_path):
         default_preset(path)
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_gripper_lock_can_be_overridden_and_prismatic_units(tmp_path):
     path = _write(tmp_path, _urdf(
         '<joint name="lift" type="prismatic"><axis xyz="0 0 1"/>'

@@ -150,7 +150,7 @@ def test_a_failed_csv_export_keeps_the_old_file(tmp_path, monkeypatch, exc):
     assert leftovers(tmp_path, target) == []
 
 
-@pytest.mark.parametrize("exc", FAILURES, ids=["ENOSPC", "Ctrl-C"])
+@pytest.mark.parametrize("exc", [FAILURES[0], pytest.param(FAILURES[1], marks=pytest.mark.slow)], ids=["ENOSPC", "Ctrl-C"])
 def test_a_failed_png_keeps_the_old_file(tmp_path, monkeypatch, exc):
     import matplotlib.figure
 
@@ -179,6 +179,7 @@ def test_a_failed_png_keeps_the_old_file(tmp_path, monkeypatch, exc):
 
 
 # --------------------------------------------------- two writers, one path
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_two_processes_saving_to_one_path_leave_one_complete_log(tmp_path):
     target = tmp_path / "run.npz"
     go = tmp_path / "go"

@@ -174,6 +174,7 @@ def test_methods_return_fresh_arrays(two_link_arm):
 
 
 # --------------------------------------------------------------- loading
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_sources_urdf_string_path_preset_and_example_robot_data():
     path = data_dir("urdf") / "two_link_arm.urdf"
     from_path = ar.load_robot(str(path))

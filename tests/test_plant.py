@@ -404,6 +404,7 @@ def test_sixty_second_xy_table_run_completes():
 
 
 # ------------------------------------------------------------ joint stops
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_free_double_pendulum_swings_into_its_stops(two_link_arm):
     """The unactuated arm released at q = (1.0, −1.0) rad swings past its ±π/2, ±2.5 rad limits:
     without stops the run is reported diverged (the elbow spins to −7.5 rad by 1.25 s). With

@@ -43,6 +43,7 @@ def test_set_robot_armature_changes_the_plant(capsys):
     assert not np.allclose(rms[0], rms[1], rtol=1e-3), rms
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_set_robot_lock_joints_and_name_take_effect(capsys):
     rc, _, err = cli(capsys, "run", "xy_table", "--controller", "pd", *SHORT, "--set", 'robot.lock_joints=["nope"]')
     assert rc == 2 and "nope" in err and "lock_joints" in err

@@ -72,6 +72,7 @@ def test_metered_chattering_is_metrics_chattering(arm):
     np.testing.assert_allclose(ctrl.chattering(dt), expected, rtol=1e-12)
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_the_best_respects_a_binding_budget(arm, free_run):
     # a budget below the chattering of the unconstrained best: the tuner must give up error for it
     free_best = free_run.best

@@ -74,7 +74,7 @@ def test_current_loop_is_a_first_order_lag_of_its_bandwidth(xy):
     np.testing.assert_allclose(res.v[:, 1], c[1] / mass[1] * res.t, rtol=1e-12)
 
 
-@pytest.mark.parametrize("stiffness", [2.0e6, 8.0e6])
+@pytest.mark.parametrize("stiffness", [2.0e6, pytest.param(8.0e6, marks=pytest.mark.slow)])
 def test_two_mass_resonance_rings_at_the_two_mass_frequency(xy, stiffness):
     T, duration = 2e-4, 0.25
     plant = ar.Plant(xy, transmission=Transmission(stiffness, 0.0, 2, encoder="motor"))
