@@ -171,7 +171,7 @@ def test_the_arms_bound_estimate_does_not_drift_into_a_relay_over_60_s():
     assert np.all(last <= 1.5 * mid + 1e-9), (mid, last)
 
 
-@pytest.mark.parametrize("preset_name", ["xy_table", "two_link_arm", pytest.param("panda", marks=pytest.mark.slow), "ur5"])
+@pytest.mark.parametrize("preset_name", ["xy_table", "two_link_arm", *(pytest.param(r, marks=pytest.mark.slow) for r in ("panda", "ur5"))])
 def test_every_default_controller_of_a_preset_builds(preset_name):
     """What `adaptive-rb compare PRESET` runs must build, adaptive_gain_matched (Γ + ρ̂(0)/ε_∞) included:
     on the UR5's last wrist joint (m = 0.049 kg·m²) Γ = 100 N·m·s/rad made it Γ T/m = 2.25, past the

@@ -50,7 +50,7 @@ class FMUController:
         return np.array(self.fmu.getReal(self.outputs))
 
 
-@pytest.mark.parametrize("preset", ["xy_table", "two_link_arm"])
+@pytest.mark.parametrize("preset", ["xy_table", pytest.param("two_link_arm", marks=pytest.mark.slow)])
 @pytest.mark.parametrize("controller", ["robust_adaptive", "pid"])
 def test_fmu_validates_and_its_closed_loop_matches_python(preset, controller, tmp_path):
     p = load_preset(preset)  # the model's feed-forward (G(q_d), Pinocchio at run time) is not exported

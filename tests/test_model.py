@@ -25,9 +25,9 @@ FIXED_BASE = {
 FLOATING = {"solo12": ("root_joint",), "anymal": ("root_joint",), "go1": ("root_joint",),
 }  # so100 is left out: Pinocchio cannot reduce it (two frames named "gripper")
 ALL = {**{k: v for k, v in FIXED_BASE.items()}, **FLOATING}
-#: the robots of the default test tier (the paper's two, two arms of example-robot-data, one floating base
-#: locked); loading and checking every other example robot is in the slow tier
-FAST_MODELS = ("xy_table", "two_link_arm", "ur5", "panda", "solo12")
+#: the robots of the default test tier (the paper's two, an arm of example-robot-data, one floating base
+#: locked); loading and checking every other example robot (Panda included) is in the slow tier
+FAST_MODELS = ("xy_table", "two_link_arm", "ur5", "solo12")
 MODEL_PARAMS = [pytest.param(r, marks=() if r in FAST_MODELS else pytest.mark.slow)
                 for r in ("xy_table", "two_link_arm", *ALL)]
 

@@ -80,7 +80,7 @@ def test_regressor_refuses_bad_states(two_link_arm):
         R.reference_regressor(two_link_arm, [0, 0], [0, 0], [0, 0], [0, np.nan])
 
 
-@pytest.mark.parametrize("name", ["two_link_arm", "panda", "ur5"])
+@pytest.mark.parametrize("name", ["two_link_arm", pytest.param("panda", marks=pytest.mark.slow), "ur5"])
 def test_base_parameters_reproduce_the_torques(name):
     """Y θ = Y_b θ_b at states the QR never saw, and a direction of the null space moves no torque."""
     robot = robot_of(name)

@@ -245,6 +245,7 @@ def test_breakaway_decision_largest_excess_ratio_first():
     assert breakaway_joint(hold[:3], fs[:3]) == 2 and breakaway_joint(np.array([9.0]), np.array([10.0])) is None
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_lugre_presliding_then_sliding():
     robot = ar.load_robot(BLOCK.format(m=1.0))
     fr = ar.LuGreFriction(coulomb=4.0, static=6.0, stribeck_velocity=0.01, stiffness=1e4, damping=200.0,

@@ -127,6 +127,7 @@ def test_json_survives_a_zero_over_zero_ratio(capsys, tmp_path):
 
 
 # ----------------------------------------------------------------- degraded
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_a_saturated_run_is_degraded_not_ok(capsys):
     args = ("run", "two_link_arm", "--controller", "pd", *SHORT, "--set", "plant.saturation.limit=[0.2, 0.2]")
     rc, out, err = cli(capsys, *args, "--json")
@@ -247,6 +248,7 @@ def test_hard_stops_turn_a_swing_past_the_limits_into_physics(capsys, tmp_path):
 
 
 # ------------------------------------------------------------ configuration
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_extends_gives_the_base_table_and_the_log_records_the_configuration(tmp_path):
     p = load_preset("xy_table")
     assert p.gains("robust_adaptive")["feedback_gain"] == p.gains("adaptive")["feedback_gain"] == [1.0e4, 5.0e3]

@@ -269,7 +269,7 @@ _WRITERS = {"--save": ("adaptive_rb.log.SimResult.save", "partial.npz"),
             "--html": ("adaptive_rb.visualize.export_html", "replay.html")}
 
 
-@pytest.mark.parametrize("option", list(_WRITERS))
+@pytest.mark.parametrize("option", [o if o in ("--save", "--csv") else pytest.param(o, marks=pytest.mark.slow) for o in _WRITERS])
 def test_a_full_disk_on_one_output_keeps_the_others_and_the_json(option, monkeypatch, capsys, tmp_path):
     target, filename = _WRITERS[option]
     monkeypatch.setattr(target, _enospc)

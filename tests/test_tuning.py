@@ -254,7 +254,7 @@ def _same_gains(a, b) -> bool:
     return True
 
 
-@pytest.mark.parametrize("name", ["robust_adaptive", "adaptive_gain_matched", "adrc"])
+@pytest.mark.parametrize("name", ["robust_adaptive", pytest.param("adaptive_gain_matched", marks=pytest.mark.slow), "adrc"])
 def test_a_tuned_table_runs_with_the_same_si_gains_under_tune_and_compare(name):
     """The study's tuned XY tables: the SI gains the tuner evaluated (tuning._build) are, key by key and bit
     for bit, those `compare` runs (the tuned tables written into the preset, Preset.build_controller)."""
