@@ -24,7 +24,7 @@ else:  # pragma: no cover
 ROBOTS = ["ur5", "ur10", "z1", "panda", "kinova", "xarm7", "double_pendulum", "chain10"]
 #: the default tier derives these (an example-robot-data arm, a 2-link, a synthetic 10-link chain); every
 #: robot's derivation (tens of seconds each, loading and sampling its model) is in the slow tier
-FAST_ROBOTS = ("ur5", "double_pendulum", "chain10")
+FAST_ROBOTS = ("double_pendulum", "chain10")  # ur5 (3.3 CPU-s to load and validate) in the slow tier
 ROBOT_PARAMS = [pytest.param(r, marks=() if r in FAST_ROBOTS else pytest.mark.slow) for r in ROBOTS]
 T = np.linspace(0.0, 10.0, 2001)  # the preset's 10 s at 5 ms
 
@@ -170,6 +170,7 @@ def test_a_robot_too_weak_to_hold_itself_is_refused(tmp_path):
         default_preset(path)
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_gripper_lock_can_be_overridden_and_prismatic_units(tmp_path):
     path = _write(tmp_path, _urdf(
         '<joint name="lift" type="prismatic"><axis xyz="0 0 1"/>'
@@ -232,6 +233,7 @@ def test_toml_writer_refuses_nan_and_unknown_types():
         preset_toml({"a": {"b": object()}})
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_a_long_coupled_chain_gets_a_reference_within_the_torque_budget_and_the_slowest_mode(tmp_path):
     # chain_urdf(30): the rule's ω_k = 0.5..2.4 rad/s needs 3.4x the effort at joint 1 and its slowest mode
     # (μ = 3e-4, r = 0.09/s) would lag 5.7 % of the amplitude; both rules lower the frequencies
@@ -253,7 +255,7 @@ def test_a_long_coupled_chain_gets_a_reference_within_the_torque_budget_and_the_
     np.testing.assert_allclose(d.data["simulation"]["v0"], ref(0.0).v, rtol=1e-5)  # the run starts on the reference
 
 
-@pytest.mark.parametrize("robot", ["panda", "chain10"])
+@pytest.mark.parametrize("robot", [pytest.param("panda", marks=pytest.mark.slow), "chain10"])
 def test_robots_within_both_budgets_keep_the_rule_frequencies(robot):
     d, _ = derived(robot)
     assert d.frequency_scale == 1.0 and d.amplitude_scale == 1.0

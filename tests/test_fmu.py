@@ -52,11 +52,11 @@ class FMUController:
 
 
 #: Variants of a law whose FMU the default tier already runs (robust_adaptive, pid), and the DOB (the same per-joint
-#: FMU layout as ADRC's); all run in the slow tier.
+#: FMU layout as ADRC's); all run in the slow tier, as does every two_link_arm case.
 FMU_VARIANTS = {"adaptive_no_comp", "adaptive_gain_matched", "adaptive", "sliding_mode", "pd", "dob"}
 
 
-@pytest.mark.parametrize("preset", ["xy_table", "two_link_arm"])
+@pytest.mark.parametrize("preset", ["xy_table", pytest.param("two_link_arm", marks=pytest.mark.slow)])
 @pytest.mark.parametrize("controller", [pytest.param(c, marks=[pytest.mark.slow] if c in FMU_VARIANTS else [])
                                         for c in EXPORTABLE])
 def test_fmu_validates_and_its_closed_loop_matches_python(preset, controller, tmp_path):

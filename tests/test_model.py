@@ -25,9 +25,9 @@ FIXED_BASE = {
 FLOATING = {"solo12": ("root_joint",), "anymal": ("root_joint",), "go1": ("root_joint",),
 }  # so100 is left out: Pinocchio cannot reduce it (two frames named "gripper")
 ALL = {**{k: v for k, v in FIXED_BASE.items()}, **FLOATING}
-#: the robots of the default test tier (the paper's two, two arms of example-robot-data, one floating base
-#: locked); loading and checking every other example robot is in the slow tier
-FAST_MODELS = ("xy_table", "two_link_arm", "ur5", "panda", "solo12")
+#: the robots of the default test tier (the paper's two, an arm of example-robot-data, one floating base
+#: locked); loading and checking every other example robot (Panda included) is in the slow tier
+FAST_MODELS = ("xy_table", "two_link_arm", "ur5", "solo12")
 MODEL_PARAMS = [pytest.param(r, marks=() if r in FAST_MODELS else pytest.mark.slow)
                 for r in ("xy_table", "two_link_arm", *ALL)]
 
@@ -174,6 +174,7 @@ def test_methods_return_fresh_arrays(two_link_arm):
 
 
 # --------------------------------------------------------------- loading
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_sources_urdf_string_path_preset_and_example_robot_data():
     path = data_dir("urdf") / "two_link_arm.urdf"
     from_path = ar.load_robot(str(path))
@@ -202,7 +203,8 @@ def test_continuous_joints_load_as_unbounded_revolute():
     ("<robot name='r'><link name='a'>", r"XML error at line 1"),
     ("<robot name='r'><link name='a'/><joint name='j' type='revolute'><parent link='a'/>"
      "<child link='b'/><limit effort='1' velocity='1'/></joint></robot>", r"joint 'j' names child link 'b'"),
-    ("anymal", r"joint 'root_joint' of 'anymal' is a floating base .*lock_joints=\['root_joint'\]"),
+    pytest.param("anymal", r"joint 'root_joint' of 'anymal' is a floating base .*lock_joints=\['root_joint'\]",
+                 marks=pytest.mark.slow),  # loads ANYmal; a floating joint of a small URDF: test_multi_dof_joint_is_rejected
 ])
 def test_bad_sources_name_the_problem(source, message):
     with pytest.raises((ValueError, FileNotFoundError), match=message):
@@ -224,6 +226,7 @@ def test_multi_dof_joint_is_rejected():
         ar.load_robot(urdf)
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_unknown_lock_joint():
     with pytest.raises(ValueError, match=r"unknown joint in lock_joints of 'panda': 'panda_finger'; did you mean"):
         ar.load_robot("panda", lock_joints=["panda_finger"])

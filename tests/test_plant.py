@@ -245,6 +245,7 @@ def test_breakaway_decision_largest_excess_ratio_first():
     assert breakaway_joint(hold[:3], fs[:3]) == 2 and breakaway_joint(np.array([9.0]), np.array([10.0])) is None
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_lugre_presliding_then_sliding():
     robot = ar.load_robot(BLOCK.format(m=1.0))
     fr = ar.LuGreFriction(coulomb=4.0, static=6.0, stribeck_velocity=0.01, stiffness=1e4, damping=200.0,
@@ -404,6 +405,7 @@ def test_sixty_second_xy_table_run_completes():
 
 
 # ------------------------------------------------------------ joint stops
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_free_double_pendulum_swings_into_its_stops(two_link_arm):
     """The unactuated arm released at q = (1.0, −1.0) rad swings past its ±π/2, ±2.5 rad limits:
     without stops the run is reported diverged (the elbow spins to −7.5 rad by 1.25 s). With

@@ -43,6 +43,7 @@ def test_set_robot_armature_changes_the_plant(capsys):
     assert not np.allclose(rms[0], rms[1], rtol=1e-3), rms
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_set_robot_lock_joints_and_name_take_effect(capsys):
     rc, _, err = cli(capsys, "run", "xy_table", "--controller", "pd", *SHORT, "--set", 'robot.lock_joints=["nope"]')
     assert rc == 2 and "nope" in err and "lock_joints" in err
@@ -126,6 +127,7 @@ def test_json_survives_a_zero_over_zero_ratio(capsys, tmp_path):
 
 
 # ----------------------------------------------------------------- degraded
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_a_saturated_run_is_degraded_not_ok(capsys):
     args = ("run", "two_link_arm", "--controller", "pd", *SHORT, "--set", "plant.saturation.limit=[0.2, 0.2]")
     rc, out, err = cli(capsys, *args, "--json")
@@ -211,6 +213,7 @@ def test_one_signal_ends_compare_and_keeps_what_finished(sig, code):
     assert payload["not_run"] == ["robust_adaptive"]
 
 
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_sigterm_ends_montecarlo_and_reports_the_finished_plants():
     proc = _spawn("montecarlo", "xy_table", "--controllers", "adaptive", "--runs", "40", "--chunks", "40",
                   "--duration", "2", "--transient", "0.5", "--json")
@@ -245,6 +248,7 @@ def test_hard_stops_turn_a_swing_past_the_limits_into_physics(capsys, tmp_path):
 
 
 # ------------------------------------------------------------ configuration
+@pytest.mark.slow  # the default tier's CPU budget (issue 22); CI runs it with -m slow
 def test_extends_gives_the_base_table_and_the_log_records_the_configuration(tmp_path):
     p = load_preset("xy_table")
     assert p.gains("robust_adaptive")["feedback_gain"] == p.gains("adaptive")["feedback_gain"] == [1.0e4, 5.0e3]
