@@ -156,6 +156,7 @@ or the PD term at the reference's amplitude, exceeds it.
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import warnings
 from dataclasses import dataclass
@@ -374,13 +375,54 @@ def model_scale(robot, dt: float, reference=None, sensor=None, *, samples: int =
         ref = reference.sample(t)
         if ref.q.shape[-1] != n:
             raise ValueError(f"model_scale.reference has {ref.q.shape[-1]} joints; robot {robot.name!r} has {n}")
-        postures = list(ref.q)
+        postures, motion = list(ref.q), (ref.v, ref.a)
         speed, accel = np.max(np.abs(ref.v), axis=0), np.max(np.abs(ref.a), axis=0)
-        torque = np.max([np.abs(robot.inverse_dynamics(q, v, a)) for q, v, a in zip(ref.q, ref.v, ref.a)], axis=0)
     else:
         rng = np.random.default_rng(seed)
-        postures = [robot.random_state(rng)[0] for _ in range(int(samples))] + [robot.neutral()]
-        speed = accel = torque = np.full(n, np.nan)
+        postures, motion = [robot.random_state(rng)[0] for _ in range(int(samples))] + [robot.neutral()], None
+        speed = accel = np.full(n, np.nan)
+    key = _inertia_key(robot, postures, motion)
+    figures = _INERTIA_FIGURES.get(key) if key is not None else None
+    if figures is None:
+        figures = _inertia_figures(robot, postures, motion)
+        if key is not None:
+            _INERTIA_FIGURES[key] = figures
+            while len(_INERTIA_FIGURES) > _INERTIA_CACHE_SIZE:
+                _INERTIA_FIGURES.pop(next(iter(_INERTIA_FIGURES)))
+    max_inertia, gravity, m, c, mu, torque = (np.array(x) if isinstance(x, np.ndarray) else x for x in figures)
+    nu_v, nu_e = _sensor_noise(sensor, n, float(dt))
+    lim = robot.limits
+    rng_pos = np.array(lim.upper, dtype=float) - np.array(lim.lower, dtype=float)
+    friction, damping = (_nominal(robot, key, n) for key in ("friction", "damping"))
+    return ModelScale(float(dt), m, max_inertia, c, np.array(lim.effort, dtype=float), speed, accel,
+                      np.array(lim.velocity, dtype=float), rng_pos, nu_v, nu_e, gravity, torque,
+                      min(1.0, max(mu, 0.0)), friction, damping)
+
+
+#: The inertia figures of model_scale, per robot content and postures (a few runs of one robot share them).
+_INERTIA_FIGURES: dict[bytes, tuple] = {}
+_INERTIA_CACHE_SIZE = 32
+
+
+def _inertia_key(robot, postures, motion) -> bytes | None:
+    """A digest of everything :func:`_inertia_figures` reads: the Pinocchio model's full serialisation (inertias,
+    placements, armature, gravity, limits), the postures and the reference's (q̇, q̈); None for anything but an adaptive_rb ``Robot``
+    (a subclass or a stand-in may compute M(q) its own way, so it is never cached)."""
+    from ._robot import Robot
+
+    if type(robot) is not Robot:
+        return None
+    h = hashlib.sha256(robot.model.saveToString().encode())
+    h.update(np.asarray(robot.model.gravity.vector, dtype=float).tobytes())
+    for x in (postures, *(motion or ())):
+        h.update(np.ascontiguousarray(np.asarray(x, dtype=float)).tobytes())
+    h.update(b"motion" if motion is not None else b"postures")
+    return h.digest()
+
+
+def _inertia_figures(robot, postures, motion) -> tuple:
+    """(max diag M, max |G|, the scale m, the coupling c, μ, max |τ| of the reference or NaN) over ``postures``
+    (and the reference's ``motion`` = (q̇, q̈), or None): the costly part of model_scale."""
     Ms = [robot.mass_matrix(q) for q in postures]
     max_inertia = np.max([np.diag(M) for M in Ms], axis=0)
     gravity = np.max([np.abs(robot.gravity(q)) for q in postures], axis=0)
@@ -394,13 +436,11 @@ def model_scale(robot, dt: float, reference=None, sensor=None, *, samples: int =
     m = D / c
     root = np.sqrt(m)
     mu = min(float(np.min(np.linalg.eigvalsh(root[:, None] * X * root[None, :]))) for X in Minv)
-    nu_v, nu_e = _sensor_noise(sensor, n, float(dt))
-    lim = robot.limits
-    rng_pos = np.array(lim.upper, dtype=float) - np.array(lim.lower, dtype=float)
-    friction, damping = (_nominal(robot, key, n) for key in ("friction", "damping"))
-    return ModelScale(float(dt), m, max_inertia, c, np.array(lim.effort, dtype=float), speed, accel,
-                      np.array(lim.velocity, dtype=float), rng_pos, nu_v, nu_e, gravity, torque,
-                      min(1.0, max(mu, 0.0)), friction, damping)
+    if motion is None:
+        torque = np.full(robot.nv, np.nan)
+    else:
+        torque = np.max([np.abs(robot.inverse_dynamics(q, v, a)) for q, v, a in zip(postures, *motion)], axis=0)
+    return max_inertia, gravity, m, c, mu, torque
 
 
 def _nominal(robot, key: str, n: int) -> np.ndarray:

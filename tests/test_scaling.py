@@ -470,3 +470,44 @@ def test_deadzone_estimate_converges_to_the_widths_with_the_models_desired_compe
     # measured at 20 s: 5.99 / 3.00 N and −4.00 / −2.00 N (within 0.2 %); without the feed-forward 9–23 % high
     np.testing.assert_allclose(d_r, true_r, rtol=0.1)
     np.testing.assert_allclose(d_l, true_l, rtol=0.1)
+
+
+def _fields(scale) -> dict:
+    import dataclasses
+
+    return {f.name: getattr(scale, f.name) for f in dataclasses.fields(scale)}
+
+
+def _same(a, b) -> None:
+    for key, x in _fields(a).items():
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(_fields(b)[key]), err_msg=key)
+
+
+@pytest.mark.parametrize("with_reference", [False, True])
+def test_model_scale_cache_returns_the_computed_figures_and_follows_the_model(with_reference):
+    """The inertia figures are reused for the same model and postures, bit for bit; a model changed in place
+    (armature, a link's mass) or another reference is recomputed, never served stale; editing a returned array
+    does not reach the cache."""
+    from adaptive_rb import scaling
+
+    robot = ar.load_robot("two_link_arm")
+    ref = ar.Sinusoid(amplitude=[0.3, 0.2], frequency=[0.5, 0.7]) if with_reference else None
+    scaling._INERTIA_FIGURES.clear()
+    first = model_scale(robot, T, reference=ref)
+    assert len(scaling._INERTIA_FIGURES) == 1
+    first.inertia[:] = -1.0  # the caller's copy only
+    again = model_scale(robot, T, reference=ref)
+    scaling._INERTIA_FIGURES.clear()
+    _same(again, model_scale(robot, T, reference=ref))
+    assert np.all(again.inertia > 0)
+    robot.model.armature = robot.model.armature + 0.05
+    heavier = robot.model.inertias[2].copy()
+    heavier.mass = 2.0 * heavier.mass
+    robot.model.inertias[2] = heavier
+    changed = model_scale(robot, T, reference=ref)
+    assert not np.allclose(changed.max_inertia, again.max_inertia)
+    scaling._INERTIA_FIGURES.clear()
+    _same(changed, model_scale(robot, T, reference=ref))
+    if with_reference:
+        faster = model_scale(robot, T, reference=ar.Sinusoid(amplitude=[0.3, 0.2], frequency=[1.0, 1.4]))
+        assert not np.allclose(faster.reference_torque, changed.reference_torque)
