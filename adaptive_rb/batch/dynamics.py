@@ -19,9 +19,11 @@ import numpy as np
 import pinocchio as pin
 
 from .. import nonlinearities as _nl
+from .. import _kernels as _k
 from .._kernels import E_DELTA, E_JOINT, N_EVENT, crossing_accept, crossing_start, max_events
 from ..integrators import INTEGRATORS, recording
 from ..plant import constrained_acceleration
+from . import _rowstep as _rs
 from .plants import BatchPlant
 
 __all__ = ["BatchDynamics"]
@@ -44,6 +46,7 @@ class BatchDynamics:
             free_fall.gravity.setZero()
             self.pool0 = pin.ModelPool(free_fall, plant.num_threads)  # ABA(q, 0, e_j) = M⁻¹ e_j
             self.datas = None
+            self.rows = None  # the work arrays of step_rows, made at its first call
         else:
             self.pool = None
             self.datas = [m.createData() for m in plant.models]
@@ -182,6 +185,9 @@ class BatchDynamics:
     def step(self, q, v, z, stuck, direction, tau, h, integrator, active):
         """One plant step of every active run; returns (q, v, z, stuck, direction)."""
         p = self.p
+        if p.friction == "tustin" and self.pool is not None and p.stick_solver == "batched" and _k.AVAILABLE \
+                and integrator in ("rk4", "euler", "semi_implicit_euler"):
+            return self.step_rows(q, v, z, stuck, direction, tau, h, integrator == "rk4", active)
         step_fn = INTEGRATORS[integrator]
         B, n = q.shape
         stuck, direction = stuck.copy(), direction.copy()
@@ -226,6 +232,57 @@ class BatchDynamics:
                 z[rows] = zn
             if p.friction == "tustin":
                 stuck[rows], direction[rows] = stR, dirR
+        return q, v, z, stuck, direction
+
+    def step_rows(self, q, v, z, stuck, direction, tau, h, rk4, active):
+        """:meth:`step` with stick–slip on the ModelPool: every run its own state machine
+        (:func:`adaptive_rb.batch._rowstep.advance`), one ``abaInParallel`` call a round for the
+        accelerations every waiting run asks for and one for the M⁻¹ columns of its stuck joints.
+        The same arithmetic as :meth:`integrate` and :meth:`segments`, with the first stage of a
+        segment computed once (the resolution's last ABA, reused by the segment and every trial
+        of its reversal search)."""
+        p = self.p
+        B, n = q.shape
+        w = self.rows
+        if w is None:
+            fc = np.ascontiguousarray(p.coulomb, dtype=float)
+            w = self.rows = {
+                "X": np.zeros((B, _rs.N_X, n)), "S": np.zeros((B, _rs.N_S)), "I": np.zeros((B, _rs.N_I), np.int64),
+                "E": np.zeros((B, N_EVENT)), "cols": np.zeros((B, n, n)),
+                "fc": fc, "span": np.ascontiguousarray(p.static - p.coulomb, dtype=float),
+                "fv": np.ascontiguousarray(p.viscous, dtype=float),
+                "vs": np.ascontiguousarray(p.stribeck_velocity, dtype=float),
+                "fs": np.ascontiguousarray(p.static, dtype=float),
+                "alpha": np.ascontiguousarray(self.alpha, dtype=float),
+                "Aa": np.zeros((B, n)), "Ac": np.zeros((B * n, n)), "slot_a": np.zeros(B, np.int64),
+                "slot_c": np.zeros((B, n), np.int64), "Qa": np.zeros((B, n)), "Va": np.zeros((B, n)),
+                "Ta": np.zeros((B, n)), "Qc": np.zeros((B * n, n)), "Uc": np.zeros((B * n, n)),
+                "Zc": np.zeros((B * n, n)), "counts": np.zeros(2, np.int64), "W": np.zeros((n, n)),
+                "b": np.zeros(n), "idx": np.zeros(n, np.int64), "hold": np.zeros(n), "qi": np.zeros(n),
+                "vi": np.zeros(n)}
+        X = w["X"]
+        X[:, _rs.X_Q], X[:, _rs.X_V], X[:, _rs.X_TAU] = q, v, tau
+        X[:, _rs.X_ST], X[:, _rs.X_DIR] = stuck, direction
+        rows = np.flatnonzero(active).astype(np.int64)
+        args = (w["X"], w["S"], w["I"], w["E"], w["cols"], w["fc"], w["span"], w["fv"], w["vs"], w["fs"], w["alpha"],
+                self.unit_alpha, w["Aa"], w["Ac"], w["slot_a"], w["slot_c"], w["Qa"], w["Va"], w["Ta"], w["Qc"],
+                w["Uc"], w["counts"], w["W"], w["b"], w["idx"], w["hold"], w["qi"], w["vi"])
+        budget, threads = max_events(n), p.num_threads
+        Qa, Va, Ta, Aa, Qc, Uc, Zc, Ac, counts = (w[k] for k in ("Qa", "Va", "Ta", "Aa", "Qc", "Uc", "Zc", "Ac",
+                                                                 "counts"))
+        m = _rs.advance(rows, True, float(h), rk4, budget, *args)
+        while m:
+            na, nc = int(counts[0]), int(counts[1])
+            if na:
+                pin.abaInParallel(threads, self.pool, Qa[:na].T, Va[:na].T, Ta[:na].T, Aa[:na].T)
+            if nc:
+                pin.abaInParallel(threads, self.pool0, Qc[:nc].T, Zc[:nc].T, Uc[:nc].T, Ac[:nc].T)
+            m = _rs.advance(rows[:m], False, float(h), rk4, budget, *args)
+        act = active[:, None]
+        q = np.where(act, X[:, _rs.X_Q], q)
+        v = np.where(act, X[:, _rs.X_V], v)
+        stuck = np.where(act, X[:, _rs.X_ST] != 0.0, stuck)
+        direction = np.where(act, X[:, _rs.X_DIR], direction)
         return q, v, z, stuck, direction
 
     def segments(self, R, q, v, stuck, direction, tau, h, step_fn, q1, v1, a0, a1):

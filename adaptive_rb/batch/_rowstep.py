@@ -1,0 +1,356 @@
+"""The batch's Tustin stick–slip step as one state machine per run, compiled, around batched ABA calls.
+
+:meth:`adaptive_rb.plant.Plant.step` with stick–slip is a sequence per run: the stick resolution
+at the segment start, the integrator's stages, the search for a velocity reversal inside the
+step (trial re-integrations from the segment start), the resolution at the crossing and the rest
+of the step. Every run of a batch follows its own sequence; only the accelerations need
+Pinocchio. So each run here is a small state machine (:func:`advance`) that runs until it needs
+accelerations, writes its request (q, q̇, τ ÷ α for ``abaInParallel`` on the batch's ``ModelPool``
+and, for its stuck joints, the columns M(q)⁻¹ e_j = ABA(q, 0, e_j) on the free-fall pool) and
+waits; one Pinocchio call a round serves every waiting run, whatever point of its step it is at
+(:meth:`adaptive_rb.batch.dynamics.BatchDynamics.step_rows` drives the rounds). A run's
+arithmetic is the one of :meth:`BatchDynamics.integrate` and :meth:`BatchDynamics.segments`,
+written joint by joint in the same order of operations, and the laws are the shared ones: the
+Tustin curve and the breakaway decision of :mod:`adaptive_rb.nonlinearities`, the crossing
+search of :mod:`adaptive_rb._kernels` (``crossing_start``, the Hermite root; ``crossing_accept``).
+
+Work shared inside a run (same numbers, fewer ABA calls): the acceleration at a segment's start
+is the first stage of every integration from that start (the segment and each trial of its
+reversal search), and when the stick resolution ends with every stuck joint held, its last ABA
+is that first stage too.
+
+Layouts: ``X`` (B, N_X, n) float rows per run (``X_*``), ``S`` (B, N_S) float scalars per run
+(``S_*``), ``I`` (B, N_I) int scalars (``I_*``), ``cols`` (B, n, n) M⁻¹ columns of the stuck
+joints at the current stage (cols[r, :, j]); requests ``Qa, Va, Ta`` (B, n) → ``Aa`` and
+``Qc, Uc`` (B·n, n) → ``Ac``; ``slot_a`` (B,), ``slot_c`` (B, n) where each run's answers are.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import _kernels as _k
+from .. import nonlinearities as _nl
+from .._jit import njit
+
+__all__ = ["advance", "N_X", "N_S", "N_I", "X_ST", "X_DIR", "I_PHASE"]
+
+# float rows per run: the segment start (q, v), its modes (stuck 0/1, σ), the net force, the
+# integrator's stage accelerations and velocities, and the current stage's (q, v) and end (q, v)
+(X_Q, X_V, X_ST, X_DIR, X_TAU, X_A1, X_A2, X_A3, X_A4, X_V2, X_V3, X_V4, X_QE, X_VE, X_HOLD, X_A0) = range(16)
+N_X = 16
+# float scalars: the rest of the step, the current integration's length
+(S_REM, S_LEN) = range(2)
+N_S = 2
+# int scalars: the phase, the stage, the kind of integration, the events, whether X_A1 holds the
+# first stage at the segment start, whether cols hold the columns at the segment start
+(I_PHASE, I_STAGE, I_KIND, I_EVENTS, I_A1, I_COLS) = range(6)
+N_I = 6
+# phases: done, waiting for a resolution's ABA, waiting for a stage's ABA
+PH_DONE, PH_RESOLVE, PH_STAGE = 0, 1, 2
+# kinds of integration: a whole segment (the step's first, or the rest after a crossing), a trial
+K_SEGMENT, K_TRIAL = 0, 1
+
+
+def _any_stuck(st):
+    for j in range(st.shape[0]):
+        if st[j] != 0.0:
+            return True
+    return False
+
+
+def _all_stuck(st):
+    for j in range(st.shape[0]):
+        if st[j] == 0.0:
+            return False
+    return True
+
+
+def _request(r, qq, vv, x, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na, masked):
+    """Ask for q̈ = ABA(qq, vv', (τ − F(vv', σ)) ÷ α) of run r (vv' = vv with the stuck joints at 0 when
+    ``masked``, as the integrator's derivative holds them); returns the next free slot."""
+    n = qq.shape[0]
+    for j in range(n):
+        w = vv[j] * (0.0 if x[X_ST, j] != 0.0 else 1.0) if masked else vv[j]
+        net = x[X_TAU, j] - _nl.tustin(w, x[X_DIR, j], fc[r, j], span[r, j], fv[r, j], vs[r, j])
+        Qa[na, j] = qq[j]
+        Va[na, j] = w
+        Ta[na, j] = net if unit else net / alpha[r]
+    slot_a[r] = na
+    return na + 1
+
+
+def _request_columns(r, qq, st, Qc, Uc, slot_c, nc):
+    """Ask for M(qq)⁻¹ e_j of run r for each stuck joint j; returns the next free slot."""
+    n = qq.shape[0]
+    for j in range(n):
+        if st[j] != 0.0:
+            for i in range(n):
+                Qc[nc, i] = qq[i]
+                Uc[nc, i] = 0.0
+            Uc[nc, j] = 1.0
+            slot_c[r, j] = nc
+            nc += 1
+    return nc
+
+
+def _take_columns(r, st, Ac, slot_c, cols):
+    n = st.shape[0]
+    for j in range(n):
+        for i in range(n):
+            cols[r, i, j] = Ac[slot_c[r, j], i] if st[j] != 0.0 else 0.0
+
+
+def _holding(r, st, a0, cols, hold, W, b, idx):
+    """hold_S = W⁻¹ a0_S with W = (M⁻¹)_SS (Gaussian elimination, partial pivoting), 0 on free joints."""
+    n = st.shape[0]
+    k = 0
+    for j in range(n):
+        hold[j] = 0.0
+        if st[j] != 0.0:
+            idx[k] = j
+            k += 1
+    for a in range(k):
+        for c in range(k):
+            W[a, c] = cols[r, idx[a], idx[c]]
+        b[a] = a0[idx[a]]
+    for c in range(k):
+        p = c
+        for a in range(c + 1, k):
+            if abs(W[a, c]) > abs(W[p, c]):
+                p = a
+        if p != c:
+            for e in range(k):
+                W[c, e], W[p, e] = W[p, e], W[c, e]
+            b[c], b[p] = b[p], b[c]
+        for a in range(c + 1, k):
+            f = W[a, c] / W[c, c]
+            for e in range(c, k):
+                W[a, e] = W[a, e] - f * W[c, e]
+            b[a] = b[a] - f * b[c]
+    for a in range(k - 1, -1, -1):
+        acc = b[a]
+        for e in range(a + 1, k):
+            acc = acc - W[a, e] * b[e]
+        b[a] = acc / W[a, a]
+        hold[idx[a]] = b[a]
+
+
+def _held(r, st, a0, cols, hold, out):
+    """q̈ with the stuck joints held: a0 − Σ_S M⁻¹ e_j hold_j, 0 on the stuck joints."""
+    n = st.shape[0]
+    for i in range(n):
+        if st[i] != 0.0:
+            out[i] = 0.0
+        else:
+            acc = a0[i]
+            for j in range(n):
+                if st[j] != 0.0:
+                    acc = acc - cols[r, i, j] * hold[j]
+            out[i] = acc
+
+
+def _stage_inputs(x, stage, hh, qi, vi):
+    """The (q, v) at which RK4's stage ``stage`` (0–3) of length ``hh`` evaluates (integrators.rk4_step)."""
+    n = qi.shape[0]
+    h2 = 0.5 * hh
+    for j in range(n):
+        if stage == 0:
+            qi[j], vi[j] = x[X_Q, j], x[X_V, j]
+        elif stage == 1:
+            x[X_V2, j] = x[X_V, j] + h2 * x[X_A1, j]
+            qi[j], vi[j] = x[X_Q, j] + h2 * x[X_V, j], x[X_V2, j]
+        elif stage == 2:
+            x[X_V3, j] = x[X_V, j] + h2 * x[X_A2, j]
+            qi[j], vi[j] = x[X_Q, j] + h2 * x[X_V2, j], x[X_V3, j]
+        else:
+            x[X_V4, j] = x[X_V, j] + hh * x[X_A3, j]
+            qi[j], vi[j] = x[X_Q, j] + hh * x[X_V3, j], x[X_V4, j]
+
+
+def _stage_end(x, rk4, hh):
+    """The integration's end in X_QE, X_VE (integrators.rk4_step / semi_implicit_euler_step), the stuck
+    joints' velocities at 0; returns the row of its last acceleration."""
+    n = x.shape[1]
+    if rk4:
+        h6 = hh / 6.0
+        for j in range(n):
+            x[X_QE, j] = x[X_Q, j] + h6 * (x[X_V, j] + 2.0 * x[X_V2, j] + 2.0 * x[X_V3, j] + x[X_V4, j])
+            x[X_VE, j] = x[X_V, j] + h6 * (x[X_A1, j] + 2.0 * x[X_A2, j] + 2.0 * x[X_A3, j] + x[X_A4, j])
+    else:
+        for j in range(n):
+            x[X_VE, j] = x[X_V, j] + hh * x[X_A1, j]
+            x[X_QE, j] = x[X_Q, j] + hh * x[X_VE, j]
+    for j in range(n):
+        if x[X_ST, j] != 0.0:
+            x[X_VE, j] = 0.0
+    return X_A4 if rk4 else X_A1
+
+
+def _any_crossed(x):
+    for j in range(x.shape[1]):
+        if x[X_ST, j] == 0.0 and x[X_DIR, j] * x[X_VE, j] <= 0.0:
+            return True
+    return False
+
+
+def advance(rows, first, h, rk4, budget, X, S, I, E, cols, fc, span, fv, vs, fs, alpha, unit,
+            Aa, Ac, slot_a, slot_c, Qa, Va, Ta, Qc, Uc, counts, W, b, idx, hold, qi, vi):
+    """Run every run of ``rows`` until it needs accelerations or its step is done.
+
+    ``first``: the runs start their step (X_Q, X_V, X_ST, X_DIR, X_TAU set, length ``h``); else
+    they resume with the answers to their last requests in ``Aa`` / ``Ac``. Writes the new
+    requests (``counts`` = [ABA requests, column requests]) and the runs still waiting to the
+    front of ``rows``; returns how many wait. A finished run's step end is X_Q, X_V, X_ST, X_DIR.
+    """
+    n = X.shape[2]
+    na = 0
+    nc = 0
+    waiting = 0
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        x = X[r]
+        st = x[X_ST]
+        # pc: 0 the segment start (resolve if stuck), 1 a resolution's answer, 2 a stage's answer,
+        # 3 begin the integration of length S_LEN (first stage reused when I_A1), 4 request stage I_STAGE,
+        # 5 the integration's end
+        if first:
+            S[r, S_REM] = h
+            I[r, I_EVENTS] = 0
+            pc = 0
+        elif I[r, I_PHASE] == PH_RESOLVE:
+            pc = 1
+        else:
+            pc = 2
+        while True:
+            if pc == 0:  # a segment start: no first stage known yet
+                I[r, I_A1] = 0
+                I[r, I_COLS] = 0
+                if _any_stuck(st):
+                    na = _request(r, x[X_Q], x[X_V], x, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na,
+                                  False)
+                    nc = _request_columns(r, x[X_Q], st, Qc, Uc, slot_c, nc)
+                    I[r, I_PHASE] = PH_RESOLVE
+                    break
+                I[r, I_KIND] = K_SEGMENT
+                S[r, S_LEN] = S[r, S_REM]
+                pc = 3
+            elif pc == 1:  # the stick resolution (BatchDynamics.resolve_rows) at the segment start
+                if I[r, I_COLS] == 0:
+                    _take_columns(r, st, Ac, slot_c, cols)
+                    I[r, I_COLS] = 1
+                a0 = x[X_A0]
+                for j in range(n):
+                    a0[j] = Aa[slot_a[r], j]
+                _holding(r, st, a0, cols, x[X_HOLD], W, b, idx)
+                for j in range(n):
+                    hold[j] = x[X_HOLD, j] if unit else alpha[r] * x[X_HOLD, j]
+                k = _nl.breakaway(hold, fs[r], st)  # the one decision
+                if k >= 0:
+                    st[k] = 0.0
+                    x[X_DIR, k] = np.sign(hold[k])
+                    if _any_stuck(st):
+                        na = _request(r, x[X_Q], x[X_V], x, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na,
+                                      False)
+                        break
+                elif _all_stuck(st):
+                    I[r, I_PHASE] = PH_DONE
+                    break
+                else:  # every stuck joint holds: the last ABA is the first stage of this segment
+                    _held(r, st, a0, cols, x[X_HOLD], x[X_A1])
+                    I[r, I_A1] = 1
+                I[r, I_KIND] = K_SEGMENT
+                S[r, S_LEN] = S[r, S_REM]
+                pc = 3
+            elif pc == 2:  # a stage's accelerations
+                stage = I[r, I_STAGE]
+                row = X_A1 + stage
+                if _any_stuck(st):
+                    _take_columns(r, st, Ac, slot_c, cols)
+                    for j in range(n):
+                        qi[j] = Aa[slot_a[r], j]
+                    _holding(r, st, qi, cols, x[X_HOLD], W, b, idx)
+                    _held(r, st, qi, cols, x[X_HOLD], x[row])
+                else:
+                    for j in range(n):
+                        x[row, j] = Aa[slot_a[r], j]
+                if stage == 0:
+                    I[r, I_A1] = 1
+                if rk4 and stage < 3:
+                    I[r, I_STAGE] = stage + 1
+                    pc = 4
+                else:
+                    pc = 5
+            elif pc == 3:
+                if I[r, I_A1] != 0:
+                    if not rk4:
+                        pc = 5
+                        continue
+                    I[r, I_STAGE] = 1
+                else:
+                    I[r, I_STAGE] = 0
+                pc = 4
+            elif pc == 4:
+                hh = S[r, S_LEN]
+                _stage_inputs(x, I[r, I_STAGE], hh, qi, vi)
+                held = _any_stuck(st)
+                na = _request(r, qi, vi, x, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na, held)
+                if held:
+                    nc = _request_columns(r, qi, st, Qc, Uc, slot_c, nc)
+                I[r, I_PHASE] = PH_STAGE
+                break
+            else:  # pc == 5: the end of an integration from the segment start
+                s = S[r, S_LEN]
+                last = _stage_end(x, rk4, s)
+                er = E[r]
+                if I[r, I_KIND] == K_SEGMENT:
+                    t = -1.0
+                    if _any_crossed(x) and I[r, I_EVENTS] < budget:
+                        t = _k.crossing_start(x[X_V], x[X_VE], x[X_A1], x[last], x[X_DIR], st, s, er)
+                    if t < 0.0:  # the step-end rule
+                        for j in range(n):
+                            x[X_Q, j] = x[X_QE, j]
+                            if st[j] == 0.0 and x[X_DIR, j] * x[X_VE, j] <= 0.0:
+                                x[X_V, j] = 0.0
+                                st[j] = 1.0
+                                x[X_DIR, j] = 0.0
+                            else:
+                                x[X_V, j] = x[X_VE, j]
+                        I[r, I_PHASE] = PH_DONE
+                        break
+                else:
+                    t = _k.crossing_accept(x[X_V], x[X_VE], x[last], x[X_DIR], st, s, er)
+                    if t == 0.0:  # the crossing (kernels' shift_to_crossing and commit_event)
+                        d = er[_k.E_DELTA]
+                        if d != 0.0:
+                            for j in range(n):
+                                x[X_QE, j] = x[X_QE, j] + d * x[X_VE, j]
+                                x[X_VE, j] = x[X_VE, j] + d * x[last, j]
+                            s = s + d
+                        jc = int(er[_k.E_JOINT])
+                        for j in range(n):
+                            x[X_Q, j] = x[X_QE, j]
+                            if j == jc or (st[j] == 0.0 and x[X_DIR, j] * x[X_VE, j] <= 0.0):
+                                x[X_V, j] = 0.0
+                                st[j] = 1.0
+                                x[X_DIR, j] = 0.0
+                            else:
+                                x[X_V, j] = x[X_VE, j]
+                        S[r, S_REM] = S[r, S_REM] - s
+                        I[r, I_EVENTS] += 1
+                        pc = 0
+                        continue
+                I[r, I_KIND] = K_TRIAL  # a trial of length t from the segment start
+                S[r, S_LEN] = t
+                pc = 3
+        if I[r, I_PHASE] != PH_DONE:
+            rows[waiting] = r
+            waiting += 1
+    counts[0] = na
+    counts[1] = nc
+    return waiting
+
+
+if _k.AVAILABLE:
+    for _name in ("_any_stuck", "_all_stuck", "_request", "_request_columns", "_take_columns", "_holding", "_held",
+                  "_stage_inputs", "_stage_end", "_any_crossed", "advance"):
+        globals()[_name] = njit(globals()[_name])
