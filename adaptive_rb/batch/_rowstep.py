@@ -51,41 +51,43 @@ PH_DONE, PH_RESOLVE, PH_STAGE = 0, 1, 2
 K_SEGMENT, K_TRIAL = 0, 1
 
 
-def _any_stuck(st):
-    for j in range(st.shape[0]):
-        if st[j] != 0.0:
+def _any_stuck(X, r):
+    for j in range(X.shape[2]):
+        if X[r, X_ST, j] != 0.0:
             return True
     return False
 
 
-def _all_stuck(st):
-    for j in range(st.shape[0]):
-        if st[j] == 0.0:
+def _all_stuck(X, r):
+    for j in range(X.shape[2]):
+        if X[r, X_ST, j] == 0.0:
             return False
     return True
 
 
-def _request(r, qq, vv, x, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na, masked):
-    """Ask for q̈ = ABA(qq, vv', (τ − F(vv', σ)) ÷ α) of run r (vv' = vv with the stuck joints at 0 when
-    ``masked``, as the integrator's derivative holds them); returns the next free slot."""
-    n = qq.shape[0]
-    for j in range(n):
-        w = vv[j] * (0.0 if x[X_ST, j] != 0.0 else 1.0) if masked else vv[j]
-        net = x[X_TAU, j] - _nl.tustin(w, x[X_DIR, j], fc[r, j], span[r, j], fv[r, j], vs[r, j])
-        Qa[na, j] = qq[j]
+def _request(X, r, qrow, vrow, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na, masked):
+    """Ask for q̈ = ABA(q, v', (τ − F(v', σ)) ÷ α) of run r at q = X[r, qrow], v = X[r, vrow] (v' = v with
+    the stuck joints at 0 when ``masked``, as the integrator's derivative holds them); returns the next
+    free slot."""
+    for j in range(X.shape[2]):
+        w = X[r, vrow, j]
+        if masked:
+            w = w * (0.0 if X[r, X_ST, j] != 0.0 else 1.0)
+        net = X[r, X_TAU, j] - _nl.tustin(w, X[r, X_DIR, j], fc[r, j], span[r, j], fv[r, j], vs[r, j])
+        Qa[na, j] = X[r, qrow, j]
         Va[na, j] = w
         Ta[na, j] = net if unit else net / alpha[r]
     slot_a[r] = na
     return na + 1
 
 
-def _request_columns(r, qq, st, Qc, Uc, slot_c, nc):
-    """Ask for M(qq)⁻¹ e_j of run r for each stuck joint j; returns the next free slot."""
-    n = qq.shape[0]
+def _request_columns(X, r, qrow, Qc, Uc, slot_c, nc):
+    """Ask for M(q)⁻¹ e_j of run r at q = X[r, qrow] for each stuck joint j; returns the next free slot."""
+    n = X.shape[2]
     for j in range(n):
-        if st[j] != 0.0:
+        if X[r, X_ST, j] != 0.0:
             for i in range(n):
-                Qc[nc, i] = qq[i]
+                Qc[nc, i] = X[r, qrow, i]
                 Uc[nc, i] = 0.0
             Uc[nc, j] = 1.0
             slot_c[r, j] = nc
@@ -93,26 +95,32 @@ def _request_columns(r, qq, st, Qc, Uc, slot_c, nc):
     return nc
 
 
-def _take_columns(r, st, Ac, slot_c, cols):
-    n = st.shape[0]
+def _take_columns(X, r, Ac, slot_c, cols):
+    n = X.shape[2]
     for j in range(n):
-        for i in range(n):
-            cols[r, i, j] = Ac[slot_c[r, j], i] if st[j] != 0.0 else 0.0
+        if X[r, X_ST, j] != 0.0:
+            c = slot_c[r, j]
+            for i in range(n):
+                cols[r, i, j] = Ac[c, i]
+        else:
+            for i in range(n):
+                cols[r, i, j] = 0.0
 
 
-def _holding(r, st, a0, cols, hold, W, b, idx):
-    """hold_S = W⁻¹ a0_S with W = (M⁻¹)_SS (Gaussian elimination, partial pivoting), 0 on free joints."""
-    n = st.shape[0]
+def _holding(X, r, a0row, cols, W, b, idx):
+    """X[r, X_HOLD] = W⁻¹ a0_S with W = (M⁻¹)_SS (Gaussian elimination, partial pivoting), a0 = X[r, a0row];
+    0 on the free joints."""
+    n = X.shape[2]
     k = 0
     for j in range(n):
-        hold[j] = 0.0
-        if st[j] != 0.0:
+        X[r, X_HOLD, j] = 0.0
+        if X[r, X_ST, j] != 0.0:
             idx[k] = j
             k += 1
     for a in range(k):
         for c in range(k):
             W[a, c] = cols[r, idx[a], idx[c]]
-        b[a] = a0[idx[a]]
+        b[a] = X[r, a0row, idx[a]]
     for c in range(k):
         p = c
         for a in range(c + 1, k):
@@ -132,69 +140,70 @@ def _holding(r, st, a0, cols, hold, W, b, idx):
         for e in range(a + 1, k):
             acc = acc - W[a, e] * b[e]
         b[a] = acc / W[a, a]
-        hold[idx[a]] = b[a]
+        X[r, X_HOLD, idx[a]] = b[a]
 
 
-def _held(r, st, a0, cols, hold, out):
-    """q̈ with the stuck joints held: a0 − Σ_S M⁻¹ e_j hold_j, 0 on the stuck joints."""
-    n = st.shape[0]
+def _held(X, r, a0row, cols, out):
+    """X[r, out] = q̈ with the stuck joints held: a0 − Σ_S M⁻¹ e_j hold_j (a0 = X[r, a0row]), 0 on the
+    stuck joints."""
+    n = X.shape[2]
     for i in range(n):
-        if st[i] != 0.0:
-            out[i] = 0.0
+        if X[r, X_ST, i] != 0.0:
+            X[r, out, i] = 0.0
         else:
-            acc = a0[i]
+            acc = X[r, a0row, i]
             for j in range(n):
-                if st[j] != 0.0:
-                    acc = acc - cols[r, i, j] * hold[j]
-            out[i] = acc
+                if X[r, X_ST, j] != 0.0:
+                    acc = acc - cols[r, i, j] * X[r, X_HOLD, j]
+            X[r, out, i] = acc
 
 
-def _stage_inputs(x, stage, hh, qi, vi):
-    """The (q, v) at which RK4's stage ``stage`` (0–3) of length ``hh`` evaluates (integrators.rk4_step)."""
-    n = qi.shape[0]
+def _stage_inputs(X, r, stage, hh):
+    """X[r, X_QE], X[r, X_VE] = the (q, v) at which RK4's stage ``stage`` (1–3) of length ``hh`` evaluates
+    (integrators.rk4_step); its velocity also in X_V2 / X_V3 / X_V4."""
     h2 = 0.5 * hh
-    for j in range(n):
-        if stage == 0:
-            qi[j], vi[j] = x[X_Q, j], x[X_V, j]
-        elif stage == 1:
-            x[X_V2, j] = x[X_V, j] + h2 * x[X_A1, j]
-            qi[j], vi[j] = x[X_Q, j] + h2 * x[X_V, j], x[X_V2, j]
+    for j in range(X.shape[2]):
+        q0, v0 = X[r, X_Q, j], X[r, X_V, j]
+        if stage == 1:
+            vv = v0 + h2 * X[r, X_A1, j]
+            X[r, X_V2, j] = vv
+            X[r, X_QE, j] = q0 + h2 * v0
         elif stage == 2:
-            x[X_V3, j] = x[X_V, j] + h2 * x[X_A2, j]
-            qi[j], vi[j] = x[X_Q, j] + h2 * x[X_V2, j], x[X_V3, j]
+            vv = v0 + h2 * X[r, X_A2, j]
+            X[r, X_V3, j] = vv
+            X[r, X_QE, j] = q0 + h2 * X[r, X_V2, j]
         else:
-            x[X_V4, j] = x[X_V, j] + hh * x[X_A3, j]
-            qi[j], vi[j] = x[X_Q, j] + hh * x[X_V3, j], x[X_V4, j]
+            vv = v0 + hh * X[r, X_A3, j]
+            X[r, X_V4, j] = vv
+            X[r, X_QE, j] = q0 + hh * X[r, X_V3, j]
+        X[r, X_VE, j] = vv
 
 
-def _stage_end(x, rk4, hh):
+def _stage_end(X, r, rk4, hh):
     """The integration's end in X_QE, X_VE (integrators.rk4_step / semi_implicit_euler_step), the stuck
     joints' velocities at 0; returns the row of its last acceleration."""
-    n = x.shape[1]
-    if rk4:
-        h6 = hh / 6.0
-        for j in range(n):
-            x[X_QE, j] = x[X_Q, j] + h6 * (x[X_V, j] + 2.0 * x[X_V2, j] + 2.0 * x[X_V3, j] + x[X_V4, j])
-            x[X_VE, j] = x[X_V, j] + h6 * (x[X_A1, j] + 2.0 * x[X_A2, j] + 2.0 * x[X_A3, j] + x[X_A4, j])
-    else:
-        for j in range(n):
-            x[X_VE, j] = x[X_V, j] + hh * x[X_A1, j]
-            x[X_QE, j] = x[X_Q, j] + hh * x[X_VE, j]
-    for j in range(n):
-        if x[X_ST, j] != 0.0:
-            x[X_VE, j] = 0.0
+    for j in range(X.shape[2]):
+        if rk4:
+            h6 = hh / 6.0
+            X[r, X_QE, j] = X[r, X_Q, j] + h6 * (X[r, X_V, j] + 2.0 * X[r, X_V2, j] + 2.0 * X[r, X_V3, j]
+                                                 + X[r, X_V4, j])
+            ve = X[r, X_V, j] + h6 * (X[r, X_A1, j] + 2.0 * X[r, X_A2, j] + 2.0 * X[r, X_A3, j] + X[r, X_A4, j])
+        else:
+            ve = X[r, X_V, j] + hh * X[r, X_A1, j]
+            X[r, X_QE, j] = X[r, X_Q, j] + hh * ve
+        X[r, X_VE, j] = 0.0 if X[r, X_ST, j] != 0.0 else ve
     return X_A4 if rk4 else X_A1
 
 
-def _any_crossed(x):
-    for j in range(x.shape[1]):
-        if x[X_ST, j] == 0.0 and x[X_DIR, j] * x[X_VE, j] <= 0.0:
+def _any_crossed(X, r):
+    for j in range(X.shape[2]):
+        if X[r, X_ST, j] == 0.0 and X[r, X_DIR, j] * X[r, X_VE, j] <= 0.0:
             return True
     return False
 
 
 def advance(rows, first, h, rk4, budget, X, S, I, E, cols, fc, span, fv, vs, fs, alpha, unit,
-            Aa, Ac, slot_a, slot_c, Qa, Va, Ta, Qc, Uc, counts, W, b, idx, hold, qi, vi):
+            Aa, Ac, slot_a, slot_c, Qa, Va, Ta, Qc, Uc, counts, W, b, idx, hold):
     """Run every run of ``rows`` until it needs accelerations or its step is done.
 
     ``first``: the runs start their step (X_Q, X_V, X_ST, X_DIR, X_TAU set, length ``h``); else
@@ -208,8 +217,6 @@ def advance(rows, first, h, rk4, budget, X, S, I, E, cols, fc, span, fv, vs, fs,
     waiting = 0
     for i in range(rows.shape[0]):
         r = rows[i]
-        x = X[r]
-        st = x[X_ST]
         # pc: 0 the segment start (resolve if stuck), 1 a resolution's answer, 2 a stage's answer,
         # 3 begin the integration of length S_LEN (first stage reused when I_A1), 4 request stage I_STAGE,
         # 5 the integration's end
@@ -225,10 +232,9 @@ def advance(rows, first, h, rk4, budget, X, S, I, E, cols, fc, span, fv, vs, fs,
             if pc == 0:  # a segment start: no first stage known yet
                 I[r, I_A1] = 0
                 I[r, I_COLS] = 0
-                if _any_stuck(st):
-                    na = _request(r, x[X_Q], x[X_V], x, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na,
-                                  False)
-                    nc = _request_columns(r, x[X_Q], st, Qc, Uc, slot_c, nc)
+                if _any_stuck(X, r):
+                    na = _request(X, r, X_Q, X_V, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na, False)
+                    nc = _request_columns(X, r, X_Q, Qc, Uc, slot_c, nc)
                     I[r, I_PHASE] = PH_RESOLVE
                     break
                 I[r, I_KIND] = K_SEGMENT
@@ -236,27 +242,26 @@ def advance(rows, first, h, rk4, budget, X, S, I, E, cols, fc, span, fv, vs, fs,
                 pc = 3
             elif pc == 1:  # the stick resolution (BatchDynamics.resolve_rows) at the segment start
                 if I[r, I_COLS] == 0:
-                    _take_columns(r, st, Ac, slot_c, cols)
+                    _take_columns(X, r, Ac, slot_c, cols)
                     I[r, I_COLS] = 1
-                a0 = x[X_A0]
+                sa = slot_a[r]
                 for j in range(n):
-                    a0[j] = Aa[slot_a[r], j]
-                _holding(r, st, a0, cols, x[X_HOLD], W, b, idx)
+                    X[r, X_A0, j] = Aa[sa, j]
+                _holding(X, r, X_A0, cols, W, b, idx)
                 for j in range(n):
-                    hold[j] = x[X_HOLD, j] if unit else alpha[r] * x[X_HOLD, j]
-                k = _nl.breakaway(hold, fs[r], st)  # the one decision
+                    hold[j] = X[r, X_HOLD, j] if unit else alpha[r] * X[r, X_HOLD, j]
+                k = _nl.breakaway(hold, fs[r], X[r, X_ST])  # the one decision
                 if k >= 0:
-                    st[k] = 0.0
-                    x[X_DIR, k] = np.sign(hold[k])
-                    if _any_stuck(st):
-                        na = _request(r, x[X_Q], x[X_V], x, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na,
-                                      False)
+                    X[r, X_ST, k] = 0.0
+                    X[r, X_DIR, k] = np.sign(hold[k])
+                    if _any_stuck(X, r):
+                        na = _request(X, r, X_Q, X_V, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na, False)
                         break
-                elif _all_stuck(st):
+                elif _all_stuck(X, r):
                     I[r, I_PHASE] = PH_DONE
                     break
                 else:  # every stuck joint holds: the last ABA is the first stage of this segment
-                    _held(r, st, a0, cols, x[X_HOLD], x[X_A1])
+                    _held(X, r, X_A0, cols, X_A1)
                     I[r, I_A1] = 1
                 I[r, I_KIND] = K_SEGMENT
                 S[r, S_LEN] = S[r, S_REM]
@@ -264,15 +269,16 @@ def advance(rows, first, h, rk4, budget, X, S, I, E, cols, fc, span, fv, vs, fs,
             elif pc == 2:  # a stage's accelerations
                 stage = I[r, I_STAGE]
                 row = X_A1 + stage
-                if _any_stuck(st):
-                    _take_columns(r, st, Ac, slot_c, cols)
+                sa = slot_a[r]
+                if _any_stuck(X, r):
+                    _take_columns(X, r, Ac, slot_c, cols)
                     for j in range(n):
-                        qi[j] = Aa[slot_a[r], j]
-                    _holding(r, st, qi, cols, x[X_HOLD], W, b, idx)
-                    _held(r, st, qi, cols, x[X_HOLD], x[row])
+                        X[r, X_A0, j] = Aa[sa, j]
+                    _holding(X, r, X_A0, cols, W, b, idx)
+                    _held(X, r, X_A0, cols, row)
                 else:
                     for j in range(n):
-                        x[row, j] = Aa[slot_a[r], j]
+                        X[r, row, j] = Aa[sa, j]
                 if stage == 0:
                     I[r, I_A1] = 1
                 if rk4 and stage < 3:
@@ -290,51 +296,56 @@ def advance(rows, first, h, rk4, budget, X, S, I, E, cols, fc, span, fv, vs, fs,
                     I[r, I_STAGE] = 0
                 pc = 4
             elif pc == 4:
-                hh = S[r, S_LEN]
-                _stage_inputs(x, I[r, I_STAGE], hh, qi, vi)
-                held = _any_stuck(st)
-                na = _request(r, qi, vi, x, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na, held)
-                if held:
-                    nc = _request_columns(r, qi, st, Qc, Uc, slot_c, nc)
+                stage = I[r, I_STAGE]
+                held = _any_stuck(X, r)
+                if stage == 0:
+                    na = _request(X, r, X_Q, X_V, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na, held)
+                    if held:
+                        nc = _request_columns(X, r, X_Q, Qc, Uc, slot_c, nc)
+                else:
+                    _stage_inputs(X, r, stage, S[r, S_LEN])
+                    na = _request(X, r, X_QE, X_VE, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na, held)
+                    if held:
+                        nc = _request_columns(X, r, X_QE, Qc, Uc, slot_c, nc)
                 I[r, I_PHASE] = PH_STAGE
                 break
             else:  # pc == 5: the end of an integration from the segment start
                 s = S[r, S_LEN]
-                last = _stage_end(x, rk4, s)
-                er = E[r]
+                last = _stage_end(X, r, rk4, s)
                 if I[r, I_KIND] == K_SEGMENT:
                     t = -1.0
-                    if _any_crossed(x) and I[r, I_EVENTS] < budget:
-                        t = _k.crossing_start(x[X_V], x[X_VE], x[X_A1], x[last], x[X_DIR], st, s, er)
+                    if _any_crossed(X, r) and I[r, I_EVENTS] < budget:
+                        t = _k.crossing_start(X[r, X_V], X[r, X_VE], X[r, X_A1], X[r, last], X[r, X_DIR], X[r, X_ST],
+                                              s, E[r])
                     if t < 0.0:  # the step-end rule
                         for j in range(n):
-                            x[X_Q, j] = x[X_QE, j]
-                            if st[j] == 0.0 and x[X_DIR, j] * x[X_VE, j] <= 0.0:
-                                x[X_V, j] = 0.0
-                                st[j] = 1.0
-                                x[X_DIR, j] = 0.0
+                            X[r, X_Q, j] = X[r, X_QE, j]
+                            if X[r, X_ST, j] == 0.0 and X[r, X_DIR, j] * X[r, X_VE, j] <= 0.0:
+                                X[r, X_V, j] = 0.0
+                                X[r, X_ST, j] = 1.0
+                                X[r, X_DIR, j] = 0.0
                             else:
-                                x[X_V, j] = x[X_VE, j]
+                                X[r, X_V, j] = X[r, X_VE, j]
                         I[r, I_PHASE] = PH_DONE
                         break
                 else:
-                    t = _k.crossing_accept(x[X_V], x[X_VE], x[last], x[X_DIR], st, s, er)
+                    t = _k.crossing_accept(X[r, X_V], X[r, X_VE], X[r, last], X[r, X_DIR], X[r, X_ST], s, E[r])
                     if t == 0.0:  # the crossing (kernels' shift_to_crossing and commit_event)
-                        d = er[_k.E_DELTA]
+                        d = E[r, _k.E_DELTA]
                         if d != 0.0:
                             for j in range(n):
-                                x[X_QE, j] = x[X_QE, j] + d * x[X_VE, j]
-                                x[X_VE, j] = x[X_VE, j] + d * x[last, j]
+                                X[r, X_QE, j] = X[r, X_QE, j] + d * X[r, X_VE, j]
+                                X[r, X_VE, j] = X[r, X_VE, j] + d * X[r, last, j]
                             s = s + d
-                        jc = int(er[_k.E_JOINT])
+                        jc = int(E[r, _k.E_JOINT])
                         for j in range(n):
-                            x[X_Q, j] = x[X_QE, j]
-                            if j == jc or (st[j] == 0.0 and x[X_DIR, j] * x[X_VE, j] <= 0.0):
-                                x[X_V, j] = 0.0
-                                st[j] = 1.0
-                                x[X_DIR, j] = 0.0
+                            X[r, X_Q, j] = X[r, X_QE, j]
+                            if j == jc or (X[r, X_ST, j] == 0.0 and X[r, X_DIR, j] * X[r, X_VE, j] <= 0.0):
+                                X[r, X_V, j] = 0.0
+                                X[r, X_ST, j] = 1.0
+                                X[r, X_DIR, j] = 0.0
                             else:
-                                x[X_V, j] = x[X_VE, j]
+                                X[r, X_V, j] = X[r, X_VE, j]
                         S[r, S_REM] = S[r, S_REM] - s
                         I[r, I_EVENTS] += 1
                         pc = 0

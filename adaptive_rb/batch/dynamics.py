@@ -21,12 +21,15 @@ import pinocchio as pin
 from .. import nonlinearities as _nl
 from .. import _kernels as _k
 from .._kernels import E_DELTA, E_JOINT, N_EVENT, crossing_accept, crossing_start, max_events
-from ..integrators import INTEGRATORS, recording
+from ..integrators import INTEGRATORS, recording, rk4_step, semi_implicit_euler_step
 from ..plant import constrained_acceleration
 from . import _rowstep as _rs
 from .plants import BatchPlant
 
 __all__ = ["BatchDynamics"]
+
+#: The integrators the compiled per-run step writes out (any other runs on the vectorised path).
+_ROW_STEPS = (rk4_step, semi_implicit_euler_step)
 
 
 class BatchDynamics:
@@ -46,10 +49,13 @@ class BatchDynamics:
             free_fall.gravity.setZero()
             self.pool0 = pin.ModelPool(free_fall, plant.num_threads)  # ABA(q, 0, e_j) = M⁻¹ e_j
             self.datas = None
-            self.rows = None  # the work arrays of step_rows, made at its first call
         else:
             self.pool = None
             self.datas = [m.createData() for m in plant.models]
+        self.rows = None  # the work arrays of step_rows, made at its first call
+        #: Tustin stick–slip on the ModelPool by the compiled per-run state machine (:meth:`step_rows`);
+        #: False: the vectorised numpy path (:meth:`integrate`, :meth:`segments`), the same numbers.
+        self.compiled = _k.AVAILABLE and self.pool is not None
 
     # per-run model and data
     def md(self, r: int):
@@ -185,10 +191,9 @@ class BatchDynamics:
     def step(self, q, v, z, stuck, direction, tau, h, integrator, active):
         """One plant step of every active run; returns (q, v, z, stuck, direction)."""
         p = self.p
-        if p.friction == "tustin" and self.pool is not None and p.stick_solver == "batched" and _k.AVAILABLE \
-                and integrator in ("rk4", "euler", "semi_implicit_euler"):
-            return self.step_rows(q, v, z, stuck, direction, tau, h, integrator == "rk4", active)
         step_fn = INTEGRATORS[integrator]
+        if self.compiled and p.friction == "tustin" and p.stick_solver == "batched" and step_fn in _ROW_STEPS:
+            return self.step_rows(q, v, z, stuck, direction, tau, h, step_fn is rk4_step, active)
         B, n = q.shape
         stuck, direction = stuck.copy(), direction.copy()
         cols0 = rows_stuck = None
@@ -258,15 +263,14 @@ class BatchDynamics:
                 "slot_c": np.zeros((B, n), np.int64), "Qa": np.zeros((B, n)), "Va": np.zeros((B, n)),
                 "Ta": np.zeros((B, n)), "Qc": np.zeros((B * n, n)), "Uc": np.zeros((B * n, n)),
                 "Zc": np.zeros((B * n, n)), "counts": np.zeros(2, np.int64), "W": np.zeros((n, n)),
-                "b": np.zeros(n), "idx": np.zeros(n, np.int64), "hold": np.zeros(n), "qi": np.zeros(n),
-                "vi": np.zeros(n)}
+                "b": np.zeros(n), "idx": np.zeros(n, np.int64), "hold": np.zeros(n)}
         X = w["X"]
         X[:, _rs.X_Q], X[:, _rs.X_V], X[:, _rs.X_TAU] = q, v, tau
         X[:, _rs.X_ST], X[:, _rs.X_DIR] = stuck, direction
         rows = np.flatnonzero(active).astype(np.int64)
         args = (w["X"], w["S"], w["I"], w["E"], w["cols"], w["fc"], w["span"], w["fv"], w["vs"], w["fs"], w["alpha"],
                 self.unit_alpha, w["Aa"], w["Ac"], w["slot_a"], w["slot_c"], w["Qa"], w["Va"], w["Ta"], w["Qc"],
-                w["Uc"], w["counts"], w["W"], w["b"], w["idx"], w["hold"], w["qi"], w["vi"])
+                w["Uc"], w["counts"], w["W"], w["b"], w["idx"], w["hold"])
         budget, threads = max_events(n), p.num_threads
         Qa, Va, Ta, Aa, Qc, Uc, Zc, Ac, counts = (w[k] for k in ("Qa", "Va", "Ta", "Aa", "Qc", "Uc", "Zc", "Ac",
                                                                  "counts"))
