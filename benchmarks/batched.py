@@ -1,7 +1,8 @@
 """Batched-simulation benchmarks: Panda closed-loop throughput and a 1000-run XY-table study.
 
 ``benchmark_batched()`` returns the figures as a dict (``benchmarks/run.py`` prints them);
-``python benchmarks/batched.py`` prints them too.
+``python benchmarks/batched.py`` prints them too (``--study-only``: the 1000-run XY study alone, with its
+CPU time and ABA floor; ``--quick``; ``--no-dask``; ``--json``).
 
 Targets (2 cores): ≥ 500,000 closed-loop instance-steps/s for the 7-dof Panda at B = 1000
 with semi-implicit Euler and the robust adaptive controller, and at least 0.8× the batched
@@ -70,8 +71,9 @@ def panda_throughput_dask(batch: int = 1000, duration: float = 0.5, workers: int
             "target": PANDA_TARGET, "met": rate >= PANDA_TARGET, "diverged": sum(d for _, d, _ in out)}
 
 
-def aba_limit(batch: int = 1000, steps: int = 200, num_threads: int = 2, repeat: int = 3, seed: int = 0) -> dict:
-    """``pin.abaInParallel`` alone on the Panda (the preset's model, armature included): the batched limit.
+def aba_limit(batch: int = 1000, steps: int = 200, num_threads: int = 2, repeat: int = 3, seed: int = 0,
+              preset: str = "panda") -> dict:
+    """``pin.abaInParallel`` alone on a preset's robot (its model, armature included): the batched limit.
 
     ``steps`` calls on one ``pin.ModelPool`` with ``batch`` states (seeded, inside the joint limits) laid out
     as the batch lays them out ((B, n) C-ordered arrays passed transposed); no integrator, controller or
@@ -83,7 +85,7 @@ def aba_limit(batch: int = 1000, steps: int = 200, num_threads: int = 2, repeat:
 
     from adaptive_rb.presets import load_preset
 
-    robot = load_preset("panda").build_robot()
+    robot = load_preset(preset).build_robot()
     rng = np.random.default_rng(seed)
     states = [robot.random_state(rng) for _ in range(batch)]
     q = np.array([s[0] for s in states])
@@ -101,7 +103,7 @@ def aba_limit(batch: int = 1000, steps: int = 200, num_threads: int = 2, repeat:
     if not np.all(np.isfinite(a)):
         raise RuntimeError("aba_limit: abaInParallel returned non-finite accelerations")
     wall = float(np.median(walls))
-    return {"robot": "panda", "batch": batch, "steps": steps, "threads": num_threads, "wall_s": wall,
+    return {"robot": preset, "batch": batch, "steps": steps, "threads": num_threads, "wall_s": wall,
             "instance_steps_per_s": batch * steps / wall}
 
 
@@ -130,20 +132,53 @@ def panda_throughput(batch: int = 1000, duration: float = 0.5, controller: str =
 
 
 def xy_table_study(runs: int = 1000, duration: float = 20.0, controllers=("robust_adaptive",),
-                   integrator: str | None = None, workers: int | None = None) -> dict:
+                   integrator: str | None = None, workers: int | None = None, count_aba: bool = True) -> dict:
     """Wall time of ``run_study("xy_table", runs=..., duration=...)``: in-process, or on a LocalCluster
-    of ``workers`` (cluster startup included)."""
+    of ``workers`` (cluster startup included), with the 1-minute load average before and after.
+
+    In-process, also the CPU time of this process and, with ``count_aba``, the study's ABA floor: the rows
+    it passed to ``pin.abaInParallel`` (counted by a wrapper, every call) times the cost of one row of
+    ``abaInParallel`` alone on the XY table at B = 1000 and one thread (:func:`aba_limit`, timed right
+    after in the same process). ``aba_share`` = floor / wall: the part of the study no code around
+    Pinocchio's ABA could remove.
+    """
+    import os
+
+    import pinocchio as pin
+
     from adaptive_rb.montecarlo import run_study
 
-    t0 = time.perf_counter()
-    study = run_study("xy_table", list(controllers), runs, 0.3, seed=0, duration=duration, integrator=integrator,
-                      workers=workers)
-    wall = time.perf_counter() - t0
-    return {"preset": "xy_table", "runs": runs, "duration": duration, "controllers": list(controllers),
-            "workers": workers,
-            "integrator": study.settings["integrator"], "wall_s": wall, "target_s": STUDY_TARGET_S,
-            "met": wall < STUDY_TARGET_S,
-            "failures": {k: v["failures"]["total"] for k, v in study.stats.items()}}
+    with warnings.catch_warnings():  # warm-up: numba's kernels compiled or loaded from its cache, not timed
+        warnings.simplefilter("ignore", RuntimeWarning)
+        run_study("xy_table", list(controllers), 2, 0.3, seed=0, duration=0.05, transient=0.0, integrator=integrator)
+    counted = {"rows": 0, "calls": 0}
+    real = pin.abaInParallel
+    if count_aba and workers is None:
+        def counting(threads, pool, q, v, tau, a):
+            counted["rows"] += q.shape[1]
+            counted["calls"] += 1
+            return real(threads, pool, q, v, tau, a)
+        pin.abaInParallel = counting
+    load0 = os.getloadavg()[0]
+    try:
+        t0, c0 = time.perf_counter(), time.process_time()
+        study = run_study("xy_table", list(controllers), runs, 0.3, seed=0, duration=duration,
+                          integrator=integrator, workers=workers)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    finally:
+        pin.abaInParallel = real
+    out = {"preset": "xy_table", "runs": runs, "duration": duration, "controllers": list(controllers),
+           "workers": workers, "integrator": study.settings["integrator"], "wall_s": wall,
+           "cpu_s": cpu if workers is None else None, "load_before": load0, "load_after": os.getloadavg()[0],
+           "target_s": STUDY_TARGET_S, "met": wall < STUDY_TARGET_S,
+           "failures": {k: v["failures"]["total"] for k, v in study.stats.items()}}
+    if counted["rows"]:
+        lim = aba_limit(batch=1000, steps=200, num_threads=1, preset="xy_table")
+        floor = counted["rows"] / lim["instance_steps_per_s"]
+        steps = runs * int(round(duration / 1e-3))
+        out.update({"aba_rows": counted["rows"], "aba_calls": counted["calls"], "aba_rows_per_run_step":
+                    counted["rows"] / steps, "aba_floor_s": floor, "aba_share": floor / wall})
+    return out
 
 
 def benchmark_batched(quick: bool = False, dask: bool = True) -> dict:
@@ -167,7 +202,10 @@ if __name__ == "__main__":
     import json
     import sys
 
-    out = benchmark_batched(quick="--quick" in sys.argv, dask="--no-dask" not in sys.argv)
+    if "--study-only" in sys.argv:  # the deliverable figure alone: the 1000-run XY study, the preset's RK4
+        out = {"xy_table_study": xy_table_study()}
+    else:
+        out = benchmark_batched(quick="--quick" in sys.argv, dask="--no-dask" not in sys.argv)
     for key in ("panda", "panda_dask"):
         if key in out:
             p = out[key]
@@ -182,8 +220,15 @@ if __name__ == "__main__":
                 print(f"  batch / best limit: {p['ratio_to_limit']:.2f} (target >= {p['limit_fraction']}: "
                       f"{'met' if p['limit_met'] else 'missed'})")
     for key in ("xy_table_study", "xy_table_study_euler"):
+        if key not in out:
+            continue
         s = out[key]
         print(f"{key}: {s['runs']} runs x {s['duration']:g} s ({s['integrator']}, {', '.join(s['controllers'])}): "
-              f"{s['wall_s']:.1f} s (target < {s['target_s']:g} s: {'met' if s['met'] else 'missed'})")
+              f"{s['wall_s']:.1f} s (target < {s['target_s']:g} s: {'met' if s['met'] else 'missed'}), "
+              f"load {s['load_before']:.1f} -> {s['load_after']:.1f}"
+              + (f", CPU {s['cpu_s']:.1f} s" if s.get("cpu_s") is not None else ""))
+        if "aba_floor_s" in s:
+            print(f"  ABA alone: {s['aba_rows_per_run_step']:.2f} rows a run-step, {s['aba_floor_s']:.1f} s "
+                  f"({s['aba_share']:.2f} of the wall time)")
     if "--json" in sys.argv:
         print(json.dumps(out))

@@ -61,8 +61,10 @@ def run_chunk(task: dict) -> dict:
     return {"index": task["index"], "results": out}
 
 
-#: In-process studies run in chunks of at most this many plants, so that Ctrl-C keeps the finished ones.
-CHUNK_RUNS = 100
+#: In-process studies run in chunks of at most this many plants, so that Ctrl-C keeps the finished ones. The
+#: lockstep loop's cost per step is shared by the runs of a chunk: on the XY table (RK4, robust adaptive,
+#: 1 s) a chunk of 100 plants cost 13.0 CPU-µs a run-step, one of 1000 plants 7.1 (benchmarks/batched.py).
+CHUNK_RUNS = 1000
 #: Seconds to wait for a Dask scheduler before giving up.
 SCHEDULER_TIMEOUT = 10.0
 
