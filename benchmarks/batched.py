@@ -2,7 +2,8 @@
 
 ``benchmark_batched()`` returns the figures as a dict (``benchmarks/run.py`` prints them);
 ``python benchmarks/batched.py`` prints them too (``--study-only``: the 1000-run XY study alone, with its
-CPU time and ABA floor; ``--quick``; ``--no-dask``; ``--json``).
+CPU time and ABA floor; ``--paths``: the compiled per-run stick–slip step against the vectorised one;
+``--quick``; ``--no-dask``; ``--json``).
 
 Targets (2 cores): ≥ 500,000 closed-loop instance-steps/s for the 7-dof Panda at B = 1000
 with semi-implicit Euler and the robust adaptive controller, and at least 0.8× the batched
@@ -181,6 +182,51 @@ def xy_table_study(runs: int = 1000, duration: float = 20.0, controllers=("robus
     return out
 
 
+def stick_slip_paths(runs: int = 30, duration: float = 3.0, preset: str = "xy_table", integrator: str = "rk4") -> dict:
+    """The batch's two Tustin stick–slip steps on the same drawn plants, in this process: the compiled per-run
+    state machine (``BatchDynamics.compiled``, the default) and the vectorised numpy path (``compiled =
+    False``); wall and CPU seconds of each, and the largest difference of their q traces (0.0: the same
+    numbers)."""
+    import os
+
+    import numpy as np
+
+    import adaptive_rb.batch.lockstep as lockstep
+    from adaptive_rb.batch import simulate_batch
+    from adaptive_rb.montecarlo import draw_plants
+    from adaptive_rb.presets import load_preset
+
+    p = load_preset(preset)
+    bp = draw_plants(p, runs, 0.3, seed=0).batch_plant(p)
+    real = lockstep.BatchDynamics
+    out = {"preset": preset, "runs": runs, "duration": duration, "integrator": integrator,
+           "load_before": os.getloadavg()[0]}
+    traces = {}
+    for compiled in (True, True, False):  # the first: a warm-up of the compiled kernels
+        def dynamics(plant, compiled=compiled):
+            d = real(plant)
+            d.compiled = d.compiled and compiled
+            return d
+        lockstep.BatchDynamics = dynamics
+        try:
+            ctrl = p.build_controller("robust_adaptive", plant=p.build_plant())
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                t0, c0 = time.perf_counter(), time.process_time()
+                res = simulate_batch(bp, ctrl, p.build_reference(), duration, integrator=integrator, record=True,
+                                     transient=0.0)
+                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        finally:
+            lockstep.BatchDynamics = real
+        key = "compiled" if compiled else "vectorised"
+        out[key] = {"wall_s": wall, "cpu_s": cpu}
+        traces[key] = res.trace["q"]
+    out["max_abs_dq"] = float(np.nanmax(np.abs(traces["compiled"] - traces["vectorised"])))
+    out["speedup_cpu"] = out["vectorised"]["cpu_s"] / out["compiled"]["cpu_s"]
+    out["load_after"] = os.getloadavg()[0]
+    return out
+
+
 def benchmark_batched(quick: bool = False, dask: bool = True) -> dict:
     """Both figures; ``quick`` shrinks them (B = 200, 100 runs of 3 s: the XY table's metrics skip a 2 s
     transient) for a smoke run.
@@ -202,6 +248,13 @@ if __name__ == "__main__":
     import json
     import sys
 
+    if "--paths" in sys.argv:  # the compiled per-run stick–slip step against the vectorised one
+        r = stick_slip_paths()
+        print(f"{r['runs']} {r['preset']} plants x {r['duration']:g} s ({r['integrator']}): vectorised "
+              f"{r['vectorised']['wall_s']:.1f} s wall / {r['vectorised']['cpu_s']:.1f} s CPU, compiled "
+              f"{r['compiled']['wall_s']:.1f} s / {r['compiled']['cpu_s']:.1f} s ({r['speedup_cpu']:.1f}x CPU); "
+              f"max |dq| {r['max_abs_dq']:.3g}; load {r['load_before']:.1f} -> {r['load_after']:.1f}")
+        sys.exit(0)
     if "--study-only" in sys.argv:  # the deliverable figure alone: the 1000-run XY study, the preset's RK4
         out = {"xy_table_study": xy_table_study()}
     else:

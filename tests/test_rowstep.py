@@ -19,6 +19,7 @@ def _drive(preset_name, integrator, runs, steps, h, scale, seed=2):
     for compiled in (True, False):
         dyn = BatchDynamics(bp)
         assert dyn.compiled  # numba present and the ModelPool path
+        assert dyn.constant_mass == (preset_name == "xy_table")  # prismatic joints only
         dyn.compiled = compiled
         B, n = bp.batch, bp.n_joints
         rng = np.random.default_rng(seed)
@@ -45,7 +46,9 @@ def _drive(preset_name, integrator, runs, steps, h, scale, seed=2):
 
 
 @pytest.mark.parametrize("integrator", ["rk4", "euler"])
-# The XY table holds at most one joint while the other moves (a division): the same numbers. The UR5
+# The XY table holds at most one joint while the other moves (a division), and its M is constant (both
+# joints prismatic), so the compiled step reuses the M⁻¹ columns of a segment's start at every stage
+# where numpy recomputes them: the same numbers (asserted exactly). The UR5
 # holds several at once; their holding forces are solved by Gaussian elimination in the compiled step
 # and by LAPACK's LU in numpy: round-off (measured 6e-17 in q, 4e-18 in v over 200 steps).
 @pytest.mark.parametrize("preset_name,scale,steps,rtol", [("xy_table", 1.3, 400, 0.0), ("ur5", 1.0, 200, 1e-12)])

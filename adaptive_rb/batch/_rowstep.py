@@ -202,7 +202,7 @@ def _any_crossed(X, r):
     return False
 
 
-def advance(rows, first, h, rk4, budget, X, S, I, E, cols, fc, span, fv, vs, fs, alpha, unit,
+def advance(rows, first, h, rk4, budget, const_mass, X, S, I, E, cols, fc, span, fv, vs, fs, alpha, unit,
             Aa, Ac, slot_a, slot_c, Qa, Va, Ta, Qc, Uc, counts, W, b, idx, hold):
     """Run every run of ``rows`` until it needs accelerations or its step is done.
 
@@ -210,6 +210,8 @@ def advance(rows, first, h, rk4, budget, X, S, I, E, cols, fc, span, fv, vs, fs,
     they resume with the answers to their last requests in ``Aa`` / ``Ac``. Writes the new
     requests (``counts`` = [ABA requests, column requests]) and the runs still waiting to the
     front of ``rows``; returns how many wait. A finished run's step end is X_Q, X_V, X_ST, X_DIR.
+    ``const_mass``: M does not depend on q (every joint prismatic), so the M⁻¹ columns of the
+    resolution at the segment start serve every stage and trial of the segment.
     """
     n = X.shape[2]
     na = 0
@@ -271,7 +273,8 @@ def advance(rows, first, h, rk4, budget, X, S, I, E, cols, fc, span, fv, vs, fs,
                 row = X_A1 + stage
                 sa = slot_a[r]
                 if _any_stuck(X, r):
-                    _take_columns(X, r, Ac, slot_c, cols)
+                    if not (const_mass and I[r, I_COLS] != 0):
+                        _take_columns(X, r, Ac, slot_c, cols)
                     for j in range(n):
                         X[r, X_A0, j] = Aa[sa, j]
                     _holding(X, r, X_A0, cols, W, b, idx)
@@ -298,14 +301,15 @@ def advance(rows, first, h, rk4, budget, X, S, I, E, cols, fc, span, fv, vs, fs,
             elif pc == 4:
                 stage = I[r, I_STAGE]
                 held = _any_stuck(X, r)
+                columns = held and not (const_mass and I[r, I_COLS] != 0)
                 if stage == 0:
                     na = _request(X, r, X_Q, X_V, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na, held)
-                    if held:
+                    if columns:
                         nc = _request_columns(X, r, X_Q, Qc, Uc, slot_c, nc)
                 else:
                     _stage_inputs(X, r, stage, S[r, S_LEN])
                     na = _request(X, r, X_QE, X_VE, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na, held)
-                    if held:
+                    if columns:
                         nc = _request_columns(X, r, X_QE, Qc, Uc, slot_c, nc)
                 I[r, I_PHASE] = PH_STAGE
                 break

@@ -30,6 +30,8 @@ __all__ = ["BatchDynamics"]
 
 #: The integrators the compiled per-run step writes out (any other runs on the vectorised path).
 _ROW_STEPS = (rk4_step, semi_implicit_euler_step)
+#: Pinocchio's joints that translate their child without turning it: a tree of only these has a constant M.
+_PRISMATIC = frozenset({"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"})
 
 
 class BatchDynamics:
@@ -56,6 +58,10 @@ class BatchDynamics:
         #: Tustin stick–slip on the ModelPool by the compiled per-run state machine (:meth:`step_rows`);
         #: False: the vectorised numpy path (:meth:`integrate`, :meth:`segments`), the same numbers.
         self.compiled = _k.AVAILABLE and self.pool is not None
+        #: Every joint prismatic: M (and so M⁻¹) does not depend on q, and the compiled step computes the
+        #: M⁻¹ columns of the stuck joints once a segment instead of at every stage (round-off apart, the
+        #: same columns; on the XY table a third of the ABA calls). False: at every stage.
+        self.constant_mass = all(j.shortname() in _PRISMATIC for j in list(self.model.joints)[1:])
 
     # per-run model and data
     def md(self, r: int):
@@ -274,14 +280,15 @@ class BatchDynamics:
         budget, threads = max_events(n), p.num_threads
         Qa, Va, Ta, Aa, Qc, Uc, Zc, Ac, counts = (w[k] for k in ("Qa", "Va", "Ta", "Aa", "Qc", "Uc", "Zc", "Ac",
                                                                  "counts"))
-        m = _rs.advance(rows, True, float(h), rk4, budget, *args)
+        const = self.constant_mass
+        m = _rs.advance(rows, True, float(h), rk4, budget, const, *args)
         while m:
             na, nc = int(counts[0]), int(counts[1])
             if na:
                 pin.abaInParallel(threads, self.pool, Qa[:na].T, Va[:na].T, Ta[:na].T, Aa[:na].T)
             if nc:
                 pin.abaInParallel(threads, self.pool0, Qc[:nc].T, Zc[:nc].T, Uc[:nc].T, Ac[:nc].T)
-            m = _rs.advance(rows[:m], False, float(h), rk4, budget, *args)
+            m = _rs.advance(rows[:m], False, float(h), rk4, budget, const, *args)
         act = active[:, None]
         q = np.where(act, X[:, _rs.X_Q], q)
         v = np.where(act, X[:, _rs.X_V], v)
