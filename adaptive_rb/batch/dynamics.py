@@ -30,6 +30,8 @@ __all__ = ["BatchDynamics"]
 
 #: The integrators the compiled per-run step writes out (any other runs on the vectorised path).
 _ROW_STEPS = (rk4_step, semi_implicit_euler_step)
+#: A round of the compiled step asks for this many rows a thread before it uses more than one ABA thread.
+_ROWS_PER_THREAD = 64
 #: Pinocchio's joints that translate their child without turning it: a tree of only these has a constant M.
 _PRISMATIC = frozenset({"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"})
 
@@ -284,10 +286,13 @@ class BatchDynamics:
         m = _rs.advance(rows, True, float(h), rk4, budget, const, *args)
         while m:
             na, nc = int(counts[0]), int(counts[1])
+            # the late rounds serve a few runs: more threads there would only start and wait (same numbers)
             if na:
-                pin.abaInParallel(threads, self.pool, Qa[:na].T, Va[:na].T, Ta[:na].T, Aa[:na].T)
+                pin.abaInParallel(threads if na >= _ROWS_PER_THREAD * threads else 1, self.pool, Qa[:na].T,
+                                  Va[:na].T, Ta[:na].T, Aa[:na].T)
             if nc:
-                pin.abaInParallel(threads, self.pool0, Qc[:nc].T, Zc[:nc].T, Uc[:nc].T, Ac[:nc].T)
+                pin.abaInParallel(threads if nc >= _ROWS_PER_THREAD * threads else 1, self.pool0, Qc[:nc].T,
+                                  Zc[:nc].T, Uc[:nc].T, Ac[:nc].T)
             m = _rs.advance(rows[:m], False, float(h), rk4, budget, const, *args)
         act = active[:, None]
         q = np.where(act, X[:, _rs.X_Q], q)
