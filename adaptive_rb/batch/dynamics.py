@@ -19,12 +19,21 @@ import numpy as np
 import pinocchio as pin
 
 from .. import nonlinearities as _nl
+from .. import _kernels as _k
 from .._kernels import E_DELTA, E_JOINT, N_EVENT, crossing_accept, crossing_start, max_events
-from ..integrators import INTEGRATORS, recording
+from ..integrators import INTEGRATORS, recording, rk4_step, semi_implicit_euler_step
 from ..plant import constrained_acceleration
+from . import _rowstep as _rs
 from .plants import BatchPlant
 
 __all__ = ["BatchDynamics"]
+
+#: The integrators the compiled per-run step writes out (any other runs on the vectorised path).
+_ROW_STEPS = (rk4_step, semi_implicit_euler_step)
+#: A round of the compiled step asks for this many rows a thread before it uses more than one ABA thread.
+_ROWS_PER_THREAD = 64
+#: Pinocchio's joints that translate their child without turning it: a tree of only these has a constant M.
+_PRISMATIC = frozenset({"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"})
 
 
 class BatchDynamics:
@@ -47,6 +56,14 @@ class BatchDynamics:
         else:
             self.pool = None
             self.datas = [m.createData() for m in plant.models]
+        self.rows = None  # the work arrays of step_rows, made at its first call
+        #: Tustin stick–slip on the ModelPool by the compiled per-run state machine (:meth:`step_rows`);
+        #: False: the vectorised numpy path (:meth:`integrate`, :meth:`segments`), the same numbers.
+        self.compiled = _k.AVAILABLE and self.pool is not None
+        #: Every joint prismatic: M (and so M⁻¹) does not depend on q, and the compiled step computes the
+        #: M⁻¹ columns of the stuck joints once a segment instead of at every stage (round-off apart, the
+        #: same columns; on the XY table a third of the ABA calls). False: at every stage.
+        self.constant_mass = all(j.shortname() in _PRISMATIC for j in list(self.model.joints)[1:])
 
     # per-run model and data
     def md(self, r: int):
@@ -186,6 +203,8 @@ class BatchDynamics:
         p = self.p
         per_run = np.ndim(h) > 0
         step_fn = INTEGRATORS[integrator]
+        if self.compiled and p.friction == "tustin" and p.stick_solver == "batched" and step_fn in _ROW_STEPS:
+            return self.step_rows(q, v, z, stuck, direction, tau, h, step_fn is rk4_step, active)
         B, n = q.shape
         stuck, direction = stuck.copy(), direction.copy()
         cols0 = rows_stuck = None
@@ -231,6 +250,60 @@ class BatchDynamics:
                 z[rows] = zn
             if p.friction == "tustin":
                 stuck[rows], direction[rows] = stR, dirR
+        return q, v, z, stuck, direction
+
+    def step_rows(self, q, v, z, stuck, direction, tau, h, rk4, active):
+        """:meth:`step` with stick–slip on the ModelPool: every run its own state machine
+        (:func:`adaptive_rb.batch._rowstep.advance`), one ``abaInParallel`` call a round for the
+        accelerations every waiting run asks for and one for the M⁻¹ columns of its stuck joints.
+        The same arithmetic as :meth:`integrate` and :meth:`segments`, with the first stage of a
+        segment computed once (the resolution's last ABA, reused by the segment and every trial
+        of its reversal search)."""
+        p = self.p
+        B, n = q.shape
+        w = self.rows
+        if w is None:
+            fc = np.ascontiguousarray(p.coulomb, dtype=float)
+            w = self.rows = {
+                "X": np.zeros((B, _rs.N_X, n)), "S": np.zeros((B, _rs.N_S)), "I": np.zeros((B, _rs.N_I), np.int64),
+                "E": np.zeros((B, N_EVENT)), "cols": np.zeros((B, n, n)),
+                "fc": fc, "span": np.ascontiguousarray(p.static - p.coulomb, dtype=float),
+                "fv": np.ascontiguousarray(p.viscous, dtype=float),
+                "vs": np.ascontiguousarray(p.stribeck_velocity, dtype=float),
+                "fs": np.ascontiguousarray(p.static, dtype=float),
+                "alpha": np.ascontiguousarray(self.alpha, dtype=float),
+                "Aa": np.zeros((B, n)), "Ac": np.zeros((B * n, n)), "slot_a": np.zeros(B, np.int64),
+                "slot_c": np.zeros((B, n), np.int64), "Qa": np.zeros((B, n)), "Va": np.zeros((B, n)),
+                "Ta": np.zeros((B, n)), "Qc": np.zeros((B * n, n)), "Uc": np.zeros((B * n, n)),
+                "Zc": np.zeros((B * n, n)), "counts": np.zeros(2, np.int64), "W": np.zeros((n, n)),
+                "b": np.zeros(n), "idx": np.zeros(n, np.int64), "hold": np.zeros(n)}
+        X = w["X"]
+        X[:, _rs.X_Q], X[:, _rs.X_V], X[:, _rs.X_TAU] = q, v, tau
+        X[:, _rs.X_ST], X[:, _rs.X_DIR] = stuck, direction
+        rows = np.flatnonzero(active).astype(np.int64)
+        args = (w["X"], w["S"], w["I"], w["E"], w["cols"], w["fc"], w["span"], w["fv"], w["vs"], w["fs"], w["alpha"],
+                self.unit_alpha, w["Aa"], w["Ac"], w["slot_a"], w["slot_c"], w["Qa"], w["Va"], w["Ta"], w["Qc"],
+                w["Uc"], w["counts"], w["W"], w["b"], w["idx"], w["hold"])
+        budget, threads = max_events(n), p.num_threads
+        Qa, Va, Ta, Aa, Qc, Uc, Zc, Ac, counts = (w[k] for k in ("Qa", "Va", "Ta", "Aa", "Qc", "Uc", "Zc", "Ac",
+                                                                 "counts"))
+        const = self.constant_mass
+        m = _rs.advance(rows, True, float(h), rk4, budget, const, *args)
+        while m:
+            na, nc = int(counts[0]), int(counts[1])
+            # the late rounds serve a few runs: more threads there would only start and wait (same numbers)
+            if na:
+                pin.abaInParallel(threads if na >= _ROWS_PER_THREAD * threads else 1, self.pool, Qa[:na].T,
+                                  Va[:na].T, Ta[:na].T, Aa[:na].T)
+            if nc:
+                pin.abaInParallel(threads if nc >= _ROWS_PER_THREAD * threads else 1, self.pool0, Qc[:nc].T,
+                                  Zc[:nc].T, Uc[:nc].T, Ac[:nc].T)
+            m = _rs.advance(rows[:m], False, float(h), rk4, budget, const, *args)
+        act = active[:, None]
+        q = np.where(act, X[:, _rs.X_Q], q)
+        v = np.where(act, X[:, _rs.X_V], v)
+        stuck = np.where(act, X[:, _rs.X_ST] != 0.0, stuck)
+        direction = np.where(act, X[:, _rs.X_DIR], direction)
         return q, v, z, stuck, direction
 
     def segments(self, R, q, v, stuck, direction, tau, h, step_fn, q1, v1, a0, a1):
