@@ -204,7 +204,13 @@ class BatchDynamics:
         per_run = np.ndim(h) > 0
         step_fn = INTEGRATORS[integrator]
         if self.compiled and p.friction == "tustin" and p.stick_solver == "batched" and step_fn in _ROW_STEPS:
-            return self.step_rows(q, v, z, stuck, direction, tau, h, step_fn is rk4_step, active)
+            if not per_run:
+                return self.step_rows(q, v, z, stuck, direction, tau, h, step_fn is rk4_step, active)
+            h = np.asarray(h, dtype=float)
+            for length in np.unique(h[active]):  # the runs of one step length at a time (a drive's hold pieces)
+                q, v, z, stuck, direction = self.step_rows(q, v, z, stuck, direction, tau, float(length),
+                                                           step_fn is rk4_step, active & (h == length))
+            return q, v, z, stuck, direction
         B, n = q.shape
         stuck, direction = stuck.copy(), direction.copy()
         cols0 = rows_stuck = None
