@@ -83,6 +83,7 @@ JSON_SCHEMA = """\
       "max_error": [n floats],        # m or rad
       "control_effort": [n floats],   # RMS of u, N or N·m
       "chattering": [n floats],       # total variation of u per second, N/s or N·m/s
+      "chattering_spectral": [n floats], # RMS of u above 0.05/T (50 Hz at 1 kHz), N or N·m
       "funnel_violations": [n ints],  # control steps with |s_i| >= F_i(t) (0 without a funnel)
       "rms_ratio": [n floats|null] | null, # rms_error / rms_error of "adaptive" (null if it did not
                                       # run; an entry is null where the ratio is undefined, e.g. 0/0)
@@ -229,7 +230,7 @@ class Comparison:
             ctrls[name] = {
                 "status": o.status, "message": o.message,
                 **{k: m.get(k) for k in ("rms_error", "max_error", "control_effort", "chattering",
-                                         "funnel_violations", "transient", "steps")},
+                                         "chattering_spectral", "funnel_violations", "transient", "steps")},
                 "rms_ratio": ratios[name], "wall_time": o.wall_time, "reasons": list(o.reasons),
                 "gains_in_use": o.result.meta.get("gains_in_use"), "failure": o.failure,
             }
@@ -469,7 +470,8 @@ def format_table(comparison: Comparison) -> str:
     Columns: RMS in SI, RMS and max error with the prefix their magnitude needs (µm, mm, m or
     µrad, mrad, rad; 3 significant figures, :func:`adaptive_rb._units.position`), RMS ratio to the
     adaptive controller, control effort (RMS of u, N or N·m), chattering (total variation of
-    u per second, N/s or N·m/s), steps outside the funnel, and for the paper's two experiments
+    u per second, N/s or N·m/s), the spectral chattering (RMS of u above 0.05/T, 50 Hz at 1 kHz,
+    :func:`adaptive_rb.metrics.spectral_chattering`; N or N·m), steps outside the funnel, and for the paper's two experiments
     the paper's RMS and ratio beside ours. Every name and message from a file (joint names,
     the preset's name, a failure's text) is shown through :func:`adaptive_rb._text.printable`:
     one line each, control characters escaped.
@@ -481,7 +483,7 @@ def format_table(comparison: Comparison) -> str:
     paper = PAPER_RESULTS.get(p.name)
     ratios = comparison.ratios()
     head = ["controller", "joint", "RMS [SI]", "RMS", "max", "ratio", "effort", "chattering",
-            "funnel out", "status"]
+            "u > 0.05/T", "funnel out", "status"]
     if paper:
         head[-1:-1] = ["paper RMS", "paper ratio"]
     rows = [head]
@@ -491,12 +493,13 @@ def format_table(comparison: Comparison) -> str:
             u = units[j]
             row = [printable(name) if j == 0 else "", printable(jname)]
             if m is None:
-                row += ["—"] * 7
+                row += ["—"] * 8
             else:
                 r = ratios[name][j] if ratios[name] is not None else None
                 row += [f"{m['rms_error'][j]:.3e} {u}", position(m['rms_error'][j], u),
                         position(m['max_error'][j], u), _fmt(r, ".2f"),
                         effort(m['control_effort'][j], u), rate(m['chattering'][j], u),
+                        effort(m['chattering_spectral'][j], u) if m.get('chattering_spectral') else "—",
                         str(m["funnel_violations"][j])]
             if paper:
                 prms = paper["rms_error"].get(name)

@@ -8,7 +8,8 @@ import numpy as np
 from .log import SimResult
 
 __all__ = ["summarize", "rms_error", "max_error", "chattering", "control_effort", "funnel_violations",
-           "saturated_fraction", "degradations", "SATURATION_TOLERANCE"]
+           "saturated_fraction", "degradations", "SATURATION_TOLERANCE", "spectral_chattering", "high_frequency_rms",
+           "SPECTRAL_CUTOFF_FRACTION"]
 
 #: A run is "degraded" when, after the transient, a joint's command sat at the saturation limit on
 #: more than this fraction of the control steps.
@@ -63,6 +64,64 @@ def chattering(res: SimResult, transient: float = 0.0) -> np.ndarray:
     return np.sum(np.abs(np.diff(u, axis=0)), axis=0) / span
 
 
+#: The spectral chattering's cutoff as a fraction of the control rate 1/T: 0.05/T, 50 Hz at 1 kHz (a tenth of
+#: the Nyquist frequency; above every loop bandwidth the tuner's boxes allow, ω T ≤ 0.25 rad: 40 Hz at 1 kHz).
+SPECTRAL_CUTOFF_FRACTION = 0.05
+
+
+def high_frequency_rms(u, dt: float, cutoff: float | None = None) -> np.ndarray:
+    """RMS of the part of ``u`` above ``cutoff`` Hz, per column: the spectral chattering figure.
+
+    Parameters
+    ----------
+    u : array_like, shape (K, ...)
+        K samples at period ``dt`` (each column a joint or a run and joint), N or N·m.
+    dt : float
+        s.
+    cutoff : float, optional
+        f_c, Hz, in (0, 1/(2 dt)); default :data:`SPECTRAL_CUTOFF_FRACTION` / dt.
+
+    Returns
+    -------
+    ndarray, shape u.shape[1:]
+        √(Σ_{f_k > f_c} w_k |U_k|² / (K Σ h²)), N or N·m; zeros with fewer than 2 samples.
+
+    Notes
+    -----
+    U = rfft(h (u − ū)) with a Hann window h (side lobes fall as 1/f³, so a slow, large command does not
+    leak above f_c from the window's ends) and w_k = 2 but at DC and Nyquist; dividing by Σ h² makes it a
+    power average, so a sinusoid of amplitude A whose frequency lies a few bins above f_c gives A/√2, one
+    below f_c gives ≈ 0 (tested), and white noise of variance σ² gives σ √(1 − 2 f_c dt).
+    """
+    u = np.asarray(u, dtype=float)
+    dt = float(dt)
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"high_frequency_rms.dt must be > 0 s; got {dt!r}")
+    fc = SPECTRAL_CUTOFF_FRACTION / dt if cutoff is None else float(cutoff)
+    if not (np.isfinite(fc) and 0 < fc < 0.5 / dt):
+        raise ValueError(f"high_frequency_rms.cutoff must be in (0, {0.5 / dt:g}) Hz (below Nyquist); got {cutoff!r}")
+    K = u.shape[0] if u.ndim else 0
+    if K < 2:
+        return np.zeros(u.shape[1:])
+    h = np.hanning(K).reshape((K,) + (1,) * (u.ndim - 1))
+    spec = np.fft.rfft(h * (u - u.mean(axis=0)), axis=0)
+    f = np.fft.rfftfreq(K, dt)
+    w = np.full(f.shape, 2.0)
+    w[0] = 1.0
+    if K % 2 == 0:
+        w[-1] = 1.0
+    w = np.where(f > fc, w, 0.0).reshape((-1,) + (1,) * (u.ndim - 1))
+    return np.sqrt(np.sum(w * np.abs(spec) ** 2, axis=0) / (K * np.sum(h * h)))
+
+
+def spectral_chattering(res: SimResult, transient: float = 0.0, cutoff: float | None = None) -> np.ndarray:
+    """RMS of u above ``cutoff`` Hz over t ≥ transient per joint, shape (n,), N or N·m (:func:`high_frequency_rms`;
+    default cutoff :data:`SPECTRAL_CUTOFF_FRACTION` of the control rate)."""
+    u = res.u[_window(res, transient)]
+    dt = res.meta.get("control_dt", float(np.mean(np.diff(res.t))) if res.n_steps > 1 else 1.0)
+    return high_frequency_rms(u, dt, cutoff)
+
+
 def funnel_violations(res: SimResult, transient: float = 0.0) -> np.ndarray:
     """Control steps outside the funnel F(t) per joint over t ≥ transient (zeros without a funnel)."""
     out = res.diagnostics.get("outside_funnel")
@@ -79,6 +138,7 @@ def summarize(res: SimResult, transient: float = 0.0) -> dict[str, Any]:
         "max_error": max_error(res, transient).tolist(),
         "control_effort": control_effort(res, transient).tolist(),
         "chattering": chattering(res, transient).tolist(),
+        "chattering_spectral": spectral_chattering(res, transient).tolist(),
         "funnel_violations": funnel_violations(res, transient).tolist(),
         "transient": transient,
         "steps": res.n_steps,

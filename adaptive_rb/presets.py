@@ -117,11 +117,14 @@ SCHEMA: dict[str, Any] = {
         },
     },
     "reference": {
-        "kind": ("str", "'sinusoid', 'minimum_jerk', 'multisine' or 'hold'"),
-        "amplitude": ("vec", "sinusoid: m or rad"),
+        "kind": ("str", "'sinusoid', 'minimum_jerk', 'multisine', 'hold' or 'trapezoid'"),
+        "amplitude": ("vec", "sinusoid: m or rad; trapezoid: half the stroke, m or rad"),
         "frequency": ("vec", "sinusoid: rad/s"),
         "phase": ("vec", "sinusoid: rad"),
-        "offset": ("vec", "sinusoid / multisine: m or rad"),
+        "offset": ("vec", "sinusoid / multisine / trapezoid: m or rad"),
+        "speed": ("vec", "trapezoid: cruise speed, m/s or rad/s"),
+        "acceleration": ("vec", "trapezoid: m/s² or rad/s²"),
+        "dwell": ("vec", "trapezoid: s at each end of the stroke"),
         "start": ("vec", "minimum_jerk: m or rad"),
         "goal": ("vec", "minimum_jerk / hold: m or rad"),
         "move_duration": ("float", "minimum_jerk: s"),
@@ -535,7 +538,7 @@ class Preset:
         return kw
 
     def build_reference(self):
-        from .reference import Hold, MinimumJerk, MultiSine, Sinusoid
+        from .reference import Hold, MinimumJerk, MultiSine, Sinusoid, Trapezoid
 
         r = dict(self.section("reference"))
         kind = r.pop("kind", "sinusoid")
@@ -556,9 +559,16 @@ class Preset:
         elif kind == "hold":
             allowed = {"goal"}
             ref = Hold(np.broadcast_to(r.get("goal", 0.0), (n,)))
+        elif kind == "trapezoid":
+            allowed = {"amplitude", "speed", "acceleration", "dwell", "offset"}
+            missing = sorted({"amplitude", "speed", "acceleration"} - set(r))
+            if missing:
+                raise ValueError(f"reference.{missing[0]} is required for kind 'trapezoid' (it takes "
+                                 f"{sorted(allowed)})")
+            ref = Trapezoid(**{k: np.broadcast_to(np.asarray(r[k], dtype=float), (n,)) for k in allowed if k in r})
         else:
-            raise ValueError(f"reference.kind must be 'sinusoid', 'minimum_jerk', 'multisine' or 'hold'; "
-                             f"got {kind!r}")
+            raise ValueError(f"reference.kind must be 'sinusoid', 'minimum_jerk', 'multisine', 'hold' or "
+                             f"'trapezoid'; got {kind!r}")
         if extra - allowed:
             raise ValueError(f"reference.{sorted(extra - allowed)[0]} does not apply to kind {kind!r} "
                              f"(it takes {sorted(allowed)})")
@@ -725,7 +735,8 @@ class Preset:
 _SECTIONS = {"TustinFriction": "plant.friction", "LuGreFriction": "plant.friction", "Deadzone": "plant.deadzone",
              "Saturation": "plant.saturation", "Sensor": "plant.sensor", "Disturbance": "plant.disturbance",
              "InputDelay": "plant.delay", "CurrentLoop": "plant.current_loop", "Transmission": "plant.transmission",
-             "Sinusoid": "reference", "MultiSine": "reference", "MinimumJerk": "reference", "Hold": "reference"}
+             "Sinusoid": "reference", "MultiSine": "reference", "MinimumJerk": "reference", "Hold": "reference",
+             "Trapezoid": "reference"}
 _RENAMED = {"MinimumJerk.duration": "move_duration", "Hold.position": "goal"}
 _OWNER = re.compile(r"\b([A-Z][A-Za-z]+)\.([a-z_]+)\b")
 

@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike
 from ._validate import per_joint, positive_scalar
 
 __all__ = ["Reference", "Trajectory", "Sinusoid", "MinimumJerk", "MultiSine", "FunctionReference",
-           "Hold"]
+           "Hold", "Trapezoid", "velocity_reversals"]
 
 
 class Reference(NamedTuple):
@@ -167,6 +167,109 @@ class MinimumJerk(Trajectory):
         if tau in (0.0, 1.0):
             dp = ddp = 0.0
         return Reference(self.start + d * p, d * dp, d * ddp)
+
+
+@dataclass(frozen=True)
+class Trapezoid(Trajectory):
+    """Point-to-point moves between offset − amplitude and offset + amplitude, with dwells, per joint.
+
+    Each joint repeats: dwell at offset − A for ``dwell`` s, a trapezoidal-velocity move to
+    offset + A (accelerate at ``acceleration`` to ``speed``, cruise, decelerate), dwell, and the
+    move back; it starts at rest at offset − A (t = 0 is the first dwell's start).
+
+    Parameters
+    ----------
+    amplitude : float or array_like, shape (n,)
+        A >= 0, m or rad: the stroke is 2A (0 holds the joint at ``offset``).
+    speed : float or array_like, shape (n,)
+        Cruise speed v̄ > 0, m/s or rad/s.
+    acceleration : float or array_like, shape (n,)
+        ā > 0, m/s² or rad/s².
+    dwell : float or array_like, shape (n,)
+        t_w >= 0, s at each end.
+    offset : float or array_like, shape (n,)
+        m or rad.
+
+    Notes
+    -----
+    A stroke D = 2A shorter than v̄²/ā never reaches v̄ (a triangular profile, peak √(D ā)). The move
+    lasts t_m = D/v̄ + v̄/ā (or 2√(D/ā)), the period is 2 (t_m + t_w): velocity is continuous,
+    acceleration piecewise constant. The number of joints is the length of the first array among the
+    parameters (scalars broadcast).
+    """
+
+    amplitude: ArrayLike
+    speed: ArrayLike
+    acceleration: ArrayLike
+    dwell: ArrayLike = 0.5
+    offset: ArrayLike = 0.0
+
+    def __post_init__(self):
+        fields = (self.amplitude, self.speed, self.acceleration, self.dwell, self.offset)
+        lengths = [np.size(x) for x in fields if np.ndim(x) >= 1 and np.size(x) != 1]
+        n = lengths[0] if lengths else 1
+        object.__setattr__(self, "n_joints", n)
+        object.__setattr__(self, "amplitude", per_joint("Trapezoid.amplitude", self.amplitude, n, rule=">= 0"))
+        object.__setattr__(self, "speed", per_joint("Trapezoid.speed", self.speed, n, rule="> 0"))
+        object.__setattr__(self, "acceleration", per_joint("Trapezoid.acceleration", self.acceleration, n,
+                                                           rule="> 0"))
+        object.__setattr__(self, "dwell", per_joint("Trapezoid.dwell", self.dwell, n, rule=">= 0"))
+        object.__setattr__(self, "offset", per_joint("Trapezoid.offset", self.offset, n))
+        D, v, a = 2.0 * self.amplitude, self.speed, self.acceleration
+        full = D >= v * v / a  # reaches the cruise speed
+        peak = np.where(full, v, np.sqrt(D * a))
+        ramp = peak / a
+        move = np.where(full, D / v + v / a, 2.0 * ramp)
+        object.__setattr__(self, "_profile", (peak, ramp, move, 2.0 * (move + self.dwell)))
+
+    @property
+    def period(self) -> np.ndarray:
+        """2 (t_m + t_w) per joint, s, shape (n,)."""
+        return self._profile[3].copy()
+
+    def __call__(self, t: float) -> Reference:
+        peak, ramp, move, period = self._profile
+        A, a, w = self.amplitude, self.acceleration, self.dwell
+        q, v, acc = np.zeros(self.n_joints), np.zeros(self.n_joints), np.zeros(self.n_joints)
+        for j in range(self.n_joints):
+            if A[j] == 0.0:
+                continue
+            tau = float(t) % period[j]
+            sign, start = 1.0, -A[j]
+            half = move[j] + w[j]
+            if tau >= half:  # the way back
+                tau -= half
+                sign, start = -1.0, A[j]
+            tm = tau - w[j]  # time into the move (< 0: dwelling)
+            if tm <= 0.0:
+                x, xd, xdd = 0.0, 0.0, 0.0
+            elif tm < ramp[j]:
+                x, xd, xdd = 0.5 * a[j] * tm * tm, a[j] * tm, a[j]
+            elif tm < move[j] - ramp[j]:
+                x, xd, xdd = 0.5 * peak[j] * ramp[j] + peak[j] * (tm - ramp[j]), peak[j], 0.0
+            elif tm < move[j]:
+                r = move[j] - tm
+                x, xd, xdd = 2.0 * A[j] - 0.5 * a[j] * r * r, a[j] * r, -a[j]
+            else:
+                x, xd, xdd = 2.0 * A[j], 0.0, 0.0
+            q[j], v[j], acc[j] = start + sign * x, sign * xd, sign * xdd
+        return Reference(self.offset + q, v, acc)
+
+
+def velocity_reversals(reference: Trajectory, start: float, stop: float, dt: float) -> np.ndarray:
+    """Sign changes of q̇_d per joint over [start, stop], sampled every ``dt`` s, shape (n,) of int.
+
+    Samples with q̇_d = 0 (a dwell, a held joint) are skipped, so a reversal through a dwell counts once;
+    a joint held still has none.
+    """
+    t = np.arange(float(start), float(stop) + 0.5 * dt, dt)
+    v = np.asarray(reference.sample(t).v, dtype=float).reshape(len(t), -1)
+    out = np.zeros(v.shape[1], dtype=int)
+    for j in range(v.shape[1]):
+        s = np.sign(v[:, j])
+        s = s[s != 0]
+        out[j] = int(np.count_nonzero(s[1:] != s[:-1]))
+    return out
 
 
 @dataclass(frozen=True)

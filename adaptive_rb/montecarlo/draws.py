@@ -10,7 +10,8 @@ inertia scale α (per run)     U[1 − p, 1 + p]; every link mass and inertia an
 Coulomb friction F_c          F_c × U[1 − p, 1 + p]
 static friction F_s           max(F_s × U[1 − p, 1 + p], drawn F_c)  (keeps F_s ≥ F_c)
 viscous friction F_v          F_v × U[1 − p, 1 + p]
-Stribeck velocity v_s         nominal
+Stribeck velocity v_s         v_s × k^U[−1, 1] per joint, k = ``stribeck_range`` (default 2:
+                              log-uniform in [v_s/2, 2 v_s]; p = 0 or k = 1: nominal)
 deadzone d_r, d_l             each × U[1 − p, 1 + p] (signs kept; slopes nominal)
 disturbance (per joint)       constant, amplitude and step × one factor U[0, 1 + p]
                               (p = 0: nominal); frequency, phase, step time nominal
@@ -41,7 +42,8 @@ PERTURBATION = {
     "coulomb": "F_c x U[1-p, 1+p] per joint",
     "static": "max(F_s x U[1-p, 1+p], F_c drawn) per joint",
     "viscous": "F_v x U[1-p, 1+p] per joint",
-    "stribeck_velocity": "nominal",
+    "stribeck_velocity": "v_s x k^U[-1, 1] per joint, k = stribeck_range (default 2: v_s/2 to 2 v_s; nominal for "
+                         "p = 0)",
     "deadzone": "d_r and d_l each x U[1-p, 1+p] per joint (signs kept, slopes nominal)",
     "disturbance": "constant, amplitude, step x U[0, 1+p] per joint (nominal for p = 0)",
     "saturation": "nominal",
@@ -68,6 +70,10 @@ class PlantDraws:
     coulomb, static, viscous, deadzone_right, deadzone_left, disturbance : ndarray, shape (R, n)
         Drawn values (absolute for friction and deadzone; the disturbance factor).
     sensor_seed : ndarray of int, shape (R,)
+    payload : ndarray, shape (R,), optional
+        kg.
+    stribeck_velocity : ndarray, shape (R, n), optional
+        Drawn v_s, m/s or rad/s (None: the preset's, on every run).
     """
 
     perturb: float
@@ -81,6 +87,7 @@ class PlantDraws:
     disturbance: np.ndarray
     sensor_seed: np.ndarray
     payload: np.ndarray | None = None
+    stribeck_velocity: np.ndarray | None = None
 
     @property
     def runs(self) -> int:
@@ -92,7 +99,9 @@ class PlantDraws:
                           **{k: getattr(self, k)[index] for k in ("inertia_scale", "coulomb", "static", "viscous",
                                                                   "deadzone_right", "deadzone_left", "disturbance",
                                                                   "sensor_seed")},
-                          payload=None if self.payload is None else self.payload[index])
+                          payload=None if self.payload is None else self.payload[index],
+                          stribeck_velocity=None if self.stribeck_velocity is None else
+                          self.stribeck_velocity[index])
 
     def repeat(self, times: int) -> "PlantDraws":
         """Every run ``times`` times in a row-block layout (block b is a copy of all runs)."""
@@ -120,7 +129,8 @@ class PlantDraws:
         if fr is not None:
             kind = "tustin" if type(fr).__name__ == "TustinFriction" else "lugre"
             kw.update(coulomb=self.coulomb, static=self.static, viscous=self.viscous,
-                      stribeck_velocity=fr.stribeck_velocity)
+                      stribeck_velocity=fr.stribeck_velocity if self.stribeck_velocity is None else
+                      self.stribeck_velocity)
             if kind == "lugre":
                 kw.update(stiffness=fr.stiffness, damping=fr.damping)
         if nominal.deadzone is not None:
@@ -157,7 +167,7 @@ def with_payload(model, mass: float):
 
 
 def draw_plants(preset: str | Preset, runs: int, perturb: float = 0.3, seed: int = 0,
-                payload: float = 0.0) -> PlantDraws:
+                payload: float = 0.0, stribeck_range: float = 2.0) -> PlantDraws:
     """Draw ``runs`` plants around ``preset`` (distributions in the module docstring).
 
     Parameters
@@ -171,6 +181,10 @@ def draw_plants(preset: str | Preset, runs: int, perturb: float = 0.3, seed: int
         Largest payload, kg: a point mass U[0, payload] at the last joint's frame origin per
         run (0: none). A payload changes the model, so those runs use a model each (the
         slower path of :class:`~adaptive_rb.batch.BatchPlant`).
+    stribeck_range : float
+        k >= 1: each joint's Stribeck velocity × k^U[−1, 1] (log-uniform in [v_s/k, k v_s]) when
+        p > 0; 1 (or p = 0) keeps it nominal. Drawn after every other parameter, so the other
+        draws do not depend on it.
 
     Returns
     -------
@@ -183,6 +197,7 @@ def draw_plants(preset: str | Preset, runs: int, perturb: float = 0.3, seed: int
     p = float(perturb)
     if not 0.0 <= p < 1.0:
         raise ValueError(f"draw_plants.perturb must be in [0, 1); got {perturb!r}")
+    k = _stribeck_range(stribeck_range)
     preset = as_preset(preset)
     nominal = preset.build_plant()
     R, n = int(runs), nominal.n_joints
@@ -206,5 +221,18 @@ def draw_plants(preset: str | Preset, runs: int, perturb: float = 0.3, seed: int
     left = (dz.left if dz is not None else 0.0) * f_l
     if payload < 0:
         raise ValueError(f"draw_plants.payload must be >= 0 kg; got {payload!r}")
-    load = rng.uniform(0.0, payload, R) if payload > 0 else None  # drawn last: the other draws do not move
-    return PlantDraws(p, int(seed), alpha, coulomb, static, viscous, right, left, f_d, seeds, load)
+    load = rng.uniform(0.0, payload, R) if payload > 0 else None  # drawn after the others: they do not move
+    v_s = None
+    if fr is not None and p > 0 and k > 1:  # drawn last: every other draw is the same whatever k is
+        v_s = np.asarray(fr.stribeck_velocity, dtype=float) * k ** rng.uniform(-1.0, 1.0, (R, n))
+    return PlantDraws(p, int(seed), alpha, coulomb, static, viscous, right, left, f_d, seeds, load, v_s)
+
+
+def _stribeck_range(value) -> float:
+    """k of the Stribeck velocity's draw: a finite number >= 1 (refused otherwise, naming the parameter)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"draw_plants.stribeck_range must be a number >= 1 (v_s x k^U[-1, 1]); got {value!r}")
+    k = float(value)
+    if not (np.isfinite(k) and k >= 1.0):
+        raise ValueError(f"draw_plants.stribeck_range must be finite and >= 1 (v_s x k^U[-1, 1]); got {value!r}")
+    return k
