@@ -319,8 +319,22 @@ def _cmd_compare(args) -> int:
         raise UsageError(str(exc)) from None
     if (args.budget or args.pareto) and not args.fair:
         raise UsageError("--budget and --pareto apply to --fair comparisons")
-    tune_duration = min(args.tune_duration, preset.simulation["duration"])
-    tune_transient = min(preset.simulation["transient"], 0.25 * args.tune_duration)
+    if args.fair:  # the tuning window: 10 s by default, lengthened to hold the reversals; a given one is checked
+        from .tuning import window, with_reference
+
+        try:
+            if args.tune_duration is None:
+                base = min(10.0, preset.simulation["duration"])
+                tune_transient = min(preset.simulation["transient"], 0.25 * base)
+                tune_duration, _ = window(with_reference(preset, None, base, tune_transient), None, tune_transient,
+                                          args.reversals)
+            else:
+                tune_duration = min(args.tune_duration, preset.simulation["duration"])
+                tune_transient = min(preset.simulation["transient"], 0.25 * args.tune_duration)
+                window(preset, tune_duration, tune_transient, args.reversals)
+        except ValueError as exc:
+            raise UsageError(str(exc).replace("tune.duration (--duration)", "--tune-duration")) from None
+        args.tune_duration = tune_duration
     if args.fair and args.budget is None:
         from .tuning import reference_budget
 
@@ -342,7 +356,8 @@ def _cmd_compare(args) -> int:
 
             comp, report = fair_compare(preset, names, args.budget, plants=args.plants, perturb=args.perturb,
                                         seed=args.seed, trials=args.trials, duration=tune_duration,
-                                        transient=tune_transient, progress=None if args.progress else False)
+                                        transient=tune_transient, reversals=args.reversals,
+                                        progress=None if args.progress else False)
             comp.overrides = list(args.set or ())
             for name, o in comp.outcomes.items():
                 _progress(name, o)
@@ -503,7 +518,11 @@ def build_parser() -> argparse.ArgumentParser:
     fair.add_argument("--plants", type=int, default=3, help="perturbed plants beside the nominal one (default 3)")
     fair.add_argument("--perturb", type=float, default=0.3, help="their relative perturbation (default 0.3)")
     fair.add_argument("--seed", type=int, default=0, help="tuner and plant seed (default 0)")
-    fair.add_argument("--tune-duration", type=float, default=10.0, help="s of each tuning run (default 10)")
+    fair.add_argument("--tune-duration", type=float, default=None,
+                      help="s of each tuning run (default 10, lengthened to hold --reversals velocity reversals per "
+                           "moving joint after the transient; a given value that holds fewer is refused)")
+    fair.add_argument("--reversals", type=int, default=3, help="velocity reversals every moving joint's reference "
+                      "makes in a tuning window (default 3; 0 accepts any window)")
     fair.add_argument("--pareto", metavar="F.png", help="RMS error against chattering per joint, each controller's "
                       "front from its tuning trials")
     p.set_defaults(func=_cmd_compare)

@@ -370,10 +370,10 @@ def test_a_tuning_cache_path_that_is_a_file_keeps_the_tuned_result(monkeypatch, 
     from adaptive_rb import tuning
 
     tuned = SimpleNamespace(to_dict=lambda: {"tuned": True})
-    monkeypatch.setattr(tuning, "tune", lambda *a, **k: tuned)
+    monkeypatch.setattr(tuning.cache, "tune", lambda *a, **k: tuned)  # the cache's tuner
     blocker = tmp_path / "cache"
     blocker.write_text("a file where the cache folder should be")
-    kw = dict(trials=2, batch=1, plants=0, perturb=0.3, seed=0, duration=0.1, transient=0.0)
+    kw = dict(trials=2, batch=1, plants=0, perturb=0.3, seed=0, duration=0.1, transient=0.0, reversals=0)
     with pytest.warns(RuntimeWarning, match=r"tuning cache: the entry .* was not written .*used all the same"):
         got = tuning._cached_tune(_short(), "pd", None, blocker / "deeper", **kw)
     assert got is tuned and blocker.read_text().startswith("a file")

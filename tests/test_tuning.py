@@ -15,7 +15,7 @@ from adaptive_rb.presets import load_preset
 from adaptive_rb.tuning import Budget, fair_compare, plot_pareto, search_space, tune, with_tuned
 
 # tiny settings: 0.5 s runs, 4 trials in one batch, nominal + 1 perturbed plant (about a second each)
-FAST = dict(trials=4, batch=4, plants=1, perturb=0.3, duration=0.5, transient=0.1, progress=False)
+FAST = dict(trials=4, batch=4, plants=1, perturb=0.3, duration=0.5, transient=0.1, reversals=0, progress=False)
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +108,7 @@ def test_same_seed_same_result_other_seed_other_trials(arm, free_run):
 def test_fair_compare_cache_returns_the_same_without_running(arm, tmp_path):
     names = ["pd", "dob"]
     kw = dict(trials=3, batch=3, duration=0.5, transient=0.1, compare_duration=0.5, compare_transient=0.1,
-              progress=False)
+              reversals=0, progress=False)
     before = tuning.EVALUATIONS
     comp1, rep1 = fair_compare(arm, names, "chattering=300,100", 1, 0.3, 0, tmp_path, **kw)
     ran = tuning.EVALUATIONS - before
@@ -156,7 +156,7 @@ def test_written_toml_loads_back_as_a_preset_table(arm, tmp_path):
     out = tmp_path / "tuned.toml"
     args = parser.parse_args(["two_link_arm", "--controller", "robust_adaptive", "--budget", "chattering=400",
                               "--trials", "3", "--batch", "3", "--plants", "1", "--duration", "0.5",
-                              "--transient", "0.1", "-o", str(out)])
+                              "--transient", "0.1", "--reversals", "0", "-o", str(out)])
     assert tuning.main(args) in (0, 1)
     table = tomllib.loads(out.read_text())["controllers"]["robust_adaptive"]
     assert {"bandwidth", "feedback_ratio", "funnel_gain_ratio"} <= set(table)
@@ -209,8 +209,8 @@ def test_compare_fair_defaults_to_robust_adaptives_chattering_at_the_presets_gai
     np.testing.assert_allclose(budget.value, chattering(res, 0.1), rtol=1e-3)  # rounded to 4 digits
     assert budget.kind == "chattering" and min(budget.value) > 0
     code = main(["compare", "two_link_arm", "--fair", "--controllers", "pd", "--trials", "2", "--plants", "0",
-                 "--tune-duration", "0.5", "--set", "simulation.duration=0.5", "--set", "simulation.transient=0.1",
-                 "--json"])
+                 "--tune-duration", "0.5", "--reversals", "0", "--set", "simulation.duration=0.5", "--set",
+                 "simulation.transient=0.1", "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code in (0, 1)
     assert out["fair"]["pd"]["budget"] == {"kind": "chattering", "value": list(budget.value)}
