@@ -60,11 +60,15 @@ def main(argv=None) -> int:
                     help="s of each tuning run (default: 10 s lengthened to hold --reversals reversals per joint)")
     ap.add_argument("--transient", type=float, default=2.0)
     ap.add_argument("--reversals", type=int, default=3)
+    ap.add_argument("--compare-duration", type=float, default=None, help="s of the nominal comparison runs "
+                                                                         "(default: the preset's)")
     ap.add_argument("--heldout-plants", type=int, default=4)
     ap.add_argument("--heldout-perturb", type=float, default=0.4)
     ap.add_argument("--heldout-seed", type=int, default=1000)
     ap.add_argument("--heldout-stribeck", type=float, default=2.5)
     ap.add_argument("--heldout-duration", type=float, default=20.0)
+    ap.add_argument("--heldout-reversals", type=int, default=3, help="the preset reference's held-out run holds "
+                                                                      "this many reversals per joint (0: as given)")
     ap.add_argument("--cache-dir", default=None)
     ap.add_argument("--out", default=None, help="JSON path (default docs/fair_comparison_PRESET.json for one preset, "
                                                 "else docs/fair_comparison.json)")
@@ -97,7 +101,10 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         comp, report = fair_compare(p, args.controllers.split(","), budget, args.plants, args.perturb, args.seed,
                                     cache, trials=args.trials, batch=args.batch, duration=duration,
-                                    transient=args.transient, reversals=args.reversals, progress=True)
+                                    transient=args.transient, reversals=args.reversals,
+                                    compare_duration=args.compare_duration,
+                                    compare_transient=None if args.compare_duration is None else args.transient,
+                                    progress=True)
         wall = time.perf_counter() - t0
         d = comp.to_dict()
         entry = {"budget": list(budget.value), "wall_time_s": wall, "joint_names": d["joint_names"],
@@ -113,7 +120,7 @@ def main(argv=None) -> int:
         t1 = time.perf_counter()
         held = HeldOut(HELD_OUT[name], plants=args.heldout_plants, perturb=args.heldout_perturb,
                        seed=args.heldout_seed, stribeck_range=args.heldout_stribeck, duration=args.heldout_duration,
-                       transient=args.transient)
+                       transient=args.transient, reversals=args.heldout_reversals)
         entry["held_out"] = evaluate_held_out(p, {c: r.table for c, r in report.items()}, held, args.seed)
         entry["held_out"]["wall_time_s"] = time.perf_counter() - t1
         entry["wall_time_s"] = time.perf_counter() - t0
