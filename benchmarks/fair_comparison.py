@@ -214,7 +214,9 @@ def _held_out_lines(name: str, h: dict, fmt, su: str, cu: str, eu: str) -> list[
             vals = {c: max(per[label][key]) for c, per in h["controllers"].items()
                     if label in per and "error" not in per[label] and not per[label]["degraded"]}
             if not vals:
-                lines.append(f"| {label} | {row} | {bound * scale:.3g} | none healthy | – | – | – | – |")
+                ran = any(label in per for per in h["controllers"].values())
+                lines.append(f"| {label} | {row} | {bound * scale:.3g} | {'none healthy' if ran else 'not run'} | – | "
+                             f"– | – | – |")
                 continue
             best = min(vals, key=vals.get)
             adrc = vals.get("adrc")
