@@ -405,15 +405,18 @@ def load_xy():
 
 @pytest.mark.slow
 def test_a_tuned_table_does_not_saturate_on_a_faster_reference_than_it_was_tuned_for():
-    """The study's tuned XY robust_adaptive table, scaled for the preset's 0.4 mm/s sinusoid (as compare builds it),
-    on the review's fast sine (1 mm at 3.1 / 3.7 rad/s, 8-12x the design velocity): no saturated relay cycle."""
-    import json
-
+    """The XY robust_adaptive table of the 160-trial study (6fe3969, the one the review ran), scaled for the preset's
+    0.4 mm/s sinusoid (as compare builds it), on the review's fast sine (1 mm at 3.1 / 3.7 rad/s, 8-12x the design
+    velocity): no saturated relay cycle. (The table is written here: docs/fair_comparison_xy_table.json is rerun
+    with other budgets, and its held-out section reports how each rerun's table does on this reference.)"""
     from adaptive_rb.metrics import funnel_violations, rms_error
 
     xy = load_xy()
-    path = Path(__file__).resolve().parent.parent / "docs" / "fair_comparison_xy_table.json"
-    table = json.loads(path.read_text())["presets"]["xy_table"]["tuning"]["robust_adaptive"]["table"]
+    table = {"finite_time_exponent": 0.5, "stribeck_velocity": 0.001, "friction_velocity": "desired",
+             "bandwidth": 98.83281151142513, "feedback_ratio": 0.6454778067004735,
+             "finite_time_ratio": 0.7553384154431638, "noise_margin": 76.40133910397648,
+             "funnel_gain_ratio": 0.036301251009836374, "funnel_cap_ratio": 0.7457524495531707,
+             "adaptation_ratio": 0.30309421805479353}
     ref = ar.Sinusoid([1e-3, 1e-3], [3.1, 3.7])
     plant = xy.build_plant()
     limit = np.asarray(plant.saturation.limit)

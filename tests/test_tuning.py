@@ -250,6 +250,33 @@ def _same_gains(a, b) -> bool:
     return True
 
 
+def _study_tables(preset: str) -> dict:
+    import json
+
+    path = Path(__file__).resolve().parent.parent / "docs" / f"fair_comparison_{preset}.json"
+    return {c: t["table"] for c, t in json.loads(path.read_text())["presets"][preset]["tuning"].items()}
+
+
+@pytest.mark.parametrize("preset", ["xy_table", "two_link_arm"])
+def test_every_tuned_table_of_the_study_is_built_by_make_controller_as_the_tuner_built_it(preset):
+    """docs/fair_comparison_*.json: every tuned table, compositions included, rebuilt by anyone with
+    make_controller(NAME, n, dt, robot=..., plant_truth=..., reference=..., **table) gives the SI gains the tuner
+    evaluated (tuning._build, i.e. Preset.build_controller), key by key and bit for bit."""
+    from adaptive_rb.controllers import make_controller
+
+    p = load_preset(preset)
+    tables = _study_tables(preset)
+    assert {"robust_adaptive", "adaptive_gain_matched", "dob", "adrc", "eso_compensated"} <= set(tables)
+    plant = p.build_plant()
+    for name, table in tables.items():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            tuned = tuning._build(p, name, table, plant).gains_in_use
+            mine = make_controller(name, p.n_joints, p.simulation["control_dt"], robot=plant.robot, plant_truth=plant,
+                                   reference=p.build_reference(), **table).gains_in_use
+        assert _same_gains(tuned, mine), name
+
+
 @pytest.mark.parametrize("name", ["robust_adaptive", "adaptive_gain_matched", "adrc"])
 def test_a_tuned_table_runs_with_the_same_si_gains_under_tune_and_compare(name):
     """The study's tuned XY tables: the SI gains the tuner evaluated (tuning._build) are, key by key and bit
