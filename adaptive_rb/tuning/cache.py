@@ -1,17 +1,15 @@
 """The tuning cache: results kept under a hash of the preset, the controller, the budget, the settings and the code."""
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-
 if TYPE_CHECKING:  # heavy imports (Pinocchio, matplotlib) wait until used
     from ..presets import Preset
-
-import hashlib
-import json
-import os
 
 from .budget import Budget
 from .results import TuningResult

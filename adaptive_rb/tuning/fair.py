@@ -4,7 +4,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Sequence
 
-
 if TYPE_CHECKING:  # heavy imports (Pinocchio, matplotlib) wait until used
     from ..experiments import Comparison
     from ..presets import Preset

@@ -9,7 +9,6 @@ import numpy as np
 if TYPE_CHECKING:  # heavy imports (Pinocchio, matplotlib) wait until used
     from matplotlib.figure import Figure
 
-
 from .results import TuningResult
 
 __all__ = ["plot_pareto"]

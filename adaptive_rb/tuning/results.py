@@ -4,9 +4,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-
 import numpy as np
-
 
 from ..tuned import _toml_ready
 from .budget import Budget

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import sys
 import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -10,8 +11,6 @@ import numpy as np
 
 if TYPE_CHECKING:  # heavy imports (Pinocchio, matplotlib) wait until used
     from ..presets import Preset
-
-import sys
 
 from . import objective as _objective
 from .budget import Budget
