@@ -85,11 +85,14 @@ SCHEMA: dict[str, Any] = {
         },
     },
     "reference": {
-        "kind": ("str", "'sinusoid', 'minimum_jerk', 'multisine' or 'hold'"),
-        "amplitude": ("vec", "sinusoid: m or rad"),
+        "kind": ("str", "'sinusoid', 'minimum_jerk', 'multisine', 'hold' or 'trapezoid'"),
+        "amplitude": ("vec", "sinusoid: m or rad; trapezoid: half the stroke, m or rad"),
         "frequency": ("vec", "sinusoid: rad/s"),
         "phase": ("vec", "sinusoid: rad"),
-        "offset": ("vec", "sinusoid / multisine: m or rad"),
+        "offset": ("vec", "sinusoid / multisine / trapezoid: m or rad"),
+        "speed": ("vec", "trapezoid: cruise speed, m/s or rad/s"),
+        "acceleration": ("vec", "trapezoid: m/s² or rad/s²"),
+        "dwell": ("vec", "trapezoid: s at each end of the stroke"),
         "start": ("vec", "minimum_jerk: m or rad"),
         "goal": ("vec", "minimum_jerk / hold: m or rad"),
         "move_duration": ("float", "minimum_jerk: s"),
@@ -180,7 +183,8 @@ def parse_override(text: str) -> tuple[str, Any]:
 _SECTIONS = {"TustinFriction": "plant.friction", "LuGreFriction": "plant.friction", "Deadzone": "plant.deadzone",
              "Saturation": "plant.saturation", "Sensor": "plant.sensor", "Disturbance": "plant.disturbance",
              "InputDelay": "plant.delay", "CurrentLoop": "plant.current_loop", "Transmission": "plant.transmission",
-             "Sinusoid": "reference", "MultiSine": "reference", "MinimumJerk": "reference", "Hold": "reference"}
+             "Sinusoid": "reference", "MultiSine": "reference", "MinimumJerk": "reference", "Hold": "reference",
+             "Trapezoid": "reference"}
 _RENAMED = {"MinimumJerk.duration": "move_duration", "Hold.position": "goal"}
 _OWNER = re.compile(r"\b([A-Z][A-Za-z]+)\.([a-z_]+)\b")
 

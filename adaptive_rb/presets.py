@@ -218,7 +218,7 @@ class Preset:
         return kw
 
     def build_reference(self):
-        from .reference import Hold, MinimumJerk, MultiSine, Sinusoid
+        from .reference import Hold, MinimumJerk, MultiSine, Sinusoid, Trapezoid
 
         r = dict(self.section("reference"))
         kind = r.pop("kind", "sinusoid")
@@ -239,9 +239,16 @@ class Preset:
         elif kind == "hold":
             allowed = {"goal"}
             ref = Hold(np.broadcast_to(r.get("goal", 0.0), (n,)))
+        elif kind == "trapezoid":
+            allowed = {"amplitude", "speed", "acceleration", "dwell", "offset"}
+            missing = sorted({"amplitude", "speed", "acceleration"} - set(r))
+            if missing:
+                raise ValueError(f"reference.{missing[0]} is required for kind 'trapezoid' (it takes "
+                                 f"{sorted(allowed)})")
+            ref = Trapezoid(**{k: np.broadcast_to(np.asarray(r[k], dtype=float), (n,)) for k in allowed if k in r})
         else:
-            raise ValueError(f"reference.kind must be 'sinusoid', 'minimum_jerk', 'multisine' or 'hold'; "
-                             f"got {kind!r}")
+            raise ValueError(f"reference.kind must be 'sinusoid', 'minimum_jerk', 'multisine', 'hold' or "
+                             f"'trapezoid'; got {kind!r}")
         if extra - allowed:
             raise ValueError(f"reference.{sorted(extra - allowed)[0]} does not apply to kind {kind!r} "
                              f"(it takes {sorted(allowed)})")
