@@ -491,7 +491,7 @@ def test_model_scale_cache_returns_the_computed_figures_and_follows_the_model(wi
     """The inertia figures are reused for the same model and postures, bit for bit; a model changed in place
     (armature, a link's mass) or another reference is recomputed, never served stale; editing a returned array
     does not reach the cache."""
-    from adaptive_rb import scaling
+    from adaptive_rb import _inertia as scaling
 
     robot = ar.load_robot("two_link_arm")
     ref = ar.Sinusoid(amplitude=[0.3, 0.2], frequency=[0.5, 0.7]) if with_reference else None
