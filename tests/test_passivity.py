@@ -9,8 +9,9 @@ from scipy.integrate import solve_ivp
 import adaptive_rb as ar
 from adaptive_rb import regressor as R
 from adaptive_rb.controllers import check_controller, make_controller
+from adaptive_rb.controllers._passivity_gains import parameter_rate_scale
 from adaptive_rb.controllers.passivity import (PassivityAdaptiveController, PassivityRobustAdaptiveController,
-                                               natural_step, parameter_rate_scale)
+                                               natural_step)
 from adaptive_rb.payload import payload_parameters, with_payload
 from adaptive_rb.reference import MultiSine, Reference, Sinusoid
 from conftest import cached_robot

@@ -34,7 +34,8 @@ __all__ = ["Controller", "check_controller", "PDController", "PIDController", "M
 
 from ._user import allow_import, allowing_imports, is_user, make_user, registered
 from .gain_matched import gain_matched_gains
-from .passivity import PASSIVITY_NAMES, PassivityAdaptiveController, PassivityRobustAdaptiveController, build_passivity
+from ._passivity_gains import PASSIVITY_NAMES, build_passivity
+from .passivity import PassivityAdaptiveController, PassivityRobustAdaptiveController
 from .registry import (_DEFAULTS, _SCALING_CHOICES, CONTROLLER_NAMES, Parameter, check_name, controller_defaults,
                        controller_names, controller_parameters, register)
 

@@ -19,7 +19,7 @@ from ._baselines import BASELINE_DEFAULTS, BASELINE_INFO, BASELINE_NAMES, baseli
 from ._gains import COMPENSATIONS
 from ._user import is_user, registered, user_parameters
 from ._user import resolve as _resolve_user
-from .passivity import PASSIVITY_DEFAULTS, PASSIVITY_INFO, PASSIVITY_NAMES, passivity_knob_keys
+from ._passivity_gains import PASSIVITY_DEFAULTS, PASSIVITY_INFO, PASSIVITY_NAMES, passivity_knob_keys
 
 __all__ = ["CONTROLLER_NAMES", "COMPENSATIONS", "Parameter", "controller_names", "check_name",
            "controller_parameters", "controller_defaults", "register"]
