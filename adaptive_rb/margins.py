@@ -482,7 +482,7 @@ def add_subparser(subparsers) -> Any:
     p = subparsers.add_parser("margins", help="delay and resonance margins of each controller",
                               description="For each controller, the largest input delay and the lowest "
                                           "transmission resonance at which it still meets the criterion (no "
-                                          "divergence, no funnel exit, at most 1 %% of the window's steps "
+                                          "divergence, no funnel exit, at most 1 % of the window's steps "
                                           "saturated, RMS over a window of 3 velocity reversals within 2x "
                                           "nominal), searched in lockstep on the batch.")
     p.add_argument("preset", help="preset name (robots/NAME.toml) or path")
