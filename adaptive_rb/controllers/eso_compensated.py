@@ -155,7 +155,7 @@ class ESOCompensatedController:
 
     *Stribeck damping* (observer-aware friction term). The Tustin curve's negative slope near zero speed,
     up to STRIBECK_SLOPE (F_s − F_c)/v_s − F_v, is negative damping; ADRC loses once it exceeds the loop's
-    damping 2 ω_c J_n (control review, turn 3). The term adds, on the observer's velocity ẑ_2, the damping the
+    damping 2 ω_c J_n (docs/eso_compensated.md). The term adds, on the observer's velocity ẑ_2, the damping the
     loop lacks at the estimated steepest slope (the first-order correction of F̂_f from q̇_d to ẑ_2 where the
     slope is steepest, less what the PD already damps):
 

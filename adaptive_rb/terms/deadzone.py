@@ -90,8 +90,7 @@ class DeadzoneInverse:
     feed-forward, so it is odd in s (sgn u_d = −sgn s on every step) and the tracking error carries
     the reference's whole inertial demand M q̈_d, whose sign is the side p. The update then correlates
     the side with an error the widths did not cause, and the widths absorb part of that demand as a
-    relay in phase with it (the control review, turn 3, §3: the excess scales with the demand, not
-    with γ). Given the model's inverse dynamics along the reference as a feed-forward
+    relay in phase with it (the excess scales with the demand, not with γ). Given the model's inverse dynamics along the reference as a feed-forward
     (``feedforward="inverse_dynamics"``, RNEA(q_d, q̇_d, q̈_d), the desired compensation of
     Sadegh & Horowitz 1990 and Hu, Yao & Wang 2011), that demand leaves the error and the same law,
     p_{k−1} pairing unchanged, converges: 5.99 / 3.00 N and −4.00 / −2.00 N at 20 s, within 0.2 %
