@@ -329,8 +329,12 @@ def _cmd_compare(args) -> int:
                 tune_duration, _ = window(with_reference(preset, None, base, tune_transient), None, tune_transient,
                                           args.reversals)
             else:
-                tune_duration = min(args.tune_duration, preset.simulation["duration"])
-                tune_transient = min(preset.simulation["transient"], 0.25 * args.tune_duration)
+                if not args.tune_duration <= preset.simulation["duration"]:
+                    raise UsageError(f"--tune-duration must be at most the preset's simulation.duration "
+                                     f"({preset.simulation['duration']:g} s; --set simulation.duration=... to "
+                                     f"lengthen it); got {args.tune_duration:g} s")
+                tune_duration = args.tune_duration
+                tune_transient = min(preset.simulation["transient"], 0.25 * tune_duration)
                 window(preset, tune_duration, tune_transient, args.reversals)
         except ValueError as exc:
             raise UsageError(str(exc).replace("tune.duration (--duration)", "--tune-duration")) from None

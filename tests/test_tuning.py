@@ -305,3 +305,17 @@ def test_a_tuned_table_runs_with_the_same_si_gains_under_tune_and_compare(name):
             old = make_controller(name, 2, xy.simulation["control_dt"], robot=plant.robot, plant_truth=plant,
                                   **table).gains_in_use
         assert not _same_gains(tuned, old)
+
+
+@pytest.mark.parametrize("value", ["1000", "nan"])
+def test_a_tuning_window_longer_than_the_run_is_refused_not_clipped(value, capsys, tmp_path, monkeypatch):
+    """--tune-duration above the preset's simulation.duration exits 2 naming the option, the rule and the value
+    (it was clipped to the duration without a word), before any tuning run."""
+    from adaptive_rb.cli import main
+
+    monkeypatch.setenv(tuning.CACHE_ENV, str(tmp_path))
+    code = main(["compare", "two_link_arm", "--fair", "--controllers", "pd", "--trials", "2", "--plants", "0",
+                 "--tune-duration", value])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "--tune-duration must be at most the preset's simulation.duration (30 s" in err and value in err
