@@ -186,6 +186,23 @@ def _c_array(values: np.ndarray) -> str:
     return "{" + ", ".join(_c_array(row) for row in values) + "}"
 
 
+def _calls(prefix: str, up: str, t_note: str) -> str:
+    """The calling convention every exported header declares (init, reset, update), one text for both forms."""
+    return f"""/* The tuned gains. */
+extern const {prefix}_params {prefix}_tuned;
+
+/* p = the tuned gains. */
+void {prefix}_init({prefix}_params *p);
+/* Back to the initial state of p. */
+void {prefix}_reset(const {prefix}_params *p, {prefix}_state *s);
+/* u (n) for time t (s), measured q, v and the reference q_d, v_d, a_d (each n).{t_note}
+ * Returns 0, or 1 (nothing written, state untouched) if an input is NaN or infinite. */
+int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const double q[{up}_N],
+                    const double v[{up}_N], const double q_d[{up}_N], const double v_d[{up}_N],
+                    const double a_d[{up}_N], double u[{up}_N]);
+"""
+
+
 def _prologue(prefix: str, init: str, tr) -> str:
     """The start of every exported .c: its banner, includes, the tuned gains, the helpers, the translated
     laws and ``PREFIX_init``."""
@@ -311,19 +328,7 @@ typedef struct {{
     int started;
 }} {prefix}_state;
 
-/* The tuned gains. */
-extern const {prefix}_params {prefix}_tuned;
-
-/* p = the tuned gains. */
-void {prefix}_init({prefix}_params *p);
-/* Back to the initial estimates of p. */
-void {prefix}_reset(const {prefix}_params *p, {prefix}_state *s);
-/* u (n) for time t (s), measured q, v and the reference q_d, v_d, a_d (each n).
- * Returns 0, or 1 (nothing written, state untouched) if an input is NaN or infinite. */
-int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const double q[{up}_N],
-                    const double v[{up}_N], const double q_d[{up}_N], const double v_d[{up}_N],
-                    const double a_d[{up}_N], double u[{up}_N]);
-
+{_calls(prefix, up, '')}
 #endif
 """
     init = ",\n".join(f"    .{f} = {_c_array(np.asarray(val, dtype=float))}" for (f, _), val in zip(fields, values))
@@ -444,14 +449,7 @@ typedef struct {{
     int started;
 }} {prefix}_state;
 
-extern const {prefix}_params {prefix}_tuned;
-void {prefix}_init({prefix}_params *p);
-void {prefix}_reset(const {prefix}_params *p, {prefix}_state *s);
-/* t is unused by this law (kept for the common calling convention). */
-int {prefix}_update(const {prefix}_params *p, {prefix}_state *s, double t, const double q[{up}_N],
-                    const double v[{up}_N], const double q_d[{up}_N], const double v_d[{up}_N],
-                    const double a_d[{up}_N], double u[{up}_N]);
-
+{_calls(prefix, up, ' t is unused by this law (kept for the common calling convention).')}
 #endif
 """
     source = _prologue(prefix, init, tr) + f"""\
