@@ -18,6 +18,8 @@ disturbance (per joint)       constant, amplitude and step × one factor U[0, 1 
 saturation, sensor levels     nominal
 sensor noise seed             an independent seed per run (from ``seed``)
 payload (optional)            U[0, payload] kg point mass on the last link (per-run models)
+delay, current loop,          nominal: the preset's, on every run
+transmission, hard stops
 ============================  ==========================================================
 
 All parameters are drawn up front from ``seed``, then split into chunks, so a fixed
@@ -112,16 +114,10 @@ class PlantDraws:
                     stick_solver: str = "batched") -> BatchPlant:
         """The :class:`~adaptive_rb.batch.BatchPlant` of these runs (options as in BatchPlant)."""
         from ..batch import BatchPlant
+        from ..batch.plants import _stacked_drives
 
         preset = as_preset(preset)
         nominal = preset.build_plant()
-        if nominal.unmodelled:  # the batch has no delay, current loop or transmission: refuse, never drop them
-            raise ValueError(f"preset {str(preset.path)!r}: plant.delay, plant.current_loop and plant.transmission "
-                             f"are not supported by the batched Monte-Carlo study; unset them (adaptive-rb "
-                             f"margins studies them)")
-        if nominal.joint_limits != "none":  # the batch has no hard stops: refuse, never drop them
-            raise ValueError(f"preset {str(preset.path)!r}: plant.stops (hard stops at the position limits) is not "
-                             f"supported by the batched Monte-Carlo study; remove the [plant.stops] table")
         R = self.runs
         fr = nominal.friction
         kw: dict[str, Any] = {}
@@ -152,6 +148,8 @@ class PlantDraws:
         models = None
         if self.payload is not None and np.any(self.payload > 0):
             models = [with_payload(nominal.robot.model, m) for m in self.payload]
+        # the preset's drive (delay, current loop, two-mass transmission) and hard stops, undrawn, on every run
+        kw.update(_stacked_drives([nominal] * R, lambda get: np.full(R, get(nominal), dtype=float)))
         return BatchPlant(nominal.robot, R, friction=kind, inertia_scale=self.inertia_scale, models=models,
                           num_threads=num_threads, stick_solver=stick_solver, **kw)
 

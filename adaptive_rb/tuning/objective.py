@@ -202,9 +202,6 @@ def _simulate(preset: Preset, name: str | Sequence[str], tables: list[dict], dra
     from ..batch import simulate_batch
 
     nominal = preset.build_plant()
-    if nominal.unmodelled:  # the batch has no delay, current loop or transmission: refuse, never drop them
-        raise ValueError(f"preset {str(preset.path)!r}: plant.delay, plant.current_loop and plant.transmission are "
-                         f"not supported by batched tuning; unset them")
     out: list[dict | None] = [None] * len(tables)
     saturation = None if nominal.saturation is None else np.broadcast_to(
         np.asarray(nominal.saturation.limit, dtype=float), (preset.n_joints,))
