@@ -2,7 +2,7 @@
 
 Every compiled kernel of adaptive_rb calls laws that live in other modules (a
 term's torque and update in :mod:`adaptive_rb.terms`, the friction curve in
-:mod:`adaptive_rb.nonlinearities`). numba's on-disk cache (``cache=True``) checks
+:mod:`adaptive_rb.plant.nonlinearities`). numba's on-disk cache (``cache=True``) checks
 only the file of the function it compiled, so after an edit of a law's one home
 a kernel elsewhere would load its stale machine code and keep the old law: a
 silently wrong number. Importing this module (``adaptive_rb/__init__`` does it

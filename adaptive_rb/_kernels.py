@@ -5,10 +5,10 @@ Pinocchio does the dynamics (``aba``, ``crba`` or ``computeMinverse``, ``nonLine
 it at every step (sensor, actuator, Tustin friction, the integrator's stage
 arithmetic, stick detection, the divergence test and the logging) runs here joint by joint,
 in the same order of operations as the numpy expressions of :mod:`adaptive_rb.plant` and
-:mod:`adaptive_rb.integrators`, so that both loops give the same numbers bit for bit
+:mod:`adaptive_rb.plant.integrators`, so that both loops give the same numbers bit for bit
 (``tests/test_compiled_loop.py``). The plant's laws are not restated here: the Tustin
 curve, the stick/breakaway decision, quantization, the differenced velocity's filter,
-saturation and the deadzone are the functions of :mod:`adaptive_rb.nonlinearities`, reached
+saturation and the deadzone are the functions of :mod:`adaptive_rb.plant.nonlinearities`, reached
 through that module (``_nl.tustin(...)``) so that numba compiles the law found there.
 
 Layouts (each row has shape ``(n,)``):
@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from . import nonlinearities as _nl
+from .plant import nonlinearities as _nl
 from ._constrained import DENSE_MAX_JOINTS, constrained_solve
 from ._crossings import (E_DELTA, E_JOINT, N_EVENT, crossing_accept, crossing_next, crossing_start, max_events,
                          shift_to_crossing)
@@ -75,7 +75,7 @@ def entry(fn, *args):
 
 
 #: Sliding Tustin friction σ g(v) + F_v v (``span`` = F_s − F_c), the one law of
-#: :func:`adaptive_rb.nonlinearities.tustin`: every path calls that compiled function (the kernels
+#: :func:`adaptive_rb.plant.nonlinearities.tustin`: every path calls that compiled function (the kernels
 #: below through the module, with scalars; the numpy paths with arrays, broadcasting like numpy).
 tustin_sliding = _nl.tustin
 

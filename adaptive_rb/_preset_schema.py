@@ -217,7 +217,7 @@ class _owned_by:
 def _check_simulation(p, robot: Robot) -> None:
     """The simulation settings' values of preset ``p`` (a :class:`~adaptive_rb.presets.Preset`; types and lengths
     are checked by the schema)."""
-    from .integrators import INTEGRATORS
+    from .plant.integrators import INTEGRATORS
 
     where = f"preset {str(p.path)!r}: simulation"
     sim = p.simulation

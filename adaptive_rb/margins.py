@@ -3,9 +3,9 @@
 For each controller, on a preset's plant:
 
 * **delay margin**: the largest input delay d (s; whole control periods plus a fraction,
-  :class:`~adaptive_rb.transmission.InputDelay`) at which the run still meets the criterion;
+  :class:`~adaptive_rb.plant.transmission.InputDelay`) at which the run still meets the criterion;
 * **resonance margin**: the lowest two-mass resonance frequency f_r (Hz) at which it still meets it. Every
-  joint gets a :class:`~adaptive_rb.transmission.Transmission` whose resonance √(k (1/J_m + 1/J_l))/2π at
+  joint gets a :class:`~adaptive_rb.plant.transmission.Transmission` whose resonance √(k (1/J_m + 1/J_l))/2π at
   the initial posture is f_r (J_m the preset's armature, moved to the motor side; J_l = 1/(M_load⁻¹)_jj),
   damping ratio ζ (c = 2 ζ √(k J_eff), J_eff = 1/(1/J_m + 1/J_l)), the encoder on the motor (collocated, the
   servo's usual choice) unless the preset's own ``plant.transmission.encoder`` says otherwise, the preset's
@@ -71,7 +71,7 @@ def _transmission_for(preset, frequency: float, damping_ratio: float, encoder: s
     """Transmission with every joint's two-mass resonance at ``frequency`` Hz at the initial posture."""
     import pinocchio as pin
 
-    from .transmission import Transmission
+    from .plant.transmission import Transmission
 
     robot = preset.build_robot()
     n = robot.nv
@@ -125,7 +125,7 @@ def window(preset, reversals: int = DEFAULTS["reversals"], limit: float = 600.0)
 
 def _plants_of(preset, kind: str, values: Sequence[float], cfg: dict) -> tuple[list, int]:
     """The plants of one batch (the nominal for None) and its substeps."""
-    from .transmission import InputDelay
+    from .plant.transmission import InputDelay
 
     sim = preset.simulation
     T, n = sim["control_dt"], preset.n_joints

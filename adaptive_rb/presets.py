@@ -150,8 +150,7 @@ class Preset:
         return robot
 
     def build_plant(self, robot: Robot | None = None):
-        from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
-        from .plant import Plant
+        from .plant import Deadzone, Disturbance, LuGreFriction, Plant, Saturation, Sensor, TustinFriction
 
         robot = robot or self.build_robot()
         payload = self.section("plant", "payload")
@@ -202,7 +201,7 @@ class Preset:
 
     def _unmodelled(self, n: int) -> dict:
         """Plant keywords of plant.delay, plant.current_loop and plant.transmission (absent: off)."""
-        from .transmission import CurrentLoop, InputDelay, Transmission
+        from .plant.transmission import CurrentLoop, InputDelay, Transmission
 
         kw: dict = {}
         if self.section("plant", "delay"):

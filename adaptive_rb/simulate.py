@@ -8,14 +8,13 @@ import numpy as np
 import pinocchio as pin
 
 from . import _kernels
-from . import nonlinearities as _nl
-from . import stages as _stages
+from .plant import nonlinearities as _nl
+from .plant import stages as _stages
 from ._text import printable
 from ._validate import positive_scalar, state_vector
-from .integrators import INTEGRATORS
+from .plant.integrators import INTEGRATORS
 from .log import SimResult
-from .nonlinearities import Disturbance
-from .plant import Plant, PlantState
+from .plant import Disturbance, Plant, PlantState
 from .reference import Reference, Trajectory
 
 __all__ = ["simulate", "SimulationDiverged", "ExitInsideRun", "compiled_loop_applies", "command_array",
@@ -138,7 +137,7 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
     substeps : int
         Plant integration steps per control period (h = control_dt / substeps). The disturbance
         is evaluated at each plant step's start and held over it: first order in h for a
-        time-varying F_d (:class:`~adaptive_rb.nonlinearities.Disturbance`, Notes).
+        time-varying F_d (:class:`~adaptive_rb.plant.nonlinearities.Disturbance`, Notes).
     integrator : {"rk4", "euler"}
         RK4 or semi-implicit Euler.
     q0, v0 : array_like, shape (n,), optional
@@ -152,7 +151,7 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
         stick detection, divergence test, logging) as compiled kernels
         (:mod:`adaptive_rb._kernels`). Default: whenever it applies, i.e. numba is
         importable and the plant is a :class:`Plant` whose stages are all in the compiled
-        loop's allow-list (``adaptive_rb.stages.SUPPORTS["compiled"]``: no LuGre friction,
+        loop's allow-list (``adaptive_rb.plant.stages.SUPPORTS["compiled"]``: no LuGre friction,
         stops or drive effects); True on any other plant raises, naming the stage. False runs the same step in Python, one numpy operation at a time; both give the
         same log bit for bit. A step that starts with a joint stuck holds it in either loop
         (the compiled one solves the holding forces in its own kernels, on ``crba`` and
@@ -228,7 +227,7 @@ def compiled_loop_applies(plant) -> bool:
 
 
 def compiled_loop_refusal(plant) -> str | None:
-    """Why the compiled loop cannot run ``plant`` (:func:`adaptive_rb.stages.refusal`), or None."""
+    """Why the compiled loop cannot run ``plant`` (:func:`adaptive_rb.plant.stages.refusal`), or None."""
     if not _kernels.AVAILABLE:
         return "the compiled loop needs numba, which is not importable; simulate(compiled=False) runs any plant"
     return _stages.refusal(plant, "compiled", plant_type=Plant)

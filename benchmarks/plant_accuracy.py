@@ -9,7 +9,7 @@ import numpy as np
 
 import adaptive_rb as ar
 from adaptive_rb.reference import Hold
-from adaptive_rb.transmission import CurrentLoop
+from adaptive_rb.plant.transmission import CurrentLoop
 
 BLOCK = """<?xml version="1.0"?><robot name="block"><link name="world"/>
 <joint name="x" type="prismatic"><parent link="world"/><child link="b"/><axis xyz="1 0 0"/>

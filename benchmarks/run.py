@@ -97,7 +97,7 @@ def chain_setup(n: int, tmp: Path):
     cost per step is not the one to fit).
     """
     from adaptive_rb.model import chain_urdf, load_robot
-    from adaptive_rb.nonlinearities import Deadzone, TustinFriction
+    from adaptive_rb.plant.nonlinearities import Deadzone, TustinFriction
     from adaptive_rb.plant import Plant
     from adaptive_rb.reference import Sinusoid
 

@@ -155,7 +155,7 @@ def test_from_plants_and_take_round_trip():
 
 
 def test_lugre_batch_matches_simulate():
-    from adaptive_rb.nonlinearities import LuGreFriction
+    from adaptive_rb.plant.nonlinearities import LuGreFriction
     from adaptive_rb.plant import Plant
 
     p = load_preset("two_link_arm")

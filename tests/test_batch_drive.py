@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 
 import adaptive_rb as ar
-from adaptive_rb import stages
+from adaptive_rb.plant import stages
 from adaptive_rb.batch import BatchPlant, simulate_batch
 from adaptive_rb.margins import _transmission_for
 from adaptive_rb.presets import load_preset, preset_names
 from adaptive_rb.reference import Sinusoid
 from adaptive_rb.simulate import simulate
-from adaptive_rb.transmission import CurrentLoop, InputDelay, Transmission
+from adaptive_rb.plant.transmission import CurrentLoop, InputDelay, Transmission
 
 DURATION = 0.06
 SIGNALS = ("q", "q_meas", "v_meas", "u", "tau")

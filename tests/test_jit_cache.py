@@ -18,7 +18,7 @@ import pytest
 pytest.importorskip("numba")
 
 from adaptive_rb import _jit  # noqa: E402
-from adaptive_rb import nonlinearities as nl  # noqa: E402
+from adaptive_rb.plant import nonlinearities as nl  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = Path(_jit.__file__).resolve().parent
@@ -82,7 +82,7 @@ def test_the_package_kernels_are_stamped_with_the_package_contents():
 #: one law compiled (or loaded) in a fresh interpreter: which of the two it was
 _PROBE = textwrap.dedent("""
     import json
-    from adaptive_rb import nonlinearities as nl
+    from adaptive_rb.plant import nonlinearities as nl
     value = nl.quantize(0.26, 0.1)
     stats = nl.quantize.stats
     print(json.dumps({"value": value, "hits": sum(stats.cache_hits.values()),

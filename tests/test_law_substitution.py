@@ -40,7 +40,7 @@ _LOOP = textwrap.dedent("""
     {substitute}
 
     from adaptive_rb import _kernels
-    from adaptive_rb import nonlinearities as nl
+    from adaptive_rb.plant import nonlinearities as nl
     from adaptive_rb.batch import BatchPlant, simulate_batch
     from adaptive_rb.presets import load_preset
     from adaptive_rb.simulate import simulate
@@ -76,7 +76,7 @@ _LOOP = textwrap.dedent("""
 #: before anything has been compiled.
 _EXPONENT_ONE = textwrap.dedent("""
     import numba
-    from adaptive_rb import nonlinearities as _home
+    from adaptive_rb.plant import nonlinearities as _home
 
     assert not _home.tustin.signatures, "a law was compiled before it could be substituted"
 
@@ -132,7 +132,7 @@ def _paths(out):
 #: the deadband is 25 % higher, both at their one home, before anything has been compiled.
 _SENSOR_ACTUATOR = textwrap.dedent("""
     import numba
-    from adaptive_rb import nonlinearities as _home
+    from adaptive_rb.plant import nonlinearities as _home
 
     assert not _home.quantize.signatures and not _home.deadzone.signatures, "compiled before substituted"
 

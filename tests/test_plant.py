@@ -225,7 +225,7 @@ def test_coupled_sticking_resolved_with_the_other_joints_free(two_link_arm):
 def test_breakaway_decision_largest_excess_ratio_first():
     """The one stick/breakaway decision (nonlinearities.breakaway, which Plant, the compiled loop and
     the batch call): the largest (|f| − F_s)/F_s above 0 breaks away, not the largest force."""
-    from adaptive_rb.nonlinearities import breakaway, breakaway_rows
+    from adaptive_rb.plant.nonlinearities import breakaway, breakaway_rows
     from adaptive_rb.plant import breakaway_joint
 
     fs = np.array([10.0, 1.0, 5.0, 0.0])

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from adaptive_rb import _kernels
-from adaptive_rb.batch.dynamics import BatchDynamics
+from adaptive_rb.plant.batch_dynamics import BatchDynamics
 from adaptive_rb.montecarlo import draw_plants
 from adaptive_rb.presets import load_preset
 

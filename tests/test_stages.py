@@ -1,4 +1,4 @@
-"""The plant's stages are declared once (adaptive_rb.stages): every path runs a stage or refuses it by name.
+"""The plant's stages are declared once (adaptive_rb.plant.stages): every path runs a stage or refuses it by name.
 
 The Python loop is the reference. For a plant with each optional stage (and one with every stage
 that can be combined), the compiled loop and the batch must either reproduce the Python loop's log
@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 
 import adaptive_rb as ar
-from adaptive_rb import stages
+from adaptive_rb.plant import stages
 from adaptive_rb.batch import BatchPlant, simulate_batch
 from adaptive_rb.controllers import make_controller
-from adaptive_rb.nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
+from adaptive_rb.plant.nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
 from adaptive_rb.reference import Sinusoid
 from adaptive_rb.simulate import compiled_loop_applies, simulate
-from adaptive_rb.transmission import CurrentLoop, InputDelay, Transmission
+from adaptive_rb.plant.transmission import CurrentLoop, InputDelay, Transmission
 
 DT, SUBSTEPS, DURATION = 1e-3, 4, 0.12
 

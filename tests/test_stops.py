@@ -401,6 +401,6 @@ def test_every_loop_either_runs_the_stops_or_refuses_them_by_name(arm):
                            q0=[1.2, 2.2], v0=[2.0, 2.5], substeps=2, record=True)
     for k in range(2):  # Plant.step itself, run by run
         np.testing.assert_array_equal(batch.trace["q"][:, k], res.q)
-    from adaptive_rb.transmission import InputDelay
+    from adaptive_rb.plant.transmission import InputDelay
     with pytest.raises(ValueError, match="need joint_limits='none'"):
         Plant(arm, joint_limits="stop", delay=InputDelay(1e-3, 1e-3, 2))

@@ -276,7 +276,7 @@ def test_every_numeric_gain_of_every_controller_refuses_a_bool(two_link_arm, nam
 
 
 def test_bool_in_a_per_joint_array_is_refused_at_its_owner():
-    from adaptive_rb.nonlinearities import TustinFriction
+    from adaptive_rb.plant.nonlinearities import TustinFriction
 
     with pytest.raises(ValueError, match=r"TustinFriction.coulomb must be numeric, not a bool"):
         TustinFriction(n_joints=2, coulomb=[True, 1.0], static=2.0, viscous=0.0, stribeck_velocity=1.0)
@@ -349,7 +349,7 @@ def test_the_delay_ring_returns_the_command_whole_periods_back():
     """The delay's buffer is a ring (O(n) a period, whatever its length): through its wrap-around it gives
     the command ``periods + 1`` back before the fraction's switch and ``periods`` back after it."""
     from adaptive_rb.plant import Plant
-    from adaptive_rb.transmission import InputDelay
+    from adaptive_rb.plant.transmission import InputDelay
     from adaptive_rb.presets import load_robot
 
     robot = load_robot("xy_table")
@@ -420,7 +420,7 @@ def test_a_very_slow_current_loop_is_not_an_ideal_one(xy_table):
     command does not move the frictionless axis; an ideal loop moves it by ½ (u/m) t² at once.
     (The segment mean (1 − e^{−ωs})/(ωs) was 0/x = 0 below ωs ~ 1e-16: the command passed at once.)"""
     from adaptive_rb.plant import Plant
-    from adaptive_rb.transmission import CurrentLoop
+    from adaptive_rb.plant.transmission import CurrentLoop
 
     T, steps = 1e-3, 100
     u = np.array([100.0, 0.0])

@@ -1,11 +1,11 @@
-"""Unmodelled drive dynamics (adaptive_rb.transmission): delay, current loop, two-mass transmission, backlash."""
+"""Unmodelled drive dynamics (adaptive_rb.plant.transmission): delay, current loop, two-mass transmission, backlash."""
 import numpy as np
 import pytest
 
 import adaptive_rb as ar
 from adaptive_rb.presets import load_preset
 from adaptive_rb.simulate import compiled_loop_applies, simulate
-from adaptive_rb.transmission import CurrentLoop, InputDelay, Transmission
+from adaptive_rb.plant.transmission import CurrentLoop, InputDelay, Transmission
 
 
 class OpenLoop:

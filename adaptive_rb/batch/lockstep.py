@@ -2,7 +2,7 @@
 
 Every run k of a batch is the closed loop of :func:`~adaptive_rb.simulate.simulate`
 on its own plant: same sensing, zero-order hold, actuation D(sat(u)), the same
-stick–slip step (:mod:`adaptive_rb.batch.dynamics`) and the same divergence test.
+stick–slip step (:mod:`adaptive_rb.plant.batch_dynamics`) and the same divergence test.
 """
 from __future__ import annotations
 
@@ -10,13 +10,13 @@ from typing import Sequence
 
 import numpy as np
 
-from .. import nonlinearities as _nl
+from ..plant import nonlinearities as _nl
 from .._validate import positive_scalar
 from ..reference import Reference
 from ..simulate import command_array, divergence_bounds, shares_inputs, step_settings
-from .drive import BatchDrive, BatchStops
-from .dynamics import BatchDynamics
-from .plants import BatchPlant
+from ..plant.batch import BatchPlant
+from ..plant.batch_drive import BatchDrive, BatchStops
+from ..plant.batch_dynamics import BatchDynamics
 from .result import BatchResult
 
 __all__ = ["simulate_batch"]

@@ -1,15 +1,15 @@
 """The drive effects and hard stops of a batch: input delay, current loop, two-mass transmission, stops.
 
-Run k of a batch with a drive is :class:`~adaptive_rb.transmission.Drive` on ``plant.plant(k)``, with
-the same laws (:func:`~adaptive_rb.transmission.delay_pieces`, :func:`~adaptive_rb.transmission.lag_mean`,
-:func:`~adaptive_rb.transmission.lag_end`, :func:`~adaptive_rb.transmission.two_mass_segment`) evaluated
+Run k of a batch with a drive is :class:`~adaptive_rb.plant.transmission.Drive` on ``plant.plant(k)``, with
+the same laws (:func:`~adaptive_rb.plant.transmission.delay_pieces`, :func:`~adaptive_rb.plant.transmission.lag_mean`,
+:func:`~adaptive_rb.plant.transmission.lag_end`, :func:`~adaptive_rb.plant.transmission.two_mass_segment`) evaluated
 on ``(B, n)`` arrays:
 
 * the delay line is one ring buffer of the held commands for every run, ``(depth, B, n)``; each plant
   step is split at every run's own switching times, the pieces of all runs taken in lockstep, each
   run with its own piece lengths (a run without a piece at that rank sits it out);
 * without a transmission, each piece applies the current loop's exact mean through the rigid batch
-  step (:class:`~adaptive_rb.batch.dynamics.BatchDynamics`, stick–slip included), as Drive does
+  step (:class:`~adaptive_rb.plant.batch_dynamics.BatchDynamics`, stick–slip included), as Drive does
   through its rigid Plant;
 * with a transmission, the load and motor of every such run are integrated together, the load's ABA
   by ``abaInParallel`` on the robot without its armature (or one ``pin.aba`` per run on per-run
@@ -24,8 +24,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ..plant import PlantState
-from ..transmission import delay_pieces, lag_end, lag_mean, two_mass_segment
+from .rigid import PlantState
+from .transmission import delay_pieces, lag_end, lag_mean, two_mass_segment
 
 __all__ = ["BatchDrive", "BatchStops"]
 

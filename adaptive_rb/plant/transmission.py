@@ -32,7 +32,7 @@ them holds a :class:`Drive` between the amplifier's static nonlinearities D(sat(
 The drive keeps the command history, so a plant with a drive serves one simulation at a time:
 :meth:`Plant.actuate` (once per control period) records the command, :meth:`Plant.step` (``substeps``
 times) applies it, :meth:`Plant.initial_state` resets it. :func:`adaptive_rb.simulate.simulate` runs
-such plants in its Python loop, the batch (:mod:`adaptive_rb.batch.drive`) through the same laws on
+such plants in its Python loop, the batch (:mod:`adaptive_rb.plant.batch_drive`) through the same laws on
 (B, n) arrays (:func:`delay_pieces`, :func:`lag_mean`, :func:`lag_end`, :func:`two_mass_segment`); the
 compiled loop refuses them.
 """
@@ -46,8 +46,8 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from . import nonlinearities as _nl
-from ._limits import MAX_DELAY_PERIODS
-from ._validate import per_joint, positive_scalar
+from .._limits import MAX_DELAY_PERIODS
+from .._validate import per_joint, positive_scalar
 from .integrators import INTEGRATORS
 
 __all__ = ["InputDelay", "CurrentLoop", "Transmission", "Drive", "DriveState", "resonance_frequency", "spring_force",
@@ -221,7 +221,7 @@ def _backlash(delta: np.ndarray, half: np.ndarray) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ the drive's laws, array-generic
-# Written once for :class:`Drive` (arrays (n,)) and the batch (:mod:`adaptive_rb.batch.drive`, arrays (B, n),
+# Written once for :class:`Drive` (arrays (n,)) and the batch (:mod:`adaptive_rb.plant.batch_drive`, arrays (B, n),
 # segment lengths (B, 1)): the same expressions, element by element.
 def spring_force(delta, delta_dot, stiffness, damping, half):
     """f = k bl(δ) + c δ̇ in contact (no force inside the backlash gap ±b/2), the force on the load, N or N·m.

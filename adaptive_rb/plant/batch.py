@@ -2,7 +2,7 @@
 
 Which perturbations keep the fast path
 --------------------------------------
-The rigid-body step (:mod:`adaptive_rb.batch.dynamics`) goes through Pinocchio's
+The rigid-body step (:mod:`adaptive_rb.plant.batch_dynamics`) goes through Pinocchio's
 ``ModelPool`` and ``abaInParallel``, which share **one** model. Per-run parameters
 that stay on that path:
 
@@ -16,7 +16,7 @@ that stay on that path:
   stuck joints are computed on the nominal model with τ_net/α and multiplied by α.
 
 The drive effects (input delay, current loop, two-mass transmission with backlash), the hard stops
-and a disturbance function are per run too (:mod:`adaptive_rb.batch.drive`): a run without them
+and a disturbance function are per run too (:mod:`adaptive_rb.plant.batch_drive`): a run without them
 takes the rigid step as before.
 
 Any other model change (a payload on the last link, one link heavier than the
@@ -30,13 +30,13 @@ from typing import Any, Sequence
 import numpy as np
 import pinocchio as pin
 
-from .. import nonlinearities as _nl
-from .. import stages as _stages
+from . import nonlinearities as _nl
+from . import stages as _stages
 from .._validate import positive_scalar
 from ..model import Robot
-from ..nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
-from ..plant import Plant
-from ..transmission import CurrentLoop, InputDelay, Transmission
+from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
+from .rigid import Plant
+from .transmission import CurrentLoop, InputDelay, Transmission
 
 __all__ = ["BatchPlant", "scaled_robot", "default_threads"]
 
@@ -102,7 +102,7 @@ class BatchPlant:
     friction : {"tustin", "lugre", None}
         Friction model shared by the batch (parameters differ per run).
     coulomb, static, viscous, stribeck_velocity : array_like, (B, n), (n,) or scalar
-        Tustin (or LuGre) parameters, as in :class:`~adaptive_rb.nonlinearities.TustinFriction`.
+        Tustin (or LuGre) parameters, as in :class:`~adaptive_rb.plant.nonlinearities.TustinFriction`.
     stiffness, damping : array_like
         LuGre σ_0, σ_1.
     deadzone : dict, optional
@@ -122,13 +122,13 @@ class BatchPlant:
         Threads of ``abaInParallel`` (default :func:`default_threads`).
     delay : dict, optional
         ``time`` (d ≥ 0 s, (B, n)) and ``control_period`` (T, s, shape (B,) or scalar), as
-        :class:`~adaptive_rb.transmission.InputDelay`; a run with ``time`` 0 everywhere has none.
+        :class:`~adaptive_rb.plant.transmission.InputDelay`; a run with ``time`` 0 everywhere has none.
     current_loop : dict, optional
-        ``bandwidth`` (f_c > 0 Hz, (B, n); ``inf``: ideal), as :class:`~adaptive_rb.transmission.CurrentLoop`.
+        ``bandwidth`` (f_c > 0 Hz, (B, n); ``inf``: ideal), as :class:`~adaptive_rb.plant.transmission.CurrentLoop`.
     transmission : dict, optional
         ``stiffness``, ``damping``, ``backlash``, ``motor_inertia`` ((B, n); NaN: the robot's armature),
         ``encoder`` ("motor" or "load", per run) and ``present`` (bool, (B,): the runs that have one), as
-        :class:`~adaptive_rb.transmission.Transmission`.
+        :class:`~adaptive_rb.plant.transmission.Transmission`.
     stops : array_like of bool, shape (B,), optional
         Hard stops at the URDF limits (``Plant.joint_limits == "stop"``; needs ``friction=None`` and no drive).
     restitution : array_like, shape (B,)

@@ -18,13 +18,13 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .. import nonlinearities as _nl
+from . import nonlinearities as _nl
 from .. import _kernels as _k
 from .._kernels import E_DELTA, E_JOINT, N_EVENT, crossing_accept, crossing_start, max_events
-from ..integrators import INTEGRATORS, recording, rk4_step, semi_implicit_euler_step
-from ..plant import constrained_acceleration
+from .integrators import INTEGRATORS, recording, rk4_step, semi_implicit_euler_step
+from .rigid import constrained_acceleration
 from . import _rowstep as _rs
-from .plants import BatchPlant
+from .batch import BatchPlant
 
 __all__ = ["BatchDynamics"]
 
@@ -260,7 +260,7 @@ class BatchDynamics:
 
     def step_rows(self, q, v, z, stuck, direction, tau, h, rk4, active):
         """:meth:`step` with stick–slip on the ModelPool: every run its own state machine
-        (:func:`adaptive_rb.batch._rowstep.advance`), one ``abaInParallel`` call a round for the
+        (:func:`adaptive_rb.plant._rowstep.advance`), one ``abaInParallel`` call a round for the
         accelerations every waiting run asks for and one for the M⁻¹ columns of its stuck joints.
         The same arithmetic as :meth:`integrate` and :meth:`segments`, with the first stage of a
         segment computed once (the resolution's last ABA, reused by the segment and every trial
@@ -447,7 +447,7 @@ class BatchDynamics:
         return (*step_fn(qR, vR, zR, h, recorded), *last)
 
     def _z_dot(self, sel, z, v):
-        """LuGre's ż of the runs ``sel`` (:func:`~adaptive_rb.nonlinearities.lugre_z_dot`), (R, n)."""
+        """LuGre's ż of the runs ``sel`` (:func:`~adaptive_rb.plant.nonlinearities.lugre_z_dot`), (R, n)."""
         p = self.p
         return _nl.lugre_z_dot(z, v, p.coulomb[sel], p.static[sel] - p.coulomb[sel], p.stiffness[sel],
                                p.stribeck_velocity[sel])

@@ -34,10 +34,10 @@ import numpy as np
 import pinocchio as pin
 
 from . import nonlinearities as _nl
-from ._kernels import (DENSE_MAX_JOINTS, E_DELTA, E_JOINT, N_EVENT, constrained_solve, crossing_accept, crossing_next,
+from .._kernels import (DENSE_MAX_JOINTS, E_DELTA, E_JOINT, N_EVENT, constrained_solve, crossing_accept, crossing_next,
                        crossing_start, max_events)
 from .integrators import INTEGRATORS, recording
-from .model import Robot
+from ..model import Robot
 from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Sensor, TustinFriction
 
 __all__ = ["Plant", "PlantState", "constrained_acceleration", "breakaway_joint", "stop_impulse"]
@@ -45,7 +45,7 @@ __all__ = ["Plant", "PlantState", "constrained_acceleration", "breakaway_joint",
 
 def breakaway_joint(hold: np.ndarray, static: np.ndarray) -> int | None:
     """The stuck joint to release, as an index into ``hold``: the largest |f_i| / F_s,i above 1
-    (:func:`~adaptive_rb.nonlinearities.breakaway`, every entry a stuck joint).
+    (:func:`~adaptive_rb.plant.nonlinearities.breakaway`, every entry a stuck joint).
 
     None when every holding force is within static friction (a joint with F_s = 0 breaks
     away under any non-zero force).
@@ -224,7 +224,7 @@ class Plant:
         all end within one plant step, so the joint rests about a step early (at most h/(1 − e))
         and the energy never rises (:meth:`_impact`, Notes). Needs ``friction=None`` for now;
         :func:`~adaptive_rb.simulate.simulate` runs such a plant in its Python loop, the batch runs
-        this very step run by run (:mod:`adaptive_rb.batch.drive`); the compiled loop and a drive with
+        this very step run by run (:mod:`adaptive_rb.plant.batch_drive`); the compiled loop and a drive with
         delay, current loop or transmission refuse stops.
     restitution : float
         e ∈ [0, 1] for ``joint_limits="stop"`` (0: inelastic).
@@ -274,7 +274,7 @@ class Plant:
         self.drive = self._drive(delay, current_loop, transmission)
 
     def _drive(self, delay, current_loop, transmission):
-        """The :class:`~adaptive_rb.transmission.Drive` of the unmodelled effects, or None without any."""
+        """The :class:`~adaptive_rb.plant.transmission.Drive` of the unmodelled effects, or None without any."""
         from .transmission import CurrentLoop, Drive, InputDelay, Transmission
 
         for name, obj, kind in (("delay", delay, InputDelay), ("current_loop", current_loop, CurrentLoop),

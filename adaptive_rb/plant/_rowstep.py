@@ -8,10 +8,10 @@ Pinocchio. So each run here is a small state machine (:func:`advance`) that runs
 accelerations, writes its request (q, q̇, τ ÷ α for ``abaInParallel`` on the batch's ``ModelPool``
 and, for its stuck joints, the columns M(q)⁻¹ e_j = ABA(q, 0, e_j) on the free-fall pool) and
 waits; one Pinocchio call a round serves every waiting run, whatever point of its step it is at
-(:meth:`adaptive_rb.batch.dynamics.BatchDynamics.step_rows` drives the rounds). A run's
+(:meth:`adaptive_rb.plant.batch_dynamics.BatchDynamics.step_rows` drives the rounds). A run's
 arithmetic is the one of :meth:`BatchDynamics.integrate` and :meth:`BatchDynamics.segments`,
 written joint by joint in the same order of operations, and the laws are the shared ones: the
-Tustin curve and the breakaway decision of :mod:`adaptive_rb.nonlinearities`, the crossing
+Tustin curve and the breakaway decision of :mod:`adaptive_rb.plant.nonlinearities`, the crossing
 search of :mod:`adaptive_rb._kernels` (``crossing_start``, the Hermite root; ``crossing_accept``).
 
 Work shared inside a run (same numbers, fewer ABA calls): the acceleration at a segment's start
@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import _kernels as _k
-from .. import nonlinearities as _nl
+from . import nonlinearities as _nl
 from .._jit import njit
 
 __all__ = ["advance", "N_X", "N_S", "N_I", "X_ST", "X_DIR", "I_PHASE"]

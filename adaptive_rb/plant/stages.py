@@ -56,7 +56,7 @@ class Stage:
         One of :data:`GROUPS`.
     attribute : str
         Where the plant holds it: an attribute of :class:`~adaptive_rb.plant.Plant`, or
-        ``"drive.<name>"`` for an effect of its :class:`~adaptive_rb.transmission.Drive`.
+        ``"drive.<name>"`` for an effect of its :class:`~adaptive_rb.plant.transmission.Drive`.
     kind : type
         The exact type the stage runs (a subclass is refused: its overrides would run on one path only).
     parameters : tuple of str
@@ -189,7 +189,7 @@ def refusal(plant, path: str, plant_type: type | None = None) -> str | None:
         if name.startswith("_") or value is None or name in holders or name in STRUCTURE:
             continue
         return (f"{where} does not run Plant.{name} ({type(value).__name__}): it is not a declared stage of "
-                f"adaptive_rb.stages.STAGES")
+                f"adaptive_rb.plant.stages.STAGES")
     declared: dict[str, dict[type, set[str]]] = {}
     for s in STAGES:
         declared.setdefault(s.attribute, {}).setdefault(s.kind, set()).update(s.parameters)
@@ -205,7 +205,7 @@ def refusal(plant, path: str, plant_type: type | None = None) -> str | None:
             unread = [f for f in _fields(type(value)) if f not in kinds[type(value)]]
             if unread:
                 return (f"{where} does not run {type(value).__name__}.{unread[0]} (Plant.{attribute}): no stage of "
-                        f"adaptive_rb.stages.STAGES reads it")
+                        f"adaptive_rb.plant.stages.STAGES reads it")
     for stage in active_stages(plant):
         if stage.name not in supports:
             return (f"{where} does not run Plant.{stage.attribute} ({stage.kind.__name__}, stage {stage.name!r}); "

@@ -27,9 +27,9 @@ from typing import Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._jit import law, njit
-from ._limits import check_seed
-from ._validate import number, per_joint
+from .._jit import law, njit
+from .._limits import check_seed
+from .._validate import number, per_joint
 
 __all__ = ["TustinFriction", "LuGreFriction", "Deadzone", "Saturation", "Sensor", "Disturbance",
            "stribeck", "tustin", "lugre_z_dot", "breakaway", "breakaway_rows", "saturate", "deadzone", "quantize",
@@ -516,7 +516,7 @@ class Disturbance:
     Notes
     -----
     Every loop (:func:`~adaptive_rb.simulate.simulate`'s Python and compiled loops, the batch, the
-    drive of :mod:`~adaptive_rb.transmission`) evaluates F_d at the start of each plant step,
+    drive of :mod:`~adaptive_rb.plant.transmission`) evaluates F_d at the start of each plant step,
     t_k + i·h (i = 0 … substeps − 1, h = control_dt / substeps), and holds it over that step; it is
     not evaluated at the integrator's stage times. A constant F_d is exact. A time-varying F_d is
     applied h/2 late on average, so the trajectory error is **first order in h** whatever the
