@@ -114,7 +114,7 @@ class PlantDraws:
                     stick_solver: str = "batched") -> BatchPlant:
         """The :class:`~adaptive_rb.batch.BatchPlant` of these runs (options as in BatchPlant)."""
         from ..batch import BatchPlant
-        from ..batch.plants import _stacked_drives
+        from ..plant.batch import _stacked_drives
 
         preset = as_preset(preset)
         nominal = preset.build_plant()
