@@ -1,7 +1,7 @@
 """adaptive_rb: robust adaptive joint-space control of any URDF robot, built on Pinocchio."""
 from . import _jit  # first: the compiled cache's stamp covers every law's home (see _jit)
 from .model import Robot
-# plant before anything that imports _kernels: _kernels calls plant.nonlinearities' laws and plant.rigid calls _kernels
+# the plant package holds its compiled kernels (plant._kernels) beside the laws they call
 from .plant import Deadzone, Disturbance, LuGreFriction, Plant, Saturation, Sensor, TustinFriction
 from .reference import MinimumJerk, MultiSine, Reference, Sinusoid
 from .simulate import SimulationDiverged, simulate

@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pinocchio as pin
 
-from . import _kernels
+from .plant import _kernels
 from .plant import nonlinearities as _nl
 from .plant import stages as _stages
 from ._text import printable
@@ -149,7 +149,7 @@ def simulate(plant: Plant, controller, reference: Trajectory, duration: float, c
     compiled : bool, optional
         Run the step around Pinocchio's ``aba`` (sensor, actuator, friction, integrator,
         stick detection, divergence test, logging) as compiled kernels
-        (:mod:`adaptive_rb._kernels`). Default: whenever it applies, i.e. numba is
+        (:mod:`adaptive_rb.plant._kernels`). Default: whenever it applies, i.e. numba is
         importable and the plant is a :class:`Plant` whose stages are all in the compiled
         loop's allow-list (``adaptive_rb.plant.stages.SUPPORTS["compiled"]``: no LuGre friction,
         stops or drive effects); True on any other plant raises, naming the stage. False runs the same step in Python, one numpy operation at a time; both give the

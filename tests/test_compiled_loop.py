@@ -14,7 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 import adaptive_rb as ar
-from adaptive_rb import _kernels
+from adaptive_rb.plant import _kernels
 from adaptive_rb.controllers import make_controller
 from adaptive_rb.model import chain_urdf
 from adaptive_rb.plant import Plant, constrained_acceleration

@@ -39,7 +39,7 @@ _LOOP = textwrap.dedent("""
 
     {substitute}
 
-    from adaptive_rb import _kernels
+    from adaptive_rb.plant import _kernels
     from adaptive_rb.plant import nonlinearities as nl
     from adaptive_rb.batch import BatchPlant, simulate_batch
     from adaptive_rb.presets import load_preset

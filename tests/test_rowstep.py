@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from adaptive_rb import _kernels
+from adaptive_rb.plant import _kernels
 from adaptive_rb.plant.batch_dynamics import BatchDynamics
 from adaptive_rb.montecarlo import draw_plants
 from adaptive_rb.presets import load_preset

@@ -26,7 +26,7 @@ The package's modules
 * :mod:`~adaptive_rb.plant.batch_drive`: the drive effects and hard stops of the runs of a batch that
   have them (``BatchDrive``, ``BatchStops``), through :mod:`~adaptive_rb.plant.transmission`'s laws.
 
-The compiled kernels of the step (``adaptive_rb._kernels``, with ``_crossings`` and ``_constrained``)
+The compiled kernels of the step (``adaptive_rb.plant._kernels``, with ``_crossings`` and ``_constrained``)
 call the laws above; the loops that drive a plant live in :mod:`adaptive_rb.simulate` and
 :mod:`adaptive_rb.batch` (``simulate_batch``).
 

@@ -12,7 +12,7 @@ waits; one Pinocchio call a round serves every waiting run, whatever point of it
 arithmetic is the one of :meth:`BatchDynamics.integrate` and :meth:`BatchDynamics.segments`,
 written joint by joint in the same order of operations, and the laws are the shared ones: the
 Tustin curve and the breakaway decision of :mod:`adaptive_rb.plant.nonlinearities`, the crossing
-search of :mod:`adaptive_rb._kernels` (``crossing_start``, the Hermite root; ``crossing_accept``).
+search of :mod:`adaptive_rb.plant._kernels` (``crossing_start``, the Hermite root; ``crossing_accept``).
 
 Work shared inside a run (same numbers, fewer ABA calls): the acceleration at a segment's start
 is the first stage of every integration from that start (the segment and each trial of its
@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import _kernels as _k
+from . import _kernels as _k
 from . import nonlinearities as _nl
 from .._jit import njit
 

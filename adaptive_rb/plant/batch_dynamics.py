@@ -2,7 +2,7 @@
 
 Every run follows :meth:`adaptive_rb.plant.Plant.step`: the same Karnopp-like
 stick–slip algorithm (holding forces, breakaway, zero crossings located by the
-shared kernels of :mod:`adaptive_rb._kernels`) with the arithmetic on ``(B, n)``
+shared kernels of :mod:`adaptive_rb.plant._kernels`) with the arithmetic on ``(B, n)``
 arrays.
 
 Round-off
@@ -19,8 +19,8 @@ import numpy as np
 import pinocchio as pin
 
 from . import nonlinearities as _nl
-from .. import _kernels as _k
-from .._kernels import E_DELTA, E_JOINT, N_EVENT, crossing_accept, crossing_start, max_events
+from . import _kernels as _k
+from ._kernels import E_DELTA, E_JOINT, N_EVENT, crossing_accept, crossing_start, max_events
 from .integrators import INTEGRATORS, recording, rk4_step, semi_implicit_euler_step
 from .rigid import constrained_acceleration
 from . import _rowstep as _rs

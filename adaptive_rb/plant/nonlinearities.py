@@ -9,7 +9,7 @@ friction (:func:`stribeck`, :func:`tustin`, :func:`lugre_z_dot`), the stick/brea
 decision (:func:`breakaway`), the actuator (:func:`saturate`, :func:`deadzone`), the sensor
 (:func:`quantize`, :func:`difference`, :func:`lowpass`) and the disturbance
 (:func:`disturbance`). All but the disturbance are compiled by numba (:func:`adaptive_rb._jit.law`):
-the compiled loop's kernels (:mod:`adaptive_rb._kernels`) call them with the scalars of
+the compiled loop's kernels (:mod:`adaptive_rb.plant._kernels`) call them with the scalars of
 their joint loop, and the numpy paths (:class:`~adaptive_rb.plant.Plant`, simulate()'s
 Python loop, the batch of :mod:`adaptive_rb.batch`, the objects below) call the same
 compiled function with arrays.
@@ -210,7 +210,7 @@ def breakaway(hold, static, stuck):
     """The stuck joint that breaks away: the largest |f_i| / F_s,i above 1, or −1 if none.
 
     The one home of the stick–slip decision (:meth:`~adaptive_rb.plant.Plant.step`, the compiled
-    loop's :func:`~adaptive_rb._kernels.resolve_sticking` and the batch's resolution all call it):
+    loop's :func:`~adaptive_rb.plant._kernels.resolve_sticking` and the batch's resolution all call it):
     among the joints with ``stuck[i]`` ≠ 0, the excess ratio (|f_i| − F_s,i) / F_s,i (+inf for
     F_s,i = 0 under a non-zero force, 0 under none) is ranked, the first NaN first and the first
     of equals on a tie (as numpy's argmax); that joint breaks away unless its holding force is

@@ -18,7 +18,7 @@ stuck joint holds. A sliding joint whose velocity crosses zero inside a step
 is stopped at the crossing: the step is integrated again to the root of the cubic
 Hermite interpolant of σ_j v_j over the step (from v and v̇ at both ends), which is
 taken, moved by one Newton correction, when σ_j v_j is small there (see
-:func:`~adaptive_rb._kernels.crossing_accept`), else refined by secant–Newton
+:func:`~adaptive_rb.plant._kernels.crossing_accept`), else refined by secant–Newton
 trials in a bracket to 1e-10 of the step; the joint is set to v = 0 and stuck
 there, the holding forces are solved at that instant (it reverses if its force exceeds static friction the
 other way, otherwise it stays), and the rest of the step is integrated in the
@@ -34,7 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import nonlinearities as _nl
-from .._kernels import (DENSE_MAX_JOINTS, E_DELTA, E_JOINT, N_EVENT, constrained_solve, crossing_accept, crossing_next,
+from ._kernels import (DENSE_MAX_JOINTS, E_DELTA, E_JOINT, N_EVENT, constrained_solve, crossing_accept, crossing_next,
                        crossing_start, max_events)
 from .integrators import INTEGRATORS, recording
 from ..model import Robot
@@ -61,9 +61,9 @@ def constrained_acceleration(model: pin.Model, data: pin.Data, q: np.ndarray, v:
 
     q̈_S = 0,  q̈_F = M_FF⁻¹ (τ_F − h_F),  f_S = τ_S − h_S − M_SF q̈_F,  h = C q̇ + G
     (``tau`` is the net force without the stuck joints' friction). Up to
-    :data:`~adaptive_rb._kernels.DENSE_MAX_JOINTS` joints, M from ``crba`` and M_FF by Cholesky;
+    :data:`~adaptive_rb.plant._kernels.DENSE_MAX_JOINTS` joints, M from ``crba`` and M_FF by Cholesky;
     above, M⁻¹ from ``computeMinverse`` and the Schur complement, O(n²) instead of O(n_F³)
-    (:func:`~adaptive_rb._kernels.constrained_solve`).
+    (:func:`~adaptive_rb.plant._kernels.constrained_solve`).
 
     Returns
     -------
@@ -407,7 +407,7 @@ class Plant:
 
         With Tustin friction, a sliding joint whose velocity crosses zero inside the step is
         stopped at the crossing (located by re-integrating to trial lengths, see
-        :func:`~adaptive_rb._kernels.crossing_next`), the stick resolution decides there
+        :func:`~adaptive_rb.plant._kernels.crossing_next`), the stick resolution decides there
         whether it reverses or stays, and the rest of the step is integrated in the new mode.
 
         Returns
@@ -439,7 +439,7 @@ class Plant:
 
         ``state.stuck`` marks the joints resting (held) on a stop, always with v = 0 there. A
         contact is located by the shared crossing search on the distance to the stop
-        (:func:`~adaptive_rb._kernels.crossing_start` with x = q − bound, ẋ = v), then resolved by
+        (:func:`~adaptive_rb.plant._kernels.crossing_start` with x = q − bound, ẋ = v), then resolved by
         :meth:`_impact` together with the held joints. A joint found past its stop at a segment's
         end without a located contact (the event budget spent, or it left the stop it rested on
         from v = 0) is put on it plastically (:meth:`_impact`'s ``unlocated``): the energy-safe rule.

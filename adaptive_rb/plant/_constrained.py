@@ -1,8 +1,8 @@
 """The accelerations of a plant with some joints held (stuck), by a dense solve on M or M⁻¹, as numba
 kernels: Cholesky of M_FF, or the Schur complement of M⁻¹ above :data:`DENSE_MAX_JOINTS`.
 
-Called by the compiled loop's stick resolution (:func:`adaptive_rb._kernels.resolve_sticking`) and by
-the numpy paths of :mod:`adaptive_rb.plant` and the batch. Re-exported by :mod:`adaptive_rb._kernels`.
+Called by the compiled loop's stick resolution (:func:`adaptive_rb.plant._kernels.resolve_sticking`) and by
+the numpy paths of :mod:`adaptive_rb.plant` and the batch. Re-exported by :mod:`adaptive_rb.plant._kernels`.
 """
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ._jit import numba  # None without numba: these are then plain Python functions
+from .._jit import numba  # None without numba: these are then plain Python functions
 
 __all__ = ["DENSE_MAX_JOINTS", "constrained_solve"]
 

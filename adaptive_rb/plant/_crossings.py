@@ -2,12 +2,12 @@
 
 A sliding joint whose velocity crosses zero inside a step is stopped at the crossing (see the
 comment below). One source for every path: :meth:`adaptive_rb.plant.Plant.step` calls these on
-numpy arrays, the compiled loop's end kernels (:mod:`adaptive_rb._kernels`) and the batch call them
-on their rows. Re-exported by :mod:`adaptive_rb._kernels`.
+numpy arrays, the compiled loop's end kernels (:mod:`adaptive_rb.plant._kernels`) and the batch call them
+on their rows. Re-exported by :mod:`adaptive_rb.plant._kernels`.
 """
 from __future__ import annotations
 
-from ._jit import numba  # None without numba: these are then plain Python functions
+from .._jit import numba  # None without numba: these are then plain Python functions
 
 AVAILABLE = numba is not None
 

@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from .plant import nonlinearities as _nl
+from . import nonlinearities as _nl
 from ._constrained import DENSE_MAX_JOINTS, constrained_solve
 from ._crossings import (E_DELTA, E_JOINT, N_EVENT, crossing_accept, crossing_next, crossing_start, max_events,
                          shift_to_crossing)
