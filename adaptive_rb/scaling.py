@@ -166,7 +166,7 @@ import numpy as np
 from ._inertia import inertia_figures
 
 __all__ = ["ModelScale", "model_scale", "scaled_gains", "check_rates", "KNOBS", "knob_keys", "rate_limit_ratio",
-           "drift_leakage", "slowest_mode_lag"]
+           "drift_leakage", "slowest_mode_lag", "robust_widths", "robust_torque_limit", "funnel_gains"]
 
 #: Dimensionless / bandwidth knobs: key -> (default, unit, meaning). A default None is
 #: computed from T (bandwidth) at scaling time.
@@ -520,17 +520,7 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
                 lambda x: (x > 0) & (x * T <= 0.1), f"> 0 rad/s and <= 0.1/T = {0.1 / T:.6g} rad/s (Λ T ≪ 1)")
     kg = _knob(name, "feedback_ratio", k["feedback_ratio"], n, lambda x: (x > 0) & (x < 1), "in (0, 1)")
     ke = _knob(name, "noise_margin", k["noise_margin"], n, lambda x: x > 1, "> 1")
-    nu = scale.noise_floor(lam)
-    if np.any(nu <= 0):
-        fallback = lam * 1e-4 * np.where(np.isfinite(scale.position_range), scale.position_range, 2 * np.pi)
-        if np.all(np.isfinite(scale.speed)):
-            fallback = np.where(scale.speed > 0, 0.05 * scale.speed, fallback)
-        eps = np.where(nu > 0, ke * nu, fallback)
-    else:
-        eps = ke * nu
-    demand = scale.demand(lam)
-    delta = np.maximum(eps / ke, demand * T / (_KAPPA_DELTA * m))
-    eps = np.maximum(eps, 2 * delta)  # the funnel is no narrower than the |s| the demand needs
+    eps, delta, demand = robust_widths(scale, lam, ke)
     out: dict[str, Any] = {"slope": lam, "feedback_gain": kg * m / T, "boundary_layer": delta}
     if name == "model_based":
         return out
@@ -552,7 +542,7 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
     # (Γ + ρ̂(0)/ε_∞ + K̂φ/δ) T/m ≤ S (input delay, Notes), and 2 × effort
     kr = (_knob(name, "funnel_gain_ratio", k["funnel_gain_ratio"], n, lambda x: x > 0, "> 0")
           if name == "robust_adaptive" else np.zeros(n))
-    total = np.minimum(np.maximum(SLOPE_BUDGET - kg - kr, ROBUST_FLOOR) * m * delta / T, 4 * BOUND_CAP * scale.effort)
+    total = robust_torque_limit(scale, delta, kg, kr)
     out["bound_limit"] = (total / 4)[:, None] / psi_K
     out["bound_torque_limit"] = total  # the same sum at run time, whatever φ the reference makes
     if name == "adaptive_no_comp":
@@ -569,6 +559,65 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
         return out
     kc = _knob(name, "funnel_cap_ratio", k["funnel_cap_ratio"], n, lambda x: (x > 0) & (kg + x < 2),
                "> 0 with feedback_ratio + funnel_cap_ratio < 2 (the sampled loop's limit ΓT/m + cap T/m < 2)")
+    out.update(funnel_gains(name, scale, lam, eps, kg, kr, kc, eta_col, options))
+    return out
+
+
+def robust_widths(scale: ModelScale, slope: np.ndarray, noise_margin: np.ndarray):
+    """ε_∞ (before the jump rule), δ and the demand D of a robust loop on s = ė + Λ e (module Notes, *Gains*).
+
+    Parameters
+    ----------
+    scale : ModelScale
+    slope : ndarray, shape (n,)
+        Λ, 1/s.
+    noise_margin : ndarray, shape (n,)
+        k_ε > 1.
+
+    Returns
+    -------
+    eps, delta, demand : ndarray, shape (n,)
+        ε_∞ = max(k_ε ν_s, 2δ) (m/s or rad/s; a noise-free sensor: 0.05 max|q̇_d| or Λ·10⁻⁴·range),
+        δ = max(ε_∞/k_ε, D T/(0.3 m)) (m/s or rad/s) and D (N or N·m).
+    """
+    T, m, ke = scale.dt, scale.inertia, noise_margin
+    nu = scale.noise_floor(slope)
+    if np.any(nu <= 0):
+        fallback = slope * 1e-4 * np.where(np.isfinite(scale.position_range), scale.position_range, 2 * np.pi)
+        if np.all(np.isfinite(scale.speed)):
+            fallback = np.where(scale.speed > 0, 0.05 * scale.speed, fallback)
+        eps = np.where(nu > 0, ke * nu, fallback)
+    else:
+        eps = ke * nu
+    demand = scale.demand(slope)
+    delta = np.maximum(eps / ke, demand * T / (_KAPPA_DELTA * m))
+    eps = np.maximum(eps, 2 * delta)  # the funnel is no narrower than the |s| the demand needs
+    return eps, delta, demand
+
+
+def robust_torque_limit(scale: ModelScale, delta: np.ndarray, feedback_ratio, funnel_ratio) -> np.ndarray:
+    """L = min(max(S − κ_Γ − κ_ρ, ROBUST_FLOOR) m δ/T, 2 τ_max): the run-time bound on K̂·φ, shape (n,), N or N·m.
+
+    The robust term's slope L/δ keeps the loop's total slope at the centre, (Γ + ρ̂(0)/ε_∞ + L/δ) T/m, at most
+    S = SLOPE_BUDGET on any reference (module Notes, *Input delay*); ``feedback_ratio`` is κ_Γ = Γ T/m of the
+    loop's linear feedback on s, ``funnel_ratio`` κ_ρ (0 without a funnel).
+    """
+    m, T = scale.inertia, scale.dt
+    share = np.maximum(SLOPE_BUDGET - np.asarray(feedback_ratio, dtype=float) - funnel_ratio, ROBUST_FLOOR)
+    return np.minimum(share * m * delta / T, 4 * BOUND_CAP * scale.effort)
+
+
+def funnel_gains(name: str, scale: ModelScale, slope, eps, feedback_ratio, gain_ratio, cap_ratio, rate_ratio,
+                 options: dict[str, Any]) -> dict[str, Any]:
+    """The funnel's SI gains (``funnel_*`` keys) of a loop −Γ s with κ_Γ = ``feedback_ratio`` (module Notes).
+
+    ε_∞ = max(``eps``, JUMP_MARGIN Δd T/((κ_Γ + κ_cap) m)) (*Funnel width*), a = Λ/2, ρ̂(0) = κ_ρ ε_∞ m/T, the
+    gap floor c = ρ̂(0) T/(κ_cap m ε_∞), k̄ = κ_cap m/T, γ_ρ = η_col m c²/T² and σ_ρ = 2σ*; ``options`` may give
+    ``funnel_final`` and ``funnel_initial_gain`` in SI (the floor follows them). ``name`` names the caller in
+    the warning that ρ̂(0)/ε_∞ is past the cap.
+    """
+    n, T, m = scale.n_joints, scale.dt, scale.inertia
+    kg, kr, kc = feedback_ratio, gain_ratio, cap_ratio
     # ε_∞ no narrower than the |s| a disturbance jump Δd leaves: sampled and gain-capped, the loop holds
     # s* = Δd T/((κ_Γ + κ_cap) m) after a jump the compensators have not removed yet (Notes, *Funnel width*)
     eps = np.maximum(eps, JUMP_MARGIN * scale.friction_jump() * T / ((kg + kc) * m))
@@ -579,12 +628,11 @@ def scaled_gains(name: str, scale: ModelScale, knobs: dict[str, Any], options: d
     if np.any(rho_used * T / (kc * m * eps_used) > 1.0):
         warnings.warn(f"{name}: funnel_initial_gain / funnel_final exceeds the cap funnel_cap_ratio·m/T at joint(s) "
                       f"{np.nonzero(rho_used * T / (kc * m * eps_used) > 1.0)[0].tolist()}; the gap floor is "
-                      f"clipped to ε_∞ and the funnel's gain ρ̂/ε_∞ stays above the cap", RuntimeWarning, stacklevel=3)
-    out.update({"funnel_final": eps, "funnel_decay_rate": lam / 2, "funnel_initial_gain": rho0,
-                "funnel_adaptation_rate": eta_col * m / T ** 2 * floor ** 2,
-                "funnel_leakage": 2 * drift_leakage(scale, np.ones(n), kg), "funnel_gap_floor": floor,
-                "funnel_gain_limit": kc * m / T})
-    return out
+                      f"clipped to ε_∞ and the funnel's gain ρ̂/ε_∞ stays above the cap", RuntimeWarning, stacklevel=4)
+    return {"funnel_final": eps, "funnel_decay_rate": slope / 2, "funnel_initial_gain": rho0,
+            "funnel_adaptation_rate": rate_ratio * m / T ** 2 * floor ** 2,
+            "funnel_leakage": 2 * drift_leakage(scale, np.ones(n), kg), "funnel_gap_floor": floor,
+            "funnel_gain_limit": kc * m / T}
 
 
 def check_rates(name: str, scale: ModelScale, gains: dict[str, Any], warn: bool = False) -> None:

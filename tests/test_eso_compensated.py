@@ -179,8 +179,9 @@ def test_named_in_a_preset_with_term_tables_and_refused_when_wrong(tmp_path):
     ctrl = load_preset(path).build_controller("eso_compensated")
     assert ctrl.terms == ("friction", "stribeck")
     np.testing.assert_allclose(ctrl.friction_damping_limit, [5000.0, 2500.0])
-    path.write_text(text.replace('terms = ["friction", "stribeck"]', 'terms = ["friction", "funnel"]'))
-    with pytest.raises(ValueError, match=r"terms must be a subset of \('friction', 'deadzone', 'stribeck', 'stribeck_observer'\).*funnel"):
+    path.write_text(text.replace('terms = ["friction", "stribeck"]', 'terms = ["friction", "dob"]'))
+    with pytest.raises(ValueError, match=r"terms must be a subset of \('friction', 'deadzone', 'stribeck', 'stribeck_observer', "
+                                         r"'funnel'\).*dob"):
         load_preset(path)
 
 

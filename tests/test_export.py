@@ -102,7 +102,14 @@ def _python_state(py):
     name = type(py).__name__
     if name in ("ADRCController", "ESOCompensatedController"):  # [ẑ_1, ẑ_2, ẑ_3, u_told] (+ θ̂_f, d̂)
         z = np.stack([*py._z, py._u_told], axis=-1)
-        return z if name == "ADRCController" else np.concatenate([z, py._theta, py._dz], axis=-1)
+        if name == "ADRCController":
+            return z
+        x = np.concatenate([z, py._theta, py._dz], axis=-1)
+        if py.robust is None:
+            return x
+        # the funnel term's K̂, ρ̂, ε_0 − ε_∞ and outside count
+        span = np.broadcast_to(py._funnel.boundary._span, py._rho.shape)
+        return np.concatenate([x, py._K, py._rho[..., None], span[..., None], py._count[..., None]], axis=-1)
     state = {"PIDController": "_integral", "DisturbanceObserverController": "_x"}.get(name)
     return getattr(py, state) if state else np.zeros(py.n_joints)
 

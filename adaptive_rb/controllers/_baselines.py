@@ -17,7 +17,7 @@ import numpy as np
 
 from ..scaling import knob_keys
 from .adrc import ADRCController
-from ._gains import _in_use
+from ._gains import _in_use, _truth
 from .dob import DisturbanceObserverController
 from .eso_compensated import (ESO_COMPENSATED_DEFAULTS, ESO_COMPENSATED_INFO, ESOCompensatedController,
                               eso_compensated_gains)
@@ -118,8 +118,14 @@ def build_baseline(name: str, n: int, dt: float, robot, plant_truth, reference, 
     if name == "eso_compensated":
         from ..scaling import model_scale
 
-        # the terms' rates and bounds need v̄ and τ_max: from the model whenever there is one, unless 'none'
-        scale = model_scale(model, dt, reference=reference) if model is not None and requested != "none" else None
+        from ._eso_funnel import eso_scale_sensor
+
+        if sensor is None:
+            sensor = _truth(plant_truth, "sensor")
+        # the terms' rates and bounds need v̄ and τ_max (and the funnel term the noise floor of s, from the sensor
+        # as the observer sees it): from the model whenever there is one, unless 'none'
+        scale = (model_scale(model, dt, reference=reference, sensor=eso_scale_sensor(sensor))
+                 if model is not None and requested != "none" else None)
         if scale is not None and scale.n_joints != n:
             raise ValueError(f"{name}: robot {getattr(model, 'name', model)!r} has nv = {scale.n_joints}, "
                              f"but n_joints = {n}")

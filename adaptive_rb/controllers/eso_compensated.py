@@ -7,6 +7,8 @@ and hands the remaining model-scaled defaults to :func:`eso_compensated_gains`.
 from __future__ import annotations
 
 import math
+import warnings
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -19,8 +21,11 @@ from ..scaling import DEADZONE_CAP
 from ..terms._common import box_step, leaky_rate, upper_limit
 from ..terms.deadzone import deadzone_command, deadzone_side
 from ..terms.friction import friction_regressor, friction_torque
-from ._inputs import check_batch, read_inputs
+from ..terms.sliding import Sliding, sliding_errors
+from ._eso_funnel import FUNNEL_KEYS, check_funnel_keys, funnel_defaults, funnel_part
+from ._inputs import check_batch, frozen, read_inputs
 from .adrc import adrc_command, observer_settings, observer_step
+from .dob import DOB_CONTROL_RATIO
 
 __all__ = ["ESOCompensatedController", "ESO_TERMS", "ESO_DEFAULT_TERMS", "STRIBECK_TERMS", "stribeck_damping",
            "ESO_COMPENSATED_DEFAULTS", "ESO_COMPENSATED_INFO", "eso_compensated_gains", "stribeck_observer_torque",
@@ -28,7 +33,7 @@ __all__ = ["ESOCompensatedController", "ESO_TERMS", "ESO_DEFAULT_TERMS", "STRIBE
 
 #: The terms this controller may compose with its ESO core (an allow-list; any subset, in any order, with at
 #: most one of the two Stribeck terms).
-ESO_TERMS = ("friction", "deadzone", "stribeck", "stribeck_observer")
+ESO_TERMS = ("friction", "deadzone", "stribeck", "stribeck_observer", "funnel")
 #: The default composition: the datasheet friction and deadzone in desired-compensation form and the linear
 #: Stribeck damping term.
 ESO_DEFAULT_TERMS = ("friction", "deadzone", "stribeck")
@@ -53,6 +58,7 @@ ESO_COMPENSATED_DEFAULTS: dict[str, Any] = {
     "friction_leakage": None,
     "friction_damping_limit": None, "deadzone_rate": 0.0, "deadzone_initial_right": 0.0,
     "deadzone_initial_left": 0.0, "deadzone_limit": None,
+    **{key: None for key in FUNNEL_KEYS},
 }
 
 #: key -> (unit, meaning) of the keys no other controller has.
@@ -192,7 +198,7 @@ class ESOCompensatedController:
                  friction_rate: ArrayLike = 0.0, friction_leakage: ArrayLike = 0.0,
                  friction_damping_limit: ArrayLike = 0.0, deadzone_rate: ArrayLike = 0.0,
                  deadzone_initial_right: ArrayLike = 0.0, deadzone_initial_left: ArrayLike = 0.0,
-                 deadzone_limit: ArrayLike = np.inf):
+                 deadzone_limit: ArrayLike = np.inf, **funnel: Any):
         owner = self._owner
         n, T = observer_settings(self, owner, n_joints, dt, nominal_inertia, control_bandwidth, observer_bandwidth)
         self.terms = check_terms(f"{owner}.terms", terms)
@@ -228,6 +234,19 @@ class ESOCompensatedController:
         self._friction, self._deadzone = "friction" in self.terms, "deadzone" in self.terms
         self._stribeck = "stribeck" in self.terms
         self._stribeck_observer = "stribeck_observer" in self.terms
+        unknown = sorted(set(funnel) - set(FUNNEL_KEYS))
+        if unknown:
+            raise TypeError(f"{owner} got unexpected keyword argument(s) {unknown}; the 'funnel' term's keys are "
+                            f"{FUNNEL_KEYS}")
+        self._robust = "funnel" in self.terms
+        check_funnel_keys(owner, funnel, self._robust, self.terms)
+        #: The ``funnel`` term (None when ``terms`` does not hold it): the bound and funnel terms on s.
+        self.robust = funnel_part(owner, n, self.control_bandwidth, funnel) if self._robust else None
+        for key in FUNNEL_KEYS:  # the resolved gains, None when the term is off
+            setattr(self, key, funnel.get(key) if self._robust else None)
+        if self._robust:
+            self.funnel_final, self.funnel_initial_gain = self.robust.funnel.boundary.final, \
+                self.robust.funnel.initial_gain
         self.reset()
 
     @property
@@ -243,6 +262,10 @@ class ESOCompensatedController:
         self._u_told: np.ndarray | None = None  # u_0 + u_s at k − 1, what the observer was told of
         self._theta: np.ndarray | None = None
         self._dz: np.ndarray | None = None
+        self._K: np.ndarray | None = None  # K̂ (…, n, 4) and ρ̂ (…, n) of the funnel term
+        self._rho: np.ndarray | None = None
+        self._count: np.ndarray | None = None  # control steps outside F(t), per joint
+        self._funnel = None  # the funnel compensator with ε_0 resolved at the first update
         self._diag: dict[str, np.ndarray] = {}
 
     def update(self, t: float, q: np.ndarray, v: np.ndarray, ref: Reference) -> np.ndarray:
@@ -276,9 +299,13 @@ class ESOCompensatedController:
             u_ff = Jn * (a_d - z3) + f_hat
             u_dz = deadzone_command.py_func(u_ff, dz[..., 0], dz[..., 1]) - u_ff
             side = deadzone_side.py_func(u_ff)
-        u = u0 + u_s + f_hat + u_dz
+        u_r = zero
+        if self._robust:  # the paper's robust part on s = ė + Λ e of the observer's states (module _eso_funnel)
+            sig, phi_K, gap, u_b, u_u = self._robust_torques(t, z1, z2, q_d, v_d, a_d)
+            u_r = u_b + u_u
+        u = u0 + u_s + u_r + f_hat + u_dz
         T = self.dt
-        self._z, self._u_told = (z1, z2, z3), u0 + u_s
+        self._z, self._u_told = (z1, z2, z3), u0 + u_s + u_r
         if self._friction:
             rate = leaky_rate.py_func(phi * r[..., None], theta, self.friction_rate, self._f_leak)
             self._theta = box_step.py_func(theta, rate, T, 0.0, np.inf)
@@ -290,11 +317,71 @@ class ESOCompensatedController:
                       "friction_coulomb": theta[..., 0], "friction_static": theta[..., 1],
                       "friction_viscous": theta[..., 2], "stribeck_damping": k_s, "deadzone_right": dz[..., 0],
                       "deadzone_left": dz[..., 1], "u": u}
+        if self._robust:
+            outside = gap[1] * 1.0
+            self._diag.update({"s": sig.s, "funnel_boundary": self._funnel.boundary(t), "outside_funnel": outside,
+                               "outside_count": self._count + gap[1], "funnel_gain": self._rho,
+                               "u_bound": u_b, "u_funnel": u_u})
+            bounds, fun = self.robust.bounds, self._funnel
+            self._K = bounds.step(self._K, sig, phi_K, T)
+            self._rho = fun.project(self._rho + T * fun.derivative(self._rho, sig, gap))
+            self._count = self._count + gap[1]
         return u
+
+    def _robust_torques(self, t, z1, z2, q_d, v_d, a_d):
+        """(Sliding, φ, gap, −min(K̂·φ, L) tanh(s/δ), −min(ρ̂/(F − |s|), k̄) s) of the funnel term at this step; the
+        first update after a reset chooses ε_0 from s(0) (when not given) and starts K̂, ρ̂ and the count."""
+        part = self.robust
+        sig = Sliding(t, *sliding_errors.py_func(z1, z2, q_d, v_d, a_d, part.slope), z2, v_d)
+        if self._funnel is None:
+            batch = z1.shape[:-1]
+            self._funnel = part.funnel.resolve(sig.s)
+            if part.funnel.boundary.resolved and np.any(np.abs(sig.s) >= self._funnel.boundary(t)):
+                joints = sorted(set(np.nonzero(np.abs(sig.s) >= self._funnel.boundary(t))[-1].tolist()))
+                warnings.warn(f"{self._owner}: |s(0)| >= F(0) at joint(s) {joints} (t = {t:.6g} s): those joints "
+                              f"start outside the funnel", RuntimeWarning, stacklevel=3)
+            self._K, self._rho = part.bounds.initial(batch), part.funnel.initial(batch)
+            self._count = np.zeros(z1.shape, dtype=np.int64)
+        phi = part.bounds.regressor_of(sig)
+        gap = self._funnel.gap(sig)
+        return sig, phi, gap, part.bounds.torque(self._K, sig, phi), self._funnel.torque(self._rho, sig, gap)
 
     @property
     def diagnostics(self) -> dict[str, np.ndarray]:
         return self._diag
+
+    @property
+    def state(self) -> FunnelState | None:
+        """The ``funnel`` term's estimates and outside count (a frozen snapshot; None without the term).
+
+        Before the first update after a reset: K̂(0), ρ̂(0) and a zero count (shape (n,) unbatched)."""
+        if self.robust is None:
+            return None
+        if self._K is None:
+            n = self.n_joints
+            shape = () if self._shape is None else self._shape[:-1]
+            return FunnelState(frozen(self.robust.bounds.initial(shape)), frozen(self.robust.funnel.initial(shape)),
+                               frozen(np.zeros(shape + (n,), dtype=np.int64)))
+        return FunnelState(frozen(self._K), frozen(self._rho), frozen(self._count))
+
+
+@dataclass(frozen=True)
+class FunnelState:
+    """Snapshot of the ``funnel`` term of :class:`ESOCompensatedController` (read-only arrays).
+
+    Attributes
+    ----------
+    bound_estimate : ndarray, shape (..., n, 4)
+        K̂.
+    funnel_gain : ndarray, shape (..., n)
+        ρ̂, N or N·m.
+    outside_count : ndarray of int, shape (..., n)
+        Control steps each joint spent outside F(t) (what the batch reports as funnel violations).
+    """
+
+    bound_estimate: np.ndarray
+    funnel_gain: np.ndarray
+    outside_count: np.ndarray
 
 
 @law
@@ -365,5 +452,12 @@ def eso_compensated_gains(g: dict[str, Any], n: int, dt: float, scale) -> dict[s
         g["friction_damping_limit"] = DAMPING_RATIO * Jn / T
     if g.get("deadzone_limit") is None:
         g["deadzone_limit"] = np.repeat((DEADZONE_CAP * effort)[:, None], 2, axis=1)
+    terms = check_terms(f"{ESOCompensatedController._owner}.terms", g.get("terms", ESO_DEFAULT_TERMS))
+    if "funnel" in terms:
+        if g.get("control_bandwidth") is None:
+            g["control_bandwidth"] = DOB_CONTROL_RATIO / T
+        g = funnel_defaults("eso_compensated", g, n, T, scale)
+    else:
+        g = {key: value for key, value in g.items() if key not in FUNNEL_KEYS or value is not None}
     return g
 

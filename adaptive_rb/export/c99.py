@@ -418,7 +418,7 @@ def _export_rowwise(ctrl, prefix: str, controller: str, robot: str) -> CExport:
     struct_fields = "\n".join(f"    double {f}[{up}_N]{widths[f]};" for f, _ in fields)
     init = ",\n".join(f"    .{f} = {_c_array(np.asarray(val, dtype=float))}" for (f, _), val in zip(fields, values))
     dims = f"[{up}_N]" + ("" if width == 1 else f"[{up}_N_STATE]")
-    call = {"dt": f"{up}_DT", "q": "q", "v": "v", "q_d": "q_d", "v_d": "v_d", "a_d": "a_d", "P": "p",
+    call = {"t": "t", "dt": f"{up}_DT", "q": "q", "v": "v", "q_d": "q_d", "v_d": "v_d", "a_d": "a_d", "P": "p",
             state: f"s->{state}", "first": "s->started ? 0.0 : 1.0", "out": "s->sig", f"{state}_new": "state_new"}
     args = ", ".join(call[a] for a in step.params)
     header = f"""\

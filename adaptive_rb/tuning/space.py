@@ -39,7 +39,11 @@ def _knobs_of(name: str) -> list[str]:
 _KNOB_RANGES = {"feedback_ratio": (0.02, 0.9), "finite_time_ratio": (1e-3, 1.0), "noise_margin": (1.5, 100.0),
                 "funnel_gain_ratio": (0.01, 2.0), "funnel_cap_ratio": (0.05, 1.0)}
 _SI_KEYS = {"dob": ("control_bandwidth", "observer_bandwidth"), "adrc": ("control_bandwidth", "observer_bandwidth"),
-            "eso_compensated": ("control_bandwidth", "observer_bandwidth", "friction_damping_limit")}
+            "eso_compensated": ("control_bandwidth", "observer_bandwidth", "friction_damping_limit",
+                                "funnel_final", "funnel_initial_gain")}
+#: eso_compensated's ``funnel_final`` and ``funnel_initial_gain`` (ε_∞ and ρ̂(0) of its ``funnel`` term: the width
+#: and the centre gain robust_adaptive tunes as noise_margin and funnel_gain_ratio) are searched only when the built
+#: controller runs the term; its attributes are None when ``terms`` leaves it out.
 _SI_SPAN = 10.0
 
 
