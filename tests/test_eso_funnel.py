@@ -1,0 +1,188 @@
+"""eso_compensated's ``funnel`` term: the paper's robust part on the ESO loop's tracking variable.
+
+Checked on what it must do: its model-scaled gains keep the loop's total slope within the scaling's budget on any
+robot; on both paper plants (nominal) |s| stays inside F(t) after the transient and the tracking is no worse than
+the composition without it; a funnel narrower than the encoder's velocity quantum reports its violations (in the
+diagnostics, the state the batch reads and the run's status); it is named in a preset's ``terms`` with its own term
+tables and on the command line, refused where it would not take effect, searched by the tuner only when it runs,
+and batched rows are single runs.
+"""
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+import adaptive_rb as ar
+from adaptive_rb.cli import main
+from adaptive_rb.controllers import check_controller, make_controller
+from adaptive_rb.metrics import funnel_violations, rms_error
+from adaptive_rb.presets import load_preset
+from adaptive_rb.reference import Reference, Sinusoid
+from adaptive_rb.scaling import SLOPE_BUDGET, model_scale
+
+T = 1e-3
+SLIDER = """<robot name="slider"><link name="base"/>
+<joint name="x" type="prismatic"><parent link="base"/><child link="cart"/><axis xyz="1 0 0"/>
+<limit lower="-1" upper="1" effort="1e4" velocity="10"/></joint>
+<link name="cart"><inertial><mass value="10.0"/>
+<inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link></robot>"""
+DEFAULT = ["friction", "deadzone", "stribeck"]
+WITH_FUNNEL = DEFAULT + ["funnel"]
+
+
+@pytest.fixture(scope="module")
+def slider():
+    return ar.load_robot(SLIDER)
+
+
+def _centre_slope(ctrl, m):
+    """(Γ + ρ̂(0)/ε_∞ + L/δ) T/m with Γ = 2 ω_c J_n, ADRC's feedback on s."""
+    g = ctrl.gains_in_use
+    gamma = 2 * np.asarray(g["control_bandwidth"]) * np.asarray(g["nominal_inertia"])
+    return (gamma + np.asarray(g["funnel_initial_gain"]) / np.asarray(g["funnel_final"])
+            + np.asarray(g["bound_torque_limit"]) / np.asarray(g["boundary_layer"])) * ctrl.dt / m
+
+
+@pytest.mark.parametrize("preset", ["xy_table", "two_link_arm"])
+def test_scaled_gains_keep_the_total_slope_within_the_budget(preset):
+    p = load_preset(preset)
+    plant = p.build_plant()
+    ctrl = p.build_controller("eso_compensated", terms=WITH_FUNNEL)
+    check_controller(ctrl)
+    g = ctrl.gains_in_use
+    m = model_scale(plant.robot, ctrl.dt, reference=p.build_reference(), sensor=plant.sensor).inertia
+    np.testing.assert_allclose(ctrl.robust.slope, 0.5 * np.asarray(g["control_bandwidth"]))  # s = ė + (ω_c/2) e
+    # L = (S − κ_Γ − κ_ρ) m δ/T (unless the effort cap binds): the centre slope is the budget S, never above it
+    assert np.all(_centre_slope(ctrl, m) <= SLOPE_BUDGET * (1 + 1e-12)), _centre_slope(ctrl, m)
+    np.testing.assert_allclose(g["funnel_gain_limit"], 0.5 * m / ctrl.dt)  # k̄ = κ_cap m/T
+    assert np.all(np.asarray(g["funnel_final"]) >= 2 * np.asarray(g["boundary_layer"]) * (1 - 1e-12))
+
+
+def test_defaults_on_a_generic_robot_at_the_largest_bandwidth(slider):
+    # at ADRC's cap ω_c T = 0.25 its feedback alone is κ_Γ = 0.5; the robust term keeps the floor 0.05 m/T
+    ctrl = make_controller("eso_compensated", 1, T, robot=slider, reference=Sinusoid([1e-3], [1.0]),
+                           terms=["funnel"], control_bandwidth=250.0)
+    check_controller(ctrl)
+    slope = _centre_slope(ctrl, 10.0)
+    assert slope[0] <= SLOPE_BUDGET * (1 + 1e-12), slope
+
+
+def _run(preset, terms, duration, **gains):
+    p = load_preset(preset)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return p.simulate("eso_compensated", duration=duration, progress=False, terms=terms, **gains)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["xy_table", "two_link_arm"])
+def test_inside_the_funnel_and_no_worse_than_without_it(preset):
+    """Nominal plant, 6 s, the preset's datasheet terms with and without the funnel term: after the 2 s transient no
+    step leaves F(t), the robust term never exceeds its run-time bounds, and the worst joint's RMS is at most 1.1x
+    the composition's without it (measured: 0.52x on xy_table, 0.90x on two_link_arm)."""
+    base = _run(preset, DEFAULT, 6.0)
+    res = _run(preset, WITH_FUNNEL, 6.0)
+    assert res.meta["status"] == "ok" and base.meta["status"] == "ok"
+    d, g = res.diagnostics, res.meta["gains_in_use"]
+    after = res.t >= 2.0
+    assert np.all(funnel_violations(res, transient=2.0) == 0)
+    assert np.all(np.abs(d["s"][after]) < d["funnel_boundary"][after])
+    # K̂·φ ≤ L and the funnel's gain ≤ k̄ at every step (1e-12 relative: round-off of min and tanh)
+    assert np.all(np.abs(d["u_bound"]) <= np.asarray(g["bound_torque_limit"]) * (1 + 1e-12))
+    assert np.all(np.abs(d["u_funnel"]) <= np.asarray(g["funnel_gain_limit"]) * np.abs(d["s"]) * (1 + 1e-12))
+    assert np.max(np.abs(d["u_bound"])) > 0 and np.max(np.abs(d["u_funnel"])) > 0  # both parts acted
+    worst, worst_base = rms_error(res, 2.0).max(), rms_error(base, 2.0).max()
+    assert worst <= 1.1 * worst_base, (worst, worst_base)
+
+
+def test_a_too_narrow_funnel_reports_its_violations(capsys):
+    # ε_∞ = 1e-7 m/s is a thousandth of the encoder's velocity quantum r/T = 1e-4 m/s: s cannot stay inside
+    res = _run("xy_table", WITH_FUNNEL, 1.0, funnel_final=1e-7, funnel_initial=2e-7)
+    out = funnel_violations(res, transient=0.5)
+    assert np.all(out > 0.5 * np.sum(res.t >= 0.5)), out  # outside on most steps, both joints
+    d = res.diagnostics
+    np.testing.assert_array_equal(d["outside_count"][-1], np.sum(d["outside_funnel"] > 0, axis=0))
+    # compare reports it: the run is degraded, the reason names the funnel, the count is in the JSON
+    rc = main(["compare", "xy_table", "--controllers", "eso_compensated", "--duration", "0.6", "--transient", "0.3",
+               "--json", "--set", 'controllers.eso_compensated.terms=["friction","deadzone","stribeck","funnel"]',
+               "--set", "controllers.eso_compensated.funnel_final=1e-7"])
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    entry = json.loads(captured.out)["controllers"]["eso_compensated"]
+    assert entry["status"] == "degraded" and any("funnel" in r for r in entry["reasons"]), entry["reasons"]
+    assert min(entry["funnel_violations"]) > 100
+
+
+def test_named_in_a_preset_with_its_term_table_and_on_the_command_line(tmp_path, capsys):
+    shipped = load_preset("xy_table")
+    urdf = (shipped.path.parent / "../urdf/xy_table.urdf").resolve()
+    text = shipped.path.read_text().replace('source = "../urdf/xy_table.urdf"', f'source = "{urdf}"')
+    text = text.replace("[controllers.eso_compensated]\n",
+                        '[controllers.eso_compensated]\nterms = ["friction", "deadzone", "funnel"]\n', 1)
+    text = text.replace("[controllers.eso_compensated.deadzone]\n",
+                        "[controllers.eso_compensated.funnel]\nfinal = [2.0e-3, 3.0e-3]\n"
+                        "[controllers.eso_compensated.bound]\ntorque_limit = [1.0, 0.5]\n"
+                        "[controllers.eso_compensated.deadzone]\n", 1)
+    path = tmp_path / "xy_funnel.toml"
+    path.write_text(text)
+    ctrl = load_preset(path).build_controller("eso_compensated")
+    assert ctrl.terms == ("friction", "deadzone", "funnel")
+    np.testing.assert_allclose(ctrl.robust.funnel.boundary.final, [2e-3, 3e-3])
+    np.testing.assert_allclose(ctrl.robust.bounds.torque_limit, [1.0, 0.5])
+    # the gap floor follows the ε_∞ given: ρ̂(0)/(c ε_∞) = κ_cap m/T
+    np.testing.assert_allclose(ctrl.gains_in_use["funnel_initial_gain"] / (ctrl.gains_in_use["funnel_gap_floor"] *
+                                                                           np.array([2e-3, 3e-3])),
+                               ctrl.gains_in_use["funnel_gain_limit"])
+    rc = main(["compare", "xy_table", "--controllers", "eso_compensated", "--duration", "0.3", "--transient", "0.1",
+               "--json", "--set", 'controllers.eso_compensated.terms=["friction","funnel"]'])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    entry = json.loads(out)["controllers"]["eso_compensated"]
+    assert entry["gains_in_use"]["terms"] == ["friction", "funnel"] and "funnel_final" in entry["gains_in_use"]
+    assert entry["funnel_violations"] == [0, 0]
+
+
+def test_refused_where_it_would_not_take_effect(slider):
+    with pytest.raises(ValueError, match=r"ESOCompensatedController.funnel_final is a gain of the 'funnel' term, and "
+                                         r"terms = \('friction', 'deadzone', 'stribeck'\) does not hold it.*got 0.001"):
+        make_controller("eso_compensated", 1, T, robot=slider, funnel_final=1e-3)
+    with pytest.raises(ValueError, match=r"bound_torque_limit is a gain of the 'funnel' term"):
+        make_controller("eso_compensated", 1, T, robot=slider, terms=["friction"], bound_torque_limit=2.0)
+    # no model: the scaled defaults cannot be computed, so the first missing key is named
+    with pytest.raises(ValueError, match=r"eso_compensated.funnel_final is None: the 'funnel' term's defaults are "
+                                         r"scaled from the robot's model"):
+        make_controller("eso_compensated", 1, T, nominal_inertia=10.0, terms=["funnel"])
+    with pytest.raises(ValueError, match=r"FunnelBoundary.final must be > 0"):
+        make_controller("eso_compensated", 1, T, robot=slider, terms=["funnel"], funnel_final=-1.0)
+
+
+def test_the_tuner_searches_the_funnel_only_when_it_runs():
+    from adaptive_rb.tuning.space import search_space
+
+    p = load_preset("xy_table")
+    on = {d.key for d in search_space(p.with_overrides({"controllers.eso_compensated.terms": WITH_FUNNEL}),
+                                      "eso_compensated")}
+    off = {d.key for d in search_space(p, "eso_compensated")}
+    assert {"funnel_final", "funnel_initial_gain", "control_bandwidth"} <= on
+    assert not off & {"funnel_final", "funnel_initial_gain"} and "control_bandwidth" in off
+
+
+def test_batched_rows_are_single_runs(slider):
+    rng = np.random.default_rng(5)
+    B, steps = 3, 60
+    gains = dict(terms=["friction", "funnel"], stribeck_velocity=1e-3, friction_initial=[2.0, 3.0, 10.0])
+    batch = make_controller("eso_compensated", 1, T, robot=slider, reference=Sinusoid([1e-3], [1.0]), **gains)
+    singles = [make_controller("eso_compensated", 1, T, robot=slider, reference=Sinusoid([1e-3], [1.0]), **gains)
+               for _ in range(B)]
+    batch.reset(batch=B)
+    for k in range(steps):
+        q, v = rng.normal(scale=1e-3, size=(B, 1)), rng.normal(scale=1e-3, size=(B, 1))
+        ref = Reference(*(rng.normal(scale=1e-3, size=1) for _ in range(3)))
+        u = batch.update(k * T, q, v, ref)
+        rows = [c.update(k * T, q[i], v[i], ref) for i, c in enumerate(singles)]
+        np.testing.assert_allclose(u, np.stack(rows), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(batch.state.outside_count, np.stack([c.state.outside_count for c in singles]))
+    np.testing.assert_allclose(batch.state.funnel_gain, np.stack([c.state.funnel_gain for c in singles]), atol=1e-12)
