@@ -34,10 +34,11 @@ BASELINE_DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 BASELINE_INFO: dict[str, tuple[str, str]] = {
-    "nominal_inertia": ("kg or kg·m²", "J_n of the nominal model J_n q̈ = u − d (model: M̄ = max M_ii(q)); b_0 = 1/J_n"),
+    "nominal_inertia": ("kg or kg·m²", "J_n of the nominal model J_n q̈ = u − d (model: M̄ = max M_ii(q)); b_0 = 1/J_n "
+                                       "(the Slotine–Li laws: the observer's, None: M̄)"),
     "control_bandwidth": ("rad/s", "ω_c of the outer loop: K_p = J_n ω_c², K_d = 2ζ J_n ω_c (None: 0.05/T)"),
     "observer_bandwidth": ("rad/s", "ω_Q of the Q-filter (dob, None: 0.1/T, 0: off) or ω_o of the ESO (adrc, "
-                                    "None: 0.25/T)"),
+                                    "None: 0.25/T; the Slotine–Li laws: the ESO of the model's residual, 0: off)"),
     "damping": ("1", "ζ of the outer loop"),
     **ESO_COMPENSATED_INFO,
 }

@@ -21,7 +21,8 @@ __all__ = ["PASSIVITY_NAMES", "PASSIVITY_DEFAULTS", "PASSIVITY_INFO", "passivity
 
 PASSIVITY_NAMES = ("passivity_adaptive", "passivity_robust_adaptive")
 
-_CORE = {"slope": 10.0, "feedback_gain": 10.0, "parameter_adaptation_rate": 0.0, "adapted_bodies": "all"}
+_CORE = {"slope": 10.0, "feedback_gain": 10.0, "parameter_adaptation_rate": 0.0, "adapted_bodies": "all",
+         "observer_bandwidth": 0.0, "nominal_inertia": None}
 _COMP = {"compensation": ("friction", "deadzone"),
          "friction_adaptation_rate": 1.0, "friction_leakage": 0.01, "friction_initial": 0.0,
          "stribeck_velocity": 0.01, "friction_velocity": "measured",
@@ -230,7 +231,11 @@ def build_passivity(name: str, n: int, dt: float, robot, plant_truth, reference,
             if "friction_velocity" not in gains:
                 g["friction_velocity"] = friction_velocity_default(scale)
             check_rates("robust_adaptive", scale, {**scaled, **g, "bound_adaptation_rate": 0.0})
-    common = dict(adapted_bodies=g["adapted_bodies"])
+    if np.any(np.asarray(g["observer_bandwidth"], dtype=float) > 0) and g["nominal_inertia"] is None \
+            and scaling != "none":
+        g["nominal_inertia"] = scale.max_inertia  # J_n = max M_ii(q) over the reference, as for adrc
+    common = dict(adapted_bodies=g["adapted_bodies"], observer_bandwidth=g["observer_bandwidth"],
+                  nominal_inertia=g["nominal_inertia"])
     if name == "passivity_adaptive":
         return _in_use(PassivityAdaptiveController(n, dt, model, g["slope"], g["feedback_gain"],
                                                    g["parameter_adaptation_rate"], **common), g)

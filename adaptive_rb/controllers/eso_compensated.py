@@ -1,4 +1,5 @@
-"""ESO-based ADRC composed with the paper's friction and deadzone terms, in desired-compensation form.
+"""ESO-based ADRC composed with the paper's friction and deadzone terms, in desired-compensation form, and
+optionally its robust part (the ``funnel`` term, :mod:`._eso_funnel`).
 
 The registry name is ``eso_compensated``; :func:`adaptive_rb.controllers.make_controller` builds it through
 :func:`adaptive_rb.controllers._baselines.build_baseline`, which resolves the nominal inertia as for ``adrc``
@@ -27,12 +28,12 @@ from ._inputs import check_batch, frozen, read_inputs
 from .adrc import adrc_command, observer_settings, observer_step
 from .dob import DOB_CONTROL_RATIO
 
-__all__ = ["ESOCompensatedController", "ESO_TERMS", "ESO_DEFAULT_TERMS", "STRIBECK_TERMS", "stribeck_damping",
+__all__ = ["ESOCompensatedController", "FunnelState", "ESO_TERMS", "ESO_DEFAULT_TERMS", "STRIBECK_TERMS", "stribeck_damping",
            "ESO_COMPENSATED_DEFAULTS", "ESO_COMPENSATED_INFO", "eso_compensated_gains", "stribeck_observer_torque",
            "STRIBECK_SLOPE", "ADAPTATION_RATIO", "LEAKAGE_RATIO", "DAMPING_RATIO"]
 
 #: The terms this controller may compose with its ESO core (an allow-list; any subset, in any order, with at
-#: most one of the two Stribeck terms).
+#: most one of the two Stribeck terms); ``funnel`` is the paper's robust part on ADRC's tracking variable.
 ESO_TERMS = ("friction", "deadzone", "stribeck", "stribeck_observer", "funnel")
 #: The default composition: the datasheet friction and deadzone in desired-compensation form and the linear
 #: Stribeck damping term.
@@ -103,8 +104,9 @@ class ESOCompensatedController:
     terms : sequence of str
         A subset of :data:`ESO_TERMS`: ``"friction"`` (F̂_f at q̇_d), ``"deadzone"`` (D̂⁻¹ on the side of the
         desired demand), ``"stribeck"`` (the linear damping term; its slope comes from θ̂_f) or
-        ``"stribeck_observer"`` (the Stribeck curve's difference between ẑ_2 and q̇_d). Empty: ADRC bit for
-        bit. Default :data:`ESO_DEFAULT_TERMS`.
+        ``"stribeck_observer"`` (the Stribeck curve's difference between ẑ_2 and q̇_d), ``"funnel"`` (the paper's
+        robust part on ADRC's tracking variable s, :mod:`._eso_funnel`). Empty: ADRC bit for bit. Default
+        :data:`ESO_DEFAULT_TERMS`.
     stribeck_velocity : float or ndarray, shape (n,)
         v_s > 0 of the friction regressor, m/s or rad/s (known, not adapted).
     friction_stribeck_min : float or ndarray, shape (n,), optional
@@ -126,6 +128,13 @@ class ESOCompensatedController:
         d̂_r(0) ≥ 0 ≥ d̂_l(0), N or N·m.
     deadzone_limit : float or ndarray, shape (2,) or (n, 2)
         [d̄_r, d̄_l] > 0 (inf: none), N or N·m: the projection d̂_r ≤ d̄_r, d̂_l ≥ −d̄_l.
+    **funnel
+        The ``funnel`` term's keys (:data:`~._eso_funnel.FUNNEL_KEYS`, as robust_adaptive's: ``funnel_final``
+        ε_∞, ``funnel_initial`` ε_0 (None: from s(0)), ``funnel_decay_rate``, ``funnel_adaptation_rate``,
+        ``funnel_leakage``, ``funnel_initial_gain`` ρ̂(0), ``funnel_gap_floor``, ``funnel_gain_limit`` k̄,
+        ``boundary_layer`` δ, ``bound_adaptation_rate``, ``bound_leakage``, ``bound_initial``, ``bound_limit`` K̄,
+        ``bound_torque_limit`` L); refused unless ``terms`` holds ``"funnel"``, and required when it does
+        (``make_controller`` scales them from the model: :func:`~._eso_funnel.funnel_defaults`).
 
     Notes
     -----
@@ -183,7 +192,14 @@ class ESOCompensatedController:
     no sgn at the estimated velocity), bounded by F̂_s − F̂_c, and zero when ẑ_2 = q̇_d; the ESO is told of it,
     as of the damping term.
 
-    u = u_0 + u_s + F̂_f + (D̂⁻¹(u_ff) − u_ff). ``update`` accepts ``(n,)`` or ``(B, n)`` inputs. Diagnostics
+    *Robust part* (``"funnel"``, :mod:`._eso_funnel`): ADRC's feedback is −Γ s with s = ė + (ω_c/2) e on the
+    observer's states (e = ẑ_1 − q_d, ė = ẑ_2 − q̇_d) and Γ = 2 ω_c J_n, so the paper's robust terms act on that s:
+    u_r = −min(K̂·φ, L) tanh(s/δ) − min(ρ̂/(F(t) − |s|), k̄) s (eqs. 25, 35–37, 42, local regressor), with the run-time
+    bounds L and k̄ of robust_adaptive's scaling (the loop's total slope at the centre ≤ 0.75 m/T). The ESO is
+    told of u_r. Diagnostics add ``s``, ``funnel_boundary``, ``outside_funnel``, ``outside_count``,
+    ``funnel_gain``, ``u_bound``, ``u_funnel``; :attr:`state` holds K̂, ρ̂ and the outside count.
+
+    u = u_0 + u_s + u_r + F̂_f + (D̂⁻¹(u_ff) − u_ff). ``update`` accepts ``(n,)`` or ``(B, n)`` inputs. Diagnostics
     ``e``, ``z1``, ``z2``, ``z3``, ``disturbance_estimate`` (r), ``friction_torque`` (F̂_f),
     ``friction_coulomb``, ``friction_static``, ``friction_viscous`` (θ̂_f), ``stribeck_damping`` (k_s),
     ``deadzone_right``, ``deadzone_left``, ``u``.

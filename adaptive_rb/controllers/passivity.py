@@ -305,7 +305,8 @@ class PassivityAdaptiveController:
     def __init__(self, n_joints: int, dt: float, robot, slope: ArrayLike = 10.0, feedback_gain: ArrayLike = 10.0,
                  adaptation_rate: ArrayLike = 0.0, *, adapted_bodies: str | Sequence[str] = "all",
                  initial_parameters: ArrayLike | None = None, friction: FrictionCompensator | None = None,
-                 deadzone: DeadzoneInverse | None = None, funnel: FunnelCompensator | None = None):
+                 deadzone: DeadzoneInverse | None = None, funnel: FunnelCompensator | None = None,
+                 observer_bandwidth: ArrayLike = 0.0, nominal_inertia: ArrayLike | None = None):
         owner = self._owner
         self.surface = SlidingSurface(n_joints, slope)
         n = self.n_joints = self.surface.n_joints
@@ -349,15 +350,44 @@ class PassivityAdaptiveController:
         self._P = _fz.pack_parameters(self)
         self._P.setflags(write=False)
         self._flags = _fz.pack_flags(self)
-        self._fused_on = law_row is not None
+        self._observer_settings(owner, n, observer_bandwidth, nominal_inertia)
+        self._fused_on = law_row is not None and not self.observer
         self._ws = _workspace(robot)
         self._plus, self._minus, self._a_r, self._zero_n = (np.zeros(n) for _ in range(4))
         self.reset()
+
+    def _observer_settings(self, owner: str, n: int, observer_bandwidth, nominal_inertia) -> None:
+        """ω_o (0 everywhere: no observer; else > 0 at every joint, ω_o T ≤ 1), J_n, and the ESO's gains."""
+        from .adrc import MAX_OBSERVER_BANDWIDTH_T, eso_gains
+        from .dob import check_bandwidth
+
+        w = check_bandwidth(f"{owner}.observer_bandwidth", observer_bandwidth, n, self.dt,
+                            limit=MAX_OBSERVER_BANDWIDTH_T, allow_zero=True,
+                            why="the observer must stay well below the Nyquist rate π/T")
+        self.observer = bool(np.any(w > 0))
+        if self.observer and not np.all(w > 0):
+            raise ValueError(f"{owner}.observer_bandwidth must be > 0 at every joint or 0 at every joint (off); got "
+                             f"{np.array2string(w, separator=', ')}")
+        self.observer_bandwidth = frozen(w)
+        if not self.observer:
+            if nominal_inertia is not None:
+                raise ValueError(f"{owner}.nominal_inertia is the observer's J_n, and observer_bandwidth = 0 (off): it "
+                                 f"would not take effect; got {nominal_inertia!r}")
+            self.nominal_inertia = None
+            return
+        if nominal_inertia is None:
+            raise ValueError(f"{owner}.nominal_inertia (J_n of the observer) must be given with observer_bandwidth > 0")
+        from .._validate import per_joint
+
+        self.nominal_inertia = frozen(per_joint(f"{owner}.nominal_inertia", nominal_inertia, n, rule="> 0"))
+        self._b0 = 1.0 / self.nominal_inertia
+        self._L = eso_gains(w, self.dt)
 
     # ------------------------------------------------------------------ state
     def reset(self, batch: int | None = None) -> None:
         """Back to θ̂(0) and the terms' initial estimates; ``batch=B`` fixes the batch size."""
         b = check_batch(self._owner, batch)
+        self._z = self._u_told = None  # the observer's ẑ_(k−1) and the command it was told of
         self._shape = None if b is None else b + (self.n_joints,)
         self._funnel = self.funnel
         self._first = True
@@ -417,6 +447,9 @@ class PassivityAdaptiveController:
     def fused(self, value: bool) -> None:
         if not isinstance(value, (bool, np.bool_)):
             raise ValueError(f"{self._owner}.fused must be True or False; got {value!r}")
+        if value and self.observer:
+            raise ValueError(f"{self._owner}.fused: the observer composition (observer_bandwidth > 0) runs the terms "
+                             f"one by one (the fused kernel has no observer); got True")
         self._fused_on = bool(value) and law_row is not None
 
     def diagnostics_packed(self):
@@ -424,12 +457,17 @@ class PassivityAdaptiveController:
         return self._packed
 
     @staticmethod
-    def unpack_diagnostics(signals, theta, friction, deadzone, rho, count, halvings) -> dict[str, np.ndarray]:
-        """The ``diagnostics`` dict (views) from :meth:`diagnostics_packed` arrays, with any leading axes."""
+    def unpack_diagnostics(signals, theta, friction, deadzone, rho, count, halvings,
+                           observer=None) -> dict[str, np.ndarray]:
+        """The ``diagnostics`` dict (views) from :meth:`diagnostics_packed` arrays, with any leading axes
+        (``observer``, with the observer on: [u_o, ẑ_1, ẑ_2, ẑ_3] per joint, shape (…, n, 4))."""
         out = {name: signals[..., i, :] for i, name in enumerate(SIGNALS)}
         out.update({"outside_count": count, "friction_estimate": friction, "deadzone_right": deadzone[..., 0],
                     "deadzone_left": deadzone[..., 1], "funnel_gain": rho, "parameter_estimate": theta,
                     "mass_estimate": theta[..., 0], "adaptation_halvings": halvings})
+        if observer is not None:
+            out.update({"u_observer": observer[..., 0], "z1": observer[..., 1], "z2": observer[..., 2],
+                        "z3": observer[..., 3]})
         return out
 
     @property
@@ -502,10 +540,10 @@ class PassivityAdaptiveController:
                              out[r], theta_new[r], Jinv_new[r], f_new[r], dz_new[r], rho_new[r], count_new[r], g)
         return self._commit(out, theta_new, Jinv_new, f_new, dz_new, rho_new, count_new, h)
 
-    def _commit(self, out, theta_new, Jinv_new, f_new, dz_new, rho_new, count_new, h) -> np.ndarray:
+    def _commit(self, out, theta_new, Jinv_new, f_new, dz_new, rho_new, count_new, h, observer=None) -> np.ndarray:
         self._halvings = self._halvings + h
         self._packed = (out, self._theta, self._f_est, self._dz, self._rho, count_new,
-                        np.array(self._halvings, dtype=float))
+                        np.array(self._halvings, dtype=float)) + (() if observer is None else (observer,))
         self._diag = None
         self._theta, self._Jinv = theta_new, Jinv_new
         self._f_est, self._rho, self._dz, self._count = f_new, rho_new, dz_new, count_new
@@ -556,6 +594,15 @@ class PassivityAdaptiveController:
             rho_new = funnel.project(self._rho + dt * funnel.derivative(self._rho, sig, gap))
         else:
             u_u, F, outside, count, rho_new = zeros, zeros, zeros, self._count, self._rho
+        observed = None
+        if self.observer:  # the ESO of the model's residual, its estimate fed forward (class Notes)
+            from .adrc import observer_step
+
+            z1, z2, z3 = observer_step(self, q)
+            u_o = -z3 / self._b0
+            u_d = u_d + u_o
+            self._z, self._u_told = (z1, z2, z3), u_d - u_m + self.nominal_inertia * sig.a_r
+            observed = np.stack([u_o, z1, z2, z3], axis=-1)
         if deadzone is not None:
             u = deadzone.command(self._dz, u_d)
             dz_new = np.empty_like(self._dz)
@@ -565,7 +612,7 @@ class PassivityAdaptiveController:
             u, dz_new = u_d, self._dz
         signals = (sig.e, sig.e_dot, s, F, outside, u_m, u_fb, u_f, u_u, u_d, u)
         out = np.stack([np.broadcast_to(np.asarray(a, dtype=float), s.shape) for a in signals], axis=-2)
-        return self._commit(out, theta_new, Jinv_new, f_new, dz_new, rho_new, count, h)
+        return self._commit(out, theta_new, Jinv_new, f_new, dz_new, rho_new, count, h, observed)
 
 
 class PassivityRobustAdaptiveController(PassivityAdaptiveController):
@@ -581,9 +628,11 @@ class PassivityRobustAdaptiveController(PassivityAdaptiveController):
     def __init__(self, n_joints: int, dt: float, robot, slope: ArrayLike = 10.0, feedback_gain: ArrayLike = 10.0,
                  adaptation_rate: ArrayLike = 0.0, *, funnel: FunnelCompensator,
                  adapted_bodies: str | Sequence[str] = "all", initial_parameters: ArrayLike | None = None,
-                 friction: FrictionCompensator | None = None, deadzone: DeadzoneInverse | None = None):
+                 friction: FrictionCompensator | None = None, deadzone: DeadzoneInverse | None = None,
+                 observer_bandwidth: ArrayLike = 0.0, nominal_inertia: ArrayLike | None = None):
         if funnel is None:
             raise ValueError("PassivityRobustAdaptiveController.funnel must be a FunnelCompensator; got None "
                              "(without it, use PassivityAdaptiveController)")
         super().__init__(n_joints, dt, robot, slope, feedback_gain, adaptation_rate, adapted_bodies=adapted_bodies,
-                         initial_parameters=initial_parameters, friction=friction, deadzone=deadzone, funnel=funnel)
+                         initial_parameters=initial_parameters, friction=friction, deadzone=deadzone, funnel=funnel,
+                         observer_bandwidth=observer_bandwidth, nominal_inertia=nominal_inertia)
