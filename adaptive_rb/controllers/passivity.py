@@ -1,11 +1,12 @@
 """Slotine–Li passivity-based adaptive control on Pinocchio's regressor, with physically consistent
 (log-det Bregman) natural adaptation of the inertial parameters.
 
-    u_d = Y(q, q̇, q̇_r, q̈_r) θ̂ + diag(armature) q̈_r − K_D s [+ F̂_f − u_u],   u = D̂⁻¹(u_d)
+    u_d = Y(q, q̇, q̇_r, q̈_r) θ̂ + diag(armature) q̈_r − K_D s [+ F̂_f − u_u] [− J_n ẑ_3],   u = D̂⁻¹(u_d)
 
 with the framework's s = ė + Λ e, e = q − q_d, q̇_r = q̇_d − Λ e, q̈_r = q̈_d − Λ ė.
 ``passivity_adaptive`` is the law alone; ``passivity_robust_adaptive`` adds the paper's per-joint
-friction compensator, deadzone inverse and funnel term (:mod:`adaptive_rb.terms`).
+friction compensator, deadzone inverse and funnel term (:mod:`adaptive_rb.terms`); either may add the extended
+state observer of the model's residual (``observer_bandwidth`` > 0, :class:`PassivityAdaptiveController` Notes).
 
 Notes
 -----
@@ -290,9 +291,25 @@ class PassivityAdaptiveController:
     friction : FrictionCompensator, optional
     deadzone : DeadzoneInverse, optional
     funnel : FunnelCompensator, optional
+    observer_bandwidth : float or ndarray, shape (n,)
+        ω_o ≥ 0, rad/s, ω_o T ≤ 1: the extended state observer of the model's residual (0, the default: none;
+        > 0 at every joint: on). See Notes.
+    nominal_inertia : float or ndarray, shape (n,), optional
+        J_n > 0, kg·m² or kg: the observer's b_0 = 1/J_n (required with the observer, refused without it).
 
     Notes
     -----
+    *With an observer* (``observer_bandwidth`` > 0): Slotine–Li adaptive control with disturbance-observer
+    compensation, the observer being ADRC's current discrete ESO (Gao 2003; Miklosovic, Radke & Gao 2006; the
+    same step :func:`~adaptive_rb.controllers.adrc.eso_update`) with the adaptive model as its known dynamics, the
+    structure of a disturbance observer on a manipulator model's residual (Chen, Ballance, Gawthrop & O'Reilly
+    2000, a nonlinear DOB for robotic manipulators). Per joint, with u_m = Y θ̂ + armature ⊙ q̈_r the model term,
+    M (q̈ − q̈_r) ≈ u − u_m − d, so the ESO, told of u − u_m + J_n q̈_r in q̈ = b_0 u_told + f, estimates
+    f ≈ −d/J_n: what the model (and the friction, deadzone and funnel terms) leave. Its estimate is fed forward,
+    u_d += −J_n ẑ_3, before the deadzone inverse. The feedback −K_D s is told, so the observer does not cancel it.
+    The law then runs the terms one by one (no fused kernel; ``fused`` is False and refuses True);
+    diagnostics add ``u_observer`` (−J_n ẑ_3), ``z1``, ``z2``, ``z3``.
+
     ``update`` accepts ``q, v`` of shape ``(n,)`` or ``(B, n)`` (a lockstep batch: the regressor is
     evaluated plant by plant). Diagnostics: ``e, e_dot, s, u_model, u_feedback, u_friction,
     u_funnel, u_d, u, funnel_boundary, outside_funnel, outside_count, friction_estimate (…, n, 3),
