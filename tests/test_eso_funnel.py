@@ -155,6 +155,8 @@ def test_refused_where_it_would_not_take_effect(slider):
     with pytest.raises(ValueError, match=r"eso_compensated.funnel_final is None: the 'funnel' term's defaults are "
                                          r"scaled from the robot's model"):
         make_controller("eso_compensated", 1, T, nominal_inertia=10.0, terms=["funnel"])
+    with pytest.raises(ValueError, match=r"'eso' is this controller's core .*always on.*got \['eso', 'funnel'\]"):
+        make_controller("eso_compensated", 1, T, robot=slider, terms=["eso", "funnel"])
     with pytest.raises(ValueError, match=r"FunnelBoundary.final must be > 0"):
         make_controller("eso_compensated", 1, T, robot=slider, terms=["funnel"], funnel_final=-1.0)
 

@@ -415,6 +415,9 @@ def check_terms(owner: str, value) -> tuple[str, ...]:
     """``value`` as a tuple of :data:`ESO_TERMS` (a string is one term; at most one of :data:`STRIBECK_TERMS`);
     refused with owner, rule and value."""
     items = (value,) if isinstance(value, str) else tuple(value)
+    if "eso" in items:
+        raise ValueError(f"{owner}: 'eso' is this controller's core (ADRC's observer and law, always on); list only "
+                         f"the terms composed with it, a subset of {ESO_TERMS}; got {value!r}")
     bad = [item for item in items if item not in ESO_TERMS]
     if bad or len(set(items)) != len(items):
         raise ValueError(f"{owner} must be a subset of {ESO_TERMS} without repeats; got {value!r}")
