@@ -188,3 +188,22 @@ def test_batched_rows_are_single_runs(slider):
         np.testing.assert_allclose(u, np.stack(rows), rtol=0, atol=1e-12)
     np.testing.assert_array_equal(batch.state.outside_count, np.stack([c.state.outside_count for c in singles]))
     np.testing.assert_allclose(batch.state.funnel_gain, np.stack([c.state.funnel_gain for c in singles]), atol=1e-12)
+
+
+def test_the_batch_counts_the_steps_outside():
+    """simulate_batch reads the count from ``ctrl.state.outside_count``: a too-narrow funnel is counted on every run
+    (the tuner's and Monte-Carlo's funnel verdicts), the default one on none."""
+    from adaptive_rb.batch import BatchPlant, simulate_batch
+
+    p = load_preset("xy_table")
+    nominal = p.build_plant()
+    plants = BatchPlant.from_plants([nominal, nominal])
+    ref = p.build_reference()
+    counts = {}
+    for label, extra in (("default", {}), ("narrow", {"funnel_final": 1e-7, "funnel_initial": 2e-7})):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ctrl = p.build_controller("eso_compensated", plant=nominal, terms=WITH_FUNNEL, **extra)
+            counts[label] = np.asarray(simulate_batch(plants, ctrl, ref, 0.4, transient=0.2).funnel_violations)
+    assert np.all(counts["default"] == 0), counts["default"]
+    assert np.all(counts["narrow"] > 100), counts["narrow"]
