@@ -117,3 +117,16 @@ def test_batched_rows_are_single_runs(slider):
             u = batch.update(k * T, q, v, ref)
             rows = [c.update(k * T, q[i], v[i], ref) for i, c in enumerate(singles)]
         np.testing.assert_allclose(u, np.stack(rows), rtol=0, atol=1e-9 * max(1.0, float(np.max(np.abs(u)))))
+
+
+def test_the_tuner_searches_the_observer_bandwidth_when_the_table_turns_it_on():
+    from adaptive_rb.tuning.space import search_space
+
+    p = load_preset("two_link_arm")
+    on = {d.key: d for d in search_space(p.with_overrides({"controllers.passivity_adaptive.observer_bandwidth": 250.0}),
+                                         "passivity_adaptive")}
+    off = {d.key for d in search_space(p, "passivity_adaptive")}
+    dim = on["observer_bandwidth"]
+    assert dim.kind == "si" and dim.base == (250.0, 250.0)
+    assert dim.high * 250.0 * p.simulation["control_dt"] <= 1.0 + 1e-12  # never past ω_o T ≤ 1
+    assert "observer_bandwidth" not in off and "bandwidth" in on and "bandwidth" in off

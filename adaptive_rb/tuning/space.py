@@ -74,6 +74,7 @@ def search_space(preset: Preset, name: str) -> list[Dimension]:
             else:  # a knob added to scaling.KNOBS later: a decade either side of its default
                 d = float(KNOBS[key][0])
                 dims.append(Dimension(key, d / _SI_SPAN, d * _SI_SPAN, start=d))
+        dims += _observer_dimension(preset, name, T)
         return dims
     # no knobs: its SI gains, log-space around the preset's values (or the model defaults)
     plant = preset.build_plant()
@@ -91,6 +92,22 @@ def search_space(preset: Preset, name: str) -> list[Dimension]:
         raise ValueError(f"tune: controller {name!r} has no knobs and no positive numeric gains to search on preset "
                          f"{preset.name!r}")
     return dims
+
+
+def _observer_dimension(preset: Preset, name: str, T: float) -> list[Dimension]:
+    """The Slotine–Li laws' ``observer_bandwidth`` when the preset's table turns the observer on (> 0): ω_o times
+    a factor in [1/10, min(10, 1/(ω_o T))] (its cap ω_o T ≤ 1); none otherwise (the observer stays off)."""
+    from ..controllers._passivity_gains import PASSIVITY_NAMES
+
+    if name not in PASSIVITY_NAMES:
+        return []
+    base = _preset_table(preset, name).get("observer_bandwidth", 0.0)
+    if not _positive_numeric(base):
+        return []
+    b = np.broadcast_to(np.asarray(base, dtype=float), (preset.n_joints,))
+    high = float(min(_SI_SPAN, 1.0 / (float(np.max(b)) * T)))
+    return [Dimension("observer_bandwidth", 1 / _SI_SPAN, high, kind="si", base=tuple(float(x) for x in b),
+                      start=min(1.0, high))]
 
 
 def _positive_numeric(value) -> bool:
