@@ -183,6 +183,57 @@ def test_fused_batch_equals_terms_batch(name, gains):
         np.testing.assert_allclose(fast.diagnostics[key], val, rtol=1e-12, atol=1e-12, err_msg=key)
 
 
+@pytest.mark.parametrize("name, gains", VARIANTS)
+def test_batch_without_diagnostics_gives_the_same_commands_and_estimates(name, gains):
+    """reset(batch=B, diagnostics=False) (the batch's) skips the signal rows and reuses its buffers: the
+    commands and the estimates stay the very numbers of the logged kernel, step after step."""
+    n, B = 3, 5
+    logged, quiet = (make_controller(name, n, 1e-3, **gains) for _ in range(2))
+    logged.reset(batch=B)
+    quiet.reset(batch=B, diagnostics=False)
+    rng = np.random.default_rng(7)
+    for k in range(40):
+        q, v = rng.normal(scale=0.1, size=(B, n)), rng.normal(scale=0.1, size=(B, n))
+        r = Reference(*(rng.normal(scale=0.1, size=(n,) if k % 2 else (B, n)) for _ in range(3)))
+        u_logged, u_quiet = logged.update(k * 1e-3, q, v, r), quiet.update(k * 1e-3, q, v, r)
+        np.testing.assert_array_equal(u_quiet, u_logged)
+        if k:  # the command handed out is the caller's: the next update does not overwrite it
+            np.testing.assert_array_equal(previous, previous_copy)
+        previous, previous_copy = u_quiet, u_quiet.copy()
+        sl, sq = logged.state, quiet.state
+        for field in sl.__dataclass_fields__:
+            np.testing.assert_array_equal(getattr(sq, field), getattr(sl, field), err_msg=field)
+    assert quiet.fused_calls == 40
+    assert quiet.diagnostics_packed() is None
+    with pytest.raises(ValueError, match=r"diagnostics: not kept after reset\(diagnostics=False\)"):
+        quiet.diagnostics
+    quiet.reset()  # logged again
+    quiet.update(0.0, np.zeros(n), np.zeros(n), Reference(np.zeros(n), np.zeros(n), np.zeros(n)))
+    assert quiet.diagnostics["u"].shape == (n,)
+    with pytest.raises(ValueError, match=r"reset: diagnostics must be True or False; got 0"):
+        quiet.reset(diagnostics=0)
+
+
+def test_the_quiet_kernel_writes_only_the_signal_rows_it_must():
+    ctrl = make_controller("robust_adaptive", 2, 1e-3)
+    ctrl.reset(batch=3)
+    args = [np.full((3, 2), 0.1), np.full((3, 2), -0.2), np.zeros((3, 2)), np.zeros((3, 2)), np.zeros((3, 2)),
+            np.zeros((3, 2))]
+    span = np.ones((3, 2))
+    outs = []
+    for signals in (True, False):
+        out = np.full((3, _fused.N_SIG, 2), np.nan)
+        est_new, count_new = np.empty_like(ctrl._est), np.empty_like(ctrl._count)
+        assert _fused.run_rows(0.0, ctrl.dt, *args, ctrl._P, _fused.pack_flags(ctrl, signals), span, ctrl._est,
+                               ctrl._count, out, est_new, count_new)
+        outs.append(out)
+    kept = list(_fused.ALWAYS)
+    np.testing.assert_array_equal(outs[1][:, kept], outs[0][:, kept])
+    assert np.isfinite(outs[0]).all()
+    skipped = [i for i in range(_fused.N_SIG) if i not in kept]
+    assert np.isnan(outs[1][:, skipped]).all()  # not written
+
+
 def test_fused_rejects_non_finite_input_with_the_full_message():
     fast, _ = pair("robust_adaptive", 3, {})
     r = Reference(np.zeros(3), np.zeros(3), np.zeros(3))

@@ -43,6 +43,16 @@ def _outside_counts(ctrls, slices, B: int, n: int) -> np.ndarray:
     return out
 
 
+def _reset(controller, runs: int) -> None:
+    """``reset(batch=runs)``; a controller of the package whose ``reset`` takes ``diagnostics`` is also told
+    that the batch logs none (its kernel then skips the signal rows: the same commands and estimates)."""
+    kw = getattr(getattr(type(controller), "reset", None), "__kwdefaults__", None) or {}
+    if shares_inputs(controller) and "diagnostics" in kw:
+        controller.reset(batch=runs, diagnostics=False)
+    else:
+        controller.reset(batch=runs)
+
+
 def _fresh(ref: Reference) -> Reference:
     """A copy of ``ref`` whose arrays the controller may edit."""
     return Reference(np.array(ref.q, dtype=float), np.array(ref.v, dtype=float), np.array(ref.a, dtype=float))
@@ -131,7 +141,7 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
     direction = np.sign(v)
     z = np.zeros((B, n)) if plant.friction == "lugre" else None
     for c, sl in zip(ctrls, slices):
-        c.reset(batch=sl.stop - sl.start)
+        _reset(c, sl.stop - sl.start)
     shared = [shares_inputs(c) for c in ctrls]
     dyn = BatchDynamics(plant)
     lo, hi, vmax = divergence_bounds(plant.robot)

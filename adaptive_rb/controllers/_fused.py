@@ -32,7 +32,7 @@ from ..terms import funnel as _fu
 from ..terms import sliding as _sl
 
 __all__ = ["AVAILABLE", "SIGNALS", "BLOCKS", "EST_K", "EST_THETA", "EST_DR", "EST_DL", "EST_RHO", "EST_SIDE",
-           "N_EST", "pack_parameters", "pack_flags", "run_row", "run_rows"]
+           "N_EST", "ALWAYS", "pack_parameters", "pack_flags", "run_row", "run_rows"]
 
 #: Rows of the signal block, in order.
 SIGNALS = ("e", "e_dot", "s", "funnel_boundary", "outside_funnel", "u_feedback", "u_bound", "u_friction",
@@ -69,9 +69,11 @@ _FU_FINAL, _FU_DECAY, _FU_RATE, _FU_RL, _FU_FLOOR, _FU_BELOW, _FU_LIM = (
     OFFSETS[f"funnel.{k}"] for k in ("final", "decay", "rate", "rate_leak", "floor", "below", "limit"))
 _DZ_RATE, _DZ_RL, _DZ_MAX = (OFFSETS[f"deadzone.{k}"] for k in ("rate", "rate_leak", "limit"))
 
-# flags
+# flags (the last: whether the caller keeps the signal rows; see pack_flags)
 (_HAS_B, _B_LOCAL, _B_EXACT, _HAS_F, _F_DESIRED, _HAS_FT, _FT_EXACT, _HAS_SW, _SW_EXACT, _HAS_FU, _FU_FLOORED,
- _HAS_DZ) = range(12)
+ _HAS_DZ, _SIGNALS) = range(13)
+#: The signal rows every update writes, kept or not: e, ė and s (read back by the joint loop) and u (the command).
+ALWAYS = (0, 1, 2, N_SIG - 1)
 
 
 def pack_parameters(ctrl) -> np.ndarray:
@@ -86,15 +88,20 @@ def pack_parameters(ctrl) -> np.ndarray:
     return P
 
 
-def pack_flags(ctrl) -> np.ndarray:
-    """Which terms are on and their options, as an int64 vector."""
+def pack_flags(ctrl, signals: bool = True) -> np.ndarray:
+    """Which terms are on and their options, as an int64 vector.
+
+    ``signals=False``: the kernel writes only the signal rows of :data:`ALWAYS` (e, ė, s, u) and leaves
+    the others (F, outside, each term's torque, u_d) unwritten, for a caller that does not log them (the
+    batch); the law, the command and the estimates are the same numbers.
+    """
     b, f, ft, sw, fu = ctrl.bounds, ctrl.friction, ctrl.finite_time, ctrl.switching, ctrl.funnel
     return np.array([b is not None, b is not None and b._local, b is not None and b._exact,
                      f is not None, f is not None and f._desired,
                      ft is not None, ft is not None and ft._exact,
                      sw is not None, sw is not None and sw._exact,
                      fu is not None, fu is not None and fu.gap_floor is not None,
-                     ctrl.deadzone is not None], dtype=np.int64)
+                     ctrl.deadzone is not None, bool(signals)], dtype=np.int64)
 
 
 def friction_row(i, s, w, dt, P, est, est_new, col):
@@ -138,6 +145,7 @@ def _row(t, dt, q, v, q_d, v_d, a_d, ff, P, flags, span, est, count, out, est_ne
     has_f, f_desired = flags[_HAS_F], flags[_F_DESIRED]
     has_ft, ft_exact, has_sw, sw_exact = flags[_HAS_FT], flags[_FT_EXACT], flags[_HAS_SW], flags[_SW_EXACT]
     has_fu, fu_floored, has_dz = flags[_HAS_FU], flags[_FU_FLOORED], flags[_HAS_DZ]
+    signals = flags[_SIGNALS]
     # sliding surface, and the global regressor's norms ‖q̈_r‖, ‖q̇_r‖
     sum_a = 0.0
     sum_v = 0.0
@@ -197,16 +205,17 @@ def _row(t, dt, q, v, q_d, v_d, a_d, ff, P, flags, span, est, count, out, est_ne
         u = u_d
         if has_dz:
             u = deadzone_row(i, s, u_d, dt, P, est, est_new, EST_DR, EST_SIDE)
-        out[3, i] = F
-        out[4, i] = outside
-        out[5, i] = u_fb
-        out[6, i] = u_b
-        out[7, i] = u_f
-        out[8, i] = u_ft
-        out[9, i] = u_sw
-        out[10, i] = u_u
-        out[11, i] = ff[i]
-        out[12, i] = u_d
+        if signals:
+            out[3, i] = F
+            out[4, i] = outside
+            out[5, i] = u_fb
+            out[6, i] = u_b
+            out[7, i] = u_f
+            out[8, i] = u_ft
+            out[9, i] = u_sw
+            out[10, i] = u_u
+            out[11, i] = ff[i]
+            out[12, i] = u_d
         out[13, i] = u
 
 

@@ -91,7 +91,9 @@ class SlidingLawController:
     -----
     ``update(t, q, v, ref)`` accepts ``q, v`` of shape ``(n,)`` or ``(B, n)`` (a batch
     of plants in lockstep; the reference may be ``(n,)``, shared). The batch is
-    fixed by the first update after construction/``reset()`` or by ``reset(batch=B)``.
+    fixed by the first update after construction/``reset()`` or by ``reset(batch=B)``;
+    ``reset(batch=B, diagnostics=False)`` (the batch, which logs none) keeps only ``state`` and the
+    command: the kernel skips the signal rows, and ``diagnostics`` is refused until the next ``reset()``.
 
     ``diagnostics`` (arrays of the last step; estimates are those used for its u):
     ``e, e_dot, s, bound_estimate (…, n, 4), friction_estimate (…, n, 3),
@@ -133,6 +135,7 @@ class SlidingLawController:
         self._P = _fused.pack_parameters(self)
         self._P.setflags(write=False)
         self._flags = _fused.pack_flags(self)
+        self._quiet_flags = _fused.pack_flags(self, signals=False)
         self.reset()
 
     @property
@@ -156,9 +159,18 @@ class SlidingLawController:
             self._hot = self._use_fused = False
 
     # ------------------------------------------------------------------ state
-    def reset(self, batch: int | None = None) -> None:
-        """Back to the initial estimates; ``batch=B`` fixes the batch size (else the next update does)."""
+    def reset(self, batch: int | None = None, *, diagnostics: bool = True) -> None:
+        """Back to the initial estimates; ``batch=B`` fixes the batch size (else the next update does).
+
+        ``diagnostics=False``: the updates until the next reset keep no ``diagnostics`` (the signal rows
+        are not written; the command and the estimates are the same numbers), as the batch, which logs
+        none, asks.
+        """
+        if not isinstance(diagnostics, (bool, np.bool_)):
+            raise ValueError(f"{self._owner}.reset: diagnostics must be True or False; got {diagnostics!r}")
         self._batch = check_batch(self._owner, batch)
+        self._signals = bool(diagnostics)
+        self._spare: tuple[np.ndarray, np.ndarray] | None = None  # the quiet updates' reused (out, est_new)
         self._shape = None if self._batch is None else self._batch + (self.n_joints,)
         self._funnel = self.funnel
         self._diag: dict[str, np.ndarray] | None = {}
@@ -207,6 +219,9 @@ class SlidingLawController:
     @property
     def diagnostics(self) -> dict[str, np.ndarray]:
         """Arrays of the last update (see the class Notes for the keys)."""
+        if not self._signals:
+            raise ValueError(f"{self._owner}.diagnostics: not kept after reset(diagnostics=False) (the batch logs "
+                             f"none); reset() keeps them again")
         if self._diag is None:  # built on first access after an update
             self._diag = self.unpack_diagnostics(*self._packed)
             if self._shared_span_batch:  # F(t) keeps the shape of a shared ε_0, as the term returns it
@@ -306,23 +321,32 @@ class SlidingLawController:
         shape, est, count = self._shape, self._est, self._count
         self.fused_calls += 1
         ff = self._feedforward(q, q_d, v_d, a_d)
-        out = np.empty(shape[:-1] + (_fused.N_SIG, shape[-1]))
-        est_new = np.empty_like(est)
+        signals = self._signals
+        if signals or self._spare is None:
+            out = np.empty(shape[:-1] + (_fused.N_SIG, shape[-1]))
+            est_new = np.empty_like(est)
+        else:  # nothing keeps the last update's arrays: the signal block and the estimates swap buffers
+            out, est_new = self._spare
         count_new = np.empty_like(count)
+        flags = self._flags if signals else self._quiet_flags
         if len(shape) == 1:
-            ok = _fused.run_row(float(t), self.dt, q, v, q_d, v_d, a_d, ff, self._P, self._flags, self._span, est,
+            ok = _fused.run_row(float(t), self.dt, q, v, q_d, v_d, a_d, ff, self._P, flags, self._span, est,
                                 count, out, est_new, count_new)
         else:
             q, v, q_d, v_d, a_d = (np.ascontiguousarray(np.broadcast_to(a, shape)) for a in (q, v, q_d, v_d, a_d))
             ff = np.ascontiguousarray(np.broadcast_to(ff, shape))
-            ok = _fused.run_rows(float(t), self.dt, q, v, q_d, v_d, a_d, ff, self._P, self._flags, self._span, est,
+            ok = _fused.run_rows(float(t), self.dt, q, v, q_d, v_d, a_d, ff, self._P, flags, self._span, est,
                                  count, out, est_new, count_new)
         if not ok:  # NaN or inf somewhere: the full check names the input, joint and t
             read_inputs(self._owner, self.n_joints, shape, t, q, v, Reference(q_d, v_d, a_d))
             raise ValueError(f"{self._owner}.update: non-finite input at t = {t:.6g} s")
-        self._packed = (out, est, count_new)
         self._diag = None
         self._est, self._count = est_new, count_new
+        if not signals:
+            self._packed = None
+            self._spare = (out, est)
+            return out[..., _fused.N_SIG - 1, :].copy()  # the buffer is the next update's
+        self._packed = (out, est, count_new)
         return out[..., _fused.N_SIG - 1, :]
 
     def _update_terms(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
@@ -384,7 +408,7 @@ class SlidingLawController:
             est_new[..., _fused.EST_SIDE] = deadzone.side(u_d)
         if funnel is not None:
             est_new[..., _fused.EST_RHO] = funnel.project(rho + dt * funnel.derivative(rho, sig, gap))
-        self._packed = (out, est, count)
+        self._packed = (out, est, count) if self._signals else None
         self._diag = None
         self._est, self._count = est_new, count
         return out[..., _fused.N_SIG - 1, :]
