@@ -66,6 +66,35 @@ def test_dask_local_cluster_gives_the_local_numbers(xy):
     assert local.stats == dask.stats
 
 
+@pytest.mark.slow  # two spawned worker processes (about 2 CPU-s each to start)
+def test_local_worker_processes_give_the_in_process_numbers(xy):
+    kw = dict(runs=6, perturb=0.3, seed=11, duration=0.3, transient=0.1, gains=GAINS)
+    here = run_study(xy, ["adaptive", "robust_adaptive"], chunks=3, processes=1, **kw)
+    pool = run_study(xy, ["adaptive", "robust_adaptive"], chunks=3, processes=2, **kw)
+    for name in here.per_run:
+        for key in ("rms_error", "max_error", "control_effort", "funnel_violations", "diverged"):
+            np.testing.assert_array_equal(pool.per_run[name][key], here.per_run[name][key], err_msg=key)
+    assert pool.stats == here.stats and pool.settings == here.settings
+
+
+def test_local_processes_follow_the_cores_and_the_work(xy, monkeypatch):
+    from adaptive_rb import _limits
+    from adaptive_rb.montecarlo import execution
+
+    monkeypatch.setattr(_limits, "cores", lambda: 2)
+    per = execution.PROCESS_MIN_RUN_STEPS
+    assert execution.local_processes(1000, 20_000) == 2  # the 1000-run x 20 s study: both cores
+    assert execution.local_processes(1, per - 1) == 1  # less than one process's worth: in this process
+    assert execution.local_processes(3, per) == 2
+    monkeypatch.setattr(_limits, "cores", lambda: 1)
+    assert execution.local_processes(1000, 20_000) == 1
+    with pytest.raises(ValueError, match=r"run_study\.processes \(--processes\) must be an integer in \[1, 1\]"):
+        run_study(xy, ["robust_adaptive"], runs=2, duration=0.1, transient=0.0, processes=2)
+    with pytest.raises(ValueError, match=r"run_study\.processes \(--processes\) is for an in-process study; .* got 2"):
+        monkeypatch.setattr(_limits, "cores", lambda: 2)
+        run_study(xy, ["robust_adaptive"], runs=2, duration=0.1, transient=0.0, workers=2, processes=2)
+
+
 def test_sweep_ranks_gain_sets(xy):
     res = sweep(xy, "adaptive", grid={"feedback_gain": [[300.0, 150.0], [3000.0, 1500.0]], "slope": [50.0]},
                 duration=0.5, transient=0.1)

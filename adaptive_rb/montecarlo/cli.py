@@ -42,6 +42,9 @@ def _arguments(p) -> None:
                    help="Dask scheduler address, or 'local' for a LocalCluster")
     p.add_argument("--workers", type=int, default=None, help="LocalCluster workers (implies Dask)")
     p.add_argument("--chunks", type=int, default=None, help="chunks the runs are split into")
+    p.add_argument("--processes", type=int, default=None,
+                   help="local worker processes for the chunks, without Dask (default: one per core, at most one "
+                        "per 2e6 plant x control steps; 1: in this process)")
     from .._commands import add_allow_import
 
     add_allow_import(p)
@@ -73,6 +76,7 @@ def main(args) -> int:
         study = run_study(preset, [c.strip() for c in args.controllers.split(",") if c.strip()], args.runs,
                           args.perturb, args.seed, args.duration, scheduler=args.scheduler, chunks=args.chunks,
                           workers=args.workers, integrator=args.integrator, transient=args.transient,
+                          processes=args.processes,
                           progress=lambda done, total: print(f"montecarlo: chunk {done}/{total} finished",
                                                              file=sys.stderr, flush=True))
     except (ValueError, FileNotFoundError) as exc:

@@ -1,4 +1,5 @@
-"""How a study runs: its runs split into chunks, each chunk one lockstep batch, in process or on Dask.
+"""How a study runs: its runs split into chunks, each chunk one lockstep batch, in process (on the local
+worker processes of :func:`local_processes` when the study is large enough) or on Dask.
 
 A chunk task is a plain dict (the preset as data, the draws of its plants, the controllers
 and the simulation settings), so it pickles to a Dask worker; :func:`run_chunk` rebuilds
@@ -18,8 +19,8 @@ if TYPE_CHECKING:
     from ..presets import Preset
     from .draws import PlantDraws
 
-__all__ = ["run_chunk", "execute", "split_runs", "sim_settings", "gather", "portable_preset", "CHUNK_RUNS",
-           "SCHEDULER_TIMEOUT"]
+__all__ = ["run_chunk", "execute", "split_runs", "sim_settings", "gather", "portable_preset", "local_processes",
+           "CHUNK_RUNS", "SCHEDULER_TIMEOUT", "PROCESS_MIN_RUN_STEPS"]
 
 
 def portable_preset(preset: Preset) -> dict:
@@ -67,6 +68,59 @@ def run_chunk(task: dict) -> dict:
 CHUNK_RUNS = 1000
 #: Seconds to wait for a Dask scheduler before giving up.
 SCHEDULER_TIMEOUT = 10.0
+#: An in-process study (no Dask) uses one local worker process per this many run-steps (plants x control
+#: steps), at most one per core it may use (:func:`local_processes`): a process's start-up costs about
+#: 2 CPU-s (the imports and numba's cached kernels), 2e6 run-steps about 15 CPU-s (the XY table, RK4).
+PROCESS_MIN_RUN_STEPS = 2_000_000
+
+
+def local_processes(runs: int, steps: int) -> int:
+    """Worker processes for an in-process study of ``runs`` plants of ``steps`` control steps each: the cores
+    this process may use (``os.sched_getaffinity``), at most one per :data:`PROCESS_MIN_RUN_STEPS`, at
+    least 1 (1: no pool, the chunks run in this process). Processes do not wait on each other as threads
+    do, so a core another program uses still gives its share of time."""
+    from .._limits import cores
+
+    return max(1, min(cores(), int(runs) * int(steps) // PROCESS_MIN_RUN_STEPS))
+
+
+def _quiet_worker() -> None:
+    """A pool process ignores Ctrl-C (the terminal sends it to the whole group): the parent decides."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _execute_pool(tasks: list[dict], processes: int,
+                  progress: Callable[[int, int], None] | None) -> tuple[list[dict], bool]:
+    """The chunk tasks on ``processes`` local worker processes (spawned: no OpenMP or numba thread state is
+    inherited), one ABA thread each; the results in chunk order, and whether Ctrl-C stopped the study
+    (the chunks finished by then are kept)."""
+    import multiprocessing
+
+    for t in tasks:
+        t["num_threads"] = 1
+    pool = multiprocessing.get_context("spawn").Pool(processes, initializer=_quiet_worker)
+    pending = [pool.apply_async(run_chunk, (t,)) for t in tasks]
+    results: list[dict] = []
+    try:
+        for job in pending:
+            results.append(job.get())
+            if progress is not None:
+                progress(len(results), len(tasks))
+    except KeyboardInterrupt:
+        defer_further()  # a second Ctrl-C must not cut the report of what finished short
+        pool.terminate()
+        pool.join()
+        done = [job.get() for job in pending[len(results):] if job.ready() and job.successful()]
+        return sorted(results + done, key=lambda r: r["index"]), True
+    except BaseException:
+        pool.terminate()
+        pool.join()
+        raise
+    pool.close()
+    pool.join()
+    return results, False
 
 
 def split_runs(runs: int, chunks: int) -> list[np.ndarray]:
@@ -76,14 +130,17 @@ def split_runs(runs: int, chunks: int) -> list[np.ndarray]:
 
 
 def execute(tasks: list[dict], scheduler: str | None, workers: int | None,
-             progress: Callable[[int, int], None] | None = None) -> tuple[list[dict], bool]:
+            progress: Callable[[int, int], None] | None = None, processes: int = 1) -> tuple[list[dict], bool]:
     """Run the chunk tasks in-process (scheduler None, workers None) or on dask.distributed.
 
-    Returns the finished chunks' results and whether Ctrl-C (or SIGTERM mapped to it) stopped the
-    study early: the chunks finished by then are kept. ``progress(done, total)`` is called after
-    each chunk that finishes in-process.
+    In-process, ``processes`` > 1 (and more than one task) runs the chunks on that many local worker
+    processes (:func:`_execute_pool`), the same numbers as in this process. Returns the finished chunks'
+    results and whether Ctrl-C (or SIGTERM mapped to it) stopped the study early: the chunks finished
+    by then are kept. ``progress(done, total)`` is called after each chunk that finishes in-process.
     """
     results: list[dict] = []
+    if scheduler is None and workers is None and processes > 1 and len(tasks) > 1:
+        return _execute_pool(tasks, min(int(processes), len(tasks)), progress)
     if scheduler is None and workers is None:
         try:
             for t in tasks:

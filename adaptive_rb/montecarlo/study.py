@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Callable, Sequence
 import numpy as np
 
 from .draws import PERTURBATION, PlantDraws, as_preset, draw_plants
-from .execution import CHUNK_RUNS, execute, gather, portable_preset, sim_settings, split_runs
+from .execution import CHUNK_RUNS, execute, gather, local_processes, portable_preset, sim_settings, split_runs
 
 if TYPE_CHECKING:
     from ..presets import Preset
@@ -98,7 +98,8 @@ def run_study(preset: str | Preset, controllers: Sequence[str] = DEFAULT_CONTROL
               perturb: float = 0.3, seed: int = 0, duration: float | None = None, *, scheduler: str | None = None,
               chunks: int | None = None, workers: int | None = None, gains: dict[str, dict] | None = None,
               integrator: str | None = None, substeps: int | None = None,
-              transient: float | None = None, progress: Callable[[int, int], None] | None = None) -> StudyResult:
+              transient: float | None = None, progress: Callable[[int, int], None] | None = None,
+              processes: int | None = 1) -> StudyResult:
     """Every controller on ``runs`` plants drawn around ``preset``; the distribution of RMS error.
 
     Parameters
@@ -114,7 +115,8 @@ def run_study(preset: str | Preset, controllers: Sequence[str] = DEFAULT_CONTROL
         None: in-process (unless ``workers``); "local": a LocalCluster; an address
         (``tcp://host:8786``): an existing Dask scheduler.
     chunks : int, optional
-        Number of chunks the runs are split into (default 1 in-process, 2 per worker on Dask).
+        Number of chunks the runs are split into (default: in-process, one per 1000 plants and at least one
+        per process; 2 per worker on Dask).
     workers : int, optional
         Workers of the LocalCluster (default 2; one thread each).
     gains : dict, optional
@@ -123,6 +125,12 @@ def run_study(preset: str | Preset, controllers: Sequence[str] = DEFAULT_CONTROL
         Default: the preset's simulation settings.
     progress : callable, optional
         ``progress(chunks_done, chunks)`` after each in-process chunk.
+    processes : int or None
+        In-process (no Dask), the local worker processes the chunks run on: 1 (the default) runs them in this
+        process; 2 … the cores this process may use spawns that many; None chooses
+        (:func:`~adaptive_rb.montecarlo.execution.local_processes`: one per core, at most one per 2e6
+        run-steps; ``adaptive-rb montecarlo`` does). The numbers do not depend on it. A script that spawns them must
+        start its work under ``if __name__ == "__main__":`` (Python's ``multiprocessing`` imports it again).
 
     Returns
     -------
@@ -142,6 +150,8 @@ def run_study(preset: str | Preset, controllers: Sequence[str] = DEFAULT_CONTROL
     if workers is not None:
         workers = check_workers("run_study.workers (--workers)", workers, scheduler=scheduler,
                                 hint="; a --scheduler ADDRESS runs on that cluster's own workers")
+    if processes is not None:
+        processes = check_workers("run_study.processes (--processes)", processes)
     seed = check_seed("run_study.seed (--seed)", seed)
     gains = gains or {}
     specs = [(name, dict(gains.get(name, {}))) for name in controllers]
@@ -150,12 +160,19 @@ def run_study(preset: str | Preset, controllers: Sequence[str] = DEFAULT_CONTROL
     draws = draw_plants(preset, runs, perturb, seed)
     sim = sim_settings(preset, duration, integrator, substeps, transient)
     dask = not (scheduler is None and workers is None)
+    if dask and processes not in (None, 1):
+        raise ValueError(f"run_study.processes (--processes) is for an in-process study; with a Dask scheduler "
+                         f"or workers (--scheduler, --workers) the cluster's workers run the chunks; got {processes}")
+    if processes is None or dask:  # a user's module:Class controller is imported in this process only
+        steps = int(round(sim["duration"] / preset.simulation["control_dt"]))
+        processes = 1 if dask or any(":" in name for name in controllers) else local_processes(runs * len(specs),
+                                                                                                 steps)
     if chunks is None:
-        chunks = 2 * int(workers or 2) if dask else math.ceil(runs / CHUNK_RUNS)
+        chunks = 2 * int(workers or 2) if dask else max(math.ceil(runs / CHUNK_RUNS), processes)
     payload = portable_preset(preset)
     tasks = [{"index": i, "preset": payload, "draws": draws.take(idx), "controllers": specs, "sim": sim,
               "plants": idx} for i, idx in enumerate(split_runs(runs, chunks))]
-    results, interrupted = execute(tasks, scheduler, workers, progress)
+    results, interrupted = execute(tasks, scheduler, workers, progress, processes=processes)
     merged = gather(results, len(specs))
     per_run = {name: m for (name, _), m in zip(specs, merged)}
     stats = {name: statistics(m) for name, m in per_run.items()}
