@@ -2,8 +2,9 @@
 
 ``benchmark_batched()`` returns the figures as a dict (``benchmarks/run.py`` prints them);
 ``python benchmarks/batched.py`` prints them too (``--study-only``: the 1000-run XY study alone, with its
-CPU time and ABA floor; ``--paths``: the compiled per-run stick–slip step against the vectorised one;
-``--quick``; ``--no-dask``; ``--json``).
+CPU time, on one worker process per core; ``--processes=1``: in this process, with its ABA floor;
+``--paths``: the compiled per-run stick–slip step against the vectorised one; ``--quick``; ``--no-dask``;
+``--json``).
 
 Targets (2 cores): ≥ 500,000 closed-loop instance-steps/s for the 7-dof Panda at B = 1000
 with semi-implicit Euler and the robust adaptive controller, and at least 0.8× the batched
@@ -133,28 +134,37 @@ def panda_throughput(batch: int = 1000, duration: float = 0.5, controller: str =
 
 
 def xy_table_study(runs: int = 1000, duration: float = 20.0, controllers=("robust_adaptive",),
-                   integrator: str | None = None, workers: int | None = None, count_aba: bool = True) -> dict:
-    """Wall time of ``run_study("xy_table", runs=..., duration=...)``: in-process, or on a LocalCluster
-    of ``workers`` (cluster startup included), with the 1-minute load average before and after.
+                   integrator: str | None = None, workers: int | None = None, count_aba: bool = True,
+                   processes: int | None = None) -> dict:
+    """Wall time of ``run_study("xy_table", runs=..., duration=...)``: in-process (on ``processes`` local
+    worker processes, None: ``run_study``'s choice, one per core for this study; their start-up included), or
+    on a LocalCluster of ``workers`` (cluster startup included), with the 1-minute load average before and after.
 
-    In-process, also the CPU time of this process and, with ``count_aba``, the study's ABA floor: the rows
-    it passed to ``pin.abaInParallel`` (counted by a wrapper, every call) times the cost of one row of
-    ``abaInParallel`` alone on the XY table at B = 1000 and one thread (:func:`aba_limit`, timed right
-    after in the same process). ``aba_share`` = floor / wall: the part of the study no code around
-    Pinocchio's ABA could remove.
+    In-process, also the CPU time of this process and its worker processes and, with ``count_aba`` and one
+    process, the study's ABA floor: the rows it passed to ``pin.abaInParallel`` (counted by a wrapper, every
+    call) times the cost of one row of ``abaInParallel`` alone on the XY table at B = 1000 and one thread
+    (:func:`aba_limit`, timed right after in the same process). ``aba_share`` = floor / wall: the part of
+    the study no code around Pinocchio's ABA could remove on one core.
     """
     import os
+    import resource
 
     import pinocchio as pin
 
     from adaptive_rb.montecarlo import run_study
+    from adaptive_rb.montecarlo.execution import local_processes
+    from adaptive_rb.presets import load_preset
+
+    if workers is None and processes is None:
+        processes = local_processes(runs * len(controllers),
+                                    int(round(duration / load_preset("xy_table").simulation["control_dt"])))
 
     with warnings.catch_warnings():  # warm-up: numba's kernels compiled or loaded from its cache, not timed
         warnings.simplefilter("ignore", RuntimeWarning)
         run_study("xy_table", list(controllers), 2, 0.3, seed=0, duration=0.05, transient=0.0, integrator=integrator)
     counted = {"rows": 0, "calls": 0}
     real = pin.abaInParallel
-    if count_aba and workers is None:
+    if count_aba and workers is None and processes == 1:
         def counting(threads, pool, q, v, tau, a):
             counted["rows"] += q.shape[1]
             counted["calls"] += 1
@@ -162,14 +172,17 @@ def xy_table_study(runs: int = 1000, duration: float = 20.0, controllers=("robus
         pin.abaInParallel = counting
     load0 = os.getloadavg()[0]
     try:
-        t0, c0 = time.perf_counter(), time.process_time()
+        children = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0, c0, k0 = time.perf_counter(), time.process_time(), children.ru_utime + children.ru_stime
         study = run_study("xy_table", list(controllers), runs, 0.3, seed=0, duration=duration,
-                          integrator=integrator, workers=workers)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+                          integrator=integrator, workers=workers, processes=1 if workers is not None else processes)
+        children = resource.getrusage(resource.RUSAGE_CHILDREN)
+        wall = time.perf_counter() - t0
+        cpu = time.process_time() - c0 + children.ru_utime + children.ru_stime - k0
     finally:
         pin.abaInParallel = real
     out = {"preset": "xy_table", "runs": runs, "duration": duration, "controllers": list(controllers),
-           "workers": workers, "integrator": study.settings["integrator"], "wall_s": wall,
+           "workers": workers, "processes": processes, "integrator": study.settings["integrator"], "wall_s": wall,
            "cpu_s": cpu if workers is None else None, "load_before": load0, "load_after": os.getloadavg()[0],
            "target_s": STUDY_TARGET_S, "met": wall < STUDY_TARGET_S,
            "failures": {k: v["failures"]["total"] for k, v in study.stats.items()}}
@@ -256,7 +269,8 @@ if __name__ == "__main__":
               f"max |dq| {r['max_abs_dq']:.3g}; load {r['load_before']:.1f} -> {r['load_after']:.1f}")
         sys.exit(0)
     if "--study-only" in sys.argv:  # the deliverable figure alone: the 1000-run XY study, the preset's RK4
-        out = {"xy_table_study": xy_table_study()}
+        procs = [int(a.split("=", 1)[1]) for a in sys.argv if a.startswith("--processes=")]
+        out = {"xy_table_study": xy_table_study(processes=procs[0] if procs else None)}
     else:
         out = benchmark_batched(quick="--quick" in sys.argv, dask="--no-dask" not in sys.argv)
     for key in ("panda", "panda_dask"):
@@ -279,7 +293,8 @@ if __name__ == "__main__":
         print(f"{key}: {s['runs']} runs x {s['duration']:g} s ({s['integrator']}, {', '.join(s['controllers'])}): "
               f"{s['wall_s']:.1f} s (target < {s['target_s']:g} s: {'met' if s['met'] else 'missed'}), "
               f"load {s['load_before']:.1f} -> {s['load_after']:.1f}"
-              + (f", CPU {s['cpu_s']:.1f} s" if s.get("cpu_s") is not None else ""))
+              + (f", CPU {s['cpu_s']:.1f} s" if s.get("cpu_s") is not None else "")
+              + (f", {s['processes']} process(es)" if s.get("processes") else ""))
         if "aba_floor_s" in s:
             print(f"  ABA alone: {s['aba_rows_per_run_step']:.2f} rows a run-step, {s['aba_floor_s']:.1f} s "
                   f"({s['aba_share']:.2f} of the wall time)")
