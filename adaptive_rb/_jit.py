@@ -39,9 +39,12 @@ except ImportError:  # pragma: no cover
     numba = None
     _caching = None
 
-__all__ = ["AVAILABLE", "njit", "law", "package_stamp", "tree_stamp", "venv_cache_root"]
+__all__ = ["AVAILABLE", "njit", "law", "prange", "package_stamp", "tree_stamp", "venv_cache_root"]
 
 AVAILABLE = numba is not None
+#: numba's parallel range in a kernel compiled with ``parallel=True`` (a plain range in one without, and
+#: in Python).
+prange = numba.prange if AVAILABLE else range
 _PACKAGE = Path(__file__).resolve().parent
 _STAMP: str | None = None
 

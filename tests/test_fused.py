@@ -214,6 +214,26 @@ def test_batch_without_diagnostics_gives_the_same_commands_and_estimates(name, g
         quiet.reset(diagnostics=0)
 
 
+@pytest.mark.parametrize("name, gains", VARIANTS[:3])
+def test_rows_shared_among_threads_give_the_same_numbers(name, gains):
+    from adaptive_rb.controllers.adaptive import THREADED_ROWS
+
+    n, B = 3, 2 * THREADED_ROWS + 5
+    one, two = (make_controller(name, n, 1e-3, **gains) for _ in range(2))
+    one.reset(batch=B, diagnostics=False, threads=1)
+    two.reset(batch=B, diagnostics=False, threads=2)
+    rng = np.random.default_rng(3)
+    for k in range(10):
+        q, v = rng.normal(scale=0.1, size=(B, n)), rng.normal(scale=0.1, size=(B, n))
+        r = Reference(*(rng.normal(scale=0.1, size=(n,)) for _ in range(3)))
+        np.testing.assert_array_equal(two.update(k * 1e-3, q, v, r), one.update(k * 1e-3, q, v, r))
+    for field in one.state.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(two.state, field), getattr(one.state, field), err_msg=field)
+    assert _fused.run_rows_threaded.signatures  # the threaded kernel ran
+    with pytest.raises(ValueError, match=r"reset: threads must be an integer >= 1; got 0"):
+        one.reset(threads=0)
+
+
 def test_the_quiet_kernel_writes_only_the_signal_rows_it_must():
     ctrl = make_controller("robust_adaptive", 2, 1e-3)
     ctrl.reset(batch=3)

@@ -43,12 +43,13 @@ def _outside_counts(ctrls, slices, B: int, n: int) -> np.ndarray:
     return out
 
 
-def _reset(controller, runs: int) -> None:
-    """``reset(batch=runs)``; a controller of the package whose ``reset`` takes ``diagnostics`` is also told
-    that the batch logs none (its kernel then skips the signal rows: the same commands and estimates)."""
+def _reset(controller, runs: int, threads: int) -> None:
+    """``reset(batch=runs)``; a controller of the package whose ``reset`` takes ``diagnostics`` and ``threads``
+    is also told that the batch logs none (its kernel then skips the signal rows) and how many threads its
+    update may share its rows among (the ABA threads): the same commands and estimates."""
     kw = getattr(getattr(type(controller), "reset", None), "__kwdefaults__", None) or {}
-    if shares_inputs(controller) and "diagnostics" in kw:
-        controller.reset(batch=runs, diagnostics=False)
+    if shares_inputs(controller) and "diagnostics" in kw and "threads" in kw:
+        controller.reset(batch=runs, diagnostics=False, threads=threads)
     else:
         controller.reset(batch=runs)
 
@@ -141,7 +142,7 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
     direction = np.sign(v)
     z = np.zeros((B, n)) if plant.friction == "lugre" else None
     for c, sl in zip(ctrls, slices):
-        _reset(c, sl.stop - sl.start)
+        _reset(c, sl.stop - sl.start, plant.num_threads)
     shared = [shares_inputs(c) for c in ctrls]
     dyn = BatchDynamics(plant)
     lo, hi, vmax = divergence_bounds(plant.robot)

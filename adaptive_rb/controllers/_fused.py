@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._jit import AVAILABLE, njit
+from .._jit import AVAILABLE, njit, prange
 from ..terms import _common as _tc
 from ..terms import bounds as _bd
 from ..terms import deadzone as _dz
@@ -32,7 +32,7 @@ from ..terms import funnel as _fu
 from ..terms import sliding as _sl
 
 __all__ = ["AVAILABLE", "SIGNALS", "BLOCKS", "EST_K", "EST_THETA", "EST_DR", "EST_DL", "EST_RHO", "EST_SIDE",
-           "N_EST", "ALWAYS", "pack_parameters", "pack_flags", "run_row", "run_rows"]
+           "N_EST", "ALWAYS", "pack_parameters", "pack_flags", "run_row", "run_rows", "run_rows_threaded"]
 
 #: Rows of the signal block, in order.
 SIGNALS = ("e", "e_dot", "s", "funnel_boundary", "outside_funnel", "u_feedback", "u_bound", "u_friction",
@@ -226,14 +226,30 @@ def _finite(q, v, q_d, v_d, a_d):
     return acc == 0.0  # x * 0 is NaN exactly when x is NaN or ±inf
 
 
-def _rows(t, dt, q, v, q_d, v_d, a_d, ff, P, flags, span, est, count, out, est_new, count_new):
-    """A batch of plants, row by row (the reference and span arrays have one row per plant)."""
+def _rows_finite(q, v, q_d, v_d, a_d):
+    """True when no entry of the five (B, n) arrays is NaN or ±inf."""
     ok = True
     for r in range(q.shape[0]):
         ok = ok and _finite(q[r], v[r], q_d[r], v_d[r], a_d[r])
-    if not ok:
+    return ok
+
+
+def _rows(t, dt, q, v, q_d, v_d, a_d, ff, P, flags, span, est, count, out, est_new, count_new):
+    """A batch of plants, row by row (the reference and span arrays have one row per plant)."""
+    if not _rows_finite(q, v, q_d, v_d, a_d):
         return False
     for r in range(q.shape[0]):
+        _row(t, dt, q[r], v[r], q_d[r], v_d[r], a_d[r], ff[r], P, flags, span[r], est[r], count[r], out[r],
+             est_new[r], count_new[r])
+    return True
+
+
+def _rows_threaded(t, dt, q, v, q_d, v_d, a_d, ff, P, flags, span, est, count, out, est_new, count_new):
+    """:func:`_rows` with the rows shared among numba's threads (``prange``): each row is its own plant,
+    written only by its own :func:`_row`, so the numbers are those of :func:`_rows`, bit for bit."""
+    if not _rows_finite(q, v, q_d, v_d, a_d):
+        return False
+    for r in prange(q.shape[0]):
         _row(t, dt, q[r], v[r], q_d[r], v_d[r], a_d[r], ff[r], P, flags, span[r], est[r], count[r], out[r],
              est_new[r], count_new[r])
     return True
@@ -253,9 +269,11 @@ if AVAILABLE:
     deadzone_row = njit(deadzone_row)
     _row = njit(_row)
     _finite = njit(_finite)
+    _rows_finite = njit(_rows_finite)
     run_rows = njit(_rows)
+    run_rows_threaded = njit(_rows_threaded, parallel=True)
     run_row = njit(_one)
 else:  # pragma: no cover
-    run_rows = run_row = None
+    run_rows = run_rows_threaded = run_row = None
 #: True when no entry of the five (n,) arrays is NaN or ±inf (one compiled call).
 all_finite = _finite

@@ -22,6 +22,11 @@ from . import _fused
 from ._inputs import batch_of, check_batch, frozen, read_inputs
 
 _F8 = np.dtype(np.float64)
+#: A batch's update shares its rows among ``reset(threads=)`` numba threads only with this many rows a thread
+#: (below, starting the threads costs more than the rows).
+THREADED_ROWS = 128
+if _fused.AVAILABLE:
+    import numba as _numba
 
 __all__ = ["SlidingLawController", "AdaptiveController", "RobustAdaptiveController", "SlidingModeController",
            "AdaptiveState"]
@@ -159,17 +164,22 @@ class SlidingLawController:
             self._hot = self._use_fused = False
 
     # ------------------------------------------------------------------ state
-    def reset(self, batch: int | None = None, *, diagnostics: bool = True) -> None:
+    def reset(self, batch: int | None = None, *, diagnostics: bool = True, threads: int = 1) -> None:
         """Back to the initial estimates; ``batch=B`` fixes the batch size (else the next update does).
 
         ``diagnostics=False``: the updates until the next reset keep no ``diagnostics`` (the signal rows
         are not written; the command and the estimates are the same numbers), as the batch, which logs
-        none, asks.
+        none, asks. ``threads``: numba threads that share the rows of a batch's update when it has at least
+        :data:`THREADED_ROWS` rows a thread (the same numbers; :func:`~adaptive_rb.batch.simulate_batch`
+        passes its ABA threads, which count only the idle cores).
         """
         if not isinstance(diagnostics, (bool, np.bool_)):
             raise ValueError(f"{self._owner}.reset: diagnostics must be True or False; got {diagnostics!r}")
+        if isinstance(threads, (bool, np.bool_)) or not isinstance(threads, (int, np.integer)) or threads < 1:
+            raise ValueError(f"{self._owner}.reset: threads must be an integer >= 1; got {threads!r}")
         self._batch = check_batch(self._owner, batch)
         self._signals = bool(diagnostics)
+        self._threads = int(threads)
         self._spare: tuple[np.ndarray, np.ndarray] | None = None  # the quiet updates' reused (out, est_new)
         self._shape = None if self._batch is None else self._batch + (self.n_joints,)
         self._funnel = self.funnel
@@ -335,8 +345,14 @@ class SlidingLawController:
         else:
             q, v, q_d, v_d, a_d = (np.ascontiguousarray(np.broadcast_to(a, shape)) for a in (q, v, q_d, v_d, a_d))
             ff = np.ascontiguousarray(np.broadcast_to(ff, shape))
-            ok = _fused.run_rows(float(t), self.dt, q, v, q_d, v_d, a_d, ff, self._P, flags, self._span, est,
-                                 count, out, est_new, count_new)
+            threads = min(self._threads, shape[0] // THREADED_ROWS)
+            if threads > 1:
+                _numba.set_num_threads(min(threads, _numba.config.NUMBA_NUM_THREADS))
+                kernel = _fused.run_rows_threaded
+            else:
+                kernel = _fused.run_rows
+            ok = kernel(float(t), self.dt, q, v, q_d, v_d, a_d, ff, self._P, flags, self._span, est, count, out,
+                        est_new, count_new)
         if not ok:  # NaN or inf somewhere: the full check names the input, joint and t
             read_inputs(self._owner, self.n_joints, shape, t, q, v, Reference(q_d, v_d, a_d))
             raise ValueError(f"{self._owner}.update: non-finite input at t = {t:.6g} s")
