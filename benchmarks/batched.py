@@ -2,9 +2,10 @@
 
 ``benchmark_batched()`` returns the figures as a dict (``benchmarks/run.py`` prints them);
 ``python benchmarks/batched.py`` prints them too (``--study-only``: the 1000-run XY study alone, with its
-CPU time, on one worker process per core; ``--processes=1``: in this process, with its ABA floor;
-``--paths``: the compiled per-run stick–slip step against the vectorised one; ``--quick``; ``--no-dask``;
-``--json``).
+CPU time, on run_study's worker processes (one per idle core); ``--processes=P``: on P of them, 1 in this
+process with its ABA floor; ``--paths``: the compiled per-run stick–slip step against the vectorised one;
+``--panda-quiet``: the Panda batch with its controller's diagnostics kept and not, interleaved; ``--quick``;
+``--no-dask``; ``--json``).
 
 Targets (2 cores): ≥ 500,000 closed-loop instance-steps/s for the 7-dof Panda at B = 1000
 with semi-implicit Euler and the robust adaptive controller, and at least 0.8× the batched
@@ -131,6 +132,53 @@ def panda_throughput(batch: int = 1000, duration: float = 0.5, controller: str =
             "diverged": diverged, "threads": threads,
             "aba_limit": {str(t): r for t, r in limits.items()}, "ratio_to_limit": rate / best,
             "limit_fraction": LIMIT_FRACTION, "limit_met": rate / best >= LIMIT_FRACTION}
+
+
+def panda_quiet_update(batch: int = 1000, duration: float = 0.1, rounds: int = 3, num_threads: int = 1) -> dict:
+    """The Panda batch (Euler, robust adaptive) with the controller's update as a batch runs it now (no
+    diagnostics kept: ``reset(batch=B, diagnostics=False)``) and as it ran before (``reset(batch=B)``: the
+    14 signal rows written and two output blocks allocated every step), ``rounds`` interleaved rounds in this
+    process; medians, the abaInParallel limit timed after, and whether both gave the same RMS errors."""
+    import os
+
+    import numpy as np
+
+    import adaptive_rb.batch.lockstep as lockstep
+    from adaptive_rb.batch import simulate_batch
+    from adaptive_rb.montecarlo import draw_plants
+    from adaptive_rb.presets import load_preset
+
+    preset = load_preset("panda")
+    plant = draw_plants(preset, batch, 0.3, seed=0).batch_plant(preset, num_threads=num_threads)
+    ctrl = preset.build_controller("robust_adaptive", plant=preset.build_plant())
+    ref = preset.build_reference()
+    quiet = lockstep._reset
+
+    def logged(controller, runs, threads):
+        controller.reset(batch=runs)
+    walls, rms = {"logged": [], "quiet": []}, {}
+    load0 = os.getloadavg()[0]
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            for i in range(rounds + 1):  # the first round warms up
+                for key, reset in (("logged", logged), ("quiet", quiet)):
+                    lockstep._reset = reset
+                    t0 = time.perf_counter()
+                    res = simulate_batch(plant, ctrl, ref, 0.02 if i == 0 else duration, integrator="euler")
+                    if i:
+                        walls[key].append(time.perf_counter() - t0)
+                        rms[key] = res.rms_error
+    finally:
+        lockstep._reset = quiet
+    steps = int(round(duration / _panda_dt()))
+    limits = {t: aba_limit(batch=batch, steps=min(steps, 200), num_threads=t)["instance_steps_per_s"] for t in (1, 2)}
+    best = max(limits.values())
+    rates = {k: batch * steps / float(np.median(w)) for k, w in walls.items()}
+    return {"batch": batch, "steps": steps, "rounds": rounds, "threads": num_threads, "rates": rates,
+            "ratio_to_limit": {k: r / best for k, r in rates.items()}, "aba_limit": limits,
+            "same_rms": bool(np.array_equal(rms["logged"], rms["quiet"], equal_nan=True)),
+            "load_before": load0, "load_after": os.getloadavg()[0]}
 
 
 def xy_table_study(runs: int = 1000, duration: float = 20.0, controllers=("robust_adaptive",),
@@ -267,6 +315,14 @@ if __name__ == "__main__":
               f"{r['vectorised']['wall_s']:.1f} s wall / {r['vectorised']['cpu_s']:.1f} s CPU, compiled "
               f"{r['compiled']['wall_s']:.1f} s / {r['compiled']['cpu_s']:.1f} s ({r['speedup_cpu']:.1f}x CPU); "
               f"max |dq| {r['max_abs_dq']:.3g}; load {r['load_before']:.1f} -> {r['load_after']:.1f}")
+        sys.exit(0)
+    if "--panda-quiet" in sys.argv:  # the batch's controller update without and with its diagnostics
+        r = panda_quiet_update()
+        print(f"panda B={r['batch']} x {r['steps']} steps, {r['threads']} ABA thread(s), median of {r['rounds']}: "
+              f"diagnostics kept {r['rates']['logged']:,.0f}, not kept {r['rates']['quiet']:,.0f} instance-steps/s "
+              f"({r['ratio_to_limit']['logged']:.2f} -> {r['ratio_to_limit']['quiet']:.2f} of the best limit; "
+              f"limit 1/2 threads {r['aba_limit'][1]:,.0f} / {r['aba_limit'][2]:,.0f}); same RMS: {r['same_rms']}; "
+              f"load {r['load_before']:.1f} -> {r['load_after']:.1f}")
         sys.exit(0)
     if "--study-only" in sys.argv:  # the deliverable figure alone: the 1000-run XY study, the preset's RK4
         procs = [int(a.split("=", 1)[1]) for a in sys.argv if a.startswith("--processes=")]

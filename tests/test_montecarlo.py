@@ -81,11 +81,17 @@ def test_local_processes_follow_the_cores_and_the_work(xy, monkeypatch):
     from adaptive_rb import _limits
     from adaptive_rb.montecarlo import execution
 
+    import os
+
     monkeypatch.setattr(_limits, "cores", lambda: 2)
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.4, 0.4, 0.4))
     per = execution.PROCESS_MIN_RUN_STEPS
     assert execution.local_processes(1000, 20_000) == 2  # the 1000-run x 20 s study: both cores
     assert execution.local_processes(1, per - 1) == 1  # less than one process's worth: in this process
     assert execution.local_processes(3, per) == 2
+    monkeypatch.setattr(os, "getloadavg", lambda: (1.2, 1.0, 1.0))
+    assert execution.local_processes(1000, 20_000) == 1  # one core busy elsewhere
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.4, 0.4, 0.4))
     monkeypatch.setattr(_limits, "cores", lambda: 1)
     assert execution.local_processes(1000, 20_000) == 1
     with pytest.raises(ValueError, match=r"run_study\.processes \(--processes\) must be an integer in \[1, 1\]"):

@@ -43,7 +43,7 @@ def _arguments(p) -> None:
     p.add_argument("--workers", type=int, default=None, help="LocalCluster workers (implies Dask)")
     p.add_argument("--chunks", type=int, default=None, help="chunks the runs are split into")
     p.add_argument("--processes", type=int, default=None,
-                   help="local worker processes for the chunks, without Dask (default: one per core, at most one "
+                   help="local worker processes for the chunks, without Dask (default: one per idle core, at most one "
                         "per 2e6 plant x control steps; 1: in this process)")
     from .._commands import add_allow_import
 

@@ -75,13 +75,21 @@ PROCESS_MIN_RUN_STEPS = 2_000_000
 
 
 def local_processes(runs: int, steps: int) -> int:
-    """Worker processes for an in-process study of ``runs`` plants of ``steps`` control steps each: the cores
-    this process may use (``os.sched_getaffinity``), at most one per :data:`PROCESS_MIN_RUN_STEPS`, at
-    least 1 (1: no pool, the chunks run in this process). Processes do not wait on each other as threads
-    do, so a core another program uses still gives its share of time."""
+    """Worker processes for an in-process study of ``runs`` plants of ``steps`` control steps each: the idle
+    cores of those this process may use (``os.sched_getaffinity``; a core counts as busy for each whole unit
+    of the 1-minute load average), at most one per :data:`PROCESS_MIN_RUN_STEPS`, at least 1 (1: no pool,
+    the chunks run in this process). On a loaded machine a second process was slower than one (the 1000-run
+    XY study at load 3–4: docs/performance.md)."""
+    import os
+
     from .._limits import cores
 
-    return max(1, min(cores(), int(runs) * int(steps) // PROCESS_MIN_RUN_STEPS))
+    n = cores()
+    try:
+        idle = n - int(os.getloadavg()[0])
+    except (OSError, AttributeError):
+        idle = n
+    return max(1, min(n, idle, int(runs) * int(steps) // PROCESS_MIN_RUN_STEPS))
 
 
 def _quiet_worker() -> None:

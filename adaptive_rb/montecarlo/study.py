@@ -128,7 +128,7 @@ def run_study(preset: str | Preset, controllers: Sequence[str] = DEFAULT_CONTROL
     processes : int or None
         In-process (no Dask), the local worker processes the chunks run on: 1 (the default) runs them in this
         process; 2 … the cores this process may use spawns that many; None chooses
-        (:func:`~adaptive_rb.montecarlo.execution.local_processes`: one per core, at most one per 2e6
+        (:func:`~adaptive_rb.montecarlo.execution.local_processes`: one per idle core, at most one per 2e6
         run-steps; ``adaptive-rb montecarlo`` does). The numbers do not depend on it. A script that spawns them must
         start its work under ``if __name__ == "__main__":`` (Python's ``multiprocessing`` imports it again).
 
