@@ -77,21 +77,25 @@ def test_local_worker_processes_give_the_in_process_numbers(xy):
     assert pool.stats == here.stats and pool.settings == here.settings
 
 
-def test_local_processes_follow_the_cores_and_the_work(xy, monkeypatch):
+def test_local_processes_follow_the_idle_cores_and_the_work(xy, monkeypatch):
+    import os
+
     from adaptive_rb import _limits
     from adaptive_rb.montecarlo import execution
 
-    import os
-
+    idle = execution._idle_cores(0.05)  # the machine's, now
+    assert idle is None or 0.0 <= idle <= (os.cpu_count() or 1) + 1e-9
     monkeypatch.setattr(_limits, "cores", lambda: 2)
-    monkeypatch.setattr(os, "getloadavg", lambda: (0.4, 0.4, 0.4))
+    monkeypatch.setattr(execution, "_idle_cores", lambda: 1.8)
     per = execution.PROCESS_MIN_RUN_STEPS
     assert execution.local_processes(1000, 20_000) == 2  # the 1000-run x 20 s study: both cores
     assert execution.local_processes(1, per - 1) == 1  # less than one process's worth: in this process
     assert execution.local_processes(3, per) == 2
-    monkeypatch.setattr(os, "getloadavg", lambda: (1.2, 1.0, 1.0))
-    assert execution.local_processes(1000, 20_000) == 1  # one core busy elsewhere
-    monkeypatch.setattr(os, "getloadavg", lambda: (0.4, 0.4, 0.4))
+    monkeypatch.setattr(execution, "_idle_cores", lambda: 1.3)
+    assert execution.local_processes(1000, 20_000) == 1  # most of a core busy elsewhere
+    monkeypatch.setattr(execution, "_idle_cores", lambda: 0.1)
+    assert execution.local_processes(1000, 20_000) == 1
+    monkeypatch.setattr(execution, "_idle_cores", lambda: 1.8)
     monkeypatch.setattr(_limits, "cores", lambda: 1)
     assert execution.local_processes(1000, 20_000) == 1
     with pytest.raises(ValueError, match=r"run_study\.processes \(--processes\) must be an integer in \[1, 1\]"):

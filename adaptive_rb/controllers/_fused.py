@@ -14,7 +14,8 @@ Packed layouts (per joint, the last axis):
 - parameters ``P`` (n, N_PARAMS): each term's ``kernel_block()`` at the offsets of :data:`BLOCKS`;
 - estimates ``est`` (…, n, N_EST): K̂ (4), θ̂_f (3), d̂_r, d̂_l, ρ̂, p⁻ (the deadzone side of the
   previous command, :func:`~adaptive_rb.terms.deadzone.deadzone_rates`);
-- signals ``out`` (…, N_SIG, n): the rows of :data:`SIGNALS`;
+- signals ``out`` (…, N_SIG, n): the rows of :data:`SIGNALS` (with the flag ``signals`` off, for a caller that
+  logs none, only those of :data:`ALWAYS`);
 - the model's feed-forward ``ff`` (…, n) (:class:`~adaptive_rb.terms.GravityFeedforward`, computed by
   Pinocchio outside the kernel; zeros without one), added to u_d before the deadzone inverse.
 """

@@ -74,22 +74,49 @@ SCHEDULER_TIMEOUT = 10.0
 PROCESS_MIN_RUN_STEPS = 2_000_000
 
 
+def _idle_cores(window: float = 0.2) -> float | None:
+    """The machine's idle CPUs now: the idle share of ``/proc/stat`` over ``window`` seconds times the CPUs
+    (this process sleeps meanwhile, so it is not counted), or None where there is no ``/proc/stat``."""
+    import os
+    import time
+
+    def sample():
+        with open("/proc/stat") as f:
+            fields = [float(x) for x in f.readline().split()[1:]]
+        return fields[3] + fields[4], sum(fields[:8])  # idle + iowait, every state but guest time
+    try:
+        idle0, total0 = sample()
+        time.sleep(window)
+        idle1, total1 = sample()
+    except (OSError, ValueError, IndexError):
+        return None
+    if total1 <= total0:
+        return None
+    return (os.cpu_count() or 1) * (idle1 - idle0) / (total1 - total0)
+
+
 def local_processes(runs: int, steps: int) -> int:
     """Worker processes for an in-process study of ``runs`` plants of ``steps`` control steps each: the idle
-    cores of those this process may use (``os.sched_getaffinity``; a core counts as busy for each whole unit
-    of the 1-minute load average), at most one per :data:`PROCESS_MIN_RUN_STEPS`, at least 1 (1: no pool,
-    the chunks run in this process). On a loaded machine a second process was slower than one (the 1000-run
-    XY study at load 3–4: docs/performance.md)."""
+    cores (:func:`_idle_cores`, rounded; without ``/proc/stat``, the cores less the 1-minute load average) of
+    those this process may use (``os.sched_getaffinity``), at most one per :data:`PROCESS_MIN_RUN_STEPS`, at
+    least 1 (1: no pool, the chunks run in this process). On a loaded machine a second process was slower
+    than one (the XY study at load 3–4: docs/performance.md); the idle is measured now, not averaged over the
+    last minute, which still counts programs that have just ended (this one's warm-up included)."""
     import os
 
     from .._limits import cores
 
     n = cores()
-    try:
-        idle = n - int(os.getloadavg()[0])
-    except (OSError, AttributeError):
-        idle = n
-    return max(1, min(n, idle, int(runs) * int(steps) // PROCESS_MIN_RUN_STEPS))
+    wanted = min(n, int(runs) * int(steps) // PROCESS_MIN_RUN_STEPS)
+    if wanted <= 1:
+        return 1
+    idle = _idle_cores()
+    if idle is None:
+        try:
+            idle = n - os.getloadavg()[0]
+        except (OSError, AttributeError):
+            idle = n
+    return max(1, min(wanted, int(round(idle))))
 
 
 def _quiet_worker() -> None:
