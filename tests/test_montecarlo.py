@@ -165,7 +165,7 @@ def test_payload_uses_per_run_models_and_matches_simulate():
     np.testing.assert_allclose(res.trace["q"][:, 1], single.q, rtol=0, atol=1e-9 * np.abs(single.q).max())
 
 
-def test_a_study_refuses_hard_stops_rather_than_dropping_them(tmp_path):
+def test_a_study_runs_a_presets_hard_stops_on_every_plant(tmp_path):
     from adaptive_rb.model import data_dir
 
     urdf = data_dir("urdf") / "two_link_arm.urdf"
@@ -173,8 +173,9 @@ def test_a_study_refuses_hard_stops_rather_than_dropping_them(tmp_path):
     preset.write_text(f'name = "stops"\n[robot]\nsource = "{urdf}"\n[plant.friction]\nmodel = "none"\n'
                       '[plant.stops]\nrestitution = 0.5\n[reference]\nkind = "hold"\ngoal = [0.0, 0.0]\n'
                       '[simulation]\nduration = 0.2\ntransient = 0.1\n[controllers.pd]\n')
-    with pytest.raises(ValueError, match=r"stops\.toml.*plant\.stops.*not supported"):
-        run_study(preset, ["pd"], runs=2)
+    study = run_study(preset, ["pd"], runs=2)  # the rows match their own plants' single runs: test_montecarlo_drive
+    assert study.stats["pd"]["failures"]["total"] == 0
+    assert np.all(np.isfinite(study.stats["pd"]["rms_worst"]))
 
 
 # Plants of draw_plants("xy_table", 200, 0.3, seed=0) (low inertia, F_s/F_c on Y of 1.5–2.3) on which

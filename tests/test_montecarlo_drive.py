@@ -68,6 +68,21 @@ def test_drawn_batch_carries_the_stops():
     preset = _preset("two_link_arm", ["plant.friction.model=none", "plant.stops.restitution=0.3"])
     bp = draw_plants(preset, 2, 0.3, seed=1).batch_plant(preset)
     assert bp.stops.all()
-    for k in range(bp.batch):
-        plant = bp.plant(k)
-        assert plant.joint_limits == "stop" and plant.restitution == 0.3
+    sim = preset.simulation
+    lim = preset.build_robot().limits
+    q0 = lim.upper - 1e-4 * (lim.upper - lim.lower)  # at the upper stops, moving outward: the stops act
+    v0 = 0.5 * (lim.upper - lim.lower)
+    nominal = preset.build_plant()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = simulate_batch(bp, preset.build_controller("pd", plant=nominal), preset.build_reference(), DURATION,
+                             substeps=sim["substeps"], integrator=sim["integrator"], q0=q0, v0=v0, record=True)
+        for k in range(bp.batch):
+            plant = bp.plant(k)
+            assert plant.joint_limits == "stop" and plant.restitution == 0.3
+            one = simulate(plant, preset.build_controller("pd", plant=nominal), preset.build_reference(), DURATION,
+                           control_dt=sim["control_dt"], substeps=sim["substeps"], integrator=sim["integrator"],
+                           q0=q0, v0=v0, progress=False, compiled=False)
+            assert np.all(one.q <= lim.upper + 1e-12)
+            scale = np.abs(one.q).max()
+            np.testing.assert_allclose(res.trace["q"][:, k], one.q, rtol=0, atol=1e-12 * scale)
