@@ -135,7 +135,8 @@ def regressor(robot, q, v, a) -> np.ndarray:
         rad or m; rad/s or m/s; rad/s² or m/s².
     """
     q, v, a = (_state(robot, x, name) for x, name in ((q, "q"), (v, "v"), (a, "a")))
-    return np.array(pin.computeJointTorqueRegressor(robot.model, robot.data, q, v, a))
+    # reshaped: Pinocchio returns a one-joint robot's (1, 10 nb) regressor as a vector
+    return np.array(pin.computeJointTorqueRegressor(robot.model, robot.data, q, v, a)).reshape(robot.nv, -1)
 
 
 class _Workspace:
@@ -181,7 +182,7 @@ def reference_regressor(robot, q, v, v_r, a_r, *, check: bool = True) -> np.ndar
     minus = 0.5 * (v - v_r)
     Y = pin.computeJointTorqueRegressor(ws.model, ws.data, q, plus, a_r).copy()
     Y -= pin.computeJointTorqueRegressor(ws.model_0, ws.data_0, q, minus, 0.0 * a_r)
-    return Y
+    return Y.reshape(robot.nv, -1)  # a one-joint robot's (1, 10 nb) comes back from Pinocchio as a vector
 
 
 @dataclass(frozen=True)

@@ -541,7 +541,7 @@ class PassivityAdaptiveController:
             ws, plus, minus, a_r, zero = self._ws, self._plus, self._minus, self._a_r, self._zero_n
             halves(q, v, q_d, v_d, a_d, lam, plus, minus, a_r)
             Y = np.subtract(pin.computeJointTorqueRegressor(ws.model, ws.data, q, plus, a_r),
-                            pin.computeJointTorqueRegressor(ws.model_0, ws.data_0, q, minus, zero))
+                            pin.computeJointTorqueRegressor(ws.model_0, ws.data_0, q, minus, zero)).reshape(q.size, -1)
             h = law_row(float(t), self.dt, q, v, q_d, v_d, a_d, Y, theta, Jinv, *args, span, self._f_est, self._dz,
                         self._rho, self._count, out, theta_new, Jinv_new, f_new, dz_new, rho_new, count_new, g)
         else:
@@ -551,7 +551,8 @@ class PassivityAdaptiveController:
             for r in range(shape[0]):
                 halves(q[r], v[r], q_d[r], v_d[r], a_d[r], lam, plus, minus, a_r)
                 Y = np.subtract(pin.computeJointTorqueRegressor(ws.model, ws.data, q[r], plus, a_r),
-                                pin.computeJointTorqueRegressor(ws.model_0, ws.data_0, q[r], minus, zero))
+                                pin.computeJointTorqueRegressor(ws.model_0, ws.data_0, q[r], minus,
+                                                                zero)).reshape(shape[-1], -1)  # (1, 10 nb) at n = 1
                 h[r] = law_row(float(t), self.dt, q[r], v[r], q_d[r], v_d[r], a_d[r], Y, theta[r], Jinv[r], *args,
                              np.ascontiguousarray(span[r]), self._f_est[r], self._dz[r], self._rho[r], self._count[r],
                              out[r], theta_new[r], Jinv_new[r], f_new[r], dz_new[r], rho_new[r], count_new[r], g)
