@@ -45,13 +45,14 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
+from . import _jit
 from . import nonlinearities as _nl
+from ._jit import law
 from ._limits import MAX_DELAY_PERIODS
 from ._validate import per_joint, positive_scalar
-from .integrators import INTEGRATORS
 
 __all__ = ["InputDelay", "CurrentLoop", "Transmission", "Drive", "DriveState", "resonance_frequency", "spring_force",
-           "lag_mean", "lag_end", "delay_pieces", "two_mass_segment",
+           "lag_mean", "lag_end", "delay_pieces", "two_mass_parameters", "two_mass_segment",
            "STEPS_PER_RESONANCE", "MAX_CURRENT_LOOP_STEP"]
 
 #: plant steps per period of the transmission's resonance (at least): RK4's relative frequency error is then
@@ -215,28 +216,28 @@ class DriveState:
     v_motor: np.ndarray | None = None
 
 
-def _backlash(delta: np.ndarray, half: np.ndarray) -> np.ndarray:
-    """bl(δ): the deflection reduced by the dead band ±b/2."""
-    return np.where(delta > half, delta - half, np.where(delta < -half, delta + half, 0.0))
-
-
-# ------------------------------------------------------------------ the drive's laws, array-generic
+# ------------------------------------------------------------------ the drive's laws
 # Written once for :class:`Drive` (arrays (n,)) and the batch (:mod:`adaptive_rb.batch.drive`, arrays (B, n),
-# segment lengths (B, 1)): the same expressions, element by element.
+# segment lengths (B, 1)). ``spring_force`` and ``lag_end`` are array-generic laws (:func:`adaptive_rb._jit.law`):
+# the two-mass kernels below call them with scalars, the other paths with arrays (compiled: the same libm ``exp``
+# in every path).
+@law
 def spring_force(delta, delta_dot, stiffness, damping, half):
     """f = k bl(δ) + c δ̇ in contact (no force inside the backlash gap ±b/2), the force on the load, N or N·m.
 
+    bl(δ) = δ − b/2 above the gap, δ + b/2 below it, 0 inside (the comparisons are 0/1 factors).
+
     Parameters
     ----------
-    delta, delta_dot : ndarray, shape (..., n)
+    delta, delta_dot : float or ndarray, shape (..., n)
         q_m − q_l and q̇_m − q̇_l.
-    stiffness, damping, half : ndarray, broadcast with ``delta``
+    stiffness, damping, half : float or ndarray, broadcast with ``delta``
         k, c and b/2.
     """
-    if not np.any(half):  # no backlash anywhere: the same numbers, a third of the operations
-        return stiffness * delta + damping * delta_dot
-    contact = (delta > half) | (delta < -half) | (half == 0.0)
-    return stiffness * _backlash(delta, half) + np.where(contact, damping * delta_dot, 0.0)
+    above = delta > half
+    below = delta < -half
+    contact = above | below | (half == 0.0)
+    return stiffness * ((delta - half) * above + (delta + half) * below) + damping * delta_dot * contact
 
 
 def lag_mean(cmd, torque, omega, s):
@@ -259,8 +260,13 @@ def lag_mean(cmd, torque, omega, s):
                                                                               / (omega * s), 1.0))
 
 
+@law
 def lag_end(cmd, torque, omega, s):
-    """τ_m at the end of a segment of length ``s`` (the exact first-order response to a constant ``cmd``)."""
+    """τ_m a time ``s`` after the start of a segment of constant ``cmd`` (the exact first-order response),
+    N or N·m: cmd + (τ_m(0) − cmd) e^{−ω_c s}.
+
+    An ideal loop (ω_c = inf) gives ``cmd`` for s > 0; the two-mass kernels pass ω_c = 0 and τ_m(0) = cmd
+    there, which gives ``cmd`` at s = 0 too."""
     return cmd + (torque - cmd) * np.exp(-omega * s)
 
 
@@ -294,12 +300,137 @@ def delay_pieces(periods, switch, t0: float, h: float, T: float):
     return b - a, lags
 
 
-def two_mass_segment(ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance, s, *, aba, stiffness, damping,
-                     half, motor_inertia, omega, friction, integrator: str):
-    """One segment of constant command of the two-mass drive (:class:`Transmission`), array-generic.
+# ---------------------------------------------------------------- the two-mass segment, compiled around the ABA
+# The parameter block of :func:`two_mass_parameters`, (N_TM_PARAM, R, n): k, c, b/2, J_m, ω_c (0 for an ideal
+# loop), 1 where the loop lags (0: ideal), then the motor friction's F_c, F_s, F_s − F_c, F_v, v_s (zeros
+# without friction).
+(_K, _C, _HALF, _JM, _W, _LAGGED, _FC, _FS, _SPAN, _FV, _VS) = range(11)
+N_TM_PARAM = 11
+# the workspace of one segment, (N_TM_WORK, R, n): the start state (x = (q_l, q_m), v = (q̇_l, q̇_m·moving)), RK4's
+# stage velocities v2, v3, v4 and accelerations a1, a2, a3 of both sides, the motor's acceleration of the
+# stage being evaluated, the load's ABA input (q, q̇, f − F_d), the motor's mask, its lag start, F_f at the start
+(_QL, _QM, _VL, _VM, _V2L, _V2M, _V3L, _V3M, _V4L, _V4M, _A1L, _A1M, _A2L, _A2M, _A3L, _A3M, _AM, _QA, _VA, _TA,
+ _MOVING, _TQ0, _F0, _DIR, _STUCK) = range(25)
+N_TM_WORK = 25
+#: the stages of each integrator in the two-mass kernels (the same expressions as :mod:`adaptive_rb.integrators`)
+TWO_MASS_STAGES = {"rk4": 4, "euler": 1, "semi_implicit_euler": 1}
+
+
+def two_mass_parameters(stiffness, damping, half, motor_inertia, omega, friction) -> tuple[np.ndarray, bool]:
+    """The parameter block of :func:`two_mass_segment`, (N_TM_PARAM, R, n), and whether the motor has friction.
+
+    Parameters
+    ----------
+    stiffness, damping, half, motor_inertia, omega : ndarray, shape (R, n) or (n,)
+        k, c, b/2, J_m, ω_c (inf: ideal loop).
+    friction : tuple or None
+        (F_c, F_s, F_s − F_c, F_v, v_s) of the motor-side Tustin friction, or None.
+    """
+    shape = np.shape(stiffness)
+    P = np.zeros((N_TM_PARAM,) + shape)
+    P[_K], P[_C], P[_HALF], P[_JM] = stiffness, damping, half, motor_inertia
+    lagged = np.isfinite(omega)
+    P[_W] = np.where(lagged, omega, 0.0)  # an ideal loop (ω_c = inf) follows the command at once
+    P[_LAGGED] = lagged
+    if friction is not None:
+        P[_FC:] = np.broadcast_to(np.asarray(friction, dtype=float), (5,) + shape)
+    return P.reshape(N_TM_PARAM, -1, shape[-1]), friction is not None
+
+
+def _tm_deriv(W, P, cmd, disturbance, tustin, i, j, xl, xm, wl, wm, z):
+    """The two-mass derivative at one stage, joint (i, j): the motor's acceleration (row AM) and the load's
+    ABA input (rows QA, VA, TA), with the stage's load and motor positions and velocities; J_m q̈_m = τ_m − f
+    − F_f(q̇_m) on a moving motor, the load's force f − F_d."""
+    wm = wm * W[_MOVING, i, j]
+    tau_m = lag_end(cmd[i, j], W[_TQ0, i, j], P[_W, i, j], z)
+    f = spring_force(xm - xl, wm - wl, P[_K, i, j], P[_C, i, j], P[_HALF, i, j])
+    f_m = _nl.tustin(wm, W[_DIR, i, j], P[_FC, i, j], P[_SPAN, i, j], P[_FV, i, j], P[_VS, i, j]) if tustin else 0.0
+    W[_AM, i, j] = (tau_m - f - f_m) / P[_JM, i, j] * W[_MOVING, i, j]
+    W[_QA, i, j], W[_VA, i, j], W[_TA, i, j] = xl, wl, f - disturbance[i, j]
+
+
+def _tm_begin(ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance, P, tustin, W):
+    """The segment's start: the motors' stick resolution (joint by joint: the motors are decoupled), the
+    friction at the start (row F0: the holding force on a stuck motor), and the first stage's derivative."""
+    for i in range(ql.shape[0]):
+        for j in range(ql.shape[1]):
+            st, d = stuck[i, j], direction[i, j]
+            if tustin:
+                hold = torque0[i, j] - spring_force(qm[i, j] - ql[i, j], vm[i, j] - vl[i, j], P[_K, i, j],
+                                                    P[_C, i, j], P[_HALF, i, j])
+                if st and abs(hold) > P[_FS, i, j]:
+                    st, d = False, np.sign(hold)
+                W[_F0, i, j] = hold if st else _nl.tustin(vm[i, j], d, P[_FC, i, j], P[_SPAN, i, j], P[_FV, i, j],
+                                                            P[_VS, i, j])
+            else:
+                W[_F0, i, j] = 0.0
+            moving = 0.0 if st else 1.0
+            W[_STUCK, i, j], W[_DIR, i, j], W[_MOVING, i, j] = 1.0 - moving, d, moving
+            W[_TQ0, i, j] = torque0[i, j] if P[_LAGGED, i, j] > 0.0 else cmd[i, j]
+            W[_QL, i, j], W[_QM, i, j], W[_VL, i, j], W[_VM, i, j] = ql[i, j], qm[i, j], vl[i, j], vm[i, j] * moving
+            _tm_deriv(W, P, cmd, disturbance, tustin, i, j, ql[i, j], qm[i, j], vl[i, j], W[_VM, i, j], 0.0)
+
+
+def _tm_stage(stage, al, s, cmd, disturbance, P, tustin, W):
+    """After RK4 stage ``stage`` (1–3), ``al`` the load's acceleration: the stage's accelerations kept, the next
+    stage's state and derivative (rk4_step's expressions: v_k+1 = v + c h a_k, x + c h v_k, t = c h)."""
+    ra, rv, rq = (_A1L, _V2L, _VL) if stage == 1 else ((_A2L, _V3L, _V2L) if stage == 2 else (_A3L, _V4L, _V3L))
+    for i in range(al.shape[0]):
+        c = 0.5 * s[i] if stage < 3 else s[i]
+        for j in range(al.shape[1]):
+            W[ra, i, j], W[ra + 1, i, j] = al[i, j], W[_AM, i, j]
+            vl = W[_VL, i, j] + c * al[i, j]
+            vm = W[_VM, i, j] + c * W[_AM, i, j]
+            W[rv, i, j], W[rv + 1, i, j] = vl, vm
+            _tm_deriv(W, P, cmd, disturbance, tustin, i, j, W[_QL, i, j] + c * W[rq, i, j],
+                      W[_QM, i, j] + c * W[rq + 1, i, j], vl, vm, c)
+
+
+def _tm_end(stages, al, s, tustin, W, out):
+    """The integrator's combination (RK4 with ``al`` the fourth stage's load acceleration, or semi-implicit
+    Euler for ``stages`` = 1), then the step-end rule (a motor whose velocity crossed zero stops there) into
+    ``out`` (q_l, q̇_l, q_m, q̇_m, stuck, direction, friction at the start), (7, R, n)."""
+    for i in range(al.shape[0]):
+        h = s[i]
+        h6 = h / 6.0
+        for j in range(al.shape[1]):
+            am = W[_AM, i, j]
+            if stages == 4:
+                v = W[_VL, i, j]
+                out[0, i, j] = W[_QL, i, j] + h6 * (v + 2.0 * W[_V2L, i, j] + 2.0 * W[_V3L, i, j] + W[_V4L, i, j])
+                out[1, i, j] = v + h6 * (W[_A1L, i, j] + 2.0 * W[_A2L, i, j] + 2.0 * W[_A3L, i, j] + al[i, j])
+                v = W[_VM, i, j]
+                out[2, i, j] = W[_QM, i, j] + h6 * (v + 2.0 * W[_V2M, i, j] + 2.0 * W[_V3M, i, j] + W[_V4M, i, j])
+                vm = v + h6 * (W[_A1M, i, j] + 2.0 * W[_A2M, i, j] + 2.0 * W[_A3M, i, j] + am)
+            else:
+                out[1, i, j] = W[_VL, i, j] + h * al[i, j]
+                out[0, i, j] = W[_QL, i, j] + h * out[1, i, j]
+                vm = W[_VM, i, j] + h * am
+                out[2, i, j] = W[_QM, i, j] + h * vm
+            st, d = W[_STUCK, i, j] > 0.0, W[_DIR, i, j]
+            if st:
+                vm = 0.0
+            if tustin:
+                if not st and d * vm <= 0.0:
+                    vm, st, d = 0.0, True, 0.0
+            else:
+                d = np.sign(vm)
+            out[3, i, j], out[4, i, j], out[5, i, j], out[6, i, j] = vm, 1.0 if st else 0.0, d, W[_F0, i, j]
+
+
+if _jit.AVAILABLE:
+    _tm_deriv = _jit.njit(inline="always")(_tm_deriv)
+    _tm_begin, _tm_stage, _tm_end = (_jit.njit(f) for f in (_tm_begin, _tm_stage, _tm_end))
+
+
+def two_mass_segment(ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance, s, *, aba, params,
+                     integrator: str):
+    """One segment of constant command of the two-mass drive (:class:`Transmission`), for (..., n) arrays.
 
     The motors' stick resolution at the segment's start (joint by joint: the motors are decoupled), one
-    integrator step of the load and motor with the stuck motors held, and the step-end rule.
+    integrator step of the load and motor with the stuck motors held, and the step-end rule: compiled
+    (the kernels above, calling :func:`spring_force`, :func:`lag_end` and the Tustin law), with Pinocchio's
+    ABA of the load between the stages.
 
     Parameters
     ----------
@@ -311,15 +442,14 @@ def two_mass_segment(ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance
         τ_m at the segment's start and the command it follows.
     disturbance : ndarray, shape (..., n)
         F_d on the load.
-    s : float or ndarray (..., 1)
+    s : float or ndarray, shape (...) or (..., 1)
         The segment's length, s.
     aba : callable
-        ``aba(q, v, tau) -> q̈`` of the load (the robot without its armature), arrays (..., n).
-    stiffness, damping, half, motor_inertia, omega : ndarray, broadcast
-        k, c, b/2, J_m, ω_c (inf: ideal loop).
-    friction : tuple or None
-        (F_c, F_s, F_s − F_c, F_v, v_s) of the motor-side Tustin friction, or None.
+        ``aba(q, v, tau) -> q̈`` of the load (the robot without its armature), C-contiguous arrays (R, n).
+    params : tuple
+        :func:`two_mass_parameters` of the same rows.
     integrator : str
+        "rk4" or "euler" / "semi_implicit_euler".
 
     Returns
     -------
@@ -328,45 +458,23 @@ def two_mass_segment(ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance
     friction : ndarray, shape (..., n)
         The motor friction at the segment's start (the holding force on the stuck motors).
     """
-    n = ql.shape[-1]
-    f_spring = spring_force(qm - ql, vm - vl, stiffness, damping, half)
-    tustin = friction is not None
-    if tustin:
-        coulomb, static, span, viscous, vs = friction
-        hold = torque0 - f_spring
-        release = stuck & (np.abs(hold) > static)
-        direction = np.where(release, np.sign(hold), direction)
-        stuck = stuck & ~release
-        f0 = np.where(stuck, hold, _nl.tustin(vm, direction, coulomb, span, viscous, vs))
-    else:
-        f0 = np.zeros(ql.shape)
-    moving = (~stuck).astype(float)
-    lagged = np.isfinite(omega)
-    w = np.where(lagged, omega, 0.0)
-    step0 = np.where(lagged, torque0 - cmd, 0.0)  # an ideal loop (ω_c = inf) follows the command at once
-
-    def deriv(x, vx, z):
-        xl, xm = x[..., :n], x[..., n:]
-        wl, wm = vx[..., :n], vx[..., n:] * moving
-        tau_m = cmd + step0 * np.exp(-w * z[..., :1])
-        f = spring_force(xm - xl, wm - wl, stiffness, damping, half)
-        f_m = _nl.tustin(wm, direction, coulomb, span, viscous, vs) if tustin else 0.0
-        am = (tau_m - f - f_m) / motor_inertia * moving
-        al = aba(xl, wl, f - disturbance)
-        return np.concatenate((al, am), axis=-1), np.ones(z.shape)
-
-    x = np.concatenate((ql, qm), axis=-1)
-    vx = np.concatenate((vl, vm * moving), axis=-1)
-    x, vx, _ = INTEGRATORS[integrator](x, vx, np.zeros(ql.shape[:-1] + (1,)), s, deriv)
-    vm_end = np.where(stuck, 0.0, vx[..., n:])
-    if tustin:  # the step-end rule: a motor whose velocity crossed zero stops there
-        crossed = ~stuck & (direction * vm_end <= 0.0)
-        vm_end = np.where(crossed, 0.0, vm_end)
-        stuck = stuck | crossed
-        direction = np.where(crossed, 0.0, direction)
-    else:
-        direction = np.sign(vm_end)
-    return x[..., :n], vx[..., :n], x[..., n:], vm_end, stuck, direction, f0
+    if integrator not in TWO_MASS_STAGES:
+        raise ValueError(f"integrator must be one of {sorted(TWO_MASS_STAGES)}; got {integrator!r}")
+    stages = TWO_MASS_STAGES[integrator]
+    shape = np.shape(ql)
+    P, tustin = params
+    rows = (lambda x: np.ascontiguousarray(np.reshape(x, P.shape[1:])))
+    cmd, disturbance = rows(cmd), rows(disturbance)
+    s = np.ascontiguousarray(np.broadcast_to(np.reshape(s, (-1,) if np.ndim(s) else ()), P.shape[1:2]), dtype=float)
+    W = np.empty((N_TM_WORK,) + P.shape[1:])
+    _tm_begin(rows(ql), rows(vl), rows(qm), rows(vm), rows(stuck).astype(bool), rows(direction).astype(float),
+              rows(torque0), cmd, disturbance, P, tustin, W)
+    for stage in range(1, stages):
+        _tm_stage(stage, aba(W[_QA], W[_VA], W[_TA]), s, cmd, disturbance, P, tustin, W)
+    out = np.empty((7,) + P.shape[1:])
+    _tm_end(stages, aba(W[_QA], W[_VA], W[_TA]), s, tustin, W, out)
+    ql, vl, qm, vm, st, d, f0 = (x.reshape(shape) for x in out)
+    return ql, vl, qm, vm, st > 0.0, d, f0
 
 
 class Drive:
@@ -428,6 +536,7 @@ class Drive:
         self._commands = 0
         self._checked_h: float | None = None
         self.resonance = None
+        self._params = None  # the two-mass kernels' parameter block, built at the first segment
 
     # ------------------------------------------------------------ commands
     def reset(self) -> None:
@@ -554,12 +663,13 @@ class Drive:
 
     def _two_mass_segment(self, state: DriveState, cmd, torque0, disturbance, s: float, integrator: str):
         model, data, aba = self.model, self.data, pin.aba
-        fr = self.friction
-        tr = self.transmission
-        friction = (fr.coulomb, fr.static, self.span, fr.viscous, fr.stribeck_velocity) if self.tustin else None
+        if self._params is None:
+            fr, tr = self.friction, self.transmission
+            friction = (fr.coulomb, fr.static, self.span, fr.viscous, fr.stribeck_velocity) if self.tustin else None
+            self._params = two_mass_parameters(tr.stiffness, tr.damping, self.half, self.motor_inertia, self.omega,
+                                               friction)
         (state.q, state.v, state.q_motor, state.v_motor, state.stuck, state.direction, f0) = two_mass_segment(
             state.q, state.v, state.q_motor, state.v_motor, state.stuck, state.direction, torque0, cmd,
-            disturbance, s, aba=lambda q, v, tau: aba(model, data, q, v, tau), stiffness=tr.stiffness,
-            damping=tr.damping, half=self.half, motor_inertia=self.motor_inertia, omega=self.omega,
-            friction=friction, integrator=integrator)
+            disturbance, s, aba=lambda q, v, tau: aba(model, data, q[0], v[0], tau[0])[None], params=self._params,
+            integrator=integrator)
         return f0

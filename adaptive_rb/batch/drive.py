@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..plant import PlantState
-from ..transmission import delay_pieces, lag_end, lag_mean, two_mass_segment
+from ..transmission import delay_pieces, lag_end, lag_mean, two_mass_parameters, two_mass_segment
 
 __all__ = ["BatchDrive", "BatchStops"]
 
@@ -88,6 +88,13 @@ class BatchDrive:
             self.stiffness, self.damping = tr["stiffness"], tr["damping"]
             self.half = 0.5 * tr["backlash"]
             self.motor_encoder = self.two_mass & (tr["encoder"] == "motor")
+            fr = None
+            if plant.friction == "tustin":
+                fr = (plant.coulomb, plant.static, plant.static - plant.coulomb, plant.viscous,
+                      plant.stribeck_velocity)
+            # the two-mass kernels' parameters of every run, once (rows without a transmission unused)
+            self.tm_params = two_mass_parameters(self.stiffness, self.damping, self.half, self.motor_inertia,
+                                                 self.omega, fr)
             free = plant.robot.model.copy()
             free.armature = np.zeros(free.nv)  # the rotor inertia is on the motor side
             self.load_model = free
@@ -152,19 +159,18 @@ class BatchDrive:
             self.elapsed += h
             return dyn.step(q, v, z, stuck, direction, net, h, integrator, rigid)
         disturbance = self.applied - net
-        lengths, lags = delay_pieces(self.periods, self.switch, self.elapsed, h, self.T)
-        tm = drive & self.two_mass
+        if p.delay is None:  # one piece, the whole step, as Drive without a delay
+            lengths, lags = np.full((self.B, 1), h), None
+        else:
+            lengths, lags = delay_pieces(self.periods, self.switch, self.elapsed, h, self.T)
         alpha = None if np.all(p.inertia_scale == 1.0) else p.inertia_scale[:, None]
-        if tm.any():
-            fr = None
-            if p.friction == "tustin":
-                fr = (p.coulomb, p.static, p.static - p.coulomb, p.viscous, p.stribeck_velocity)
         for j in range(lengths.shape[1]):
             s = lengths[:, j]
             on = drive & (s > 0.0)
             if not on.any() and not (j == 0 and rigid.any()):
                 continue
-            cmd = self.history[(self.head + lags[:, j]) % self.depth, self.rows, self.cols]
+            cmd = self.history[self.head] if lags is None else \
+                self.history[(self.head + lags[:, j]) % self.depth, self.rows, self.cols]
             lag_rows = on & ~self.two_mass
             if j == 0 and rigid.any():
                 lag_rows = lag_rows | rigid
@@ -177,16 +183,19 @@ class BatchDrive:
             two = on & self.two_mass
             if two.any():
                 r = np.flatnonzero(two)
-                sel = (lambda x: x[r]) if r.size < self.B else (lambda x: x)
+                every = r.size == self.B
+                sel = (lambda x: x) if every else (lambda x: x[r])
+                P, tustin = self.tm_params
                 out = two_mass_segment(
                     sel(q), sel(v), sel(self.q_motor), sel(self.v_motor), sel(stuck), sel(direction),
-                    sel(self.torque), sel(cmd), sel(disturbance), s[r][:, None],
-                    aba=self._load_aba(r, None if alpha is None else alpha[r]), stiffness=sel(self.stiffness),
-                    damping=sel(self.damping), half=sel(self.half), motor_inertia=sel(self.motor_inertia),
-                    omega=sel(self.omega), friction=None if fr is None else tuple(sel(x) for x in fr),
-                    integrator=integrator)
-                q, v, stuck, direction = q.copy(), v.copy(), stuck.copy(), direction.copy()
-                q[r], v[r], self.q_motor[r], self.v_motor[r], stuck[r], direction[r] = out[:6]
+                    sel(self.torque), sel(cmd), sel(disturbance), s[r],
+                    aba=self._load_aba(r, None if alpha is None else alpha[r]),
+                    params=(P if every else np.ascontiguousarray(P[:, r]), tustin), integrator=integrator)
+                if every:
+                    q, v, self.q_motor, self.v_motor, stuck, direction = out[:6]
+                else:
+                    q, v, stuck, direction = q.copy(), v.copy(), stuck.copy(), direction.copy()
+                    q[r], v[r], self.q_motor[r], self.v_motor[r], stuck[r], direction[r] = out[:6]
             self.torque = np.where(on[:, None], lag_end(cmd, self.torque, self.omega, s[:, None]), self.torque)
         self.elapsed += h
         return q, v, z, stuck, direction
