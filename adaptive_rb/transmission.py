@@ -52,7 +52,8 @@ from ._limits import MAX_DELAY_PERIODS
 from ._validate import per_joint, positive_scalar
 
 __all__ = ["InputDelay", "CurrentLoop", "Transmission", "Drive", "DriveState", "resonance_frequency", "spring_force",
-           "lag_mean", "lag_end", "delay_pieces", "two_mass_parameters", "two_mass_segment",
+           "lag_mean", "lag_end", "delay_pieces", "two_mass_parameters", "two_mass_stages", "two_mass_rows",
+           "two_mass_segment",
            "STEPS_PER_RESONANCE", "MAX_CURRENT_LOOP_STEP"]
 
 #: plant steps per period of the transmission's resonance (at least): RK4's relative frequency error is then
@@ -349,10 +350,17 @@ def _tm_deriv(W, P, cmd, disturbance, tustin, i, j, xl, xm, wl, wm, z):
     W[_QA, i, j], W[_VA, i, j], W[_TA, i, j] = xl, wl, f - disturbance[i, j]
 
 
-def _tm_begin(ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance, P, tustin, W):
+def _tm_begin(on, ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance, P, tustin, W):
     """The segment's start: the motors' stick resolution (joint by joint: the motors are decoupled), the
-    friction at the start (row F0: the holding force on a stuck motor), and the first stage's derivative."""
+    friction at the start (row F0: the holding force on a stuck motor), and the first stage's derivative.
+    A row off (``on[i]`` False) keeps its state, friction 0, and gives the ABA zeros."""
     for i in range(ql.shape[0]):
+        if not on[i]:
+            for j in range(ql.shape[1]):
+                W[_QL, i, j], W[_QM, i, j], W[_VL, i, j], W[_VM, i, j] = ql[i, j], qm[i, j], vl[i, j], vm[i, j]
+                W[_STUCK, i, j], W[_DIR, i, j], W[_F0, i, j] = 1.0 if stuck[i, j] else 0.0, direction[i, j], 0.0
+                W[_QA, i, j], W[_VA, i, j], W[_TA, i, j] = 0.0, 0.0, 0.0
+            continue
         for j in range(ql.shape[1]):
             st, d = stuck[i, j], direction[i, j]
             if tustin:
@@ -371,11 +379,13 @@ def _tm_begin(ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance, P, tu
             _tm_deriv(W, P, cmd, disturbance, tustin, i, j, ql[i, j], qm[i, j], vl[i, j], W[_VM, i, j], 0.0)
 
 
-def _tm_stage(stage, al, s, cmd, disturbance, P, tustin, W):
+def _tm_stage(stage, on, al, s, cmd, disturbance, P, tustin, W):
     """After RK4 stage ``stage`` (1–3), ``al`` the load's acceleration: the stage's accelerations kept, the next
     stage's state and derivative (rk4_step's expressions: v_k+1 = v + c h a_k, x + c h v_k, t = c h)."""
     ra, rv, rq = (_A1L, _V2L, _VL) if stage == 1 else ((_A2L, _V3L, _V2L) if stage == 2 else (_A3L, _V4L, _V3L))
     for i in range(al.shape[0]):
+        if not on[i]:
+            continue
         c = 0.5 * s[i] if stage < 3 else s[i]
         for j in range(al.shape[1]):
             W[ra, i, j], W[ra + 1, i, j] = al[i, j], W[_AM, i, j]
@@ -386,11 +396,17 @@ def _tm_stage(stage, al, s, cmd, disturbance, P, tustin, W):
                       W[_QM, i, j] + c * W[rq + 1, i, j], vl, vm, c)
 
 
-def _tm_end(stages, al, s, tustin, W, out):
+def _tm_end(stages, on, al, s, tustin, W, out):
     """The integrator's combination (RK4 with ``al`` the fourth stage's load acceleration, or semi-implicit
     Euler for ``stages`` = 1), then the step-end rule (a motor whose velocity crossed zero stops there) into
-    ``out`` (q_l, q̇_l, q_m, q̇_m, stuck, direction, friction at the start), (7, R, n)."""
+    ``out`` (q_l, q̇_l, q_m, q̇_m, stuck, direction, friction at the start), (7, R, n); a row off as it was."""
     for i in range(al.shape[0]):
+        if not on[i]:
+            for j in range(al.shape[1]):
+                out[0, i, j], out[1, i, j], out[2, i, j], out[3, i, j] = (W[_QL, i, j], W[_VL, i, j], W[_QM, i, j],
+                                                                          W[_VM, i, j])
+                out[4, i, j], out[5, i, j], out[6, i, j] = W[_STUCK, i, j], W[_DIR, i, j], 0.0
+            continue
         h = s[i]
         h6 = h / 6.0
         for j in range(al.shape[1]):
@@ -421,6 +437,27 @@ def _tm_end(stages, al, s, tustin, W, out):
 if _jit.AVAILABLE:
     _tm_deriv = _jit.njit(inline="always")(_tm_deriv)
     _tm_begin, _tm_stage, _tm_end = (_jit.njit(f) for f in (_tm_begin, _tm_stage, _tm_end))
+
+
+def two_mass_stages(integrator: str) -> int:
+    """The stages of ``integrator`` in the two-mass kernels (4: RK4, 1: semi-implicit Euler)."""
+    if integrator not in TWO_MASS_STAGES:
+        raise ValueError(f"integrator must be one of {sorted(TWO_MASS_STAGES)}; got {integrator!r}")
+    return TWO_MASS_STAGES[integrator]
+
+
+def two_mass_rows(on, ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance, s, aba, P, tustin: bool,
+                  stages: int, W):
+    """:func:`two_mass_segment` on rows: ``on`` (R,) bool the rows that step (the others keep their state),
+    C-contiguous (R, n) float arrays (``stuck`` bool), ``s`` (R,), the parameter block ``P`` and a workspace
+    ``W`` (N_TM_WORK, R, n) the caller may reuse; ``aba``'s result is read before its next call (it may reuse
+    one buffer). Returns (7, R, n): q_l, q̇_l, q_m, q̇_m, stuck (0/1), direction, the friction at the start."""
+    _tm_begin(on, ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance, P, tustin, W)
+    for stage in range(1, stages):
+        _tm_stage(stage, on, aba(W[_QA], W[_VA], W[_TA]), s, cmd, disturbance, P, tustin, W)
+    out = np.empty((7,) + P.shape[1:])
+    _tm_end(stages, on, aba(W[_QA], W[_VA], W[_TA]), s, tustin, W, out)
+    return out
 
 
 def two_mass_segment(ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance, s, *, aba, params,
@@ -458,21 +495,13 @@ def two_mass_segment(ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance
     friction : ndarray, shape (..., n)
         The motor friction at the segment's start (the holding force on the stuck motors).
     """
-    if integrator not in TWO_MASS_STAGES:
-        raise ValueError(f"integrator must be one of {sorted(TWO_MASS_STAGES)}; got {integrator!r}")
-    stages = TWO_MASS_STAGES[integrator]
     shape = np.shape(ql)
     P, tustin = params
     rows = (lambda x: np.ascontiguousarray(np.reshape(x, P.shape[1:])))
-    cmd, disturbance = rows(cmd), rows(disturbance)
     s = np.ascontiguousarray(np.broadcast_to(np.reshape(s, (-1,) if np.ndim(s) else ()), P.shape[1:2]), dtype=float)
-    W = np.empty((N_TM_WORK,) + P.shape[1:])
-    _tm_begin(rows(ql), rows(vl), rows(qm), rows(vm), rows(stuck).astype(bool), rows(direction).astype(float),
-              rows(torque0), cmd, disturbance, P, tustin, W)
-    for stage in range(1, stages):
-        _tm_stage(stage, aba(W[_QA], W[_VA], W[_TA]), s, cmd, disturbance, P, tustin, W)
-    out = np.empty((7,) + P.shape[1:])
-    _tm_end(stages, aba(W[_QA], W[_VA], W[_TA]), s, tustin, W, out)
+    out = two_mass_rows(np.ones(P.shape[1], bool), rows(ql), rows(vl), rows(qm), rows(vm), rows(stuck).astype(bool),
+                        rows(direction).astype(float), rows(torque0), rows(cmd), rows(disturbance), s, aba, P, tustin, two_mass_stages(integrator),
+                        np.empty((N_TM_WORK,) + P.shape[1:]))
     ql, vl, qm, vm, st, d, f0 = (x.reshape(shape) for x in out)
     return ql, vl, qm, vm, st > 0.0, d, f0
 

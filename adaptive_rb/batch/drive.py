@@ -25,7 +25,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..plant import PlantState
-from ..transmission import delay_pieces, lag_end, lag_mean, two_mass_parameters, two_mass_segment
+from ..transmission import (N_TM_WORK, delay_pieces, lag_end, lag_mean, two_mass_parameters, two_mass_rows,
+                            two_mass_stages)
 
 __all__ = ["BatchDrive", "BatchStops"]
 
@@ -75,6 +76,10 @@ class BatchDrive:
         self.two_mass = np.zeros(B, bool) if tr is None else tr["present"].copy()
         self.q_motor, self.v_motor = q0.copy(), v0.copy()
         self.stuck0 = None
+        self._tm_cache = None
+        self.every_two_mass = bool(self.two_mass.all())
+        self.all_rows = np.arange(B)
+        self.alpha = None if np.all(plant.inertia_scale == 1.0) else plant.inertia_scale[:, None]
         tm = np.flatnonzero(self.two_mass)
         if tm.size:
             self.motor_inertia = np.ones((B, n))
@@ -136,18 +141,29 @@ class BatchDrive:
 
     # ------------------------------------------------------------ step
     def _load_aba(self, rows: np.ndarray, alpha):
+        """``aba(q, v, tau) -> q̈`` of the load on ``rows`` (C-contiguous (R, n) inputs), into one buffer it
+        reuses: the two-mass kernels read each result before the next call."""
+        a = np.empty((rows.size, self.n))
+        threads, pool = self.p.num_threads, self.load_pool
+
         def aba(q, v, tau):
             tau = tau if alpha is None else tau / alpha
-            a = np.empty_like(q)
-            if self.load_pool is not None:
-                q, v, tau = (np.ascontiguousarray(x) for x in (q, v, tau))
-                pin.abaInParallel(self.p.num_threads, self.load_pool, q.T, v.T, tau.T, a.T)
+            if pool is not None:
+                pin.abaInParallel(threads, pool, q.T, v.T, tau.T, a.T)
                 return a
             for i, r in enumerate(rows):
                 m, d = self.load_models[r]
                 a[i] = pin.aba(m, d, q[i], v[i], tau[i])
             return a
         return aba
+
+    def _two_mass(self, r: np.ndarray, alpha):
+        """(aba, workspace) of the two-mass rows ``r``, kept while the same rows step."""
+        key = r.tobytes()
+        if self._tm_cache is None or self._tm_cache[0] != key:
+            self._tm_cache = (key, self._load_aba(r, None if alpha is None else alpha[r]),
+                              np.empty((N_TM_WORK, r.size, self.n)))
+        return self._tm_cache[1:]
 
     def step(self, dyn, q, v, z, stuck, direction, net, h: float, integrator: str, active: np.ndarray):
         """Advance every active run by ``h`` under ``net`` = D(u_k) − F_d (Drive.step on each run with a drive;
@@ -163,7 +179,7 @@ class BatchDrive:
             lengths, lags = np.full((self.B, 1), h), None
         else:
             lengths, lags = delay_pieces(self.periods, self.switch, self.elapsed, h, self.T)
-        alpha = None if np.all(p.inertia_scale == 1.0) else p.inertia_scale[:, None]
+        alpha = self.alpha
         for j in range(lengths.shape[1]):
             s = lengths[:, j]
             on = drive & (s > 0.0)
@@ -182,18 +198,22 @@ class BatchDrive:
                 q, v, z, stuck, direction = dyn.step(q, v, z, stuck, direction, force, s, integrator, lag_rows)
             two = on & self.two_mass
             if two.any():
-                r = np.flatnonzero(two)
-                every = r.size == self.B
-                sel = (lambda x: x) if every else (lambda x: x[r])
                 P, tustin = self.tm_params
-                out = two_mass_segment(
-                    sel(q), sel(v), sel(self.q_motor), sel(self.v_motor), sel(stuck), sel(direction),
-                    sel(self.torque), sel(cmd), sel(disturbance), s[r],
-                    aba=self._load_aba(r, None if alpha is None else alpha[r]),
-                    params=(P if every else np.ascontiguousarray(P[:, r]), tustin), integrator=integrator)
-                if every:
-                    q, v, self.q_motor, self.v_motor, stuck, direction = out[:6]
+                if self.every_two_mass:  # every row through the kernels, those outside ``two`` as they are
+                    aba, work = self._two_mass(self.all_rows, alpha)
+                    out = two_mass_rows(two, q, v, self.q_motor, self.v_motor, stuck, direction, self.torque, cmd,
+                                        disturbance, np.ascontiguousarray(s), aba, P, tustin,
+                                        two_mass_stages(integrator), work)
+                    q, v, self.q_motor, self.v_motor, direction = out[0], out[1], out[2], out[3], out[5]
+                    stuck = out[4] > 0.0
                 else:
+                    r = np.flatnonzero(two)
+                    aba, work = self._two_mass(r, alpha)
+                    sel = (lambda x: np.ascontiguousarray(x[r]))
+                    out = two_mass_rows(
+                        np.ones(r.size, bool), sel(q), sel(v), sel(self.q_motor), sel(self.v_motor), sel(stuck),
+                        sel(direction), sel(self.torque), sel(cmd), sel(disturbance), sel(s), aba,
+                        np.ascontiguousarray(P[:, r]), tustin, two_mass_stages(integrator), work)
                     q, v, stuck, direction = q.copy(), v.copy(), stuck.copy(), direction.copy()
                     q[r], v[r], self.q_motor[r], self.v_motor[r], stuck[r], direction[r] = out[:6]
             self.torque = np.where(on[:, None], lag_end(cmd, self.torque, self.omega, s[:, None]), self.torque)
