@@ -77,6 +77,7 @@ class BatchDrive:
         self.q_motor, self.v_motor = q0.copy(), v0.copy()
         self.stuck0 = None
         self._tm_cache = None
+        self._h_rows = None
         self.every_two_mass = bool(self.two_mass.all())
         self.all_rows = np.arange(B)
         self.alpha = None if np.all(plant.inertia_scale == 1.0) else plant.inertia_scale[:, None]
@@ -175,8 +176,10 @@ class BatchDrive:
             self.elapsed += h
             return dyn.step(q, v, z, stuck, direction, net, h, integrator, rigid)
         disturbance = self.applied - net
-        if p.delay is None:  # one piece, the whole step, as Drive without a delay
-            lengths, lags = np.full((self.B, 1), h), None
+        if self.every_two_mass and p.delay is None:  # the margins' resonance batch: one call of the kernels
+            return self._two_mass_step(q, v, stuck, direction, disturbance, z, h, integrator, drive)
+        if p.delay is None:  # delay_pieces without a delay: one piece, lag 0
+            lengths, lags = np.full((self.B, 1), (self.elapsed + h) - self.elapsed), None
         else:
             lengths, lags = delay_pieces(self.periods, self.switch, self.elapsed, h, self.T)
         alpha = self.alpha
@@ -219,6 +222,24 @@ class BatchDrive:
             self.torque = np.where(on[:, None], lag_end(cmd, self.torque, self.omega, s[:, None]), self.torque)
         self.elapsed += h
         return q, v, z, stuck, direction
+
+
+    def _two_mass_step(self, q, v, stuck, direction, disturbance, z, h: float, integrator: str, on: np.ndarray):
+        """The step of a batch whose every run has a transmission and none a delay: one piece (delay_pieces'
+        length, (t0 + h) − t0), every row through the kernels (those not ``on`` as they are)."""
+        s = (self.elapsed + h) - self.elapsed
+        if self._h_rows is None or self._h_rows[0] != s:
+            self._h_rows = np.full(self.B, s)
+        cmd = self.history[self.head]
+        P, tustin = self.tm_params
+        aba, work = self._two_mass(self.all_rows, self.alpha)
+        out = two_mass_rows(on, q, v, self.q_motor, self.v_motor, stuck, direction, self.torque, cmd, disturbance,
+                            self._h_rows, aba, P, tustin, two_mass_stages(integrator), work)
+        torque = lag_end(cmd, self.torque, self.omega, s)
+        self.torque = torque if on.all() else np.where(on[:, None], torque, self.torque)
+        self.q_motor, self.v_motor = out[2], out[3]
+        self.elapsed += h
+        return out[0], out[1], z, out[4] > 0.0, out[5]
 
 
 class BatchStops:
