@@ -8,6 +8,11 @@ many: 21 runs per controller). Reported: wall and CPU seconds of each, the ratio
 before and after (2-core machine shared with other work: wall times are contended, CPU times less so).
 
     python benchmarks/margins_batch.py xy_table [--duration 40] [--controllers pd,adrc] [--sample 1]
+
+``--sample 0`` skips the old path (the study's own wall and CPU time only). ``--round1 SECONDS`` times, in this
+process and instead of the study, one batch of each kind of round 1 (the nominal + delay candidates; the
+resonance candidates, at the substeps of their highest) over runs of SECONDS: CPU per control step, per run and
+step, the substeps.
 """
 from __future__ import annotations
 
@@ -35,6 +40,30 @@ def _single_probe(preset, name, kind, value, cfg):
         pass
 
 
+def round1_cost(preset_name: str, names: list, duration: float) -> dict:
+    """CPU and wall time of round 1's two batches (``_probe_batch``), per control step and per run and step."""
+    from adaptive_rb.margins import DEFAULTS, _candidates, _probe_batch
+    from adaptive_rb.presets import load_preset
+
+    preset = load_preset(preset_name)
+    sim = preset.simulation
+    cfg = {**DEFAULTS, "duration": float(duration), "transient": float(sim["transient"]), "encoder": "motor",
+           "control_dt": float(sim["control_dt"])}
+    steps = int(round(duration / sim["control_dt"]))
+    out = {}
+    for kind in ("delay", "resonance"):
+        values = ([None] if kind == "delay" else []) + _candidates(kind, None, cfg)
+        task = {"preset": preset_name, "overrides": [], "kind": kind, "rows": {c: values for c in names},
+                "settings": cfg}
+        w0, c0 = time.perf_counter(), time.process_time()
+        res = _probe_batch(task)
+        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        rows = len(names) * len(values)
+        out[kind] = {"rows": rows, "substeps": res[names[0]][0]["substeps"], "wall_s": wall, "cpu_s": cpu,
+                     "cpu_per_step_ms": 1e3 * cpu / steps, "cpu_per_run_step_ms": 1e3 * cpu / steps / rows}
+    return out
+
+
 def main() -> None:
     from adaptive_rb.controllers import CONTROLLER_NAMES
     from adaptive_rb.margins import margins, table
@@ -47,9 +76,16 @@ def main() -> None:
     ap.add_argument("--sample", type=int, default=1, help="single runs per controller and margin (old path)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--json", default=None, help="write the figures here")
+    ap.add_argument("--round1", type=float, default=None, metavar="SECONDS",
+                    help="time round 1's two batches over runs of SECONDS instead of the study")
     args = ap.parse_args()
     names = args.controllers.split(",") if args.controllers else list(CONTROLLER_NAMES)
     load0 = os.getloadavg()[0]
+    if args.round1 is not None:
+        out = {"preset": args.preset, "controllers": names, "duration_s": args.round1, "load_before": load0,
+               **round1_cost(args.preset, names, args.round1), "load_after": os.getloadavg()[0]}
+        print(json.dumps(out, indent=1))
+        return
     w0, c0 = time.perf_counter(), time.process_time()
     study = margins(args.preset, names, duration=args.duration, workers=args.workers)
     wall, cpu_self = time.perf_counter() - w0, time.process_time() - c0
@@ -68,18 +104,22 @@ def main() -> None:
             tried = study["controllers"][name][kind].get("tried", [])
             if not tried:
                 continue
+            if args.sample <= 0:
+                break
             step = max(1, len(tried) // args.sample)
             for value, _, _ in tried[::step][:args.sample]:
                 _single_probe(preset, name, kind, value, cfg)
                 runs += 1
     single_wall, single_cpu = time.perf_counter() - w0, time.process_time() - c0
-    old_wall = single_wall / max(runs, 1) * probes
-    old_cpu = single_cpu / max(runs, 1) * probes
+    # no old-path figures without a sampled single run (--sample 0)
+    old_wall = single_wall / runs * probes if runs else None
+    old_cpu = single_cpu / runs * probes if runs else None
     out = {"preset": args.preset, "controllers": names, "duration_s": cfg["duration"], "rounds": cfg["rounds"],
            "probes_per_round": cfg["probes"], "runs": probes, "batch_wall_s": wall,
            "batch_cpu_s": cpu_self + cpu_children, "single_runs_sampled": runs, "single_wall_per_run_s":
-           single_wall / max(runs, 1), "old_path_wall_s_estimate": old_wall, "old_path_cpu_s_estimate": old_cpu,
-           "speedup_wall": old_wall / wall, "speedup_cpu": old_cpu / max(cpu_self + cpu_children, 1e-9),
+           single_wall / runs if runs else None, "old_path_wall_s_estimate": old_wall, "old_path_cpu_s_estimate":
+           old_cpu, "speedup_wall": old_wall / wall if runs else None,
+           "speedup_cpu": old_cpu / max(cpu_self + cpu_children, 1e-9) if runs else None,
            "load_before": load0, "load_after": load1, "load_end": os.getloadavg()[0], "cores": os.cpu_count()}
     print(table(study))
     print(json.dumps(out, indent=1))

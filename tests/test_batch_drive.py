@@ -164,3 +164,50 @@ def test_the_batch_refuses_a_delay_built_for_another_control_period():
     with pytest.raises(ValueError, match=r"run 0: InputDelay.control_period = 0.002 s, but the loop's control "
                                          r"period is 0.001 s"):
         _batch(preset, [plant], None, 1)
+
+
+def test_a_batch_of_transmissions_only_matches_each_rows_single_run():
+    # every row has a transmission and none a delay (the margins' resonance batch): the one-call path
+    preset = load_preset("two_link_arm")
+    base = preset.build_plant()
+    robot, n = base.robot, base.n_joints
+    kw = _plant_keywords(base)
+    tr = [_transmission_for(preset, f, z, "motor") for f, z in ((30.0, 0.05), (60.0, 0.2), (45.0, 0.0))]
+    plants = [ar.Plant(robot, **kw, transmission=tr[0]),
+              ar.Plant(robot, **kw, transmission=Transmission(tr[1].stiffness, tr[1].damping, n,
+                                                              backlash=[1e-4, 0.0], encoder="load")),
+              ar.Plant(robot, **kw, current_loop=CurrentLoop([150.0, np.inf], n), transmission=tr[2])]
+    substeps = 3  # 20 f_r h <= 1.2 at 60 Hz needs 2; 3 splits each period into pieces of (t0 + h) - t0
+    q0 = preset.build_reference()(0.0).q
+    res = _batch(preset, plants, q0, substeps)
+    runs = []
+    for k, plant in enumerate(plants):
+        want = _single(preset, plant, q0, substeps)
+        _assert_matches({s: res.trace[s][:, k] for s in SIGNALS}, want, f"row {k}")
+        runs.append(want["q"])
+    assert min(np.abs(runs[i] - runs[j]).max() for i in range(3) for j in range(i)) > 1e-8
+
+
+def test_a_two_mass_row_that_does_not_step_keeps_its_state_and_the_others_are_unchanged():
+    from adaptive_rb import transmission as tm
+
+    rng = np.random.default_rng(3)
+    R, n = 3, 2
+    x = {k: np.ascontiguousarray(rng.normal(size=(R, n))) for k in ("ql", "vl", "qm", "vm", "dir", "tq", "cmd", "d")}
+    stuck = np.array([[True, False], [False, True], [False, False]])
+    P = tm.two_mass_parameters(np.full((R, n), 4e3), np.full((R, n), 2.0), np.full((R, n), 1e-3),
+                               np.full((R, n), 0.05), np.full((R, n), 300.0),
+                               tuple(np.full((R, n), v) for v in (0.4, 0.6, 0.2, 0.1, 0.01)))
+    s = np.full(R, 1e-4)
+
+    def aba(q, v, tau):  # a stand-in load: q̈ = τ − q − v, row by row
+        return tau - q - v
+
+    def run(on):
+        return tm.two_mass_rows(on, x["ql"], x["vl"], x["qm"], x["vm"], stuck, np.sign(x["dir"]), x["tq"], x["cmd"],
+                                x["d"], s, aba, *P, 4, np.empty((tm.N_TM_WORK, R, n)))
+    every, some = run(np.ones(R, bool)), run(np.array([True, False, True]))
+    np.testing.assert_array_equal(some[:, [0, 2]], every[:, [0, 2]])  # the rows are independent: bit for bit
+    kept = np.stack([x["ql"][1], x["vl"][1], x["qm"][1], x["vm"][1], stuck[1], np.sign(x["dir"][1]), np.zeros(n)])
+    np.testing.assert_array_equal(some[:, 1], kept)
+    assert np.abs(every[:, 1] - kept)[:4].max() > 1e-9  # stepping row 1 would have moved it
