@@ -33,8 +33,11 @@ The drive keeps the command history, so a plant with a drive serves one simulati
 :meth:`Plant.actuate` (once per control period) records the command, :meth:`Plant.step` (``substeps``
 times) applies it, :meth:`Plant.initial_state` resets it. :func:`adaptive_rb.simulate.simulate` runs
 such plants in its Python loop, the batch (:mod:`adaptive_rb.batch.drive`) through the same laws on
-(B, n) arrays (:func:`delay_pieces`, :func:`lag_mean`, :func:`lag_end`, :func:`two_mass_segment`); the
-compiled loop refuses them.
+(B, n) arrays (:func:`delay_pieces`, :func:`lag_mean`, :func:`lag_end`, :func:`two_mass_rows`); the
+compiled loop refuses them. The two-mass segment's arithmetic around the load's ABA (stick resolution,
+:func:`spring_force`, the motor's Tustin friction, :func:`lag_end`, the integrator's stages, the step-end
+rule) is compiled once (``_tm_begin``, ``_tm_stage``, ``_tm_end``): :class:`Drive` calls it on one row,
+the batch on all of its rows at once, with Pinocchio's ABA between the stages.
 """
 from __future__ import annotations
 
@@ -45,16 +48,14 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
-from . import _jit
-from . import nonlinearities as _nl
+from . import _jit, nonlinearities as _nl
 from ._jit import law
 from ._limits import MAX_DELAY_PERIODS
 from ._validate import per_joint, positive_scalar
 
 __all__ = ["InputDelay", "CurrentLoop", "Transmission", "Drive", "DriveState", "resonance_frequency", "spring_force",
            "lag_mean", "lag_end", "delay_pieces", "two_mass_parameters", "two_mass_stages", "two_mass_rows",
-           "two_mass_segment",
-           "STEPS_PER_RESONANCE", "MAX_CURRENT_LOOP_STEP"]
+           "two_mass_segment", "STEPS_PER_RESONANCE", "MAX_CURRENT_LOOP_STEP"]
 
 #: plant steps per period of the transmission's resonance (at least): RK4's relative frequency error is then
 #: about (ω h)⁴ / 120 ≈ 8e-5 and its numerical damping (ω h)⁶ / 144 ≈ 7e-6 per step
@@ -263,11 +264,9 @@ def lag_mean(cmd, torque, omega, s):
 
 @law
 def lag_end(cmd, torque, omega, s):
-    """τ_m a time ``s`` after the start of a segment of constant ``cmd`` (the exact first-order response),
-    N or N·m: cmd + (τ_m(0) − cmd) e^{−ω_c s}.
-
-    An ideal loop (ω_c = inf) gives ``cmd`` for s > 0; the two-mass kernels pass ω_c = 0 and τ_m(0) = cmd
-    there, which gives ``cmd`` at s = 0 too."""
+    """τ_m a time ``s`` into a segment of constant ``cmd`` (the exact first-order response), N or N·m:
+    cmd + (τ_m(0) − cmd) e^{−ω_c s}. An ideal loop (ω_c = inf) gives ``cmd`` for s > 0; the two-mass kernels
+    pass ω_c = 0 and τ_m(0) = cmd there, which gives ``cmd`` at s = 0 too."""
     return cmd + (torque - cmd) * np.exp(-omega * s)
 
 
@@ -308,8 +307,8 @@ def delay_pieces(periods, switch, t0: float, h: float, T: float):
 (_K, _C, _HALF, _JM, _W, _LAGGED, _FC, _FS, _SPAN, _FV, _VS) = range(11)
 N_TM_PARAM = 11
 # the workspace of one segment, (N_TM_WORK, R, n): the start state (x = (q_l, q_m), v = (q̇_l, q̇_m·moving)), RK4's
-# stage velocities v2, v3, v4 and accelerations a1, a2, a3 of both sides, the motor's acceleration of the
-# stage being evaluated, the load's ABA input (q, q̇, f − F_d), the motor's mask, its lag start, F_f at the start
+# stage velocities v2, v3, v4 and accelerations a1, a2, a3 of both sides, the motor's acceleration of the stage
+# being evaluated, the load's ABA input (q, q̇, f − F_d), the motor's mask, its lag start, F_f at the start
 (_QL, _QM, _VL, _VM, _V2L, _V2M, _V3L, _V3M, _V4L, _V4M, _A1L, _A1M, _A2L, _A2M, _A3L, _A3M, _AM, _QA, _VA, _TA,
  _MOVING, _TQ0, _F0, _DIR, _STUCK) = range(25)
 N_TM_WORK = 25
@@ -442,7 +441,7 @@ if _jit.AVAILABLE:
 def two_mass_stages(integrator: str) -> int:
     """The stages of ``integrator`` in the two-mass kernels (4: RK4, 1: semi-implicit Euler)."""
     if integrator not in TWO_MASS_STAGES:
-        raise ValueError(f"integrator must be one of {sorted(TWO_MASS_STAGES)}; got {integrator!r}")
+        raise ValueError(f"two_mass_segment.integrator must be one of {sorted(TWO_MASS_STAGES)}; got {integrator!r}")
     return TWO_MASS_STAGES[integrator]
 
 
@@ -473,12 +472,10 @@ def two_mass_segment(ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance
     ----------
     ql, vl, qm, vm : ndarray, shape (..., n)
         Load and motor positions and velocities.
-    stuck : ndarray of bool, shape (..., n)
-    direction : ndarray, shape (..., n)
-    torque0, cmd : ndarray, shape (..., n)
-        τ_m at the segment's start and the command it follows.
-    disturbance : ndarray, shape (..., n)
-        F_d on the load.
+    stuck, direction : ndarray, shape (..., n)
+        The motors' stick state (bool) and sliding direction.
+    torque0, cmd, disturbance : ndarray, shape (..., n)
+        τ_m at the segment's start, the command it follows, and F_d on the load, N or N·m.
     s : float or ndarray, shape (...) or (..., 1)
         The segment's length, s.
     aba : callable
@@ -490,10 +487,8 @@ def two_mass_segment(ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance
 
     Returns
     -------
-    ql, vl, qm, vm, stuck, direction : ndarray
-        At the segment's end.
-    friction : ndarray, shape (..., n)
-        The motor friction at the segment's start (the holding force on the stuck motors).
+    ql, vl, qm, vm, stuck, direction, friction : ndarray, shape (..., n)
+        At the segment's end; the motor friction at its start (the holding force on the stuck motors).
     """
     shape = np.shape(ql)
     P, tustin = params

@@ -2,8 +2,9 @@
 
 Run k of a batch with a drive is :class:`~adaptive_rb.transmission.Drive` on ``plant.plant(k)``, with
 the same laws (:func:`~adaptive_rb.transmission.delay_pieces`, :func:`~adaptive_rb.transmission.lag_mean`,
-:func:`~adaptive_rb.transmission.lag_end`, :func:`~adaptive_rb.transmission.two_mass_segment`) evaluated
-on ``(B, n)`` arrays:
+:func:`~adaptive_rb.transmission.lag_end`, and the compiled two-mass segment
+:func:`~adaptive_rb.transmission.two_mass_rows` that Drive calls on its one row) evaluated on ``(B, n)``
+arrays:
 
 * the delay line is one ring buffer of the held commands for every run, ``(depth, B, n)``; each plant
   step is split at every run's own switching times, the pieces of all runs taken in lockstep, each
@@ -13,7 +14,10 @@ on ``(B, n)`` arrays:
   through its rigid Plant;
 * with a transmission, the load and motor of every such run are integrated together, the load's ABA
   by ``abaInParallel`` on the robot without its armature (or one ``pin.aba`` per run on per-run
-  models), J_m and the resonance check from each run's own Drive.
+  models), J_m and the resonance check from each run's own Drive. A batch whose every run has a
+  transmission and none a delay (the margins' resonance batch) takes each plant step in one call of the
+  kernels on all rows (a row that has stopped keeps its state there): 5 compiled calls and 4 ABA calls
+  a step for RK4, whatever B.
 
 Hard stops (``Plant.joint_limits == "stop"``, friction None, no drive) are stepped run by run by the
 run's own :meth:`~adaptive_rb.plant.Plant.step` (the impact law :func:`~adaptive_rb.plant.stop_impulse`
