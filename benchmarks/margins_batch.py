@@ -41,26 +41,33 @@ def _single_probe(preset, name, kind, value, cfg):
 
 
 def round1_cost(preset_name: str, names: list, duration: float) -> dict:
-    """CPU and wall time of round 1's two batches (``_probe_batch``), per control step and per run and step."""
+    """CPU and wall time of round 1's two batches (``_probe_batch``) over runs of ``duration`` s, and per control
+    step (and per run and step) the difference to runs of 0.1 s: the set-up (controllers, plants, compiled
+    kernels loaded) left out."""
     from adaptive_rb.margins import DEFAULTS, _candidates, _probe_batch
     from adaptive_rb.presets import load_preset
 
     preset = load_preset(preset_name)
     sim = preset.simulation
-    cfg = {**DEFAULTS, "duration": float(duration), "transient": float(sim["transient"]), "encoder": "motor",
-           "control_dt": float(sim["control_dt"])}
-    steps = int(round(duration / sim["control_dt"]))
+    T = float(sim["control_dt"])
     out = {}
     for kind in ("delay", "resonance"):
-        values = ([None] if kind == "delay" else []) + _candidates(kind, None, cfg)
-        task = {"preset": preset_name, "overrides": [], "kind": kind, "rows": {c: values for c in names},
-                "settings": cfg}
-        w0, c0 = time.perf_counter(), time.process_time()
-        res = _probe_batch(task)
-        wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        timed = []
+        for d in (0.1, 0.1, float(duration)):  # the first loads the compiled kernels and caches: not timed
+            cfg = {**DEFAULTS, "duration": d, "transient": min(float(sim["transient"]), d / 2), "encoder": "motor",
+                   "control_dt": T}
+            values = ([None] if kind == "delay" else []) + _candidates(kind, None, cfg)
+            task = {"preset": preset_name, "overrides": [], "kind": kind, "rows": {c: values for c in names},
+                    "settings": cfg}
+            w0, c0 = time.perf_counter(), time.process_time()
+            res = _probe_batch(task)
+            timed.append((time.perf_counter() - w0, time.process_time() - c0, int(round(d / T))))
+        (_, c_short, n_short), (wall, cpu, steps) = timed[1:]
         rows = len(names) * len(values)
+        per_step = (cpu - c_short) / (steps - n_short)
         out[kind] = {"rows": rows, "substeps": res[names[0]][0]["substeps"], "wall_s": wall, "cpu_s": cpu,
-                     "cpu_per_step_ms": 1e3 * cpu / steps, "cpu_per_run_step_ms": 1e3 * cpu / steps / rows}
+                     "setup_cpu_s": c_short - n_short * per_step, "cpu_per_step_ms": 1e3 * per_step,
+                     "cpu_per_run_step_ms": 1e3 * per_step / rows}
     return out
 
 
