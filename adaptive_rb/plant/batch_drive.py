@@ -2,8 +2,9 @@
 
 Run k of a batch with a drive is :class:`~adaptive_rb.plant.transmission.Drive` on ``plant.plant(k)``, with
 the same laws (:func:`~adaptive_rb.plant.transmission.delay_pieces`, :func:`~adaptive_rb.plant.transmission.lag_mean`,
-:func:`~adaptive_rb.plant.transmission.lag_end`, :func:`~adaptive_rb.plant.transmission.two_mass_segment`) evaluated
-on ``(B, n)`` arrays:
+:func:`~adaptive_rb.plant.transmission.lag_end`, and the compiled two-mass segment
+:func:`~adaptive_rb.plant.transmission.two_mass_rows` that Drive calls on its one row) evaluated on ``(B, n)``
+arrays:
 
 * the delay line is one ring buffer of the held commands for every run, ``(depth, B, n)``; each plant
   step is split at every run's own switching times, the pieces of all runs taken in lockstep, each
@@ -13,7 +14,10 @@ on ``(B, n)`` arrays:
   through its rigid Plant;
 * with a transmission, the load and motor of every such run are integrated together, the load's ABA
   by ``abaInParallel`` on the robot without its armature (or one ``pin.aba`` per run on per-run
-  models), J_m and the resonance check from each run's own Drive.
+  models), J_m and the resonance check from each run's own Drive. A batch whose every run has a
+  transmission and none a delay (the margins' resonance batch) takes each plant step in one call of the
+  kernels on all rows (a row that has stopped keeps its state there): 5 compiled calls and 4 ABA calls
+  a step for RK4, whatever B.
 
 Hard stops (``Plant.joint_limits == "stop"``, friction None, no drive) are stepped run by run by the
 run's own :meth:`~adaptive_rb.plant.Plant.step` (the impact law :func:`~adaptive_rb.plant.stop_impulse`
@@ -25,7 +29,8 @@ import numpy as np
 import pinocchio as pin
 
 from .rigid import PlantState
-from .transmission import delay_pieces, lag_end, lag_mean, two_mass_segment
+from .transmission import (N_TM_WORK, delay_pieces, lag_end, lag_mean, two_mass_parameters, two_mass_rows,
+                            two_mass_stages)
 
 __all__ = ["BatchDrive", "BatchStops"]
 
@@ -75,6 +80,11 @@ class BatchDrive:
         self.two_mass = np.zeros(B, bool) if tr is None else tr["present"].copy()
         self.q_motor, self.v_motor = q0.copy(), v0.copy()
         self.stuck0 = None
+        self._tm_cache = None
+        self._h_rows = None
+        self.every_two_mass = bool(self.two_mass.all())
+        self.all_rows = np.arange(B)
+        self.alpha = None if np.all(plant.inertia_scale == 1.0) else plant.inertia_scale[:, None]
         tm = np.flatnonzero(self.two_mass)
         if tm.size:
             self.motor_inertia = np.ones((B, n))
@@ -88,6 +98,13 @@ class BatchDrive:
             self.stiffness, self.damping = tr["stiffness"], tr["damping"]
             self.half = 0.5 * tr["backlash"]
             self.motor_encoder = self.two_mass & (tr["encoder"] == "motor")
+            fr = None
+            if plant.friction == "tustin":
+                fr = (plant.coulomb, plant.static, plant.static - plant.coulomb, plant.viscous,
+                      plant.stribeck_velocity)
+            # the two-mass kernels' parameters of every run, once (rows without a transmission unused)
+            self.tm_params = two_mass_parameters(self.stiffness, self.damping, self.half, self.motor_inertia,
+                                                 self.omega, fr)
             free = plant.robot.model.copy()
             free.armature = np.zeros(free.nv)  # the rotor inertia is on the motor side
             self.load_model = free
@@ -129,18 +146,29 @@ class BatchDrive:
 
     # ------------------------------------------------------------ step
     def _load_aba(self, rows: np.ndarray, alpha):
+        """``aba(q, v, tau) -> q̈`` of the load on ``rows`` (C-contiguous (R, n) inputs), into one buffer it
+        reuses: the two-mass kernels read each result before the next call."""
+        a = np.empty((rows.size, self.n))
+        threads, pool = self.p.num_threads, self.load_pool
+
         def aba(q, v, tau):
             tau = tau if alpha is None else tau / alpha
-            a = np.empty_like(q)
-            if self.load_pool is not None:
-                q, v, tau = (np.ascontiguousarray(x) for x in (q, v, tau))
-                pin.abaInParallel(self.p.num_threads, self.load_pool, q.T, v.T, tau.T, a.T)
+            if pool is not None:
+                pin.abaInParallel(threads, pool, q.T, v.T, tau.T, a.T)
                 return a
             for i, r in enumerate(rows):
                 m, d = self.load_models[r]
                 a[i] = pin.aba(m, d, q[i], v[i], tau[i])
             return a
         return aba
+
+    def _two_mass(self, r: np.ndarray, alpha):
+        """(aba, workspace) of the two-mass rows ``r``, kept while the same rows step."""
+        key = r.tobytes()
+        if self._tm_cache is None or self._tm_cache[0] != key:
+            self._tm_cache = (key, self._load_aba(r, None if alpha is None else alpha[r]),
+                              np.empty((N_TM_WORK, r.size, self.n)))
+        return self._tm_cache[1:]
 
     def step(self, dyn, q, v, z, stuck, direction, net, h: float, integrator: str, active: np.ndarray):
         """Advance every active run by ``h`` under ``net`` = D(u_k) − F_d (Drive.step on each run with a drive;
@@ -152,19 +180,20 @@ class BatchDrive:
             self.elapsed += h
             return dyn.step(q, v, z, stuck, direction, net, h, integrator, rigid)
         disturbance = self.applied - net
-        lengths, lags = delay_pieces(self.periods, self.switch, self.elapsed, h, self.T)
-        tm = drive & self.two_mass
-        alpha = None if np.all(p.inertia_scale == 1.0) else p.inertia_scale[:, None]
-        if tm.any():
-            fr = None
-            if p.friction == "tustin":
-                fr = (p.coulomb, p.static, p.static - p.coulomb, p.viscous, p.stribeck_velocity)
+        if self.every_two_mass and p.delay is None:  # the margins' resonance batch: one call of the kernels
+            return self._two_mass_step(q, v, stuck, direction, disturbance, z, h, integrator, drive)
+        if p.delay is None:  # delay_pieces without a delay: one piece, lag 0
+            lengths, lags = np.full((self.B, 1), (self.elapsed + h) - self.elapsed), None
+        else:
+            lengths, lags = delay_pieces(self.periods, self.switch, self.elapsed, h, self.T)
+        alpha = self.alpha
         for j in range(lengths.shape[1]):
             s = lengths[:, j]
             on = drive & (s > 0.0)
             if not on.any() and not (j == 0 and rigid.any()):
                 continue
-            cmd = self.history[(self.head + lags[:, j]) % self.depth, self.rows, self.cols]
+            cmd = self.history[self.head] if lags is None else \
+                self.history[(self.head + lags[:, j]) % self.depth, self.rows, self.cols]
             lag_rows = on & ~self.two_mass
             if j == 0 and rigid.any():
                 lag_rows = lag_rows | rigid
@@ -176,20 +205,45 @@ class BatchDrive:
                 q, v, z, stuck, direction = dyn.step(q, v, z, stuck, direction, force, s, integrator, lag_rows)
             two = on & self.two_mass
             if two.any():
-                r = np.flatnonzero(two)
-                sel = (lambda x: x[r]) if r.size < self.B else (lambda x: x)
-                out = two_mass_segment(
-                    sel(q), sel(v), sel(self.q_motor), sel(self.v_motor), sel(stuck), sel(direction),
-                    sel(self.torque), sel(cmd), sel(disturbance), s[r][:, None],
-                    aba=self._load_aba(r, None if alpha is None else alpha[r]), stiffness=sel(self.stiffness),
-                    damping=sel(self.damping), half=sel(self.half), motor_inertia=sel(self.motor_inertia),
-                    omega=sel(self.omega), friction=None if fr is None else tuple(sel(x) for x in fr),
-                    integrator=integrator)
-                q, v, stuck, direction = q.copy(), v.copy(), stuck.copy(), direction.copy()
-                q[r], v[r], self.q_motor[r], self.v_motor[r], stuck[r], direction[r] = out[:6]
+                P, tustin = self.tm_params
+                if self.every_two_mass:  # every row through the kernels, those outside ``two`` as they are
+                    aba, work = self._two_mass(self.all_rows, alpha)
+                    out = two_mass_rows(two, q, v, self.q_motor, self.v_motor, stuck, direction, self.torque, cmd,
+                                        disturbance, np.ascontiguousarray(s), aba, P, tustin,
+                                        two_mass_stages(integrator), work)
+                    q, v, self.q_motor, self.v_motor, direction = out[0], out[1], out[2], out[3], out[5]
+                    stuck = out[4] > 0.0
+                else:
+                    r = np.flatnonzero(two)
+                    aba, work = self._two_mass(r, alpha)
+                    sel = (lambda x: np.ascontiguousarray(x[r]))
+                    out = two_mass_rows(
+                        np.ones(r.size, bool), sel(q), sel(v), sel(self.q_motor), sel(self.v_motor), sel(stuck),
+                        sel(direction), sel(self.torque), sel(cmd), sel(disturbance), sel(s), aba,
+                        np.ascontiguousarray(P[:, r]), tustin, two_mass_stages(integrator), work)
+                    q, v, stuck, direction = q.copy(), v.copy(), stuck.copy(), direction.copy()
+                    q[r], v[r], self.q_motor[r], self.v_motor[r], stuck[r], direction[r] = out[:6]
             self.torque = np.where(on[:, None], lag_end(cmd, self.torque, self.omega, s[:, None]), self.torque)
         self.elapsed += h
         return q, v, z, stuck, direction
+
+
+    def _two_mass_step(self, q, v, stuck, direction, disturbance, z, h: float, integrator: str, on: np.ndarray):
+        """The step of a batch whose every run has a transmission and none a delay: one piece (delay_pieces'
+        length, (t0 + h) − t0), every row through the kernels (those not ``on`` as they are)."""
+        s = (self.elapsed + h) - self.elapsed
+        if self._h_rows is None or self._h_rows[0] != s:
+            self._h_rows = np.full(self.B, s)
+        cmd = self.history[self.head]
+        P, tustin = self.tm_params
+        aba, work = self._two_mass(self.all_rows, self.alpha)
+        out = two_mass_rows(on, q, v, self.q_motor, self.v_motor, stuck, direction, self.torque, cmd, disturbance,
+                            self._h_rows, aba, P, tustin, two_mass_stages(integrator), work)
+        torque = lag_end(cmd, self.torque, self.omega, s)
+        self.torque = torque if on.all() else np.where(on[:, None], torque, self.torque)
+        self.q_motor, self.v_motor = out[2], out[3]
+        self.elapsed += h
+        return out[0], out[1], z, out[4] > 0.0, out[5]
 
 
 class BatchStops:
