@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
 import subprocess
 import sys
 import venv
@@ -61,6 +62,7 @@ def ensure_env() -> None:
         sh(PY, "-m", "pip", "install", "-q", "--upgrade", "pip")
         phase("3/3 installing adaptive_rb and its dependencies from PyPI (pinocchio, numba, ...: a few minutes "
               "the first time; pip reports each package)")
+        clear_build_dir()
         sh(PY, "-m", "pip", "install", "--progress-bar", "off", f"{ROOT}[test,plot]")
         STAMP.touch()
         phase(f"installed; `adaptive-rb` is in {BIN}, not on the PATH: `. {VENV.relative_to(ROOT)}/bin/activate` "
@@ -69,8 +71,15 @@ def ensure_env() -> None:
     elif SOURCE_STAMP.exists() and SOURCE_STAMP.read_text() == install_stamp(source):
         phase("adaptive_rb is installed from this checkout's files as they are: not reinstalled")
     else:  # the dependencies are in place: refresh adaptive_rb itself (a regular, non-editable install)
+        clear_build_dir()
         sh(PY, "-m", "pip", "install", "-q", "--no-deps", "--force-reinstall", str(ROOT))
         write_install_stamp(source)
+
+
+def clear_build_dir() -> None:
+    """Remove setuptools' in-tree ``build/`` before pip builds: it copies the package into build/lib but never
+    deletes there a module the checkout no longer has, so a moved or deleted module would be installed again."""
+    shutil.rmtree(ROOT / "build", ignore_errors=True)
 
 
 def write_install_stamp(source: str) -> None:
