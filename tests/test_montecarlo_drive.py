@@ -11,6 +11,7 @@ import pytest
 
 from adaptive_rb.batch import simulate_batch
 from adaptive_rb.montecarlo import draw_plants
+from adaptive_rb.plant import stages
 from adaptive_rb.presets import load_preset
 from adaptive_rb.simulate import simulate
 
@@ -86,3 +87,14 @@ def test_drawn_batch_carries_the_stops():
             assert np.all(one.q <= lim.upper + 1e-12)
             scale = np.abs(one.q).max()
             np.testing.assert_allclose(res.trace["q"][:, k], one.q, rtol=0, atol=1e-12 * scale)
+
+
+def test_the_draws_run_their_allow_list_and_refuse_a_stage_they_do_not_list(monkeypatch):
+    """The draws copy the nominal plant's stages into the batch: a stage not in stages.SUPPORTS["draws"] is
+    refused by name (here the delay, taken off the list), never left out of the drawn runs."""
+    preset = _preset("xy_table", DRIVES["delay+current_loop"])
+    assert stages.SUPPORTS["draws"] <= stages.SUPPORTS["batch"]
+    monkeypatch.setitem(stages.SUPPORTS, "draws", stages.SUPPORTS["draws"] - {"delay"})
+    with pytest.raises(ValueError, match=r"xy_table.*the Monte-Carlo draws .*does not run Plant\.drive\.delay "
+                                         r".*stage 'delay'"):
+        draw_plants(preset, 2, 0.3, seed=0).batch_plant(preset)

@@ -193,6 +193,6 @@ def test_a_field_no_stage_reads_and_a_subclass_are_refused(xy_table, monkeypatch
         simulate(ar.Plant(xy_table, friction=sticky), _controller(2), _reference(), 0.002, compiled=True)
     with pytest.raises(ValueError, match=r"plant 0: the batch .* StickyFriction"):
         BatchPlant.from_plants([ar.Plant(xy_table, friction=sticky)])
-    with pytest.raises(ValueError, match=r"stages.refusal path must be one of \['batch', 'compiled', 'python'\]; "
+    with pytest.raises(ValueError, match=r"stages.refusal path must be one of \['batch', 'compiled', 'draws', 'python'\]; "
                                          r"got 'gpu'"):
         stages.refusal(ar.Plant(xy_table), "gpu")

@@ -114,10 +114,14 @@ class PlantDraws:
                     stick_solver: str = "batched") -> BatchPlant:
         """The :class:`~adaptive_rb.batch.BatchPlant` of these runs (options as in BatchPlant)."""
         from ..batch import BatchPlant
+        from ..plant import Plant, stages as _stages
         from ..plant.batch import _stacked_drives
 
         preset = as_preset(preset)
         nominal = preset.build_plant()
+        refused = _stages.refusal(nominal, "draws", plant_type=Plant)  # the draws' allow-list (stages.SUPPORTS)
+        if refused is not None:
+            raise ValueError(f"preset {str(preset.path)!r}: {refused}")
         R = self.runs
         fr = nominal.friction
         kw: dict[str, Any] = {}
@@ -136,8 +140,6 @@ class PlantDraws:
         if nominal.saturation is not None:
             kw["saturation"] = nominal.saturation.limit
         d = nominal.disturbance
-        if d.function is not None:
-            raise ValueError("draw_plants: a Disturbance.function cannot be batched")
         kw["disturbance"] = {"constant": d.constant * self.disturbance, "amplitude": d.amplitude * self.disturbance,
                              "step": d.step * self.disturbance, "frequency": d.frequency, "phase": d.phase,
                              "step_time": d.step_time}

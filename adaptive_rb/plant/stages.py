@@ -123,6 +123,7 @@ PATHS = {
     "python": "the Python loop (simulate(compiled=False))",
     "compiled": "the compiled loop (simulate(compiled=True))",
     "batch": "the batch (simulate_batch, BatchPlant.from_plants)",
+    "draws": "the Monte-Carlo draws (montecarlo.draw_plants, the tuner's plants)",
 }
 
 #: Each path's allow-list: the stages it runs. A stage not listed is refused by name on that path.
@@ -133,6 +134,10 @@ SUPPORTS: dict[str, frozenset[str]] = {
     "batch": frozenset({"saturation", "deadzone", "delay", "current_loop", "tustin", "lugre", "disturbance",
                         "disturbance_fn", "transmission", "stops", "quantise", "position_noise", "difference",
                         "filter", "velocity_noise"}),
+    # the batch's stages less a disturbance function: the draws scale the disturbance, which a function is not
+    "draws": frozenset({"saturation", "deadzone", "delay", "current_loop", "tustin", "lugre", "disturbance",
+                        "transmission", "stops", "quantise", "position_noise", "difference", "filter",
+                        "velocity_noise"}),
 }
 
 
