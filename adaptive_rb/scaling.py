@@ -608,19 +608,19 @@ def robust_torque_limit(scale: ModelScale, delta: np.ndarray, feedback_ratio, fu
 
 
 def funnel_gains(name: str, scale: ModelScale, slope, eps, feedback_ratio, gain_ratio, cap_ratio, rate_ratio,
-                 options: dict[str, Any]) -> dict[str, Any]:
+                 options: dict[str, Any], jump=None) -> dict[str, Any]:
     """The funnel's SI gains (``funnel_*`` keys) of a loop −Γ s with κ_Γ = ``feedback_ratio`` (module Notes).
 
     ε_∞ = max(``eps``, JUMP_MARGIN Δd T/((κ_Γ + κ_cap) m)) (*Funnel width*), a = Λ/2, ρ̂(0) = κ_ρ ε_∞ m/T, the
     gap floor c = ρ̂(0) T/(κ_cap m ε_∞), k̄ = κ_cap m/T, γ_ρ = η_col m c²/T² and σ_ρ = 2σ*; ``options`` may give
     ``funnel_final`` and ``funnel_initial_gain`` in SI (the floor follows them). ``name`` names the caller in
-    the warning that ρ̂(0)/ε_∞ is past the cap.
+    the warning that ρ̂(0)/ε_∞ is past the cap. Δd: the larger of the model's and ``jump`` (shape (n,), N or N·m).
     """
     n, T, m = scale.n_joints, scale.dt, scale.inertia
     kg, kr, kc = feedback_ratio, gain_ratio, cap_ratio
-    # ε_∞ no narrower than the |s| a disturbance jump Δd leaves: sampled and gain-capped, the loop holds
-    # s* = Δd T/((κ_Γ + κ_cap) m) after a jump the compensators have not removed yet (Notes, *Funnel width*)
-    eps = np.maximum(eps, JUMP_MARGIN * scale.friction_jump() * T / ((kg + kc) * m))
+    # ε_∞ no narrower than the |s| a jump Δd leaves: sampled and gain-capped, the loop holds s* = Δd T/((κ_Γ + κ_cap) m)
+    dd = scale.friction_jump() if jump is None else np.maximum(scale.friction_jump(), jump)  # (Notes, *Funnel width*)
+    eps = np.maximum(eps, JUMP_MARGIN * dd * T / ((kg + kc) * m))
     eps_used = np.broadcast_to(np.asarray(options.get("funnel_final", eps), dtype=float), (n,))
     rho0 = kr * eps_used * m / T
     rho_used = np.broadcast_to(np.asarray(options.get("funnel_initial_gain", rho0), dtype=float), (n,))

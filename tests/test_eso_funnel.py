@@ -168,8 +168,107 @@ def test_the_tuner_searches_the_funnel_only_when_it_runs():
     on = {d.key for d in search_space(p.with_overrides({"controllers.eso_compensated.terms": WITH_FUNNEL}),
                                       "eso_compensated")}
     off = {d.key for d in search_space(p, "eso_compensated")}
-    assert {"funnel_final", "funnel_initial_gain", "control_bandwidth"} <= on
-    assert not off & {"funnel_final", "funnel_initial_gain"} and "control_bandwidth" in off
+    # the width through the declared friction uncertainty (its rules' floor kept), not ε_∞ itself
+    assert {"funnel_friction_uncertainty", "funnel_initial_gain", "control_bandwidth"} <= on
+    assert "funnel_final" not in on
+    assert not off & {"funnel_final", "funnel_initial_gain", "funnel_friction_uncertainty"} and "control_bandwidth" in off
+    # a table that gives ε_∞ has it searched instead (u would not take effect)
+    given = {d.key for d in search_space(p.with_overrides({"controllers.eso_compensated.terms": WITH_FUNNEL,
+                                                           "controllers.eso_compensated.funnel_final": 2e-3}),
+                                         "eso_compensated")}
+    assert "funnel_final" in given and "funnel_friction_uncertainty" not in given
+
+
+def _jump_width(ctrl, u):
+    """1.5 Δd T/((κ_Γ + κ_cap) m) with Δd = 2 ((1 + u) F̂_s − (1 − u) F̂_c) of the table's friction_initial."""
+    g = ctrl.gains_in_use
+    m = ctrl.dt * np.asarray(g["funnel_gain_limit"]) / 0.5  # k̄ = κ_cap m/T, κ_cap = 0.5
+    kg = 2 * np.asarray(g["control_bandwidth"]) * ctrl.dt * np.asarray(g["nominal_inertia"]) / m
+    theta = np.asarray(g["friction_initial"])
+    jump = 2 * ((1 + u) * theta[:, 1] - (1 - u) * theta[:, 0])
+    return 1.5 * jump * ctrl.dt / ((kg + 0.5) * m)
+
+
+def test_the_default_width_holds_the_declared_frictions_jump():
+    # xy_table: the datasheet's stiction (30 / 15 N) at +40 %, its Coulomb at −40 %: Δd = 60 / 30 N, and ε_∞ = 1.5 s*
+    # (5.79 / 5.91 mm/s) is past the noise floor's 10 ν_s ≈ 1.01 mm/s, so the jump rule sets it
+    p = load_preset("xy_table")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ctrl = p.build_controller("eso_compensated", terms=WITH_FUNNEL)
+        exact = p.build_controller("eso_compensated", terms=WITH_FUNNEL, funnel_friction_uncertainty=0.0)
+        bare = p.build_controller("eso_compensated", terms=["deadzone", "stribeck", "funnel"])
+    np.testing.assert_allclose(ctrl.gains_in_use["funnel_friction_uncertainty"], [0.4, 0.4])
+    np.testing.assert_allclose(ctrl.gains_in_use["funnel_final"], _jump_width(ctrl, 0.4), rtol=1e-12)
+    np.testing.assert_allclose(ctrl.gains_in_use["funnel_final"], [5.7915e-3, 5.9055e-3], rtol=1e-4)
+    np.testing.assert_allclose(exact.gains_in_use["funnel_final"], _jump_width(exact, 0.0), rtol=1e-12)
+    # without the friction term the Coulomb step is not fed forward: Δd = 2 (1 + u) F̂_s
+    theta = np.asarray(bare.gains_in_use["friction_initial"])
+    np.testing.assert_allclose(bare.gains_in_use["funnel_final"] / ctrl.gains_in_use["funnel_final"],
+                               (1.4 * theta[:, 1]) / (1.4 * theta[:, 1] - 0.6 * theta[:, 0]), rtol=1e-12)
+    # two_link_arm: the differenced encoder's floor (10 ν_s = 0.636 rad/s) is past the jump's 19 / 72 mrad/s
+    arm = load_preset("two_link_arm").build_controller("eso_compensated", terms=WITH_FUNNEL)
+    assert np.all(np.asarray(arm.gains_in_use["funnel_final"]) > 5 * _jump_width(arm, 0.4))
+
+
+def test_the_friction_uncertainty_is_a_term_key_checked_by_name(tmp_path, slider):
+    shipped = load_preset("xy_table")
+    urdf = (shipped.path.parent / "../urdf/xy_table.urdf").resolve()
+    text = shipped.path.read_text().replace('source = "../urdf/xy_table.urdf"', f'source = "{urdf}"')
+    text = text.replace("[controllers.eso_compensated]\n", f"[controllers.eso_compensated]\nterms = {WITH_FUNNEL!r}\n"
+                        .replace("'", '"'), 1)
+    text = text.replace("[controllers.eso_compensated.deadzone]\n",
+                        "[controllers.eso_compensated.funnel]\nfriction_uncertainty = 0.2\n"
+                        "[controllers.eso_compensated.deadzone]\n", 1)
+    path = tmp_path / "xy_u.toml"
+    path.write_text(text)
+    ctrl = load_preset(path).build_controller("eso_compensated")
+    np.testing.assert_allclose(ctrl.funnel_friction_uncertainty, [0.2, 0.2])
+    np.testing.assert_allclose(ctrl.gains_in_use["funnel_final"], _jump_width(ctrl, 0.2), rtol=1e-12)
+    over = shipped.with_overrides([f"controllers.eso_compensated.terms={WITH_FUNNEL!r}".replace("'", '"'),
+                                   "controllers.eso_compensated.funnel_friction_uncertainty=[0.1,0.3]"])
+    ctrl = over.build_controller("eso_compensated")
+    np.testing.assert_allclose(ctrl.gains_in_use["funnel_final"], _jump_width(ctrl, np.array([0.1, 0.3])), rtol=1e-12)
+    gains = dict(robot=slider, terms=["friction", "funnel"], friction_initial=[2.0, 3.0, 10.0])
+    for bad in (1.0, -0.1, float("nan")):
+        with pytest.raises(ValueError, match=r"eso_compensated.funnel_friction_uncertainty must be"):
+            make_controller("eso_compensated", 1, T, funnel_friction_uncertainty=bad, **gains)
+    with pytest.raises(ValueError, match=r"eso_compensated.funnel_friction_uncertainty sizes the default funnel_final"
+                                         r".*funnel_final is given.*got 0.2"):
+        make_controller("eso_compensated", 1, T, funnel_friction_uncertainty=0.2, funnel_final=1e-3, **gains)
+    with pytest.raises(ValueError, match=r"funnel_friction_uncertainty is a gain of the 'funnel' term"):
+        make_controller("eso_compensated", 1, T, robot=slider, terms=["friction"], funnel_friction_uncertainty=0.2)
+    from adaptive_rb.controllers.eso_compensated import ESOCompensatedController
+
+    built = dict(make_controller("eso_compensated", 1, T, **gains).gains_in_use)
+    with pytest.raises(ValueError, match=r"ESOCompensatedController.funnel_friction_uncertainty must be in \[0, 1\)"):
+        ESOCompensatedController(1, T, **{**built, "funnel_friction_uncertainty": 2.0})
+
+
+CORNER = ["plant.friction.static=[42.0,21.0]", "plant.friction.coulomb=[12.0,6.0]",
+          "plant.friction.stribeck_velocity=[4.0e-4,4.0e-4]"]
+
+
+@pytest.mark.slow
+def test_a_plant_inside_the_declared_friction_stays_inside_the_default_funnel():
+    """xy_table at the corner of the default box (F_s +40 %, F_c −40 %, v_s 0.4×: a Stribeck hump 3× the datasheet's,
+    the steepest slope 7.5× its), 20 s (two velocity reversals of Y, one of X): no step leaves the default funnel after
+    the 2 s transient (measured: |s|/F at most 0.36 / 0.67). Declared exact (u = 0), the same plant is
+    outside the box its funnel holds and leaves it at a reversal of Y (measured: |s|/F 1.8, 18 steps)."""
+    p = load_preset("xy_table").with_overrides(CORNER)
+    out = {}
+    for u in (None, 0.0):
+        gains = {} if u is None else {"funnel_friction_uncertainty": u}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            res = p.simulate("eso_compensated", duration=20.0, progress=False, terms=WITH_FUNNEL, **gains)
+        after = res.t >= 2.0
+        d = res.diagnostics
+        out[u] = (np.max(np.abs(d["s"][after]) / d["funnel_boundary"][after], axis=0),
+                  funnel_violations(res, transient=2.0))
+    inside, violations = out[None]
+    assert np.all(violations == 0) and np.all(inside < 1.0), out[None]
+    assert np.sum(out[0.0][1]) > 0 and np.max(out[0.0][0]) > 1.0, out[0.0]
 
 
 def test_batched_rows_are_single_runs(slider):

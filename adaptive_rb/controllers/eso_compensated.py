@@ -23,7 +23,7 @@ from ..terms._common import box_step, leaky_rate, upper_limit
 from ..terms.deadzone import deadzone_command, deadzone_side
 from ..terms.friction import friction_regressor, friction_torque
 from ..terms.sliding import Sliding, sliding_errors
-from ._eso_funnel import FUNNEL_KEYS, check_funnel_keys, funnel_defaults, funnel_part
+from ._eso_funnel import FUNNEL_KEYS, check_funnel_keys, check_uncertainty, funnel_defaults, funnel_part
 from ._inputs import check_batch, frozen, read_inputs
 from .adrc import adrc_command, observer_settings, observer_step
 from .dob import DOB_CONTROL_RATIO
@@ -72,6 +72,9 @@ ESO_COMPENSATED_INFO: dict[str, tuple[str, str]] = {
                                                  "(length 3 or (n, 3); 0, the default: fixed at friction_initial)"),
     "friction_damping_limit": ("N·s/m or N·m·s/rad", "k̄_s: the cap of the Stribeck damping gain k_s (None: 0.25 J_n/T)"),
     "deadzone_rate": ("1/s", "[γ_r, γ_l] of the observer-driven width update (0, the default: fixed widths)"),
+    "funnel_friction_uncertainty": ("1", "u in [0, 1): the plant's F_c, F_s within (1 ± u) of friction_initial's; "
+                                         "the default ε_∞ holds the jump of a reversal at that corner (None: 0.4; "
+                                         "refused with funnel_final given)"),
 }
 
 
@@ -133,8 +136,10 @@ class ESOCompensatedController:
         ε_∞, ``funnel_initial`` ε_0 (None: from s(0)), ``funnel_decay_rate``, ``funnel_adaptation_rate``,
         ``funnel_leakage``, ``funnel_initial_gain`` ρ̂(0), ``funnel_gap_floor``, ``funnel_gain_limit`` k̄,
         ``boundary_layer`` δ, ``bound_adaptation_rate``, ``bound_leakage``, ``bound_initial``, ``bound_limit`` K̄,
-        ``bound_torque_limit`` L); refused unless ``terms`` holds ``"funnel"``, and required when it does
-        (``make_controller`` scales them from the model: :func:`~._eso_funnel.funnel_defaults`).
+        ``bound_torque_limit`` L, and ``funnel_friction_uncertainty`` u in [0, 1), the declared relative
+        uncertainty of ``friction_initial``'s F_c and F_s that the default ε_∞ was sized for, kept as a record);
+        refused unless ``terms`` holds ``"funnel"``, and required when it does (``make_controller`` scales them from
+        the model: :func:`~._eso_funnel.funnel_defaults`).
 
     Notes
     -----
@@ -263,6 +268,8 @@ class ESOCompensatedController:
         if self._robust:
             self.funnel_final, self.funnel_initial_gain = self.robust.funnel.boundary.final, \
                 self.robust.funnel.initial_gain
+            if funnel.get("funnel_friction_uncertainty") is not None:
+                self.funnel_friction_uncertainty = check_uncertainty(owner, funnel["funnel_friction_uncertainty"], n)
         self.reset()
 
     @property

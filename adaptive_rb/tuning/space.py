@@ -43,8 +43,11 @@ _SI_KEYS = {"dob": ("control_bandwidth", "observer_bandwidth"), "adrc": ("contro
                                 "funnel_final", "funnel_initial_gain")}
 #: eso_compensated's ``funnel_final`` and ``funnel_initial_gain`` (ε_∞ and ρ̂(0) of its ``funnel`` term: the width
 #: and the centre gain robust_adaptive tunes as noise_margin and funnel_gain_ratio) are searched only when the built
-#: controller runs the term; its attributes are None when ``terms`` leaves it out.
+#: controller runs the term; its attributes are None when ``terms`` leaves it out. Unless the preset's table gives
+#: ``funnel_final``, the width is searched through the declared friction uncertainty u instead (log-uniform in
+#: _UNCERTAINTY), so every width tried keeps the rules' floor: the noise, 2δ and the nominal friction's jump.
 _SI_SPAN = 10.0
+_UNCERTAINTY = (0.02, 0.95)
 
 
 def search_space(preset: Preset, name: str) -> list[Dimension]:
@@ -81,7 +84,13 @@ def search_space(preset: Preset, name: str) -> list[Dimension]:
     ctrl = _build(preset, name, _base_table(preset, name, {}), plant)
     table = _preset_table(preset, name)
     keys = list(_SI_KEYS.get(name, ()))
-    keys += [k for k, v in table.items() if k not in keys and _positive_numeric(v)]
+    u = getattr(ctrl, "funnel_friction_uncertainty", None)
+    if u is not None and "funnel_final" not in table:  # the width through u (note above)
+        keys.remove("funnel_final")
+        start = float(np.clip(np.max(u), *_UNCERTAINTY))
+        dims.append(Dimension("funnel_friction_uncertainty", *_UNCERTAINTY, start=start))
+    keys += [k for k, v in table.items() if k not in keys and _positive_numeric(v)
+             and k != "funnel_friction_uncertainty"]
     for key in keys:
         base = table.get(key, getattr(ctrl, key, None))
         if not _positive_numeric(base):
