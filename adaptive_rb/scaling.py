@@ -71,9 +71,9 @@ design reference) did not bound the sum on a faster reference (a tuned XY table:
 *Funnel width.* Sampled and gain-capped (Γ + ρ̂/gap ≤ (κ_Γ + κ_cap) m/T), the loop cannot hold s below
 s* = Δd T/((κ_Γ + κ_cap) m) after a jump Δd of the disturbance that the compensators have not yet
 removed; a funnel narrower than s* is left at every such jump (panda_payload joint 1: s* = 5.2 mrad/s for
-its 1.2 N·m stiction, ε_∞ = 4.16 mrad/s, 113 steps outside). Δd = 2 F_c is the model's Coulomb step at a
-reversal (:meth:`ModelScale.friction_jump`; the URDF's ``<dynamics friction>``, zero when it declares
-none, since the plant's truth is not the controller's), and ε_∞ ≥ 1.5 s*.
+its 1.2 N·m stiction, ε_∞ = 4.16 mrad/s, 113 steps outside). Δd = 2 F_c, the model's Coulomb step at a reversal
+(:meth:`ModelScale.friction_jump`; the URDF's, zero if none: not the plant's truth), or a caller's larger ``jump``
+(eso_compensated's datasheet within its declared uncertainty: ``_eso_funnel.friction_jump``); ε_∞ ≥ 1.5 s*.
 
 *Slowest mode.* μ = min_q λ_min(M(q)⁻¹ diag(m)) ∈ (0, 1] (:attr:`ModelScale.mode_ratio`): with per-joint
 gains ∝ m every mode of M⁻¹Γ runs at least μ times slower than a decoupled joint (z1 0.03, panda 0.16,

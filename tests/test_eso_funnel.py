@@ -82,7 +82,7 @@ def _run(preset, terms, duration, **gains):
 def test_inside_the_funnel_and_no_worse_than_without_it(preset):
     """Nominal plant, 6 s, the preset's datasheet terms with and without the funnel term: after the 2 s transient no
     step leaves F(t), the robust term never exceeds its run-time bounds, and the worst joint's RMS is at most 1.1x
-    the composition's without it (measured: 0.52x on xy_table, 0.90x on two_link_arm)."""
+    the composition's without it (measured: 0.56x on xy_table, 0.90x on two_link_arm)."""
     base = _run(preset, DEFAULT, 6.0)
     res = _run(preset, WITH_FUNNEL, 6.0)
     assert res.meta["status"] == "ok" and base.meta["status"] == "ok"
@@ -229,6 +229,10 @@ def test_the_friction_uncertainty_is_a_term_key_checked_by_name(tmp_path, slider
                                    "controllers.eso_compensated.funnel_friction_uncertainty=[0.1,0.3]"])
     ctrl = over.build_controller("eso_compensated")
     np.testing.assert_allclose(ctrl.gains_in_use["funnel_final"], _jump_width(ctrl, np.array([0.1, 0.3])), rtol=1e-12)
+    # the C export carries ε_∞ and records the u it was sized for
+    from adaptive_rb.export import export_c
+
+    assert "u = [0.1, 0.3] (funnel_friction_uncertainty)" in export_c(ctrl).header
     gains = dict(robot=slider, terms=["friction", "funnel"], friction_initial=[2.0, 3.0, 10.0])
     for bad in (1.0, -0.1, float("nan")):
         with pytest.raises(ValueError, match=r"eso_compensated.funnel_friction_uncertainty must be"):

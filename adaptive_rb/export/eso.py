@@ -256,6 +256,10 @@ def eso_family(ctrl):
                "(friction feed-forward at v_d, deadzone inverse of the desired demand, Stribeck damping on z2, or the "
                "Stribeck curve at z2 less at v_d; funnel: -min(K.phi, L) tanh(s/delta) - min(rho/(F - |s|), k) s on "
                "s = (z2 - v_d) + (w_c/2)(z1 - q_d))")
+        u = getattr(ctrl, "funnel_friction_uncertainty", None)
+        if part is not None and u is not None:  # the design value behind the funnel's default eps_inf
+            law += (f"; funnel_final (eps_inf) holds the reversal jump of friction_initial's F_c, F_s within "
+                    f"(1 +- u), u = {np.asarray(u, dtype=float).tolist()} (funnel_friction_uncertainty)")
     else:  # pragma: no cover - the caller dispatches on these two types
         raise TypeError(type(ctrl).__name__)
     fields = tuple((name, (n,) if w == 1 else (n, w)) for name, w in spec)
