@@ -63,7 +63,9 @@ def ensure_env() -> None:
         phase("3/3 installing adaptive_rb and its dependencies from PyPI (pinocchio, numba, ...: a few minutes "
               "the first time; pip reports each package)")
         clear_build_dir()
-        sh(PY, "-m", "pip", "install", "--progress-bar", "off", f"{ROOT}[test,plot]")
+        # --no-compile: pip would byte-compile every module of every dependency (about 20 CPU-s, half the
+        # install); Python compiles, once, only those a run imports
+        sh(PY, "-m", "pip", "install", "--progress-bar", "off", "--no-compile", f"{ROOT}[test,plot]")
         STAMP.touch()
         phase(f"installed; `adaptive-rb` is in {BIN}, not on the PATH: `. {VENV.relative_to(ROOT)}/bin/activate` "
               f"to use it by name, or `python3 dev.py run ARGS`")

@@ -139,6 +139,10 @@ def test_the_tuning_window_holds_three_reversals_per_joint(xy, arm):
     assert window(arm, 20.0, 2.0)[0] == 20.0  # the arm's third reversal at 2.5 π / 0.4 = 19.63 s
     with pytest.raises(ValueError, match=r"tune.reversals \(--reversals\) must be an integer >= 0.*got -1"):
         window(arm, None, 2.0, reversals=-1)
+
+
+@pytest.mark.slow  # ~22 CPU-s: MinimumJerk samples its 2e6 points of the 1000 s search one by one (issue 22's budget)
+def test_a_point_to_point_reference_is_refused_as_a_tuning_window(arm):
     jerk = with_reference(arm, {"kind": "minimum_jerk", "start": [0.0, 0.0], "goal": [0.1, 0.1],
                                 "move_duration": 1.0}, 5.0, 0.0)
     with pytest.raises(ValueError, match=r"does not reverse its velocity 3 times within 1000 s"):

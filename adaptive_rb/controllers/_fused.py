@@ -33,7 +33,7 @@ from ..terms import funnel as _fu
 from ..terms import sliding as _sl
 
 __all__ = ["AVAILABLE", "SIGNALS", "BLOCKS", "EST_K", "EST_THETA", "EST_DR", "EST_DL", "EST_RHO", "EST_SIDE",
-           "N_EST", "ALWAYS", "pack_parameters", "pack_flags", "run_row", "run_rows", "run_rows_threaded"]
+           "N_EST", "ALWAYS", "pack_parameters", "pack_flags", "rows_of", "run_row", "run_rows", "run_rows_threaded"]
 
 #: Rows of the signal block, in order.
 SIGNALS = ("e", "e_dot", "s", "funnel_boundary", "outside_funnel", "u_feedback", "u_bound", "u_friction",
@@ -278,3 +278,18 @@ else:  # pragma: no cover
     run_rows = run_rows_threaded = run_row = None
 #: True when no entry of the five (n,) arrays is NaN or ±inf (one compiled call).
 all_finite = _finite
+
+
+def rows_of(a, shape: tuple[int, int]) -> np.ndarray:
+    """``a`` as a batch kernel's (B, n) float argument: ``a`` itself when it already is a writable C-ordered
+    float64 array of that shape, else a C-ordered copy broadcast to ``shape`` (a reference shared by the rows).
+
+    One array type for every caller: numba compiles a kernel once per combination of its arguments' types, and
+    a read-only or F-ordered array is another type than a writable C-ordered one (each combination a
+    compilation of the whole law, ~1.5 CPU-s).
+    """
+    if type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64:
+        flags = a.flags
+        if flags.c_contiguous and flags.writeable:
+            return a
+    return np.array(np.broadcast_to(a, shape), dtype=float, order="C")

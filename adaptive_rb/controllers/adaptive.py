@@ -197,6 +197,7 @@ class SlidingLawController:
         z = np.zeros(shape)
         z.setflags(write=False)
         self._zeros = z
+        self._kernel_zeros = np.zeros(shape)  # the fused kernel's u_g without one: its arrays are writable (below)
         est = np.zeros(shape + (_fused.N_EST,))
         if self.bounds:
             est[..., _fused.EST_K] = self.bounds.initial(batch)
@@ -278,7 +279,7 @@ class SlidingLawController:
         shape = self._shape
         span = self._funnel.boundary._span if self._funnel is not None else np.zeros(self.n_joints)
         self._shared_span_batch = self._funnel is not None and len(shape) == 2 and span.ndim == 1
-        self._span = np.array(np.broadcast_to(span, shape) if len(shape) == 2 else span, dtype=float)
+        self._span = np.array(np.broadcast_to(span, shape) if len(shape) == 2 else span, dtype=float, order="C")
         self._use_fused = self.fused and _fused.AVAILABLE and self._span.shape == shape
         self._hot = self._use_fused and len(shape) == 1
 
@@ -331,6 +332,8 @@ class SlidingLawController:
         shape, est, count = self._shape, self._est, self._count
         self.fused_calls += 1
         ff = self._feedforward(q, q_d, v_d, a_d)
+        if ff is self._zeros:
+            ff = self._kernel_zeros
         signals = self._signals
         if signals or self._spare is None:
             out = np.empty(shape[:-1] + (_fused.N_SIG, shape[-1]))
@@ -343,8 +346,7 @@ class SlidingLawController:
             ok = _fused.run_row(float(t), self.dt, q, v, q_d, v_d, a_d, ff, self._P, flags, self._span, est,
                                 count, out, est_new, count_new)
         else:
-            q, v, q_d, v_d, a_d = (np.ascontiguousarray(np.broadcast_to(a, shape)) for a in (q, v, q_d, v_d, a_d))
-            ff = np.ascontiguousarray(np.broadcast_to(ff, shape))
+            q, v, q_d, v_d, a_d, ff = (_fused.rows_of(a, shape) for a in (q, v, q_d, v_d, a_d, ff))
             threads = min(self._threads, shape[0] // THREADED_ROWS)
             if threads > 1:
                 _numba.set_num_threads(min(threads, _numba.config.NUMBA_NUM_THREADS))
