@@ -305,3 +305,52 @@ def test_switching_fused_off_takes_effect_at_the_next_update():
     assert ctrl.fused_calls == 4
     with pytest.raises(ValueError, match=r"RobustAdaptiveController\.fused must be True or False; got 'yes'"):
         ctrl.fused = "yes"
+
+
+def _argument_kinds(args, positions):
+    return tuple((a.dtype.str, a.flags.c_contiguous, a.flags.writeable) for a in (args[i] for i in positions))
+
+
+def test_the_single_run_and_the_batch_hand_the_law_one_argument_type(monkeypatch):
+    """numba compiles a kernel once per combination of its arguments' types (a read-only or F-ordered array is
+    another type; each combination a compilation of the whole law, ~1.5 CPU-s): the single run and the batch,
+    with a reference per row or shared by the rows, or read-only inputs, hand ``_row`` the same kind of arrays
+    (q, v, q_d, v_d, a_d, the feed-forward and the funnel's span: writable, C-ordered float64)."""
+    from adaptive_rb.controllers import passivity
+    from adaptive_rb.presets import load_preset
+
+    seen = {"sliding": set(), "slotine_li": set()}
+
+    def spy(module, name, key, positions):
+        kernel = getattr(module, name)
+
+        def call(*args):
+            seen[key].add(_argument_kinds(args, positions))
+            return kernel(*args)
+        monkeypatch.setattr(module, name, call)
+
+    spy(_fused, "run_row", "sliding", (2, 3, 4, 5, 6, 7, 10))
+    spy(_fused, "run_rows", "sliding", (2, 3, 4, 5, 6, 7, 10))
+    spy(passivity, "law_row", "slotine_li", (2, 3, 4, 5, 6))
+    n, B = 2, 3
+    rng = np.random.default_rng(5)
+    arm = load_preset("two_link_arm")
+    for key, build in (("sliding", lambda: make_controller("robust_adaptive", n, 1e-3)),
+                       ("sliding", lambda: make_controller("adaptive", n, 1e-3)),
+                       ("slotine_li", lambda: arm.build_controller("passivity_adaptive"))):
+        for batch in (None, B):
+            ctrl = build()
+            ctrl.reset(batch=batch)
+            shape = (n,) if batch is None else (B, n)
+            for k in range(4):
+                q, v = rng.normal(scale=0.01, size=shape), rng.normal(scale=0.01, size=shape)
+                if batch is not None and k == 3:  # a caller's read-only arrays are copied, not passed on
+                    q.setflags(write=False)
+                    v.setflags(write=False)
+                r = Reference(*(rng.normal(scale=0.01, size=(n,) if k % 2 else shape) for _ in range(3)))
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    ctrl.update(k * 1e-3, q, v, r)
+    for key, kinds in seen.items():
+        assert kinds, key  # the kernel ran
+        assert all(kind == ("<f8", True, True) for kinds_ in kinds for kind in kinds_), (key, kinds)

@@ -546,7 +546,7 @@ class PassivityAdaptiveController:
                         self._rho, self._count, out, theta_new, Jinv_new, f_new, dz_new, rho_new, count_new, g)
         else:
             h = np.zeros(shape[0])
-            q_d, v_d, a_d = (_fz.rows_of(a, shape) for a in (q_d, v_d, a_d))
+            q, v, q_d, v_d, a_d = (_fz.rows_of(a, shape) for a in (q, v, q_d, v_d, a_d))
             ws, plus, minus, a_r, zero = self._ws, self._plus, self._minus, self._a_r, self._zero_n
             for r in range(shape[0]):
                 halves(q[r], v[r], q_d[r], v_d[r], a_d[r], lam, plus, minus, a_r)
