@@ -9,6 +9,7 @@ from scipy.integrate import solve_ivp
 import adaptive_rb as ar
 from adaptive_rb import regressor as R
 from adaptive_rb.controllers import check_controller, make_controller
+from adaptive_rb.controllers._inputs import frozen
 from adaptive_rb.controllers._passivity_gains import parameter_rate_scale
 from adaptive_rb.controllers.passivity import (PassivityAdaptiveController, PassivityRobustAdaptiveController,
                                                natural_step)
@@ -157,14 +158,16 @@ def test_natural_step_is_the_natural_gradient_and_stays_consistent():
     g = np.random.default_rng(1).normal(size=(2, 10))
     out_t, out_J = np.empty_like(theta), np.empty_like(Jinv)
     c = 1e-7
-    h = natural_step(theta, Jinv, g, np.array([c, 0.0]), R.PSEUDO_INERTIA_DUAL, out_t, out_J)
+    # the rates read-only, as the controller holds them (frozen): the kernel the controller runs, not a
+    # compilation of its own for a writable array
+    h = natural_step(theta, Jinv, g, frozen(np.array([c, 0.0])), R.PSEUDO_INERTIA_DUAL, out_t, out_J)
     assert h == 0
     P = np.linalg.inv(R.log_det_hessian(theta.ravel())[0])
     # mirror step = θ − c P g + O(c²)
     np.testing.assert_allclose(out_t[0], theta[0] - c * P @ g[0], atol=1e-3 * c * np.abs(P @ g[0]).max())
     np.testing.assert_array_equal(out_t[1], theta[1])  # rate 0: frozen
     # a huge step is halved until the estimate stays physically consistent
-    h = natural_step(theta, Jinv, 1e6 * g, np.array([1.0, 1.0]), R.PSEUDO_INERTIA_DUAL, out_t, out_J)
+    h = natural_step(theta, Jinv, 1e6 * g, frozen(np.array([1.0, 1.0])), R.PSEUDO_INERTIA_DUAL, out_t, out_J)
     assert h > 0
     assert R.is_physically_consistent(out_t.ravel()).all()
 
