@@ -382,12 +382,13 @@ def euler_finish(k, N, a, h, W, P, flags, E, alpha, dt, noise, row, L):
     is to be located inside it, :func:`end_step`, in one call. Returns the first trial length of the
     crossing search (> 0; nothing committed), −1.0 when the step is done and step k + 1 sensed, or
     −2.0 − j when joint j left the finite or physical range."""
-    return _finish_code(euler_end(a, h, W, flags, E, 0), k, N, W, P, flags, alpha, dt, noise, row, L)
+    # np.int64(0), not 0: a literal constant would compile euler_end once more than simulate's int phase
+    return _finish_code(euler_end(a, h, W, flags, E, np.int64(0)), k, N, W, P, flags, alpha, dt, noise, row, L)
 
 
 def rk4_finish(k, N, a4, h, W, P, flags, E, alpha, dt, noise, row, L):
     """:func:`rk4_end` then, as :func:`euler_finish`, :func:`end_step` unless a crossing search starts."""
-    return _finish_code(rk4_end(a4, h, W, flags, E, 0), k, N, W, P, flags, alpha, dt, noise, row, L)
+    return _finish_code(rk4_end(a4, h, W, flags, E, np.int64(0)), k, N, W, P, flags, alpha, dt, noise, row, L)
 
 
 def end_step(k, N, W, P, flags, alpha, dt, noise, row, L):
@@ -399,7 +400,7 @@ def end_step(k, N, W, P, flags, alpha, dt, noise, row, L):
         if not (q >= P[P_LO, j] and q <= P[P_HI, j] and math.isfinite(q) and abs(v) <= P[P_VMAX, j]):
             return j
     if k + 1 < N:
-        sense(k + 1, False, W, P, flags, alpha, dt, noise, row, L)
+        sense(k + 1, np.bool_(False), W, P, flags, alpha, dt, noise, row, L)  # not a literal: simulate's signature
     return -1
 
 
