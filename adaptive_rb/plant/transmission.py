@@ -452,9 +452,7 @@ def two_mass_rows(on, ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbanc
     C-contiguous (R, n) float arrays (``stuck`` bool), ``s`` (R,), the parameter block ``P`` and a workspace
     ``W`` (N_TM_WORK, R, n) the caller may reuse; ``aba``'s result is read before its next call (it may reuse
     one buffer). Returns (7, R, n): q_l, q̇_l, q_m, q̇_m, stuck (0/1), direction, the friction at the start."""
-    # ``s`` a writable copy: a read-only one (a broadcast step length) is another argument type, for which numba
-    # would compile the stage and end kernels a second time
-    s = np.array(s, dtype=float)
+    s = np.array(s, dtype=float)  # writable: a read-only s (broadcast) would compile the kernels below again
     _tm_begin(on, ql, vl, qm, vm, stuck, direction, torque0, cmd, disturbance, P, tustin, W)
     for stage in range(1, stages):
         _tm_stage(stage, on, aba(W[_QA], W[_VA], W[_TA]), s, cmd, disturbance, P, tustin, W)
