@@ -19,6 +19,12 @@ is the first stage of every integration from that start (the segment and each tr
 reversal search), and when the stick resolution ends with every stuck joint held, its last ABA
 is that first stage too.
 
+On a robot whose dynamics do not depend on q (:func:`adaptive_rb.plant.batch.constant_inertia`, every
+joint prismatic) the accelerations need no Pinocchio call at all: q̈ = M⁻¹ (τ − b) with the M⁻¹ and the
+bias b = RNEA(q₀, 0, 0) Pinocchio computed once (``inline``, :func:`constant_acceleration`, the one
+function the vectorised path calls too), and the stuck joints' M⁻¹ columns are columns of that M⁻¹. Every
+run then answers its own requests as it makes them and finishes its step in one call of :func:`advance`.
+
 Layouts: ``X`` (B, N_X, n) float rows per run (``X_*``), ``S`` (B, N_S) float scalars per run
 (``S_*``), ``I`` (B, N_I) int scalars (``I_*``), ``cols`` (B, n, n) M⁻¹ columns of the stuck
 joints at the current stage (cols[r, :, j]); requests ``Qa, Va, Ta`` (B, n) → ``Aa`` and
@@ -32,7 +38,7 @@ from . import _kernels as _k
 from . import nonlinearities as _nl
 from .._jit import njit
 
-__all__ = ["advance", "N_X", "N_S", "N_I", "X_ST", "X_DIR", "I_PHASE"]
+__all__ = ["advance", "constant_rows", "N_X", "N_S", "N_I", "X_ST", "X_DIR", "I_PHASE"]
 
 # float rows per run: the segment start (q, v), its modes (stuck 0/1, σ), the net force, the
 # integrator's stage accelerations and velocities, and the current stage's (q, v) and end (q, v)
@@ -79,6 +85,32 @@ def _request(X, r, qrow, vrow, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a
         Ta[na, j] = net if unit else net / alpha[r]
     slot_a[r] = na
     return na + 1
+
+
+def constant_acceleration(Minv, bias, T, A, k):
+    """A[k] = M⁻¹ (T[k] − b): q̈ of a robot of constant M (C = 0, constant gravity b) under the torques T[k],
+    in the units of ABA's request (τ ÷ α on the batch's nominal model); M⁻¹ (n, n), b (n,) from Pinocchio."""
+    n = Minv.shape[0]
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc = acc + Minv[i, j] * (T[k, j] - bias[j])
+        A[k, i] = acc
+
+
+def constant_rows(Minv, bias, T, A):
+    """:func:`constant_acceleration` of every row of T (R, n) into A (R, n)."""
+    for k in range(T.shape[0]):
+        constant_acceleration(Minv, bias, T, A, k)
+
+
+def _constant_columns(X, r, Minv, cols):
+    """cols[r, :, j] = M⁻¹ e_j for each stuck joint j of run r, 0 for the free ones (M constant)."""
+    n = X.shape[2]
+    for j in range(n):
+        stuck = X[r, X_ST, j] != 0.0
+        for i in range(n):
+            cols[r, i, j] = Minv[i, j] if stuck else 0.0
 
 
 def _request_columns(X, r, qrow, Qc, Uc, slot_c, nc):
@@ -202,8 +234,8 @@ def _any_crossed(X, r):
     return False
 
 
-def advance(rows, first, h, rk4, budget, const_mass, X, S, I, E, cols, fc, span, fv, vs, fs, alpha, unit,
-            Aa, Ac, slot_a, slot_c, Qa, Va, Ta, Qc, Uc, counts, W, b, idx, hold):
+def advance(rows, first, h, rk4, budget, const_mass, inline, Minv, bias, X, S, I, E, cols, fc, span, fv, vs, fs,
+            alpha, unit, Aa, Ac, slot_a, slot_c, Qa, Va, Ta, Qc, Uc, counts, W, b, idx, hold):
     """Run every run of ``rows`` until it needs accelerations or its step is done.
 
     ``first``: the runs start their step (X_Q, X_V, X_ST, X_DIR, X_TAU set, length ``h``); else
@@ -211,7 +243,9 @@ def advance(rows, first, h, rk4, budget, const_mass, X, S, I, E, cols, fc, span,
     requests (``counts`` = [ABA requests, column requests]) and the runs still waiting to the
     front of ``rows``; returns how many wait. A finished run's step end is X_Q, X_V, X_ST, X_DIR.
     ``const_mass``: M does not depend on q (every joint prismatic), so the M⁻¹ columns of the
-    resolution at the segment start serve every stage and trial of the segment.
+    resolution at the segment start serve every stage and trial of the segment. ``inline`` (needs
+    ``const_mass``): every request is answered at once by :func:`constant_acceleration` with ``Minv`` (n, n)
+    and ``bias`` (n,), the columns are those of ``Minv``, and no run waits (returns 0).
     """
     n = X.shape[2]
     na = 0
@@ -236,6 +270,13 @@ def advance(rows, first, h, rk4, budget, const_mass, X, S, I, E, cols, fc, span,
                 I[r, I_COLS] = 0
                 if _any_stuck(X, r):
                     na = _request(X, r, X_Q, X_V, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na, False)
+                    if inline:  # answered now: the acceleration in slot 0, the columns of the constant M⁻¹
+                        constant_acceleration(Minv, bias, Ta, Aa, na - 1)
+                        na = 0
+                        _constant_columns(X, r, Minv, cols)
+                        I[r, I_COLS] = 1
+                        pc = 1
+                        continue
                     nc = _request_columns(X, r, X_Q, Qc, Uc, slot_c, nc)
                     I[r, I_PHASE] = PH_RESOLVE
                     break
@@ -258,6 +299,10 @@ def advance(rows, first, h, rk4, budget, const_mass, X, S, I, E, cols, fc, span,
                     X[r, X_DIR, k] = np.sign(hold[k])
                     if _any_stuck(X, r):
                         na = _request(X, r, X_Q, X_V, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na, False)
+                        if inline:  # the columns of the segment start still serve (M constant)
+                            constant_acceleration(Minv, bias, Ta, Aa, na - 1)
+                            na = 0
+                            continue
                         break
                 elif _all_stuck(X, r):
                     I[r, I_PHASE] = PH_DONE
@@ -302,6 +347,10 @@ def advance(rows, first, h, rk4, budget, const_mass, X, S, I, E, cols, fc, span,
                 stage = I[r, I_STAGE]
                 held = _any_stuck(X, r)
                 columns = held and not (const_mass and I[r, I_COLS] != 0)
+                if columns and inline:
+                    _constant_columns(X, r, Minv, cols)
+                    I[r, I_COLS] = 1
+                    columns = False
                 if stage == 0:
                     na = _request(X, r, X_Q, X_V, alpha, unit, fc, span, fv, vs, Qa, Va, Ta, slot_a, na, held)
                     if columns:
@@ -312,6 +361,11 @@ def advance(rows, first, h, rk4, budget, const_mass, X, S, I, E, cols, fc, span,
                     if columns:
                         nc = _request_columns(X, r, X_QE, Qc, Uc, slot_c, nc)
                 I[r, I_PHASE] = PH_STAGE
+                if inline:
+                    constant_acceleration(Minv, bias, Ta, Aa, na - 1)
+                    na = 0
+                    pc = 2
+                    continue
                 break
             else:  # pc == 5: the end of an integration from the segment start
                 s = S[r, S_LEN]
@@ -366,6 +420,7 @@ def advance(rows, first, h, rk4, budget, const_mass, X, S, I, E, cols, fc, span,
 
 
 if _k.AVAILABLE:
-    for _name in ("_any_stuck", "_all_stuck", "_request", "_request_columns", "_take_columns", "_holding", "_held",
-                  "_stage_inputs", "_stage_end", "_any_crossed", "advance"):
+    for _name in ("_any_stuck", "_all_stuck", "_request", "constant_acceleration", "constant_rows",
+                  "_constant_columns", "_request_columns", "_take_columns", "_holding", "_held", "_stage_inputs",
+                  "_stage_end", "_any_crossed", "advance"):
         globals()[_name] = njit(globals()[_name])

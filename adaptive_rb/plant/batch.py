@@ -38,7 +38,12 @@ from .nonlinearities import Deadzone, Disturbance, LuGreFriction, Saturation, Se
 from .rigid import Plant
 from .transmission import CurrentLoop, InputDelay, Transmission
 
-__all__ = ["BatchPlant", "scaled_robot", "default_threads"]
+__all__ = ["BatchPlant", "scaled_robot", "default_threads", "constant_inertia", "PRISMATIC_JOINTS"]
+
+#: Pinocchio's joint models that translate their child along an axis fixed in the parent, without turning
+#: it: the allow-list of :func:`constant_inertia` (any other joint, revolute, spherical, free flyer, planar,
+#: helical, universal, composite or mimic, turns a body with q).
+PRISMATIC_JOINTS = frozenset({"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"})
 
 
 def _rows(name: str, value, batch: int, n: int) -> np.ndarray:
@@ -70,6 +75,28 @@ def default_threads(batch: int) -> int:
     except (OSError, AttributeError):
         idle = cores
     return max(1, min(idle, cores, 1 + batch // 500))
+
+
+def constant_inertia(model: pin.Model) -> bool:
+    """Whether the joint-space dynamics of ``model`` do not depend on the configuration.
+
+    True when the model has at least one joint and every joint is on :data:`PRISMATIC_JOINTS` (decided
+    from the joint types, not from numbers). No body then turns with q: M(q) is one constant matrix
+    (the link inertias seen through fixed axes, plus Pinocchio's armature, a constant per joint),
+    C(q, q̇) = 0 (the Christoffel symbols of a constant M vanish) and the generalised gravity is constant
+    (the potential energy is linear in q). The batch's "constant" dynamics path
+    (:attr:`BatchPlant.dynamics_path`) rests on this one decision.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+
+    Returns
+    -------
+    bool
+    """
+    joints = list(model.joints)[1:]  # joint 0 is the universe
+    return bool(joints) and model.nq == model.nv and all(j.shortname() in PRISMATIC_JOINTS for j in joints)
 
 
 def scaled_robot(robot: Robot, alpha: float) -> Robot:
@@ -141,7 +168,9 @@ class BatchPlant:
         without gravity, and the holding forces from W f_S = q̈⁰_S with W = (M⁻¹)_SS,
         all runs at once; "exact": Plant's own arithmetic (crba, nonLinearEffects,
         a solve on M_FF) run by run, which agrees with Plant bit for bit on those
-        steps but costs a Python loop per stuck run. Both are exact algorithms.
+        steps but costs a Python loop per stuck run. Both are exact algorithms. On a robot of
+        prismatic joints only (:func:`constant_inertia`), "batched" takes the constant M⁻¹ instead
+        of both ABA calls (:attr:`dynamics_path`); "exact" keeps ABA and Plant's arithmetic.
     """
 
     def __init__(self, robot: Robot, batch: int, *, friction: str | None = None, coulomb=0.0, static=0.0,
@@ -396,6 +425,22 @@ class BatchPlant:
                 not (np.any(sub.disturbance["constant"]) or np.any(sub.disturbance["amplitude"])
                      or np.any(sub.disturbance["step"]))
         return sub
+
+    @property
+    def dynamics_path(self) -> str:
+        """How the batch's rigid-body step gets its accelerations.
+
+        ``"constant"``: the shared model has :func:`constant_inertia` and the stick solver is
+        ``"batched"``: q̈ = M⁻¹ (τ/α − b) with M⁻¹ and b = RNEA(q₀, 0, 0) computed once by Pinocchio
+        (:class:`~adaptive_rb.plant.batch_dynamics.BatchDynamics`), and the stuck joints' M⁻¹ columns
+        are its columns; ``"abaInParallel"``: Pinocchio's ABA on the ``ModelPool`` at every evaluation;
+        ``"aba per run"``: one ``pin.aba`` per run on its own model (``models``).
+        """
+        if self.models is not None:
+            return "aba per run"
+        if self.stick_solver == "batched" and constant_inertia(self.robot.model):
+            return "constant"
+        return "abaInParallel"
 
     def __repr__(self) -> str:
         path = "per-run models" if self.models is not None else "ModelPool"

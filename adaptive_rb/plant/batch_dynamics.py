@@ -12,6 +12,16 @@ Round-off
 algorithms, so the two differ by round-off (≈1e-15 relative per call). The
 per-run-model path and the stuck-joint solves use the very calls of ``Plant``
 and agree with it bit for bit.
+
+Constant dynamics
+-----------------
+When every joint is prismatic (:func:`~adaptive_rb.plant.batch.constant_inertia`, the one decision;
+:attr:`BatchPlant.dynamics_path` ``"constant"``), M does not depend on q, C = 0 and the generalised
+gravity is constant, so the step asks Pinocchio once: M⁻¹ (``pin.computeMinverse``) and the bias
+b = ``pin.rnea(q₀, 0, 0)`` of the nominal model, and every evaluation is q̈ = M⁻¹ (τ/α − b), run r's
+own constant (αᵣ M)⁻¹ through the same τ/α as ABA's; the stuck joints' M⁻¹ columns are columns of that
+matrix. This is still Pinocchio's dynamics (crba-level quantities computed once, not re-derived); it
+agrees with ABA to round-off (``tests/test_constant_dynamics.py``: 1e-12 of each signal's size).
 """
 from __future__ import annotations
 
@@ -24,7 +34,7 @@ from ._kernels import E_DELTA, E_JOINT, N_EVENT, crossing_accept, crossing_start
 from .integrators import INTEGRATORS, recording, rk4_step, semi_implicit_euler_step
 from .rigid import constrained_acceleration
 from . import _rowstep as _rs
-from .batch import BatchPlant
+from .batch import BatchPlant, constant_inertia
 
 __all__ = ["BatchDynamics"]
 
@@ -32,8 +42,28 @@ __all__ = ["BatchDynamics"]
 _ROW_STEPS = (rk4_step, semi_implicit_euler_step)
 #: A round of the compiled step asks for this many rows a thread before it uses more than one ABA thread.
 _ROWS_PER_THREAD = 64
-#: Pinocchio's joints that translate their child without turning it: a tree of only these has a constant M.
-_PRISMATIC = frozenset({"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"})
+
+
+def constant_dynamics(model: pin.Model) -> tuple[np.ndarray, np.ndarray]:
+    """M⁻¹ and the bias b = RNEA(q₀, 0, 0) of a model with :func:`constant_inertia`, from Pinocchio.
+
+    Returns
+    -------
+    minv : ndarray, shape (n, n)
+        M⁻¹ (``pin.computeMinverse`` at the neutral configuration, its upper triangle mirrored), 1/kg
+        for prismatic joints.
+    bias : ndarray, shape (n,)
+        The generalised gravity at rest, N.
+    """
+    if not constant_inertia(model):
+        raise ValueError("constant_dynamics: the model's M depends on q (a joint off batch.PRISMATIC_JOINTS); "
+                         f"got joints {[j.shortname() for j in list(model.joints)[1:]]}")
+    data = model.createData()
+    q0 = pin.neutral(model)
+    upper = np.triu(pin.computeMinverse(model, data, q0))
+    minv = np.ascontiguousarray(upper + np.triu(upper, 1).T)
+    bias = np.ascontiguousarray(pin.rnea(model, data, q0, np.zeros(model.nv), np.zeros(model.nv)), dtype=float)
+    return minv, bias
 
 
 class BatchDynamics:
@@ -60,10 +90,16 @@ class BatchDynamics:
         #: Tustin stick–slip on the ModelPool by the compiled per-run state machine (:meth:`step_rows`);
         #: False: the vectorised numpy path (:meth:`integrate`, :meth:`segments`), the same numbers.
         self.compiled = _k.AVAILABLE and self.pool is not None
-        #: Every joint prismatic: M (and so M⁻¹) does not depend on q, and the compiled step computes the
-        #: M⁻¹ columns of the stuck joints once a segment instead of at every stage (round-off apart, the
-        #: same columns; on the XY table a third of the ABA calls). False: at every stage.
-        self.constant_mass = all(j.shortname() in _PRISMATIC for j in list(self.model.joints)[1:])
+        #: Every joint prismatic (:func:`constant_inertia`): M (and so M⁻¹) does not depend on q, and the
+        #: compiled step computes the M⁻¹ columns of the stuck joints once a segment instead of at every
+        #: stage when it calls ABA. False: at every stage.
+        self.constant_mass = constant_inertia(self.model)
+        #: :attr:`BatchPlant.dynamics_path` of this batch; ``"constant"``: q̈ = M⁻¹ (τ/α − b) (the module
+        #: notes). Setting :attr:`constant` False takes the ABA path on the same batch (the tests compare both).
+        self.path = plant.dynamics_path
+        self.constant = self.path == "constant"
+        self.minv, self.bias = constant_dynamics(self.model) if self.constant else (np.zeros((self.n, self.n)),
+                                                                                    np.zeros(self.n))
 
     # per-run model and data
     def md(self, r: int):
@@ -73,6 +109,8 @@ class BatchDynamics:
 
     def aba(self, rows: np.ndarray, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """q̈ for runs ``rows`` (arrays (R, n)), τ already divided by α."""
+        if self.constant:
+            return self.constant_aba(tau)
         if self.pool is not None:
             a = np.empty_like(q)
             pin.abaInParallel(self.p.num_threads, self.pool, q.T, v.T, tau.T, a.T)
@@ -81,6 +119,16 @@ class BatchDynamics:
         for i, r in enumerate(rows):
             m, d = self.p.models[r], self.datas[r]
             a[i] = pin.aba(m, d, q[i], v[i], tau[i])
+        return a
+
+    def constant_aba(self, tau: np.ndarray) -> np.ndarray:
+        """q̈ = M⁻¹ (τ − b) of every row of ``tau`` (R, n) (model units, τ ÷ α): the constant path's ABA,
+        by the compiled step's own function when numba is present."""
+        tau = np.ascontiguousarray(tau, dtype=float)
+        if not _k.AVAILABLE:
+            return (tau - self.bias) @ self.minv.T
+        a = np.empty_like(tau)
+        _rs.constant_rows(self.minv, self.bias, tau, a)
         return a
 
     def sliding_friction(self, rows, v, direction):
@@ -129,6 +177,9 @@ class BatchDynamics:
         K = r_idx.size
         cols = np.zeros((R, n, n))
         if K == 0:
+            return cols
+        if self.constant:  # M⁻¹ does not depend on q
+            cols[r_idx, :, j_idx] = self.minv[:, j_idx].T
             return cols
         qs = np.ascontiguousarray(q[r_idx])
         unit = np.zeros((K, n))
@@ -264,7 +315,7 @@ class BatchDynamics:
         accelerations every waiting run asks for and one for the M⁻¹ columns of its stuck joints.
         The same arithmetic as :meth:`integrate` and :meth:`segments`, with the first stage of a
         segment computed once (the resolution's last ABA, reused by the segment and every trial
-        of its reversal search)."""
+        of its reversal search). On the constant path every run answers its own requests (no round)."""
         p = self.p
         B, n = q.shape
         w = self.rows
@@ -293,8 +344,8 @@ class BatchDynamics:
         budget, threads = max_events(n), p.num_threads
         Qa, Va, Ta, Aa, Qc, Uc, Zc, Ac, counts = (w[k] for k in ("Qa", "Va", "Ta", "Aa", "Qc", "Uc", "Zc", "Ac",
                                                                  "counts"))
-        const = self.constant_mass
-        m = _rs.advance(rows, True, float(h), rk4, budget, const, *args)
+        const, inline = self.constant_mass, self.constant and self.constant_mass
+        m = _rs.advance(rows, True, float(h), rk4, budget, const, inline, self.minv, self.bias, *args)
         while m:
             na, nc = int(counts[0]), int(counts[1])
             # the late rounds serve a few runs: more threads there would only start and wait (same numbers)
@@ -304,7 +355,7 @@ class BatchDynamics:
             if nc:
                 pin.abaInParallel(threads if nc >= _ROWS_PER_THREAD * threads else 1, self.pool0, Qc[:nc].T,
                                   Zc[:nc].T, Uc[:nc].T, Ac[:nc].T)
-            m = _rs.advance(rows[:m], False, float(h), rk4, budget, const, *args)
+            m = _rs.advance(rows[:m], False, float(h), rk4, budget, const, inline, self.minv, self.bias, *args)
         act = active[:, None]
         q = np.where(act, X[:, _rs.X_Q], q)
         v = np.where(act, X[:, _rs.X_V], v)
