@@ -3,7 +3,8 @@
 ``benchmark_batched()`` returns the figures as a dict (``benchmarks/run.py`` prints them);
 ``python benchmarks/batched.py`` prints them too (``--study-only``: the 1000-run XY study alone, with its
 CPU time, on run_study's worker processes (one per idle core); ``--processes=P``: on P of them, 1 in this
-process with its ABA floor; ``--paths``: the compiled per-run stick–slip step against the vectorised one;
+process with its ABA floor; ``--aba``: in this process on ABA, the XY table's constant dynamics path
+turned off, for a before/after; ``--runs=R``, ``--duration=T``: a shorter study; ``--paths``: the compiled per-run stick–slip step against the vectorised one;
 ``--panda-quiet``: the Panda batch with its controller's diagnostics kept and not, interleaved; ``--quick``;
 ``--no-dask``; ``--json``).
 
@@ -183,7 +184,7 @@ def panda_quiet_update(batch: int = 1000, duration: float = 0.1, rounds: int = 3
 
 def xy_table_study(runs: int = 1000, duration: float = 20.0, controllers=("robust_adaptive",),
                    integrator: str | None = None, workers: int | None = None, count_aba: bool = True,
-                   processes: int | None = None) -> dict:
+                   processes: int | None = None, constant: bool = True) -> dict:
     """Wall time of ``run_study("xy_table", runs=..., duration=...)``: in-process (on ``processes`` local
     worker processes, None: ``run_study``'s choice, one per core for this study; their start-up included), or
     on a LocalCluster of ``workers`` (cluster startup included), with the 1-minute load average before and after.
@@ -193,16 +194,33 @@ def xy_table_study(runs: int = 1000, duration: float = 20.0, controllers=("robus
     call) times the cost of one row of ``abaInParallel`` alone on the XY table at B = 1000 and one thread
     (:func:`aba_limit`, timed right after in the same process). ``aba_share`` = floor / wall: the part of
     the study no code around Pinocchio's ABA could remove on one core.
+
+    ``dynamics_path``: :attr:`BatchPlant.dynamics_path` of the study's plants (``"constant"`` on the
+    all-prismatic XY table: no ABA row at all). ``constant=False`` (one process only): the batches built
+    in this process take the ABA path instead (``BatchDynamics.constant`` off), the same numbers to
+    round-off, for a before/after in the same conditions.
     """
     import os
     import resource
 
     import pinocchio as pin
 
-    from adaptive_rb.montecarlo import run_study
+    import adaptive_rb.batch.lockstep as lockstep
+    from adaptive_rb.montecarlo import draw_plants, run_study
     from adaptive_rb.montecarlo.execution import local_processes
     from adaptive_rb.presets import load_preset
 
+    if not constant and (workers is not None or processes != 1):
+        raise ValueError("xy_table_study(constant=False) needs processes=1 (the ABA path is set in this process)")
+    path = draw_plants(load_preset("xy_table"), 2, 0.3, seed=0).batch_plant("xy_table").dynamics_path
+    real_dynamics = lockstep.BatchDynamics
+    if not constant:
+        def aba_dynamics(plant):
+            d = real_dynamics(plant)
+            d.constant = False
+            return d
+        lockstep.BatchDynamics = aba_dynamics
+        path = "abaInParallel"
     if workers is None and processes is None:
         processes = local_processes(runs * len(controllers),
                                     int(round(duration / load_preset("xy_table").simulation["control_dt"])))
@@ -222,17 +240,20 @@ def xy_table_study(runs: int = 1000, duration: float = 20.0, controllers=("robus
     try:
         children = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0, c0, k0 = time.perf_counter(), time.process_time(), children.ru_utime + children.ru_stime
+        short = duration <= load_preset("xy_table").simulation["transient"]  # a shorter study: half a transient
         study = run_study("xy_table", list(controllers), runs, 0.3, seed=0, duration=duration,
+                          transient=duration / 2 if short else None,
                           integrator=integrator, workers=workers, processes=1 if workers is not None else processes)
         children = resource.getrusage(resource.RUSAGE_CHILDREN)
         wall = time.perf_counter() - t0
         cpu = time.process_time() - c0 + children.ru_utime + children.ru_stime - k0
     finally:
         pin.abaInParallel = real
-    out = {"preset": "xy_table", "runs": runs, "duration": duration, "controllers": list(controllers),
+        lockstep.BatchDynamics = real_dynamics
+    out = {"preset": "xy_table", "dynamics_path": path, "runs": runs, "duration": duration, "controllers": list(controllers),
            "workers": workers, "processes": processes, "integrator": study.settings["integrator"], "wall_s": wall,
            "cpu_s": cpu if workers is None else None, "load_before": load0, "load_after": os.getloadavg()[0],
-           "target_s": STUDY_TARGET_S, "met": wall < STUDY_TARGET_S,
+           "target_s": STUDY_TARGET_S, "met": wall < STUDY_TARGET_S if (runs, duration) == (1000, 20.0) else None,
            "failures": {k: v["failures"]["total"] for k, v in study.stats.items()}}
     if counted["rows"]:
         lim = aba_limit(batch=1000, steps=200, num_threads=1, preset="xy_table")
@@ -325,8 +346,12 @@ if __name__ == "__main__":
               f"load {r['load_before']:.1f} -> {r['load_after']:.1f}")
         sys.exit(0)
     if "--study-only" in sys.argv:  # the deliverable figure alone: the 1000-run XY study, the preset's RK4
-        procs = [int(a.split("=", 1)[1]) for a in sys.argv if a.startswith("--processes=")]
-        out = {"xy_table_study": xy_table_study(processes=procs[0] if procs else None)}
+        opt = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in sys.argv if a.startswith("--") and "=" in a}
+        aba = "--aba" in sys.argv
+        procs = int(opt["--processes"]) if "--processes" in opt else (1 if aba else None)
+        out = {"xy_table_study": xy_table_study(runs=int(opt.get("--runs", 1000)),
+                                                duration=float(opt.get("--duration", 20.0)), processes=procs,
+                                                constant=not aba)}
     else:
         out = benchmark_batched(quick="--quick" in sys.argv, dask="--no-dask" not in sys.argv)
     for key in ("panda", "panda_dask"):
@@ -347,10 +372,12 @@ if __name__ == "__main__":
             continue
         s = out[key]
         print(f"{key}: {s['runs']} runs x {s['duration']:g} s ({s['integrator']}, {', '.join(s['controllers'])}): "
-              f"{s['wall_s']:.1f} s (target < {s['target_s']:g} s: {'met' if s['met'] else 'missed'}), "
+              f"{s['wall_s']:.1f} s (target < {s['target_s']:g} s for 1000 x 20 s: "
+              f"{ {True: 'met', False: 'missed', None: 'not this study'}[s['met']]}), "
               f"load {s['load_before']:.1f} -> {s['load_after']:.1f}"
               + (f", CPU {s['cpu_s']:.1f} s" if s.get("cpu_s") is not None else "")
-              + (f", {s['processes']} process(es)" if s.get("processes") else ""))
+              + (f", {s['processes']} process(es)" if s.get("processes") else "")
+              + f"; dynamics: {s['dynamics_path']}")
         if "aba_floor_s" in s:
             print(f"  ABA alone: {s['aba_rows_per_run_step']:.2f} rows a run-step, {s['aba_floor_s']:.1f} s "
                   f"({s['aba_share']:.2f} of the wall time)")
