@@ -420,7 +420,11 @@ def advance(rows, first, h, rk4, budget, const_mass, inline, Minv, bias, X, S, I
 
 
 if _k.AVAILABLE:
-    for _name in ("_any_stuck", "_all_stuck", "_request", "constant_acceleration", "constant_rows",
-                  "_constant_columns", "_request_columns", "_take_columns", "_holding", "_held", "_stage_inputs",
-                  "_stage_end", "_any_crossed", "advance"):
+    # The helpers are inlined into advance by numba (inline="always"): as separate calls, each passing its
+    # arrays cost more than its arithmetic (the reference counts of every array argument, ~0.2 µs a request).
+    for _name in ("_any_stuck", "_all_stuck", "_request", "constant_acceleration", "_constant_columns",
+                  "_request_columns", "_take_columns", "_holding", "_held", "_stage_inputs", "_stage_end",
+                  "_any_crossed"):
+        globals()[_name] = njit(globals()[_name], inline="always")
+    for _name in ("constant_rows", "advance"):
         globals()[_name] = njit(globals()[_name])
