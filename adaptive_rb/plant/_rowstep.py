@@ -234,6 +234,32 @@ def _any_crossed(X, r):
     return False
 
 
+def load_rows(X, q, v, tau, stuck, direction):
+    """The step's start of every run into X (X_Q, X_V, X_TAU, X_ST, X_DIR) from (B, n) arrays; X's rows
+    are strided, so a loop here costs less than numpy's five strided copies."""
+    for r in range(X.shape[0]):
+        for j in range(X.shape[2]):
+            X[r, X_Q, j] = q[r, j]
+            X[r, X_V, j] = v[r, j]
+            X[r, X_TAU, j] = tau[r, j]
+            X[r, X_ST, j] = 1.0 if stuck[r, j] else 0.0
+            X[r, X_DIR, j] = direction[r, j]
+
+
+def step_end(X, active, q, v, stuck, direction):
+    """The step's end: (q, v, stuck, direction) of the active runs from X, the inactive runs' inputs kept;
+    new (B, n) arrays."""
+    q1, v1, st1, d1 = q.copy(), v.copy(), stuck.copy(), direction.copy()
+    for r in range(X.shape[0]):
+        if active[r]:
+            for j in range(X.shape[2]):
+                q1[r, j] = X[r, X_Q, j]
+                v1[r, j] = X[r, X_V, j]
+                st1[r, j] = X[r, X_ST, j] != 0.0
+                d1[r, j] = X[r, X_DIR, j]
+    return q1, v1, st1, d1
+
+
 def advance(rows, first, h, rk4, budget, const_mass, inline, Minv, bias, X, S, I, E, cols, fc, span, fv, vs, fs,
             alpha, unit, Aa, Ac, slot_a, slot_c, Qa, Va, Ta, Qc, Uc, counts, W, b, idx, hold):
     """Run every run of ``rows`` until it needs accelerations or its step is done.
@@ -426,5 +452,5 @@ if _k.AVAILABLE:
                   "_request_columns", "_take_columns", "_holding", "_held", "_stage_inputs", "_stage_end",
                   "_any_crossed"):
         globals()[_name] = njit(globals()[_name], inline="always")
-    for _name in ("constant_rows", "advance"):
+    for _name in ("constant_rows", "load_rows", "step_end", "advance"):
         globals()[_name] = njit(globals()[_name])

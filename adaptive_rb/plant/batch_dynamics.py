@@ -335,8 +335,7 @@ class BatchDynamics:
                 "Zc": np.zeros((B * n, n)), "counts": np.zeros(2, np.int64), "W": np.zeros((n, n)),
                 "b": np.zeros(n), "idx": np.zeros(n, np.int64), "hold": np.zeros(n)}
         X = w["X"]
-        X[:, _rs.X_Q], X[:, _rs.X_V], X[:, _rs.X_TAU] = q, v, tau
-        X[:, _rs.X_ST], X[:, _rs.X_DIR] = stuck, direction
+        _rs.load_rows(X, q, v, np.ascontiguousarray(tau, dtype=float), stuck, direction)
         rows = np.flatnonzero(active).astype(np.int64)
         args = (w["X"], w["S"], w["I"], w["E"], w["cols"], w["fc"], w["span"], w["fv"], w["vs"], w["fs"], w["alpha"],
                 self.unit_alpha, w["Aa"], w["Ac"], w["slot_a"], w["slot_c"], w["Qa"], w["Va"], w["Ta"], w["Qc"],
@@ -356,11 +355,7 @@ class BatchDynamics:
                 pin.abaInParallel(threads if nc >= _ROWS_PER_THREAD * threads else 1, self.pool0, Qc[:nc].T,
                                   Zc[:nc].T, Uc[:nc].T, Ac[:nc].T)
             m = _rs.advance(rows[:m], False, float(h), rk4, budget, const, inline, self.minv, self.bias, *args)
-        act = active[:, None]
-        q = np.where(act, X[:, _rs.X_Q], q)
-        v = np.where(act, X[:, _rs.X_V], v)
-        stuck = np.where(act, X[:, _rs.X_ST] != 0.0, stuck)
-        direction = np.where(act, X[:, _rs.X_DIR], direction)
+        q, v, stuck, direction = _rs.step_end(X, active, q, v, stuck, direction)
         return q, v, z, stuck, direction
 
     def segments(self, R, q, v, stuck, direction, tau, h, step_fn, q1, v1, a0, a1):
