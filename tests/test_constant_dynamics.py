@@ -65,7 +65,10 @@ def test_the_presets_and_the_generated_chain_are_decided_from_their_joint_types(
     turning = load_robot(path)
     assert not constant_inertia(turning.model)  # one revolute joint: the general path
     assert _plant(turning).dynamics_path == "abaInParallel"
-    assert BatchDynamics(_plant(turning)).constant is False
+    dyn = BatchDynamics(_plant(turning))
+    assert dyn.constant is False
+    with pytest.raises(ValueError, match="constant can be True only on the 'constant' dynamics path.*'abaInParallel'"):
+        dyn.constant = True  # its M⁻¹ would be a stand-in: refused, not used
     with pytest.raises(ValueError, match="constant_dynamics: the model's M depends on q"):
         constant_dynamics(turning.model)
     plant = _plant(chain)

@@ -97,9 +97,22 @@ class BatchDynamics:
         #: :attr:`BatchPlant.dynamics_path` of this batch; ``"constant"``: q̈ = M⁻¹ (τ/α − b) (the module
         #: notes). Setting :attr:`constant` False takes the ABA path on the same batch (the tests compare both).
         self.path = plant.dynamics_path
-        self.constant = self.path == "constant"
+        self._constant = self.path == "constant"
         self.minv, self.bias = constant_dynamics(self.model) if self.constant else (np.zeros((self.n, self.n)),
                                                                                     np.zeros(self.n))
+
+    @property
+    def constant(self) -> bool:
+        """Whether the step takes q̈ = M⁻¹ (τ/α − b) (the module notes); True on the ``"constant"`` path.
+        Settable to False (the ABA path on the same batch); True is refused on any other path."""
+        return self._constant
+
+    @constant.setter
+    def constant(self, on: bool) -> None:
+        if on and self.path != "constant":
+            raise ValueError(f"BatchDynamics.constant can be True only on the 'constant' dynamics path "
+                             f"(plant.batch.constant_inertia); this batch's path is {self.path!r}")
+        self._constant = bool(on)
 
     # per-run model and data
     def md(self, r: int):
