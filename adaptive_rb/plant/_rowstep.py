@@ -448,9 +448,12 @@ def advance(rows, first, h, rk4, budget, const_mass, inline, Minv, bias, X, S, I
 if _k.AVAILABLE:
     # The helpers are inlined into advance by numba (inline="always"): as separate calls, each passing its
     # arrays cost more than its arithmetic (the reference counts of every array argument, ~0.2 µs a request).
+    # error_model="numpy": a division is IEEE's, without numba's test for a zero divisor before each one (the
+    # divisors here are α > 0, validated, the pivots of a positive definite (M⁻¹)_SS and constants), which
+    # took a fifth of a free RK4 step; the quotients are the same.
     for _name in ("_any_stuck", "_all_stuck", "_request", "constant_acceleration", "_constant_columns",
                   "_request_columns", "_take_columns", "_holding", "_held", "_stage_inputs", "_stage_end",
                   "_any_crossed"):
-        globals()[_name] = njit(globals()[_name], inline="always")
+        globals()[_name] = njit(globals()[_name], inline="always", error_model="numpy")
     for _name in ("constant_rows", "load_rows", "step_end", "advance"):
-        globals()[_name] = njit(globals()[_name])
+        globals()[_name] = njit(globals()[_name], error_model="numpy")
