@@ -253,7 +253,7 @@ def xy_table_study(runs: int = 1000, duration: float = 20.0, controllers=("robus
     out = {"preset": "xy_table", "dynamics_path": path, "runs": runs, "duration": duration, "controllers": list(controllers),
            "workers": workers, "processes": processes, "integrator": study.settings["integrator"], "wall_s": wall,
            "cpu_s": cpu if workers is None else None, "load_before": load0, "load_after": os.getloadavg()[0],
-           "target_s": STUDY_TARGET_S, "met": wall < STUDY_TARGET_S if (runs, duration) == (1000, 20.0) else None,
+           "target_s": STUDY_TARGET_S, "met": wall < STUDY_TARGET_S,
            "failures": {k: v["failures"]["total"] for k, v in study.stats.items()}}
     if counted["rows"]:
         lim = aba_limit(batch=1000, steps=200, num_threads=1, preset="xy_table")
@@ -373,7 +373,7 @@ if __name__ == "__main__":
         s = out[key]
         print(f"{key}: {s['runs']} runs x {s['duration']:g} s ({s['integrator']}, {', '.join(s['controllers'])}): "
               f"{s['wall_s']:.1f} s (target < {s['target_s']:g} s for 1000 x 20 s: "
-              f"{ {True: 'met', False: 'missed', None: 'not this study'}[s['met']]}), "
+              f"{('met' if s['met'] else 'missed') if (s['runs'], s['duration']) == (1000, 20.0) else 'not this study'}), "
               f"load {s['load_before']:.1f} -> {s['load_after']:.1f}"
               + (f", CPU {s['cpu_s']:.1f} s" if s.get("cpu_s") is not None else "")
               + (f", {s['processes']} process(es)" if s.get("processes") else "")
