@@ -58,6 +58,49 @@ def frozen(a: np.ndarray) -> np.ndarray:
     return out
 
 
+def stack_parameters(cls, controllers, runs, names: tuple[str, ...]):
+    """A new ``cls`` over the rows of ``controllers`` (each exactly a ``cls``): controller i's parameters
+    ``names`` (each shape (n,) or (n, m)) repeated on ``runs[i]`` consecutive rows, shape (rows, n) or
+    (rows, n, m), so one vectorised update computes every controller's law on its own rows (the laws broadcast
+    a per-row parameter as they do a per-joint one: the same numbers); reset to ``batch=rows``.
+
+    Raises
+    ------
+    ValueError
+        No controllers, a count of runs per controller that is not one integer >= 1 each, a controller of
+        another class, or another ``n_joints`` or ``dt`` than the first's.
+    """
+    owner = f"{cls.__name__}.stacked"
+    ctrls = list(controllers)
+    runs = list(runs)
+    if not ctrls or len(runs) != len(ctrls) or any(isinstance(r, bool) or not isinstance(r, (int, np.integer))
+                                                   or r < 1 for r in runs):
+        raise ValueError(f"{owner}: runs must give one integer >= 1 per controller ({len(ctrls)}); got {runs!r}")
+    first = ctrls[0]
+    for i, c in enumerate(ctrls):
+        if type(c) is not cls:
+            raise ValueError(f"{owner}: controller {i} is a {type(c).__name__}, not a {cls.__name__}")
+        if c.n_joints != first.n_joints or c.dt != first.dt:
+            raise ValueError(f"{owner}: controller {i} has n_joints = {c.n_joints}, dt = {c.dt:g} s; every one "
+                             f"must have those of controller 0 ({first.n_joints}, {first.dt:g} s)")
+    out = object.__new__(cls)
+    out.n_joints, out.dt = first.n_joints, first.dt
+    counts = np.asarray(runs, dtype=np.int64)
+    for name in names:
+        setattr(out, name, np.repeat(np.stack([np.asarray(getattr(c, name), dtype=float) for c in ctrls]), counts,
+                                     axis=0))
+    out._rows = int(counts.sum())
+    out.reset(batch=out._rows)
+    return out
+
+
+def check_rows(owner: str, rows: int | None, batch: tuple[int, ...] | None) -> None:
+    """Refuse a ``reset(batch=...)`` of a stacked controller (``rows`` not None) other than its rows."""
+    if rows is not None and batch != (rows,):
+        raise ValueError(f"{owner}.reset: a stacked controller runs its {rows} rows (batch={rows}); got "
+                         f"batch={None if batch is None else batch[0]}")
+
+
 def check_batch(owner: str, batch: int | None) -> tuple[int, ...] | None:
     if batch is None:
         return None

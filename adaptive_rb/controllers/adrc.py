@@ -8,7 +8,7 @@ from .._jit import law
 from .._validate import per_joint, positive_scalar
 from ..reference import Reference
 from ..terms._common import check_n_joints
-from ._inputs import check_batch, read_inputs
+from ._inputs import check_batch, check_rows, read_inputs, stack_parameters
 from .dob import DOB_CONTROL_RATIO, MAX_CONTROL_BANDWIDTH_T, check_bandwidth
 
 __all__ = ["ADRCController", "ADRC_OBSERVER_RATIO", "eso_gains", "eso_update", "adrc_command"]
@@ -137,20 +137,43 @@ class ADRCController:
     """
 
     _owner = "ADRCController"
+    _rows: int | None = None  # a stacked controller's rows (:meth:`stacked`)
+    #: The parameters a stacked controller holds per row.
+    _STACKED = ("nominal_inertia", "control_bandwidth", "observer_bandwidth", "_b0", "_L", "_kp", "_kd")
 
     def __init__(self, n_joints: int, dt: float, nominal_inertia: ArrayLike,
                  control_bandwidth: ArrayLike | None = None, observer_bandwidth: ArrayLike | None = None):
         observer_settings(self, self._owner, n_joints, dt, nominal_inertia, control_bandwidth, observer_bandwidth)
         self.reset()
 
+    @classmethod
+    def stacked(cls, controllers, runs) -> "ADRCController":
+        """One controller over the rows of several: controller i's gains on ``runs[i]`` consecutive rows.
+
+        Parameters
+        ----------
+        controllers : sequence of ADRCController
+            Same ``n_joints`` and ``dt``.
+        runs : sequence of int
+            Rows per controller.
+
+        Returns
+        -------
+        ADRCController
+            Reset to ``batch=sum(runs)`` (its only batch size); its parameters have shape (rows, n) (``L``:
+            (rows, n, 3)), and its commands on controller i's rows are those controller i computes there.
+        """
+        return stack_parameters(cls, controllers, runs, cls._STACKED)
+
     @property
     def observer_gains(self) -> np.ndarray:
-        """L = [l_1, l_2, l_3] per joint, shape (n, 3) (:func:`eso_gains`)."""
+        """L = [l_1, l_2, l_3] per joint, shape (n, 3) (:func:`eso_gains`; (rows, n, 3) when stacked)."""
         return self._L
 
     def reset(self, batch: int | None = None) -> None:
         """Back to ẑ = [q, 0, 0] at the next update; ``batch=B`` fixes the batch size."""
         b = check_batch(self._owner, batch)
+        check_rows(self._owner, self._rows, b)
         self._shape = None if b is None else b + (self.n_joints,)
         self._z: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # ẑ_(k−1), the last estimate
         self._u_told: np.ndarray | None = None  # u_(k−1), the command the observer was told of
@@ -182,7 +205,7 @@ def observer_step(obj, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
     else:
         z, u = obj._z, obj._u_told
     L = obj._L
-    return eso_update.py_func(q, z[0], z[1], z[2], u, first, obj._b0, obj.dt, L[:, 0], L[:, 1], L[:, 2])
+    return eso_update.py_func(q, z[0], z[1], z[2], u, first, obj._b0, obj.dt, L[..., 0], L[..., 1], L[..., 2])
 
 
 def observer_settings(obj, owner: str, n_joints, dt, nominal_inertia, control_bandwidth, observer_bandwidth):

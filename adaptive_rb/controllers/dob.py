@@ -8,7 +8,7 @@ from .._jit import law
 from .._validate import per_joint, positive_scalar
 from ..reference import Reference
 from ..terms._common import check_n_joints
-from ._inputs import check_batch, read_inputs
+from ._inputs import check_batch, check_rows, read_inputs, stack_parameters
 
 __all__ = ["DisturbanceObserverController", "dob_law", "DOB_CONTROL_RATIO", "DOB_OBSERVER_RATIO", "MAX_CONTROL_BANDWIDTH_T"]
 
@@ -107,6 +107,10 @@ class DisturbanceObserverController:
     """
 
     _owner = "DisturbanceObserverController"
+    _rows: int | None = None  # a stacked controller's rows (:meth:`stacked`)
+    #: The parameters a stacked controller holds per row.
+    _STACKED = ("nominal_inertia", "control_bandwidth", "observer_bandwidth", "damping", "_alpha", "_gain", "_kp",
+                "_kd")
 
     def __init__(self, n_joints: int, dt: float, nominal_inertia: ArrayLike,
                  control_bandwidth: ArrayLike | None = None, observer_bandwidth: ArrayLike | None = None,
@@ -130,6 +134,25 @@ class DisturbanceObserverController:
         self._kd = 2.0 * self.damping * self.nominal_inertia * self.control_bandwidth
         self.reset()
 
+    @classmethod
+    def stacked(cls, controllers, runs) -> "DisturbanceObserverController":
+        """One controller over the rows of several: controller i's gains on ``runs[i]`` consecutive rows.
+
+        Parameters
+        ----------
+        controllers : sequence of DisturbanceObserverController
+            Same ``n_joints`` and ``dt``.
+        runs : sequence of int
+            Rows per controller.
+
+        Returns
+        -------
+        DisturbanceObserverController
+            Reset to ``batch=sum(runs)`` (its only batch size); its parameters have shape (rows, n), and its
+            commands on controller i's rows are those controller i computes there.
+        """
+        return stack_parameters(cls, controllers, runs, cls._STACKED)
+
     @property
     def stiffness(self) -> np.ndarray:
         """K_p = J_n ω_c², shape (n,), N/m or N·m/rad."""
@@ -138,6 +161,7 @@ class DisturbanceObserverController:
     def reset(self, batch: int | None = None) -> None:
         """Back to d̂ = 0; ``batch=B`` fixes the batch size."""
         b = check_batch(self._owner, batch)
+        check_rows(self._owner, self._rows, b)
         self._shape = None if b is None else b + (self.n_joints,)
         self._x: np.ndarray | None = None
         self._diag: dict[str, np.ndarray] = {}

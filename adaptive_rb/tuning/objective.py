@@ -29,9 +29,14 @@ _AFTER_REVERSAL = 0.05
 
 
 class _Metered:
-    """A controller that also totals |u_(k+1) − u_k| over t ≥ transient (as metrics.chattering does), and the
-    health figures of :func:`adaptive_rb.metrics.degradations` there: the steps with |u| at the saturation
-    limit and the peak |u|."""
+    """A controller that keeps its commands over t ≥ transient, from which it gives the total |u_(k+1) − u_k| (as
+    metrics.chattering does), the spectral figure and the health figures of
+    :func:`adaptive_rb.metrics.degradations` there: the steps with |u| at the saturation limit and the peak |u|.
+
+    Each step only copies u into a preallocated log (grown by doubling past ``steps``); the figures are reduced
+    once over the log, in the step order the running totals had (a sum over the log's first axis adds the
+    steps one after the other), so they are the same numbers.
+    """
 
     def __init__(self, ctrl, transient: float, saturation=None, steps: int = 0):
         self._ctrl = ctrl
@@ -39,60 +44,62 @@ class _Metered:
         self._u = None
         self._transient = float(transient)
         self._saturation = saturation  # (n,) N or N·m, or None
-        self.tv = None
         self.steps = 0
-        self._prev = None
-        self.saturated = None  # steps with |u| >= the limit, per run and joint
-        self.peak = None       # max |u|, per run and joint
 
     def __getattr__(self, item):
         return getattr(self._ctrl, item)
 
-    def reset(self, *args, **kwargs):
-        self.tv, self.steps, self._prev, self.saturated, self.peak, self._u = None, 0, None, None, None, None
-        return self._ctrl.reset(*args, **kwargs)
+    def reset(self, batch=None, *, diagnostics: bool = True, threads: int = 1):
+        """The wrapped controller's ``reset``; ``diagnostics`` and ``threads`` (what the batch tells a controller
+        of the package) are forwarded when that ``reset`` takes them: the metering reads only the commands."""
+        self.steps, self._u = 0, None
+        kw = getattr(getattr(type(self._ctrl), "reset", None), "__kwdefaults__", None) or {}
+        extra = {k: x for k, x in (("diagnostics", diagnostics), ("threads", threads)) if k in kw}
+        return self._ctrl.reset(**extra) if batch is None else self._ctrl.reset(batch=batch, **extra)
 
     def update(self, t, q, v, ref):
         u = self._ctrl.update(t, q, v, ref)
         if t >= self._transient:
-            ua = np.array(u, dtype=float)
-            if self._prev is None:
-                self.tv = np.zeros_like(ua)
-                self.saturated, self.peak = np.zeros_like(ua), np.zeros_like(ua)
-                if self._capacity:
-                    self._u = np.zeros((self._capacity,) + ua.shape)
-            else:
-                self.tv += np.abs(ua - self._prev)
-            if self._saturation is not None:
-                self.saturated += np.abs(ua) >= self._saturation
-            self.peak = np.maximum(self.peak, np.abs(ua))
-            self._prev = ua
-            if self._u is not None and self.steps < self._capacity:
-                self._u[self.steps] = ua
+            log = self._u
+            if log is None:
+                log = self._u = np.empty((max(self._capacity, 1024),) + np.shape(u))
+            elif self.steps == len(log):
+                log = self._u = np.concatenate([log, np.empty_like(log)])
+            log[self.steps] = u
             self.steps += 1
         return u
 
+    def _log(self) -> np.ndarray:
+        return self._u[:self.steps]
+
     def chattering(self, dt: float) -> np.ndarray:
         """Σ|Δu| / (steps · dt) per run and joint, shape (runs, n); zeros with fewer than 2 steps."""
-        if self.tv is None or self.steps < 2:
-            return np.zeros_like(self._prev) if self._prev is not None else np.zeros(0)
-        return self.tv / (self.steps * dt)
+        if self._u is None:
+            return np.zeros(0)
+        if self.steps < 2:
+            return np.zeros(self._u.shape[1:])
+        return np.abs(np.diff(self._log(), axis=0)).sum(axis=0) / (self.steps * dt)
 
     def spectral(self, dt: float) -> np.ndarray:
-        """RMS of u above the spectral cutoff (:func:`adaptive_rb.metrics.high_frequency_rms`) per run and joint,
-        shape (runs, n); NaN when no command was kept."""
+        """RMS of u above the spectral cutoff (:func:`adaptive_rb.metrics.high_frequency_rms`) over the first
+        ``steps`` commands kept, per run and joint, shape (runs, n); NaN when none was kept."""
         from ..metrics import high_frequency_rms
 
-        if self._u is None or self.steps < 2:
-            return np.full_like(self._prev, np.nan) if self._prev is not None else np.zeros(0)
+        if self._u is None:
+            return np.zeros(0)
+        if not self._capacity or self.steps < 2:
+            return np.full(self._u.shape[1:], np.nan)
         return high_frequency_rms(self._u[:min(self.steps, self._capacity)], dt)
 
     def health(self) -> tuple[np.ndarray, np.ndarray]:
         """(fraction of the steps after the transient with |u| at the saturation limit, peak |u| there), each
         per run and joint; zeros before any step."""
-        if self.peak is None:
+        if self._u is None or self.steps == 0:
             return np.zeros(0), np.zeros(0)
-        return self.saturated / max(self.steps, 1), self.peak
+        a = np.abs(self._log())
+        saturated = (a >= self._saturation).sum(axis=0).astype(float) if self._saturation is not None else \
+            np.zeros(a.shape[1:])
+        return saturated / self.steps, np.maximum(a.max(axis=0), 0.0)
 
 
 def _plants(preset: Preset, plants: int, perturb: float, seed: int, stribeck_range: float = 2.0) -> PlantDraws:
@@ -209,34 +216,59 @@ def _simulate(preset: Preset, name: str | Sequence[str], tables: list[dict], dra
     names = [name] * len(tables) if isinstance(name, str) else list(name)
     dt = float(preset.simulation["control_dt"])
     keep = int(math.ceil((float(sim["duration"]) - float(sim["transient"])) / dt)) + 2
-    ctrls, where = [], []
+    built, where = [], []
     for i, table in enumerate(tables):
         try:
-            ctrls.append(_Metered(_build(preset, names[i], table, nominal), sim["transient"], saturation, keep))
+            built.append(_build(preset, names[i], table, nominal))
             where.append(i)
         except (ValueError, TypeError) as exc:
             out[i] = {"error": str(exc)}
-    if ctrls:
+    if built:
         P = draws.runs
-        plant = draws.repeat(len(ctrls)).batch_plant(preset)
+        blocks = _stacked(built, P)
+        ctrls = [_Metered(c, sim["transient"], saturation, keep) for c, _ in blocks]
+        plant = draws.repeat(len(built)).batch_plant(preset)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             res = simulate_batch(plant, ctrls, preset.build_reference(), sim["duration"], substeps=sim["substeps"],
                                  integrator=sim["integrator"], transient=sim["transient"], q0=sim.get("q0"),
-                                 v0=sim.get("v0"))
-        for c, (i, ctrl) in enumerate(zip(where, ctrls)):
-            sl = slice(c * P, (c + 1) * P)
+                                 v0=sim.get("v0"), groups=[P * k for _, k in blocks])
+        c = 0
+        for ctrl, (_, k) in zip(ctrls, blocks):
+            chattering, spectral = ctrl.chattering(dt), ctrl.spectral(dt)
             saturated, peak = ctrl.health()
-            out[i] = {"rms_error": res.rms_error[sl], "chattering": ctrl.chattering(dt), "spectral": ctrl.spectral(dt),
-                      "diverged_runs": np.asarray(res.diverged[sl], dtype=bool),
-                      "funnel_runs": res.funnel_violations[sl].sum(axis=1) > 0,
-                      "saturated": saturated, "over_effort": peak / effort,
-                      "control_effort": res.control_effort[sl], "diverged": int(res.diverged[sl].sum()),
-                      "funnel_violations": int((res.funnel_violations[sl].sum(axis=1) > 0).sum()),
-                      "messages": [m for m in res.messages[sl] if m]}
-        EVALUATIONS += len(ctrls)
+            for j in range(k):  # table where[c]: rows j·P … of its block, c·P … of the batch
+                i, sl, rows = where[c], slice(c * P, (c + 1) * P), slice(j * P, (j + 1) * P)
+                out[i] = {"rms_error": res.rms_error[sl], "chattering": chattering[rows],
+                          "spectral": spectral[rows], "diverged_runs": np.asarray(res.diverged[sl], dtype=bool),
+                          "funnel_runs": res.funnel_violations[sl].sum(axis=1) > 0,
+                          "saturated": saturated[rows], "over_effort": peak[rows] / effort,
+                          "control_effort": res.control_effort[sl], "diverged": int(res.diverged[sl].sum()),
+                          "funnel_violations": int((res.funnel_violations[sl].sum(axis=1) > 0).sum()),
+                          "messages": [m for m in res.messages[sl] if m]}
+                c += 1
+        EVALUATIONS += len(built)
     return out  # type: ignore[return-value]
 
+
+
+def _stacked(ctrls: list, runs: int) -> list[tuple[object, int]]:
+    """Consecutive controllers of one class that has ``stacked`` (ADRC, DOB) as one controller over their rows
+    (``runs`` each), so the batch makes one vectorised update a step for them instead of one per table; the
+    others as they are. Returns (controller, tables it holds) in order."""
+    out: list[tuple[object, int]] = []
+    i = 0
+    while i < len(ctrls):
+        cls = type(ctrls[i])
+        j = i + 1
+        while j < len(ctrls) and type(ctrls[j]) is cls:
+            j += 1
+        if j - i > 1 and callable(getattr(cls, "stacked", None)):
+            out.append((cls.stacked(ctrls[i:j], [runs] * (j - i)), j - i))
+        else:
+            out.extend((c, 1) for c in ctrls[i:j])
+        i = j
+    return out
 
 
 def _trial(number: int, params: dict, table: dict, metrics: dict, budget: np.ndarray | None, kind: str,

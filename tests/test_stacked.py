@@ -1,0 +1,98 @@
+"""Stacked controllers (one vectorised update for several gain sets) and the tuner's command log."""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from adaptive_rb import tuning
+from adaptive_rb.controllers.adrc import ADRCController
+from adaptive_rb.controllers.dob import DisturbanceObserverController
+from adaptive_rb.presets import load_preset
+from adaptive_rb.reference import Reference
+
+
+def _adrc(wc, wo):
+    return ADRCController(2, 1e-3, [0.8, 1.3], control_bandwidth=wc, observer_bandwidth=wo)
+
+
+def _dob(wc, wq):
+    return DisturbanceObserverController(2, 1e-3, [0.8, 1.3], control_bandwidth=wc, observer_bandwidth=wq,
+                                         damping=[1.0, 0.7])
+
+
+@pytest.mark.parametrize("make", [_adrc, _dob])
+def test_a_stacked_controller_computes_each_controllers_law_on_its_rows(make):
+    """Rows of a stacked controller equal each controller run alone on its rows, exactly (same IEEE operations:
+    a per-row parameter broadcasts as a per-joint one)."""
+    gains = [([30.0, 45.0], [150.0, 200.0]), ([10.0, 60.0], [40.0, 400.0]), ([50.0, 20.0], [250.0, 90.0])]
+    runs = [2, 1, 3]
+    singles = [make(*g) for g in gains]
+    for c, r in zip(singles, runs):
+        c.reset(batch=r)
+    stacked = type(singles[0]).stacked([make(*g) for g in gains], runs)
+    rng = np.random.default_rng(4)
+    B = sum(runs)
+    edges = np.cumsum([0] + runs)
+    for k in range(40):
+        t = k * 1e-3
+        q, v = rng.normal(0.0, 0.01, (B, 2)), rng.normal(0.0, 0.1, (B, 2))
+        ref = Reference(*(rng.normal(0.0, s, 2) for s in (0.01, 0.1, 1.0)))
+        u = stacked.update(t, q, v, ref)
+        expected = np.concatenate([c.update(t, q[a:b], v[a:b], ref) for c, a, b in zip(singles, edges[:-1],
+                                                                                     edges[1:])])
+        assert np.array_equal(u, expected), k
+        assert np.all(np.abs(u) > 0)
+
+
+def test_stacking_refuses_what_it_cannot_hold():
+    with pytest.raises(ValueError, match=r"ADRCController.stacked: runs must give one integer >= 1 per controller "
+                                         r"\(2\); got \[1\]"):
+        ADRCController.stacked([_adrc(30.0, 150.0), _adrc(20.0, 100.0)], [1])
+    with pytest.raises(ValueError, match="controller 1 is a DisturbanceObserverController, not a ADRCController"):
+        ADRCController.stacked([_adrc(30.0, 150.0), _dob(30.0, 100.0)], [1, 1])
+    other_dt = ADRCController(2, 2e-3, [0.8, 1.3])
+    with pytest.raises(ValueError, match=r"controller 1 has n_joints = 2, dt = 0.002 s"):
+        ADRCController.stacked([_adrc(30.0, 150.0), other_dt], [1, 1])
+    s = DisturbanceObserverController.stacked([_dob(30.0, 100.0), _dob(20.0, 50.0)], [2, 2])
+    with pytest.raises(ValueError, match=r"DisturbanceObserverController.reset: a stacked controller runs its 4 "
+                                         r"rows \(batch=4\); got batch=3"):
+        s.reset(batch=3)
+
+
+@pytest.mark.parametrize("name", ["adrc", "dob"])
+def test_the_tuner_scores_a_stacked_batch_as_one_controller_per_table(name):
+    """_simulate stacks consecutive ADRC/DOB tables into one controller: every table's figures equal those of
+    that table simulated alone (exactly: the rows are the same loops)."""
+    arm = load_preset("two_link_arm")
+    draws = tuning._plants(arm, 1, 0.3, 0)
+    base = arm.gains(name)
+    tables = [base, {**base, "control_bandwidth": 0.6 * np.asarray(arm.build_controller(name).control_bandwidth)}]
+    sim = {"duration": 0.3, "transient": 0.1, "substeps": 1, "integrator": "rk4"}
+    together = tuning._simulate(arm, name, tables, draws, sim)
+    for table, got in zip(tables, together):
+        alone = tuning._simulate(arm, name, [table], draws, sim)[0]
+        for key in ("rms_error", "chattering", "spectral", "saturated", "over_effort", "control_effort"):
+            assert np.array_equal(got[key], alone[key]), key
+        assert got["diverged"] == alone["diverged"] == 0
+    assert not np.array_equal(together[0]["rms_error"], together[1]["rms_error"])
+
+
+def test_the_metered_log_grows_past_its_capacity():
+    """A capacity shorter than the run keeps every command for the totals, the first ``steps`` for the spectrum."""
+    from adaptive_rb.batch import simulate_batch
+    from adaptive_rb.metrics import high_frequency_rms
+
+    arm = load_preset("two_link_arm")
+    draws = tuning._plants(arm, 1, 0.3, 0)
+    ctrl = tuning._Metered(tuning._build(arm, "adrc", arm.gains("adrc"), arm.build_plant()), 0.0, None, 5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = simulate_batch(draws.batch_plant(arm), [ctrl], arm.build_reference(), 1.5, record=True)
+    u, dt = res.trace["u"], arm.simulation["control_dt"]
+    assert ctrl.steps == len(u) == 1500  # past the log's first 1024 rows
+    np.testing.assert_allclose(ctrl.chattering(dt), np.abs(np.diff(u, axis=0)).sum(axis=0) / (1500 * dt),
+                               rtol=1e-12)
+    np.testing.assert_allclose(ctrl.spectral(dt), high_frequency_rms(u[:5], dt), rtol=1e-12)
+    assert np.array_equal(ctrl.health()[1], np.abs(u).max(axis=0))
