@@ -32,6 +32,13 @@ __all__ = ["SlidingLawController", "AdaptiveController", "RobustAdaptiveControll
            "AdaptiveState"]
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only view of ``a`` (a tenth of what np.broadcast_to costs to make the same view)."""
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
 @dataclass(frozen=True)
 class AdaptiveState:
     """Snapshot of a controller's estimates (read-only arrays; zeros for modules that are off).
@@ -343,8 +350,11 @@ class SlidingLawController:
             ok = _fused.run_row(float(t), self.dt, q, v, q_d, v_d, a_d, ff, self._P, flags, self._span, est,
                                 count, out, est_new, count_new)
         else:
-            q, v, q_d, v_d, a_d = (np.ascontiguousarray(np.broadcast_to(a, shape)) for a in (q, v, q_d, v_d, a_d))
-            ff = np.ascontiguousarray(np.broadcast_to(ff, shape))
+            # a shared (n,) reference row is spread over the batch; a contiguous (B, n) array goes as a read-only
+            # view (the kernel's one signature: read-only C arrays, as np.broadcast_to gives)
+            q, v, q_d, v_d, a_d, ff = (_read_only(a) if a.shape == shape and a.flags.c_contiguous
+                                       else np.ascontiguousarray(np.broadcast_to(a, shape))
+                                       for a in (q, v, q_d, v_d, a_d, ff))
             threads = min(self._threads, shape[0] // THREADED_ROWS)
             if threads > 1:
                 _numba.set_num_threads(min(threads, _numba.config.NUMBA_NUM_THREADS))
