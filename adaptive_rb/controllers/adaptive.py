@@ -39,6 +39,12 @@ def _read_only(a: np.ndarray) -> np.ndarray:
     return view
 
 
+def _spread(a: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``a`` broadcast into ``out`` (every row of a batch), C-contiguous; ``out``."""
+    out[...] = a
+    return out
+
+
 @dataclass(frozen=True)
 class AdaptiveState:
     """Snapshot of a controller's estimates (read-only arrays; zeros for modules that are off).
@@ -188,6 +194,7 @@ class SlidingLawController:
         self._signals = bool(diagnostics)
         self._threads = int(threads)
         self._spare: tuple[np.ndarray, np.ndarray] | None = None  # the quiet updates' reused (out, est_new)
+        self._ref_rows: np.ndarray | None = None  # (3, B, n): q_d, q̇_d, q̈_d spread over a batch's rows
         self._shape = None if self._batch is None else self._batch + (self.n_joints,)
         self._funnel = self.funnel
         self._diag: dict[str, np.ndarray] | None = {}
@@ -350,11 +357,16 @@ class SlidingLawController:
             ok = _fused.run_row(float(t), self.dt, q, v, q_d, v_d, a_d, ff, self._P, flags, self._span, est,
                                 count, out, est_new, count_new)
         else:
-            # a shared (n,) reference row is spread over the batch; a contiguous (B, n) array goes as a read-only
-            # view (the kernel's one signature: read-only C arrays, as np.broadcast_to gives)
-            q, v, q_d, v_d, a_d, ff = (_read_only(a) if a.shape == shape and a.flags.c_contiguous
-                                       else np.ascontiguousarray(np.broadcast_to(a, shape))
-                                       for a in (q, v, q_d, v_d, a_d, ff))
+            # a contiguous (B, n) array goes as a read-only view, as np.broadcast_to made it; a shared (n,)
+            # reference row is copied into each row of a buffer the updates reuse (np.ascontiguousarray's
+            # writable copy: the kernel keeps its one signature)
+            rows = self._ref_rows
+            if rows is None or rows.shape[1:] != shape:
+                rows = self._ref_rows = np.empty((3,) + shape)
+            q, v, ff = (_read_only(a) if a.shape == shape and a.flags.c_contiguous
+                        else np.ascontiguousarray(np.broadcast_to(a, shape)) for a in (q, v, ff))
+            q_d, v_d, a_d = (_read_only(a) if a.shape == shape and a.flags.c_contiguous else _spread(a, rows[i])
+                             for i, a in enumerate((q_d, v_d, a_d)))
             threads = min(self._threads, shape[0] // THREADED_ROWS)
             if threads > 1:
                 _numba.set_num_threads(min(threads, _numba.config.NUMBA_NUM_THREADS))
