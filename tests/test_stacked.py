@@ -96,3 +96,78 @@ def test_the_metered_log_grows_past_its_capacity():
                                rtol=1e-12)
     np.testing.assert_allclose(ctrl.spectral(dt), high_frequency_rms(u[:5], dt), rtol=1e-12)
     assert np.array_equal(ctrl.health()[1], np.abs(u).max(axis=0))
+
+
+# ------------------------------------------------------------ the lockstep loop's per-step shortcuts
+def test_a_sinusoid_sampled_in_blocks_gives_the_values_of_its_calls():
+    """The loop evaluates an exact Sinusoid a block of steps at a time: the same formula on an array of t."""
+    from adaptive_rb.batch.lockstep import BLOCK_SAMPLED, REFERENCE_BLOCK
+
+    arm = load_preset("xy_table")
+    ref, dt = arm.build_reference(), arm.simulation["control_dt"]
+    assert type(ref) in BLOCK_SAMPLED
+    k = np.arange(3 * REFERENCE_BLOCK, 4 * REFERENCE_BLOCK)
+    block = ref.sample(k * dt)
+    for j in (0, 1, 517, REFERENCE_BLOCK - 1):
+        one = ref(float(k[j]) * dt)
+        for a, b in zip(block, one):  # a last-ulp difference of sin's array loop at most
+            np.testing.assert_allclose(a[j], b, rtol=1e-15, atol=1e-15 * np.max(np.abs(b)))
+
+
+def test_a_subclass_of_an_allow_listed_reference_is_called_each_step():
+    """Only the exact types of BLOCK_SAMPLED are sampled in blocks: a subclass that changes __call__ is called."""
+    from adaptive_rb.batch import simulate_batch
+    from adaptive_rb.reference import Sinusoid
+
+    class Shifted(Sinusoid):
+        def __call__(self, t):
+            r = super().__call__(t)
+            return Reference(r.q + 1e-4, r.v, r.a)
+
+    arm = load_preset("two_link_arm")
+    base = arm.build_reference()
+    shifted = Shifted(base.amplitude, base.frequency, base.phase, base.offset)
+    moved = Sinusoid(base.amplitude, base.frequency, base.phase, np.asarray(base.offset) + 1e-4)
+    bp = tuning._plants(arm, 1, 0.3, 0).batch_plant(arm)
+    res = []
+    for ref in (shifted, moved):
+        ctrl = arm.build_controller("adrc", plant=arm.build_plant())
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            res.append(simulate_batch(bp, ctrl, ref, 0.2, q0=base(0.0).q, record=True))
+    np.testing.assert_allclose(res[0].trace["q_d"], res[1].trace["q_d"], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(res[0].rms_error, res[1].rms_error, rtol=1e-9)
+
+
+class _NaNAt:
+    """A (B, n) controller that returns NaN on row ``row`` from step ``step`` on (else zero)."""
+
+    def __init__(self, n, dt, row, step):
+        self.n_joints, self.dt, self.row, self.step = n, dt, row, step
+
+    def reset(self, batch=None):
+        self.k = 0
+
+    def update(self, t, q, v, ref):
+        u = np.zeros(np.shape(q))
+        if self.k >= self.step:
+            u[self.row, 1] = np.nan
+        self.k += 1
+        return u
+
+
+def test_a_non_finite_command_is_caught_at_its_step_on_its_row():
+    """The loop screens the commands with one sum: a NaN still freezes its run at the step it appears."""
+    from adaptive_rb.batch import simulate_batch
+
+    arm = load_preset("two_link_arm")
+    bp = tuning._plants(arm, 2, 0.3, 0).batch_plant(arm)
+    dt = arm.simulation["control_dt"]
+    ctrl = _NaNAt(2, dt, row=1, step=37)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = simulate_batch(bp, ctrl, arm.build_reference(), 0.1)
+    assert res.diverged.tolist() == [False, True, False]
+    assert res.steps[1] == 37 and res.steps[0] == res.steps[2] == 100
+    assert res.failure_time[1] == pytest.approx(37 * dt, abs=1e-12)
+    assert "non-finite command at joint 1" in res.messages[1]

@@ -6,13 +6,14 @@ stick–slip step (:mod:`adaptive_rb.plant.batch_dynamics`) and the same diverge
 """
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
 
 from ..plant import nonlinearities as _nl
 from .._validate import positive_scalar
-from ..reference import Reference
+from ..reference import Reference, Sinusoid
 from ..simulate import command_array, divergence_bounds, shares_inputs, step_settings
 from ..plant.batch import BatchPlant
 from ..plant.batch_drive import BatchDrive, BatchStops
@@ -20,6 +21,13 @@ from ..plant.batch_dynamics import BatchDynamics
 from .result import BatchResult
 
 __all__ = ["simulate_batch"]
+
+#: The references whose ``sample`` gives, for a block of step times, the values their ``__call__`` gives at
+#: each (the same formula on an array of t): the loop evaluates them a block at a time. Exact types only; any
+#: other reference is called once a step.
+BLOCK_SAMPLED = (Sinusoid,)
+#: Steps of the reference evaluated at once.
+REFERENCE_BLOCK = 1024
 
 
 def _noise_streams(plant: BatchPlant):
@@ -195,6 +203,10 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
         trace = {k: np.full((N, B, n), np.nan) for k in ("q", "v", "q_meas", "v_meas", "u", "tau")}
         trace["q_d"] = np.full((N, n), np.nan)
     names = plant.robot.joint_names
+    owners = [_owner(i, c) for i, c in enumerate(ctrls)]
+    sizes = [sl.stop - sl.start for sl in slices]
+    block_ref = type(reference) in BLOCK_SAMPLED
+    all_active = True  # active.all(), kept as runs freeze
     u = np.zeros((B, n))
     count_start = None  # the controllers' cumulative steps outside the funnel when t reaches the transient
     count_frozen = np.zeros((B, n), dtype=np.int64)
@@ -202,7 +214,13 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
     with np.errstate(all="ignore"):
         for k in range(N):
             t = k * control_dt
-            ref = reference(t)
+            if block_ref:
+                j = k % REFERENCE_BLOCK
+                if j == 0:
+                    refs = reference.sample(np.arange(k, min(k + REFERENCE_BLOCK, N)) * control_dt)
+                ref = Reference(refs.q[j], refs.v[j], refs.a[j])
+            else:
+                ref = reference(t)
             # ------------------------------------------------------ sensing
             sq, sv = (q, v) if drive is None else drive.sensed(q, v)  # the motor side on a motor encoder
             if ideal:
@@ -235,7 +253,7 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
                     vm = sv
                 if noise_rows.size:
                     vm = np.where(vel_noisy[:, None], vm + vel_sigma * noise_vel, vm)
-            if not active.all():  # frozen runs feed their last finite measurement
+            if not all_active:  # frozen runs feed their last finite measurement
                 qm = np.where(active[:, None], qm, q)
                 vm = np.where(active[:, None], vm, 0.0)
             if t >= transient and count_start is None:
@@ -246,7 +264,7 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
             if len(ctrls) == 1:
                 c = ctrls[0]
                 u_c = c.update(t, qm, vm, ref) if shared[0] else c.update(t, qm.copy(), vm.copy(), _fresh(ref))
-                u = command_array(u_c, t, _owner(0, c))
+                u = command_array(u_c, t, owners[0])
                 if u.shape != (B, n):
                     _bad_shape(0, ctrls[0], u.shape, B, n, t)
             else:
@@ -254,12 +272,13 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
                 for i, (c, sl) in enumerate(zip(ctrls, slices)):
                     u_c = c.update(t, qm[sl], vm[sl], ref) if shared[i] else \
                         c.update(t, qm[sl].copy(), vm[sl].copy(), _fresh(ref))
-                    u_c = command_array(u_c, t, _owner(i, c))
-                    if u_c.shape != (sl.stop - sl.start, n):  # never broadcast one command over a group
-                        _bad_shape(i, c, u_c.shape, sl.stop - sl.start, n, t)
+                    u_c = command_array(u_c, t, owners[i])
+                    if u_c.shape != (sizes[i], n):  # never broadcast one command over a group
+                        _bad_shape(i, c, u_c.shape, sizes[i], n, t)
                     u[sl] = u_c
-            bad_u = active & ~np.isfinite(u).all(axis=1)
-            if bad_u.any():
+            # one sum screens the commands: finite unless some entry is NaN or inf (or the finite ones overflow it)
+            bad_u = active & ~np.isfinite(u).all(axis=1) if not (all_active and math.isfinite(u.sum())) else None
+            if bad_u is not None and bad_u.any():
                 for r in np.flatnonzero(bad_u):
                     j = int(np.flatnonzero(~np.isfinite(u[r]))[0])
                     messages[r] = (f"controller returned a non-finite command at joint {j} ({names[j]}), "
@@ -270,8 +289,9 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
                     count_frozen[bad_u] = _outside_counts(ctrls, slices, B, n)[bad_u]
                 diverged |= bad_u
                 active &= ~bad_u
+                all_active = bool(active.all())
                 stuck[bad_u], v[bad_u], direction[bad_u] = True, 0.0, 0.0
-            if not active.all():
+            if not all_active:
                 u = np.where(active[:, None], u, 0.0)
             tau_applied = plant.actuate(u)
             if drive is not None:  # the command of the period that starts: into the delay line
@@ -279,7 +299,7 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
             # ---------------------------------------------------- metrics
             e = q - ref.q
             if t >= transient:
-                if active.all():
+                if all_active:
                     sum_e2 += e * e
                     sum_u2 += u * u
                     np.maximum(max_e, np.abs(e), out=max_e)
@@ -320,6 +340,7 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
                     count_frozen[bad_rows] = _outside_counts(ctrls, slices, B, n)[bad_rows]
                 diverged |= bad_rows
                 active &= ~bad_rows
+                all_active = bool(active.all())
                 frozen = ~active
                 q = np.where(frozen[:, None], q_old, q)
                 v = np.where(frozen[:, None], 0.0, v)
