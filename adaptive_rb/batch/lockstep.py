@@ -154,6 +154,7 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
     shared = [shares_inputs(c) for c in ctrls]
     dyn = BatchDynamics(plant)
     lo, hi, vmax = divergence_bounds(plant.robot)
+    finite_bounds = bool(np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(np.isfinite(vmax)))
     h = control_dt / substeps
     # the drive effects (delay, current loop, transmission) and the stops, on the runs that have them
     drive = BatchDrive(plant, q, v, control_dt, h) if plant.has_drive.any() else None
@@ -325,7 +326,10 @@ def simulate_batch(plant: BatchPlant, controllers, reference, duration: float, *
                     net = tau_applied - plant.disturbance_at(t + i * h)
                 q, v, z, stuck, direction = plant_step(q, v, z, stuck, direction, net, active)
             # ------------------------------------------------- divergence
-            ok = np.isfinite(q) & np.isfinite(v) & (q >= lo) & (q <= hi) & (np.abs(v) <= vmax)
+            if finite_bounds:  # NaN and ±inf fail a comparison with a finite bound: the same test
+                ok = (q >= lo) & (q <= hi) & (np.abs(v) <= vmax)
+            else:
+                ok = np.isfinite(q) & np.isfinite(v) & (q >= lo) & (q <= hi) & (np.abs(v) <= vmax)
             if not ok.all():
                 bad_rows = active & ~ok.all(axis=1)
                 for r in np.flatnonzero(bad_rows):
