@@ -2,8 +2,8 @@
 
 One batch is what ``adaptive-rb tune PRESET --controller C --trials 16 --batch 16 --plants 3`` simulates: the
 16 candidate tables (17 with the preset's own, in the first batch) on the nominal plant and 3 perturbed ones,
-in one :func:`~adaptive_rb.batch.simulate_batch` over the tuning window (the preset's, lengthened to hold 3
-velocity reversals per moving joint). The fair study (``benchmarks/fair_comparison.py --trials 160 --batch
+in one :func:`~adaptive_rb.batch.simulate_batch` over the fair study's tuning window (10 s lengthened to hold
+3 velocity reversals per moving joint: 41.134 s on xy_table, 20.5 s on two_link_arm). The fair study (``benchmarks/fair_comparison.py --trials 160 --batch
 16``) runs 10 such batches per controller per preset, so its tuning costs about
 
     Σ_presets Σ_controllers 10 × (CPU s of one batch)
@@ -33,6 +33,10 @@ PRESETS = ("xy_table", "two_link_arm")
 STUDY_BATCHES = 10
 #: Issue 22's target for the whole fair study, s.
 TARGET_S = 600.0
+#: The fair study's tuning window: a FAIR_SPAN-s run lengthened to hold FAIR_REVERSALS velocity reversals per
+#: moving joint after FAIR_TRANSIENT s (benchmarks/fair_comparison.py's defaults; 41.134 s on xy_table,
+#: 20.5 s on two_link_arm).
+FAIR_SPAN, FAIR_TRANSIENT, FAIR_REVERSALS = 10.0, 2.0, 3
 
 
 def _load() -> str:
@@ -43,18 +47,22 @@ def one_batch(preset: str, controller: str, trials: int = 16, plants: int = 3, d
               seed: int = 0) -> dict:
     """CPU s and row-steps of the first tuning batch of ``controller`` on ``preset`` (``trials`` tables)."""
     from adaptive_rb.presets import load_preset
-    from adaptive_rb.tuning import tune
+    from adaptive_rb.tuning import tune, window, with_reference
     from adaptive_rb.tuning import objective as _objective
 
     p = load_preset(preset)
     kw = dict(trials=trials, batch=trials, plants=plants, perturb=0.3, seed=seed, progress=False)
+    if duration is None:  # the fair study's window (benchmarks/fair_comparison.py's defaults)
+        window_s, _ = window(with_reference(p, None, FAIR_SPAN, FAIR_TRANSIENT), None, FAIR_TRANSIENT, FAIR_REVERSALS)
+        short = {"duration": window_s, "transient": FAIR_TRANSIENT, "reversals": FAIR_REVERSALS}
+    else:
+        short = {"duration": duration, "transient": 0.1 * duration, "reversals": 0}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         tune(p, controller, None, **{**kw, "trials": 2, "batch": 2, "duration": 0.3, "transient": 0.1,
                                      "reversals": 0})  # warm-up: compile the kernels
         before, start = _objective.EVALUATIONS, time.process_time()
         wall = time.perf_counter()
-        short = {} if duration is None else {"duration": duration, "transient": 0.1 * duration, "reversals": 0}
         res = tune(p, controller, None, **short, **kw)
         cpu, wall = time.process_time() - start, time.perf_counter() - wall
     tables = _objective.EVALUATIONS - before
@@ -72,7 +80,7 @@ def main(argv=None) -> int:
     ap.add_argument("--trials", type=int, default=16)
     ap.add_argument("--plants", type=int, default=3)
     ap.add_argument("--duration", type=float, default=None, help="s of a shortened window (transient 10 %% of it, "
-                                                                 "no reversal count; default: the tuner's window)")
+                                                                 "no reversal count; default: the fair study's)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     rows, load_before = [], _load()
