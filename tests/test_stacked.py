@@ -171,3 +171,24 @@ def test_a_non_finite_command_is_caught_at_its_step_on_its_row():
     assert res.steps[1] == 37 and res.steps[0] == res.steps[2] == 100
     assert res.failure_time[1] == pytest.approx(37 * dt, abs=1e-12)
     assert "non-finite command at joint 1" in res.messages[1]
+
+
+def test_the_metered_controller_passes_the_batchs_quiet_reset_on():
+    """In the batch a metered robust_adaptive is reset with diagnostics=False (its kernel skips the signal rows),
+    as the bare controller is; its command log and the batch's figures are the bare controller's."""
+    from adaptive_rb.batch import simulate_batch
+
+    arm = load_preset("two_link_arm")
+    bp = tuning._plants(arm, 1, 0.3, 0).batch_plant(arm)
+    build = lambda: tuning._build(arm, "robust_adaptive", arm.gains("robust_adaptive"), arm.build_plant())  # noqa: E731
+    metered, bare = tuning._Metered(build(), 0.05, None, 200), build()
+    out = []
+    for ctrl in (metered, bare):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            out.append(simulate_batch(bp, ctrl, arm.build_reference(), 0.2, transient=0.05, record=True))
+        with pytest.raises(ValueError, match="not kept after reset\\(diagnostics=False\\)"):
+            ctrl.diagnostics
+    assert np.array_equal(out[0].trace["u"], out[1].trace["u"])
+    assert np.array_equal(out[0].rms_error, out[1].rms_error)
+    assert np.array_equal(metered._u[:metered.steps], out[1].trace["u"][50:])
