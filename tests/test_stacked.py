@@ -9,6 +9,7 @@ import pytest
 from adaptive_rb import tuning
 from adaptive_rb.controllers.adrc import ADRCController
 from adaptive_rb.controllers.dob import DisturbanceObserverController
+from adaptive_rb.controllers.eso_compensated import ESOCompensatedController
 from adaptive_rb.presets import load_preset
 from adaptive_rb.reference import Reference
 
@@ -22,7 +23,17 @@ def _dob(wc, wq):
                                          damping=[1.0, 0.7])
 
 
-@pytest.mark.parametrize("make", [_adrc, _dob])
+def _eso(wc, wo):
+    """Every estimate adapting (friction and deadzone rates), the Stribeck damping on."""
+    return ESOCompensatedController(2, 1e-3, [0.8, 1.3], control_bandwidth=wc, observer_bandwidth=wo,
+                                    stribeck_velocity=[0.01, 0.02], friction_initial=[[0.2, 0.3, 1.0], [0.1, 0.2, 0.5]],
+                                    friction_rate=[[50.0, 50.0, 10.0], [20.0, 20.0, 5.0]], friction_leakage=0.01,
+                                    friction_damping_limit=[wc[0], wc[1]], deadzone_rate=[[5.0, 5.0], [2.0, 2.0]],
+                                    deadzone_initial_right=[0.05, 0.02], deadzone_initial_left=[-0.04, -0.01],
+                                    deadzone_limit=[[0.5, 0.5], [0.3, 0.3]])
+
+
+@pytest.mark.parametrize("make", [_adrc, _dob, _eso])
 def test_a_stacked_controller_computes_each_controllers_law_on_its_rows(make):
     """Rows of a stacked controller equal each controller run alone on its rows, exactly (same IEEE operations:
     a per-row parameter broadcasts as a per-joint one)."""
@@ -44,6 +55,9 @@ def test_a_stacked_controller_computes_each_controllers_law_on_its_rows(make):
                                                                                      edges[1:])])
         assert np.array_equal(u, expected), k
         assert np.all(np.abs(u) > 0)
+    if make is _eso:  # the estimates moved, each row as its own controller's
+        assert np.array_equal(stacked._theta, np.concatenate([c._theta for c in singles]))
+        assert not np.array_equal(stacked._theta[0], stacked._theta[2])
 
 
 def test_stacking_refuses_what_it_cannot_hold():
@@ -55,15 +69,20 @@ def test_stacking_refuses_what_it_cannot_hold():
     other_dt = ADRCController(2, 2e-3, [0.8, 1.3])
     with pytest.raises(ValueError, match=r"controller 1 has n_joints = 2, dt = 0.002 s"):
         ADRCController.stacked([_adrc(30.0, 150.0), other_dt], [1, 1])
+    funnel = load_preset("two_link_arm").build_controller("eso_compensated", terms=("friction", "funnel"))
+    assert not ESOCompensatedController.stackable([_eso([30.0, 45.0], [150.0, 200.0]), funnel])
+    with pytest.raises(ValueError, match="ESOCompensatedController.stacked: every controller must have the same "
+                                         "terms and none the 'funnel' term"):
+        ESOCompensatedController.stacked([_eso([30.0, 45.0], [150.0, 200.0]), funnel], [1, 1])
     s = DisturbanceObserverController.stacked([_dob(30.0, 100.0), _dob(20.0, 50.0)], [2, 2])
     with pytest.raises(ValueError, match=r"DisturbanceObserverController.reset: a stacked controller runs its 4 "
                                          r"rows \(batch=4\); got batch=3"):
         s.reset(batch=3)
 
 
-@pytest.mark.parametrize("name", ["adrc", "dob"])
+@pytest.mark.parametrize("name", ["adrc", "dob", "eso_compensated"])
 def test_the_tuner_scores_a_stacked_batch_as_one_controller_per_table(name):
-    """_simulate stacks consecutive ADRC/DOB tables into one controller: every table's figures equal those of
+    """_simulate stacks consecutive ADRC/DOB/ESO tables into one controller: every table's figures equal those of
     that table simulated alone (exactly: the rows are the same loops)."""
     arm = load_preset("two_link_arm")
     draws = tuning._plants(arm, 1, 0.3, 0)

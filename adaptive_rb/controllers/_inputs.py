@@ -58,11 +58,12 @@ def frozen(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def stack_parameters(cls, controllers, runs, names: tuple[str, ...]):
+def stack_parameters(cls, controllers, runs, names: tuple[str, ...], shared: tuple[str, ...] = ()):
     """A new ``cls`` over the rows of ``controllers`` (each exactly a ``cls``): controller i's parameters
     ``names`` (each shape (n,) or (n, m)) repeated on ``runs[i]`` consecutive rows, shape (rows, n) or
     (rows, n, m), so one vectorised update computes every controller's law on its own rows (the laws broadcast
-    a per-row parameter as they do a per-joint one: the same numbers); reset to ``batch=rows``.
+    a per-row parameter as they do a per-joint one: the same numbers); the attributes ``shared`` (settings that
+    choose the law, which the caller has checked are equal) taken from the first; reset to ``batch=rows``.
 
     Raises
     ------
@@ -89,6 +90,8 @@ def stack_parameters(cls, controllers, runs, names: tuple[str, ...]):
     for name in names:
         setattr(out, name, np.repeat(np.stack([np.asarray(getattr(c, name), dtype=float) for c in ctrls]), counts,
                                      axis=0))
+    for name in shared:
+        setattr(out, name, getattr(first, name))
     out._rows = int(counts.sum())
     out.reset(batch=out._rows)
     return out

@@ -24,7 +24,7 @@ from ..terms.deadzone import deadzone_command, deadzone_side
 from ..terms.friction import friction_regressor, friction_torque
 from ..terms.sliding import Sliding, sliding_errors
 from ._eso_funnel import FUNNEL_KEYS, check_funnel_keys, check_uncertainty, funnel_defaults, funnel_part
-from ._inputs import check_batch, frozen, read_inputs
+from ._inputs import check_batch, check_rows, frozen, read_inputs, stack_parameters
 from .adrc import adrc_command, observer_settings, observer_step
 from .dob import DOB_CONTROL_RATIO
 
@@ -211,6 +211,15 @@ class ESOCompensatedController:
     """
 
     _owner = "ESOCompensatedController"
+    _rows: int | None = None  # a stacked controller's rows (:meth:`stacked`)
+    #: The parameters a stacked controller holds per row, and the settings its controllers share.
+    _STACKED = ("nominal_inertia", "control_bandwidth", "observer_bandwidth", "_b0", "_L", "_kp", "_kd",
+                "stribeck_velocity", "friction_stribeck_min", "friction_initial", "friction_rate", "friction_leakage",
+                "friction_damping_limit", "deadzone_rate", "deadzone_initial_right", "deadzone_initial_left",
+                "deadzone_limit", "_loop_damping", "_inv_vs", "_inv_vs_design", "_f_leak", "_dz_leak", "_dz_lower",
+                "_dz_upper")
+    _SHARED = ("terms", "_friction", "_deadzone", "_stribeck", "_stribeck_observer", "_robust", "robust") + \
+        tuple(FUNNEL_KEYS)
 
     def __init__(self, n_joints: int, dt: float, nominal_inertia: ArrayLike,
                  control_bandwidth: ArrayLike | None = None, observer_bandwidth: ArrayLike | None = None,
@@ -272,14 +281,53 @@ class ESOCompensatedController:
                 self.funnel_friction_uncertainty = check_uncertainty(owner, funnel["funnel_friction_uncertainty"], n)
         self.reset()
 
+    @classmethod
+    def stackable(cls, controllers) -> bool:
+        """Whether :meth:`stacked` takes ``controllers``: the same ``terms``, without the ``funnel`` term (whose
+        ε_0 and estimates are the term's own objects)."""
+        ctrls = list(controllers)
+        return bool(ctrls) and all(type(c) is cls and not c._robust and c.terms == ctrls[0].terms for c in ctrls)
+
+    @classmethod
+    def stacked(cls, controllers, runs) -> "ESOCompensatedController":
+        """One controller over the rows of several: controller i's gains and estimates' settings on ``runs[i]``
+        consecutive rows.
+
+        Parameters
+        ----------
+        controllers : sequence of ESOCompensatedController
+            Same ``n_joints``, ``dt`` and ``terms``, none with the ``funnel`` term (:meth:`stackable`).
+        runs : sequence of int
+            Rows per controller.
+
+        Returns
+        -------
+        ESOCompensatedController
+            Reset to ``batch=sum(runs)`` (its only batch size); its parameters have shape (rows, n), (rows, n, 2)
+            or (rows, n, 3), and its commands on controller i's rows are those controller i computes there.
+
+        Raises
+        ------
+        ValueError
+            Controllers that are not :meth:`stackable`, or as :func:`~adaptive_rb.controllers._inputs.stack_parameters`.
+        """
+        ctrls = list(controllers)
+        if ctrls and not cls.stackable([c for c in ctrls if type(c) is cls]):
+            terms = sorted({tuple(c.terms) for c in ctrls if type(c) is cls})
+            raise ValueError(f"{cls._owner}.stacked: every controller must have the same terms and none the 'funnel' "
+                             f"term; got terms {terms}")
+        return stack_parameters(cls, ctrls, runs, cls._STACKED, cls._SHARED)
+
     @property
     def observer_gains(self) -> np.ndarray:
-        """L = [l_1, l_2, l_3] per joint, shape (n, 3) (:func:`~adaptive_rb.controllers.adrc.eso_gains`)."""
+        """L = [l_1, l_2, l_3] per joint, shape (n, 3) (:func:`~adaptive_rb.controllers.adrc.eso_gains`; (rows, n,
+        3) when stacked)."""
         return self._L
 
     def reset(self, batch: int | None = None) -> None:
         """Back to ẑ = [q, 0, 0] at the next update and the initial estimates; ``batch=B`` fixes the batch size."""
         b = check_batch(self._owner, batch)
+        check_rows(self._owner, self._rows, b)
         self._shape = None if b is None else b + (self.n_joints,)
         self._z: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # ẑ_(k−1)
         self._u_told: np.ndarray | None = None  # u_0 + u_s at k − 1, what the observer was told of
@@ -295,11 +343,10 @@ class ESOCompensatedController:
         """The command u, shape like ``q``, N or N·m (``v`` is checked but not used)."""
         q, v, q_d, v_d, a_d = read_inputs(self._owner, self.n_joints, self._shape, t, q, v, ref)
         self._shape = q.shape
-        batch = q.shape[:-1]
-        if self._theta is None:
-            self._theta = np.broadcast_to(self.friction_initial, batch + self.friction_initial.shape).copy()
+        if self._theta is None:  # (…, n, 3) and (…, n, 2): per joint, or per row and joint when stacked
+            self._theta = np.broadcast_to(self.friction_initial, q.shape + (3,)).copy()
             d0 = np.stack([self.deadzone_initial_right, self.deadzone_initial_left], axis=-1)
-            self._dz = np.broadcast_to(d0, batch + d0.shape).copy()
+            self._dz = np.broadcast_to(d0, q.shape + (2,)).copy()
         theta, dz = self._theta, self._dz
         z1, z2, z3 = observer_step(self, q)
         b0, Jn = self._b0, self.nominal_inertia

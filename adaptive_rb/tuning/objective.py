@@ -253,9 +253,10 @@ def _simulate(preset: Preset, name: str | Sequence[str], tables: list[dict], dra
 
 
 def _stacked(ctrls: list, runs: int) -> list[tuple[object, int]]:
-    """Consecutive controllers of one class that has ``stacked`` (ADRC, DOB) as one controller over their rows
-    (``runs`` each), so the batch makes one vectorised update a step for them instead of one per table; the
-    others as they are. Returns (controller, tables it holds) in order."""
+    """Consecutive controllers of one class that has ``stacked`` (ADRC, DOB, ESO-compensated without its funnel
+    term: the class's ``stackable``) as one controller over their rows (``runs`` each), so the batch makes one
+    vectorised update a step for them instead of one per table; the others as they are. Returns (controller,
+    tables it holds) in order."""
     out: list[tuple[object, int]] = []
     i = 0
     while i < len(ctrls):
@@ -263,7 +264,8 @@ def _stacked(ctrls: list, runs: int) -> list[tuple[object, int]]:
         j = i + 1
         while j < len(ctrls) and type(ctrls[j]) is cls:
             j += 1
-        if j - i > 1 and callable(getattr(cls, "stacked", None)):
+        stackable = getattr(cls, "stackable", lambda group: True)
+        if j - i > 1 and callable(getattr(cls, "stacked", None)) and stackable(ctrls[i:j]):
             out.append((cls.stacked(ctrls[i:j], [runs] * (j - i)), j - i))
         else:
             out.extend((c, 1) for c in ctrls[i:j])
