@@ -211,3 +211,23 @@ def test_the_metered_controller_passes_the_batchs_quiet_reset_on():
     assert np.array_equal(out[0].trace["u"], out[1].trace["u"])
     assert np.array_equal(out[0].rms_error, out[1].rms_error)
     assert np.array_equal(metered._u[:metered.steps], out[1].trace["u"][50:])
+
+
+def test_a_batched_fused_update_still_names_a_non_finite_input():
+    """After its first update a batched robust_adaptive goes straight to the kernel (no read_inputs call); a NaN
+    or inf input is still refused by name, and a (B, n) reference is accepted as a shared (n,) one is."""
+    arm = load_preset("two_link_arm")
+    ctrl = arm.build_controller("robust_adaptive", plant=arm.build_plant())
+    ctrl.reset(batch=3)
+    ref = arm.build_reference()
+    q, v = np.tile(ref(0.0).q, (3, 1)), np.zeros((3, 2))
+    u_shared = [ctrl.update(k * 1e-3, q, v, ref(k * 1e-3)) for k in range(3)]
+    ctrl.reset(batch=3)
+    rows = [ctrl.update(k * 1e-3, q, v, Reference(*(np.tile(a, (3, 1)) for a in ref(k * 1e-3)))) for k in range(3)]
+    assert all(np.array_equal(a, b) for a, b in zip(u_shared, rows))
+    bad = q.copy()
+    bad[1, 1] = np.nan
+    with pytest.raises(ValueError, match=r"q contains NaN at joint 1"):
+        ctrl.update(3e-3, bad, v, ref(3e-3))
+    with pytest.raises(ValueError, match=r"ref.v contains (inf|NaN) at joint 0"):
+        ctrl.update(3e-3, q, v, Reference(ref(3e-3).q, np.array([np.inf, 0.0]), ref(3e-3).a))

@@ -172,7 +172,7 @@ class SlidingLawController:
         self._fused_on = bool(value)
         if getattr(self, "_shape", None) is not None and not getattr(self, "_first", True):
             self._use_fused = self._fused_on and _fused.AVAILABLE and self._span.shape == self._shape
-            self._hot = self._use_fused and len(self._shape) == 1
+            self._hot = self._use_fused
         else:
             self._hot = self._use_fused = False
 
@@ -294,7 +294,7 @@ class SlidingLawController:
         self._shared_span_batch = self._funnel is not None and len(shape) == 2 and span.ndim == 1
         self._span = np.array(np.broadcast_to(span, shape) if len(shape) == 2 else span, dtype=float)
         self._use_fused = self.fused and _fused.AVAILABLE and self._span.shape == shape
-        self._hot = self._use_fused and len(shape) == 1
+        self._hot = self._use_fused
 
     def update(self, t: float, q: np.ndarray, v: np.ndarray, ref: Reference) -> np.ndarray:
         """The command u at time ``t`` (s) for measured ``q``, ``v`` and reference ``ref``.
@@ -317,13 +317,14 @@ class SlidingLawController:
         ValueError
             Wrong shape, or NaN/inf in an input (naming the input, joint and t).
         """
-        if self._hot:  # one plant, float arrays of the right shape: straight to the compiled kernel
+        if self._hot:  # float arrays of the right shapes: straight to the compiled kernel (it tests finiteness)
             q_d, v_d, a_d = ref
             shape, nd, f8 = self._shape, np.ndarray, _F8
+            row = shape[-1:]  # a reference shared by a batch's rows
             if (type(q) is nd and type(v) is nd and type(q_d) is nd and type(v_d) is nd and type(a_d) is nd
-                    and q.shape == shape and v.shape == shape and q_d.shape == shape and v_d.shape == shape
-                    and a_d.shape == shape and q.dtype == f8 and v.dtype == f8 and q_d.dtype == f8
-                    and v_d.dtype == f8 and a_d.dtype == f8):
+                    and q.shape == shape and v.shape == shape and (q_d.shape == shape or q_d.shape == row)
+                    and (v_d.shape == shape or v_d.shape == row) and (a_d.shape == shape or a_d.shape == row)
+                    and q.dtype == f8 and v.dtype == f8 and q_d.dtype == f8 and v_d.dtype == f8 and a_d.dtype == f8):
                 return self._update_fused(t, q, v, q_d, v_d, a_d)
         q, v, q_d, v_d, a_d = read_inputs(self._owner, self.n_joints, self._shape, t, q, v, ref)
         if self._shape is None:
