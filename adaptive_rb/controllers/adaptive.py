@@ -32,6 +32,12 @@ __all__ = ["SlidingLawController", "AdaptiveController", "RobustAdaptiveControll
            "AdaptiveState"]
 
 
+def _spread(a: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """``a`` broadcast into ``out`` (every row of a batch), C-contiguous; ``out``."""
+    out[...] = a
+    return out
+
+
 @dataclass(frozen=True)
 class AdaptiveState:
     """Snapshot of a controller's estimates (read-only arrays; zeros for modules that are off).
@@ -159,7 +165,7 @@ class SlidingLawController:
         self._fused_on = bool(value)
         if getattr(self, "_shape", None) is not None and not getattr(self, "_first", True):
             self._use_fused = self._fused_on and _fused.AVAILABLE and self._span.shape == self._shape
-            self._hot = self._use_fused and len(self._shape) == 1
+            self._hot = self._use_fused
         else:
             self._hot = self._use_fused = False
 
@@ -181,6 +187,7 @@ class SlidingLawController:
         self._signals = bool(diagnostics)
         self._threads = int(threads)
         self._spare: tuple[np.ndarray, np.ndarray] | None = None  # the quiet updates' reused (out, est_new)
+        self._ref_rows: np.ndarray | None = None  # (3, B, n): q_d, q̇_d, q̈_d spread over a batch's rows
         self._shape = None if self._batch is None else self._batch + (self.n_joints,)
         self._funnel = self.funnel
         self._diag: dict[str, np.ndarray] | None = {}
@@ -281,7 +288,7 @@ class SlidingLawController:
         self._shared_span_batch = self._funnel is not None and len(shape) == 2 and span.ndim == 1
         self._span = np.array(np.broadcast_to(span, shape) if len(shape) == 2 else span, dtype=float, order="C")
         self._use_fused = self.fused and _fused.AVAILABLE and self._span.shape == shape
-        self._hot = self._use_fused and len(shape) == 1
+        self._hot = self._use_fused
 
     def update(self, t: float, q: np.ndarray, v: np.ndarray, ref: Reference) -> np.ndarray:
         """The command u at time ``t`` (s) for measured ``q``, ``v`` and reference ``ref``.
@@ -304,13 +311,14 @@ class SlidingLawController:
         ValueError
             Wrong shape, or NaN/inf in an input (naming the input, joint and t).
         """
-        if self._hot:  # one plant, float arrays of the right shape: straight to the compiled kernel
+        if self._hot:  # float arrays of the right shapes: straight to the compiled kernel (it tests finiteness)
             q_d, v_d, a_d = ref
             shape, nd, f8 = self._shape, np.ndarray, _F8
+            row = shape[-1:]  # a reference shared by a batch's rows
             if (type(q) is nd and type(v) is nd and type(q_d) is nd and type(v_d) is nd and type(a_d) is nd
-                    and q.shape == shape and v.shape == shape and q_d.shape == shape and v_d.shape == shape
-                    and a_d.shape == shape and q.dtype == f8 and v.dtype == f8 and q_d.dtype == f8
-                    and v_d.dtype == f8 and a_d.dtype == f8):
+                    and q.shape == shape and v.shape == shape and (q_d.shape == shape or q_d.shape == row)
+                    and (v_d.shape == shape or v_d.shape == row) and (a_d.shape == shape or a_d.shape == row)
+                    and q.dtype == f8 and v.dtype == f8 and q_d.dtype == f8 and v_d.dtype == f8 and a_d.dtype == f8):
                 return self._update_fused(t, q, v, q_d, v_d, a_d)
         q, v, q_d, v_d, a_d = read_inputs(self._owner, self.n_joints, self._shape, t, q, v, ref)
         if self._shape is None:
@@ -346,7 +354,14 @@ class SlidingLawController:
             ok = _fused.run_row(float(t), self.dt, q, v, q_d, v_d, a_d, ff, self._P, flags, self._span, est,
                                 count, out, est_new, count_new)
         else:
-            q, v, q_d, v_d, a_d, ff = (_fused.rows_of(a, shape) for a in (q, v, q_d, v_d, a_d, ff))
+            # one argument type for the kernel (_fused.rows_of: writable, C-ordered); a shared (n,) reference row is
+            # spread into each row of a buffer the updates reuse
+            rows = self._ref_rows
+            if rows is None or rows.shape[1:] != shape:
+                rows = self._ref_rows = np.empty((3,) + shape)
+            q, v, ff = (_fused.rows_of(a, shape) for a in (q, v, ff))
+            q_d, v_d, a_d = (_fused.rows_of(a, shape) if a.shape == shape else _spread(a, rows[i])
+                             for i, a in enumerate((q_d, v_d, a_d)))
             threads = min(self._threads, shape[0] // THREADED_ROWS)
             if threads > 1:
                 _numba.set_num_threads(min(threads, _numba.config.NUMBA_NUM_THREADS))
